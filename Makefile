@@ -1,0 +1,59 @@
+# ropeline: the user's verbs. `make demo` runs the whole loop that exists so far on the embedded
+# defaults; `make test` runs every test. Cargo's build cache lives outside the checkout.
+
+export CARGO_TARGET_DIR ?= $(HOME)/.cache/ropeline/target
+CARGO ?= cargo
+BIN := $(CARGO_TARGET_DIR)/release/ropeline
+GENERATED := data/generated
+
+# Variables of the verbs (override on the command line: `make collect ACTIONS=500 SEED=3`).
+STORE ?= $(GENERATED)/store
+RAW ?= $(GENERATED)/raw
+OUT ?= $(RAW)
+ACTIONS ?= 200
+SEED ?= 0
+ROPE ?= red
+TABLE ?= green
+
+.PHONY: build test lint fmt demo bench collect release clean help
+
+help:
+	@echo "make demo     run the loop that exists so far on the default data (see README)"
+	@echo "make test     run every test (what CI runs)"
+	@echo "make collect  simulate the robot and record ACTIONS=$(ACTIONS) random actions to OUT=$(OUT)"
+	@echo "make bench    print throughput figures beside same-run baselines"
+	@echo "make lint     clippy (warnings are errors) and rustfmt --check"
+
+build:
+	$(CARGO) build --workspace --all-targets
+
+release:
+	$(CARGO) build --release -p ropeline
+
+test:
+	$(CARGO) test --workspace --no-fail-fast
+
+lint:
+	$(CARGO) clippy --workspace --all-targets -- -D warnings
+	$(CARGO) fmt --all -- --check
+
+fmt:
+	$(CARGO) fmt --all
+
+collect: release
+	$(BIN) collect --spawn-sim --actions $(ACTIONS) --seed $(SEED) --rope $(ROPE) --table $(TABLE) --out $(OUT)
+
+demo: release
+	$(BIN) collect --spawn-sim --actions $(ACTIONS) --seed $(SEED) --rope $(ROPE) --table $(TABLE) --out $(RAW)
+	@ls -l $(RAW)
+	$(BIN) --store $(GENERATED)/synth-store store synth --episodes 4 --steps 50 --seed $(SEED)
+	$(BIN) --store $(GENERATED)/synth-store store info
+	$(BIN) --store $(GENERATED)/synth-store store check
+
+bench:
+	$(CARGO) bench -p ropeline --bench store
+	$(CARGO) bench -p ropeline-sim
+	$(CARGO) bench -p ropeline-robot
+
+clean:
+	rm -rf $(GENERATED)

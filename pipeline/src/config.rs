@@ -1,0 +1,155 @@
+//! `ropeline.toml`: the configuration every command reads, with documented defaults.
+//!
+//! Precedence, lowest first: built-in defaults, the TOML file (`--config`, `ROPELINE_CONFIG`, or
+//! `./ropeline.toml` if present), `ROPELINE_<SECTION>_<KEY>` environment variables (for example
+//! `ROPELINE_STORE_ROOT=/data/store` sets `[store] root`), and command-line flags.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use serde::{Deserialize, Serialize};
+
+/// The whole configuration. Sections not listed here are rejected, so a typo is an error.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    pub store: StoreConfig,
+    pub jobs: JobsConfig,
+}
+
+/// `[store]`: where the episode store lives and how its files are written.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct StoreConfig {
+    /// Store root: a local directory or an object-store URL (`file:///...`, `memory://name`).
+    pub root: String,
+    /// Rows per Parquet row group, at most.
+    pub row_group_rows: usize,
+    /// Bytes per Parquet row group, at most (image tables reach this first).
+    pub row_group_bytes: usize,
+    /// zstd compression level of the store's Parquet files, 1..=22.
+    pub zstd_level: i32,
+    /// Retries of a commit that lost a race with another writer, re-applied on the new snapshot.
+    pub commit_retries: u32,
+}
+
+impl Default for StoreConfig {
+    fn default() -> Self {
+        let w = ropeline_store::WriteOptions::default();
+        StoreConfig {
+            root: "data/generated/store".into(),
+            row_group_rows: w.row_group_rows,
+            row_group_bytes: w.row_group_bytes,
+            zstd_level: w.zstd_level,
+            commit_retries: 3,
+        }
+    }
+}
+
+impl StoreConfig {
+    pub fn write_options(&self) -> ropeline_store::WriteOptions {
+        ropeline_store::WriteOptions {
+            row_group_rows: self.row_group_rows,
+            row_group_bytes: self.row_group_bytes,
+            zstd_level: self.zstd_level,
+        }
+    }
+}
+
+/// `[jobs]`: where scheduled jobs keep their logs and locks.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct JobsConfig {
+    /// Directory for per-run log files and job locks.
+    pub dir: String,
+}
+
+impl Default for JobsConfig {
+    fn default() -> Self {
+        JobsConfig { dir: "data/generated/jobs".into() }
+    }
+}
+
+const ENV_PREFIX: &str = "ROPELINE_";
+
+impl Config {
+    /// Loads defaults, then the file, then the environment.
+    pub fn load(explicit: Option<&Path>) -> Result<Config> {
+        let path = explicit.map(Path::to_path_buf).or_else(|| {
+            let local = PathBuf::from("ropeline.toml");
+            local.is_file().then_some(local)
+        });
+        let mut table = match &path {
+            Some(p) => {
+                let text = std::fs::read_to_string(p).with_context(|| format!("cannot read config file {}", p.display()))?;
+                toml::from_str::<toml::Table>(&text)
+                    .with_context(|| format!("config file {} is not valid TOML", p.display()))?
+            }
+            None => toml::Table::new(),
+        };
+        apply_env(&mut table, std::env::vars())?;
+        let where_ = path.as_ref().map(|p| p.display().to_string()).unwrap_or_else(|| "the environment".into());
+        toml::Value::Table(table)
+            .try_into::<Config>()
+            .with_context(|| format!("invalid configuration from {where_}: see data/ropeline.toml for every key"))
+    }
+}
+
+/// Overlays `ROPELINE_<SECTION>_<KEY>=value` variables onto the TOML table. Values are parsed as
+/// TOML (numbers, booleans) where they parse, and taken as strings otherwise.
+fn apply_env(table: &mut toml::Table, vars: impl Iterator<Item = (String, String)>) -> Result<()> {
+    for (name, value) in vars {
+        let Some(rest) = name.strip_prefix(ENV_PREFIX) else { continue };
+        if rest == "CONFIG" || rest == "LOG" || rest == "FAILPOINT" {
+            continue;
+        }
+        let Some((section, key)) = rest.split_once('_') else {
+            bail!("environment variable {name} should be ROPELINE_<SECTION>_<KEY>, e.g. ROPELINE_STORE_ROOT");
+        };
+        let parsed = toml::from_str::<toml::Table>(&format!("v = {value}"))
+            .ok()
+            .and_then(|mut t| t.remove("v"))
+            .unwrap_or_else(|| toml::Value::String(value.clone()));
+        let section = table
+            .entry(section.to_ascii_lowercase())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        let Some(section) = section.as_table_mut() else {
+            bail!("environment variable {name} names a config section that is not a table");
+        };
+        section.insert(key.to_ascii_lowercase(), parsed);
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn env_overrides_file_values() {
+        let mut t: toml::Table = toml::from_str("[store]\nroot = 'a'\nzstd_level = 3\n").unwrap();
+        let vars = vec![
+            ("ROPELINE_STORE_ROOT".to_string(), "/x/y".to_string()),
+            ("ROPELINE_STORE_COMMIT_RETRIES".to_string(), "9".to_string()),
+            ("HOME".to_string(), "/root".to_string()),
+        ];
+        apply_env(&mut t, vars.into_iter()).unwrap();
+        let c: Config = toml::Value::Table(t).try_into().unwrap();
+        assert_eq!(c.store.root, "/x/y");
+        assert_eq!(c.store.commit_retries, 9);
+        assert_eq!(c.store.zstd_level, 3);
+    }
+
+    #[test]
+    fn unknown_keys_are_errors() {
+        let t: toml::Table = toml::from_str("[store]\nrot = 'a'\n").unwrap();
+        assert!(toml::Value::Table(t).try_into::<Config>().is_err());
+    }
+
+    #[test]
+    fn the_committed_example_config_is_the_default() {
+        let text = include_str!("../../data/ropeline.toml");
+        let c: Config = toml::from_str(text).unwrap();
+        assert_eq!(c, Config::default());
+    }
+}

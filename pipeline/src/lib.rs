@@ -1,0 +1,33 @@
+//! The `ropeline` command line: every stage of the rope-learning data pipeline behind one binary,
+//! with its configuration (`ropeline.toml`, `ROPELINE_*` variables, flags), logging and progress.
+//!
+//! This crate wires stages together; it holds no stage logic of its own. A stage's work lives in
+//! its crate under `stages/`, reachable from here only through that crate's public API.
+
+pub mod cmd;
+pub mod config;
+pub mod progress;
+pub mod synth;
+
+/// How a command ended, mapped to the process exit status (documented in the README).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Outcome {
+    /// Exit 0.
+    Success,
+    /// Exit 3: the command ran, and what it checked is damaged (e.g. `store check`).
+    ProblemsFound,
+}
+
+impl Outcome {
+    pub fn exit_code(self) -> u8 {
+        match self {
+            Outcome::Success => 0,
+            Outcome::ProblemsFound => 3,
+        }
+    }
+}
+
+/// Exit status of a command that failed with an error (bad input, unusable store, ...).
+pub const EXIT_ERROR: u8 = 1;
+/// Exit status of a usage error (clap's own).
+pub const EXIT_USAGE: u8 = 2;

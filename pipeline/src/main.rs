@@ -1,0 +1,68 @@
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::Parser;
+use ropeline::config::Config;
+use ropeline::{EXIT_ERROR, Outcome, cmd};
+
+/// ropeline: the data system for learning rope manipulation from a robot's own experience.
+#[derive(Debug, Parser)]
+#[command(name = "ropeline", version, about, long_about = None)]
+struct Cli {
+    /// Configuration file (default: ./ropeline.toml if present; see data/ropeline.toml).
+    #[arg(long, global = true, env = "ROPELINE_CONFIG")]
+    config: Option<PathBuf>,
+    /// Store root, overriding `[store] root`: a directory or an object-store URL.
+    #[arg(long, global = true)]
+    store: Option<String>,
+    /// Log filter, e.g. `info`, `debug`, `ropeline_store=trace`.
+    #[arg(long, global = true, env = "ROPELINE_LOG", default_value = "warn")]
+    log: String,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, clap::Subcommand)]
+enum Command {
+    /// The episode store: init, info, check, snapshots, gc, synth.
+    Store(cmd::store::Args),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    init_logging(&cli.log);
+    match run(cli) {
+        Ok(outcome) => ExitCode::from(outcome.exit_code()),
+        Err(e) => {
+            eprintln!("error: {}", one_line(&e));
+            ExitCode::from(EXIT_ERROR)
+        }
+    }
+}
+
+fn run(cli: Cli) -> anyhow::Result<Outcome> {
+    let mut config = Config::load(cli.config.as_deref())?;
+    if let Some(root) = cli.store {
+        config.store.root = root;
+    }
+    match cli.command {
+        Command::Store(args) => cmd::store::run(args, &config),
+    }
+}
+
+/// The error and its causes on one line, outermost first, without repeats.
+fn one_line(e: &anyhow::Error) -> String {
+    let mut parts: Vec<String> = Vec::new();
+    for cause in e.chain() {
+        let s = cause.to_string();
+        if !parts.iter().any(|p| p.contains(&s)) {
+            parts.push(s);
+        }
+    }
+    parts.join(": ")
+}
+
+fn init_logging(filter: &str) {
+    let filter = tracing_subscriber::EnvFilter::try_new(filter).unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+    tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).init();
+}

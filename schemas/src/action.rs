@@ -1,0 +1,348 @@
+//! The paper's action space and its discretisation.
+//!
+//! An action picks the rope at a pixel of the camera image, lifts it, and drops it at the point
+//! reached by moving `length` metres on the table in direction `theta` (radians, counter-clockwise
+//! from the table's +x axis, see [`TablePoint`](crate::geometry::TablePoint)). The inverse model
+//! predicts it as three classifications: the pick on a 20×20 grid over the image (400 classes),
+//! θ in 36 uniform bins over [0, 2π), and the length in 10 uniform bins over [0.01, 0.15] m.
+//!
+//! Continuous and discretised actions are different types, so that a bin index is never mistaken
+//! for a pixel or an angle. Out-of-range values are errors, never clamped.
+
+use std::f64::consts::TAU;
+
+use serde::{Deserialize, Serialize};
+
+use crate::geometry::{ImageSize, PixelPoint};
+
+/// Version of the action space and its discretisation.
+pub const ACTION_SPACE_VERSION: u32 = 1;
+
+/// Pick grid: cells per image side.
+pub const PICK_GRID: u32 = 20;
+/// Number of pick classes (`PICK_GRID²`).
+pub const PICK_CLASSES: u32 = PICK_GRID * PICK_GRID;
+/// Number of direction bins over [0, 2π).
+pub const THETA_BINS: u32 = 36;
+/// Number of length bins over [`MIN_LENGTH_M`, `MAX_LENGTH_M`].
+pub const LENGTH_BINS: u32 = 10;
+/// Shortest drag, metres (1 cm).
+pub const MIN_LENGTH_M: f64 = 0.01;
+/// Longest drag, metres (15 cm).
+pub const MAX_LENGTH_M: f64 = 0.15;
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ActionError {
+    #[error("pick point ({x}, {y}) px is not a finite point inside the {image} image")]
+    PickOutsideImage { x: f64, y: f64, image: ImageSize },
+    #[error("direction θ = {0} rad is outside [0, 2π)")]
+    ThetaOutOfRange(f64),
+    #[error("length {0} m is outside [0.01, 0.15] m (1 to 15 cm)")]
+    LengthOutOfRange(f64),
+    #[error("pick class {0} is outside 0..400")]
+    PickClassOutOfRange(u32),
+    #[error("direction bin {0} is outside 0..36")]
+    ThetaBinOutOfRange(u32),
+    #[error("length bin {0} is outside 0..10")]
+    LengthBinOutOfRange(u32),
+}
+
+/// A continuous pick-and-place action, validated on construction.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Action {
+    pick: PixelPoint,
+    theta: f64,
+    length_m: f64,
+}
+
+impl Action {
+    /// Validates every component against the image it refers to.
+    pub fn new(image: ImageSize, pick: PixelPoint, theta: f64, length_m: f64) -> Result<Self, ActionError> {
+        if !(pick.is_finite() && image.contains(pick)) {
+            return Err(ActionError::PickOutsideImage { x: pick.x, y: pick.y, image });
+        }
+        if !(theta.is_finite() && (0.0..TAU).contains(&theta)) {
+            return Err(ActionError::ThetaOutOfRange(theta));
+        }
+        if !(length_m.is_finite() && (MIN_LENGTH_M..=MAX_LENGTH_M).contains(&length_m)) {
+            return Err(ActionError::LengthOutOfRange(length_m));
+        }
+        Ok(Self { pick, theta, length_m })
+    }
+
+    /// Wraps any finite angle into [0, 2π), for callers that compute directions with `atan2`.
+    pub fn wrap_theta(theta: f64) -> f64 {
+        let t = theta.rem_euclid(TAU);
+        // rem_euclid can return TAU itself for tiny negative inputs.
+        if t >= TAU { 0.0 } else { t }
+    }
+
+    pub fn pick(&self) -> PixelPoint {
+        self.pick
+    }
+
+    /// Direction of the drag, radians in [0, 2π), counter-clockwise from the table's +x axis.
+    pub fn theta(&self) -> f64 {
+        self.theta
+    }
+
+    /// Length of the drag on the table, metres in [0.01, 0.15].
+    pub fn length_m(&self) -> f64 {
+        self.length_m
+    }
+}
+
+/// A pick cell of the 20×20 grid: `row * 20 + col`, row 0 at the image's top.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+pub struct PickClass(u16);
+
+/// A direction bin: bin `k` covers [k, k + 1) · 2π/36.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+pub struct ThetaBin(u8);
+
+/// A length bin: bin `k` covers [0.01 + k·0.014, 0.01 + (k + 1)·0.014) m; the last bin is closed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+pub struct LengthBin(u8);
+
+macro_rules! bin_type {
+    ($name:ident, $repr:ty, $count:expr, $err:ident) => {
+        impl $name {
+            pub const COUNT: u32 = $count;
+
+            pub fn new(index: u32) -> Result<Self, ActionError> {
+                if index < $count { Ok(Self(index as $repr)) } else { Err(ActionError::$err(index)) }
+            }
+
+            pub fn index(self) -> u32 {
+                u32::from(self.0)
+            }
+
+            pub fn all() -> impl Iterator<Item = Self> {
+                (0..$count).map(|i| Self(i as $repr))
+            }
+        }
+    };
+}
+
+bin_type!(PickClass, u16, PICK_CLASSES, PickClassOutOfRange);
+bin_type!(ThetaBin, u8, THETA_BINS, ThetaBinOutOfRange);
+bin_type!(LengthBin, u8, LENGTH_BINS, LengthBinOutOfRange);
+
+impl PickClass {
+    pub fn from_cell(row: u32, col: u32) -> Result<Self, ActionError> {
+        if row >= PICK_GRID || col >= PICK_GRID {
+            return Err(ActionError::PickClassOutOfRange(row.saturating_mul(PICK_GRID).saturating_add(col)));
+        }
+        Self::new(row * PICK_GRID + col)
+    }
+
+    pub fn row(self) -> u32 {
+        self.index() / PICK_GRID
+    }
+
+    pub fn col(self) -> u32 {
+        self.index() % PICK_GRID
+    }
+
+    /// Chebyshev distance between two cells, for "within one cell" accuracy.
+    pub fn cell_distance(self, other: Self) -> u32 {
+        self.row().abs_diff(other.row()).max(self.col().abs_diff(other.col()))
+    }
+}
+
+impl ThetaBin {
+    /// Circular distance in bins (bin 0 and bin 35 are neighbours).
+    pub fn circular_distance(self, other: Self) -> u32 {
+        let d = self.index().abs_diff(other.index());
+        d.min(THETA_BINS - d)
+    }
+}
+
+impl LengthBin {
+    pub fn distance(self, other: Self) -> u32 {
+        self.index().abs_diff(other.index())
+    }
+}
+
+/// An action as the inverse model's three class labels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub struct DiscreteAction {
+    pub pick: PickClass,
+    pub theta: ThetaBin,
+    pub length: LengthBin,
+}
+
+/// The discretisation of actions for one camera image size.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ActionGrid {
+    image: ImageSize,
+}
+
+const THETA_BIN_WIDTH: f64 = TAU / THETA_BINS as f64;
+const LENGTH_BIN_WIDTH: f64 = (MAX_LENGTH_M - MIN_LENGTH_M) / LENGTH_BINS as f64;
+
+impl ActionGrid {
+    pub fn new(image: ImageSize) -> Self {
+        Self { image }
+    }
+
+    pub fn image(&self) -> ImageSize {
+        self.image
+    }
+
+    pub fn encode(&self, action: &Action) -> Result<DiscreteAction, ActionError> {
+        Ok(DiscreteAction {
+            pick: self.pick_class(action.pick())?,
+            theta: theta_bin(action.theta())?,
+            length: length_bin(action.length_m())?,
+        })
+    }
+
+    /// The action at the centre of every bin.
+    pub fn decode(&self, d: &DiscreteAction) -> Action {
+        let pick = self.pick_cell_centre(d.pick);
+        let theta = (f64::from(d.theta.index()) + 0.5) * THETA_BIN_WIDTH;
+        let length = MIN_LENGTH_M + (f64::from(d.length.index()) + 0.5) * LENGTH_BIN_WIDTH;
+        Action { pick, theta, length_m: length }
+    }
+
+    pub fn pick_class(&self, p: PixelPoint) -> Result<PickClass, ActionError> {
+        if !(p.is_finite() && self.image.contains(p)) {
+            return Err(ActionError::PickOutsideImage { x: p.x, y: p.y, image: self.image });
+        }
+        let col = cell_of(p.x, self.image.width);
+        let row = cell_of(p.y, self.image.height);
+        PickClass::from_cell(row, col)
+    }
+
+    pub fn pick_cell_centre(&self, c: PickClass) -> PixelPoint {
+        let cw = f64::from(self.image.width) / f64::from(PICK_GRID);
+        let ch = f64::from(self.image.height) / f64::from(PICK_GRID);
+        PixelPoint::new((f64::from(c.col()) + 0.5) * cw, (f64::from(c.row()) + 0.5) * ch)
+    }
+}
+
+fn cell_of(coord: f64, extent: u32) -> u32 {
+    ((coord * f64::from(PICK_GRID) / f64::from(extent)).floor() as u32).min(PICK_GRID - 1)
+}
+
+pub fn theta_bin(theta: f64) -> Result<ThetaBin, ActionError> {
+    if !(theta.is_finite() && (0.0..TAU).contains(&theta)) {
+        return Err(ActionError::ThetaOutOfRange(theta));
+    }
+    ThetaBin::new(((theta / THETA_BIN_WIDTH).floor() as u32).min(THETA_BINS - 1))
+}
+
+pub fn length_bin(length_m: f64) -> Result<LengthBin, ActionError> {
+    if !(length_m.is_finite() && (MIN_LENGTH_M..=MAX_LENGTH_M).contains(&length_m)) {
+        return Err(ActionError::LengthOutOfRange(length_m));
+    }
+    LengthBin::new((((length_m - MIN_LENGTH_M) / LENGTH_BIN_WIDTH).floor() as u32).min(LENGTH_BINS - 1))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    const IMG: ImageSize = ImageSize::new(240, 240);
+
+    fn image_sizes() -> impl Strategy<Value = ImageSize> {
+        (20u32..1000, 20u32..1000).prop_map(|(w, h)| ImageSize::new(w, h))
+    }
+
+    proptest! {
+        #[test]
+        fn decode_of_encode_lands_in_the_same_bins(
+            size in image_sizes(),
+            fx in 0.0f64..1.0, fy in 0.0f64..1.0,
+            theta in 0.0f64..TAU,
+            length in MIN_LENGTH_M..=MAX_LENGTH_M,
+        ) {
+            let grid = ActionGrid::new(size);
+            let pick = PixelPoint::new(fx * f64::from(size.width), fy * f64::from(size.height));
+            prop_assume!(size.contains(pick));
+            let a = Action::new(size, pick, theta, length).unwrap();
+            let d = grid.encode(&a).unwrap();
+            let back = grid.decode(&d);
+            prop_assert_eq!(grid.encode(&back).unwrap(), d);
+            // The bin centre is within half a bin of the original.
+            prop_assert!((back.theta() - a.theta()).abs() <= THETA_BIN_WIDTH / 2.0 + 1e-12);
+            prop_assert!((back.length_m() - a.length_m()).abs() <= LENGTH_BIN_WIDTH / 2.0 + 1e-12);
+            let cw = f64::from(size.width) / f64::from(PICK_GRID);
+            prop_assert!((back.pick().x - a.pick().x).abs() <= cw / 2.0 + 1e-9);
+        }
+
+        #[test]
+        fn bin_centres_round_trip_exactly(size in image_sizes(), p in 0u32..400, t in 0u32..36, l in 0u32..10) {
+            let grid = ActionGrid::new(size);
+            let d = DiscreteAction {
+                pick: PickClass::new(p).unwrap(),
+                theta: ThetaBin::new(t).unwrap(),
+                length: LengthBin::new(l).unwrap(),
+            };
+            let centre = grid.decode(&d);
+            prop_assert_eq!(grid.encode(&centre).unwrap(), d);
+            prop_assert_eq!(grid.decode(&grid.encode(&centre).unwrap()), centre);
+        }
+
+        #[test]
+        fn out_of_range_lengths_are_errors(length in prop_oneof![-1.0f64..MIN_LENGTH_M, (MAX_LENGTH_M + 1e-9)..10.0]) {
+            prop_assert!(Action::new(IMG, PixelPoint::new(1.0, 1.0), 0.0, length).is_err());
+            prop_assert!(length_bin(length).is_err());
+        }
+
+        #[test]
+        fn out_of_range_thetas_are_errors(theta in prop_oneof![-100.0f64..0.0, TAU..100.0]) {
+            prop_assert!(Action::new(IMG, PixelPoint::new(1.0, 1.0), theta, 0.05).is_err());
+            prop_assert!(theta_bin(theta).is_err());
+        }
+
+        #[test]
+        fn picks_outside_the_image_are_errors(x in -500.0f64..500.0, y in -500.0f64..500.0) {
+            prop_assume!(!(0.0..240.0).contains(&x) || !(0.0..240.0).contains(&y));
+            prop_assert!(Action::new(IMG, PixelPoint::new(x, y), 1.0, 0.05).is_err());
+            prop_assert!(ActionGrid::new(IMG).pick_class(PixelPoint::new(x, y)).is_err());
+        }
+
+        #[test]
+        fn wrapped_thetas_are_in_range(theta in -1e6f64..1e6) {
+            let w = Action::wrap_theta(theta);
+            prop_assert!((0.0..TAU).contains(&w));
+        }
+    }
+
+    #[test]
+    fn nan_is_an_error_everywhere() {
+        assert!(Action::new(IMG, PixelPoint::new(f64::NAN, 1.0), 1.0, 0.05).is_err());
+        assert!(Action::new(IMG, PixelPoint::new(1.0, 1.0), f64::NAN, 0.05).is_err());
+        assert!(Action::new(IMG, PixelPoint::new(1.0, 1.0), 1.0, f64::NAN).is_err());
+        assert!(Action::new(IMG, PixelPoint::new(1.0, 1.0), f64::INFINITY, 0.05).is_err());
+    }
+
+    #[test]
+    fn edges_of_the_ranges() {
+        let grid = ActionGrid::new(IMG);
+        let a = Action::new(IMG, PixelPoint::new(0.0, 0.0), 0.0, MIN_LENGTH_M).unwrap();
+        let d = grid.encode(&a).unwrap();
+        assert_eq!((d.pick.index(), d.theta.index(), d.length.index()), (0, 0, 0));
+        let b = Action::new(IMG, PixelPoint::new(239.999, 239.999), TAU - 1e-12, MAX_LENGTH_M).unwrap();
+        let d = grid.encode(&b).unwrap();
+        assert_eq!((d.pick.index(), d.theta.index(), d.length.index()), (399, 35, 9));
+        assert!(Action::new(IMG, PixelPoint::new(240.0, 10.0), 0.0, 0.05).is_err());
+        assert!(Action::new(IMG, PixelPoint::new(10.0, 10.0), TAU, 0.05).is_err());
+        assert!(PickClass::new(400).is_err() && ThetaBin::new(36).is_err() && LengthBin::new(10).is_err());
+    }
+
+    #[test]
+    fn bin_distances() {
+        let t = |i| ThetaBin::new(i).unwrap();
+        assert_eq!(t(0).circular_distance(t(35)), 1);
+        assert_eq!(t(3).circular_distance(t(5)), 2);
+        let p = |r, c| PickClass::from_cell(r, c).unwrap();
+        assert_eq!(p(3, 4).cell_distance(p(4, 5)), 1);
+        assert_eq!(p(0, 0).cell_distance(p(19, 2)), 19);
+        assert_eq!(p(7, 11).row(), 7);
+        assert_eq!(p(7, 11).col(), 11);
+    }
+}

@@ -1,0 +1,18 @@
+//! The contracts every ropeline stage shares, each with a version number: the Arrow schemas of the
+//! episode store's tables, the paper's action space and its discretisation, and the camera
+//! calibration that converts between pixels in the camera image and metres on the table.
+//!
+//! This crate is the bottom of the dependency graph. It does no I/O and knows nothing of Parquet
+//! files, MCAP logs, Zenoh sessions or models: it only says what their contents mean.
+
+pub mod action;
+pub mod bus;
+pub mod calibration;
+pub mod geometry;
+pub mod rows;
+pub mod tables;
+
+pub use action::{Action, ActionError, ActionGrid, DiscreteAction, LengthBin, PickClass, ThetaBin};
+pub use calibration::{CameraCalibration, CalibrationError};
+pub use geometry::{ImageSize, PixelPoint, TablePoint};
+pub use tables::{Source, Split, Table};

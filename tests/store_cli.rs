@@ -1,0 +1,199 @@
+//! End to end: the `ropeline store` commands as a user runs them, including writers killed at
+//! every step of the commit and writers racing from separate processes.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+const BIN: &str = env!("CARGO_BIN_EXE_ropeline");
+
+fn ropeline(store: &Path, args: &[&str]) -> Output {
+    ropeline_env(store, args, &[])
+}
+
+fn ropeline_env(store: &Path, args: &[&str], env: &[(&str, &str)]) -> Output {
+    let mut cmd = Command::new(BIN);
+    cmd.arg("--store").arg(store).args(args).env_remove("ROPELINE_FAILPOINT");
+    for (k, v) in env {
+        cmd.env(k, v);
+    }
+    cmd.output().expect("run ropeline")
+}
+
+fn ok(out: &Output) -> String {
+    assert!(out.status.success(), "stdout:\n{}\nstderr:\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn info(store: &Path) -> serde_json::Value {
+    serde_json::from_str(&ok(&ropeline(store, &["store", "info", "--json"]))).unwrap()
+}
+
+fn rows(info: &serde_json::Value, table: &str) -> u64 {
+    info["tables"].as_array().unwrap().iter().find(|t| t["table"] == table).unwrap()["rows"].as_u64().unwrap()
+}
+
+fn table_files(root: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for table in ["episodes", "transitions", "frames"] {
+        let dir = root.join(table);
+        let Ok(parts) = std::fs::read_dir(&dir) else { continue };
+        for part in parts.flatten() {
+            for f in std::fs::read_dir(part.path()).unwrap().flatten() {
+                out.push(f.path());
+            }
+        }
+    }
+    out
+}
+
+fn synth(store: &Path, seed: u32) -> Output {
+    ropeline(store, &["store", "synth", "--episodes", "2", "--steps", "5", "--width", "64", "--height", "64", "--seed", &seed.to_string()])
+}
+
+#[test]
+fn init_synth_info_check_snapshots() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = dir.path().join("store");
+    ok(&ropeline(&store, &["store", "init"]));
+    ok(&synth(&store, 1));
+    let i = info(&store);
+    assert_eq!(i["snapshot"], 1);
+    assert_eq!(rows(&i, "episodes"), 2);
+    assert_eq!(rows(&i, "transitions"), 10);
+    assert_eq!(rows(&i, "frames"), 12);
+    assert!(ok(&ropeline(&store, &["store", "check"])).contains("match the manifest"));
+    let snaps = ok(&ropeline(&store, &["store", "snapshots"]));
+    assert_eq!(snaps.lines().count(), 2, "{snaps}");
+    // Human-readable info names every table.
+    let text = ok(&ropeline(&store, &["store", "info"]));
+    for t in ["episodes", "transitions", "frames"] {
+        assert!(text.contains(t));
+    }
+}
+
+#[test]
+fn a_writer_killed_before_its_commit_leaves_the_last_snapshot_and_no_visible_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = dir.path().join("store");
+    ok(&synth(&store, 1));
+    let before = table_files(&store);
+    let killed = ropeline_env(
+        &store,
+        &["store", "synth", "--episodes", "2", "--steps", "5", "--width", "64", "--height", "64", "--seed", "2"],
+        &[("ROPELINE_FAILPOINT", "store.commit.before_manifest")],
+    );
+    assert!(!killed.status.success());
+    assert_eq!(info(&store)["snapshot"], 1);
+    assert_eq!(table_files(&store), before, "no uncommitted file is visible in a table folder");
+    ok(&ropeline(&store, &["store", "check"]));
+    // The rerun completes the work.
+    ok(&synth(&store, 2));
+    assert_eq!(rows(&info(&store), "episodes"), 4);
+    let gc = ok(&ropeline(&store, &["store", "gc", "--min-age-secs", "0"]));
+    assert!(gc.contains("removed 3 staged"), "{gc}");
+}
+
+#[test]
+fn a_writer_killed_just_after_its_commit_is_readable_and_finished_by_the_next() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = dir.path().join("store");
+    ok(&synth(&store, 1));
+    let killed = ropeline_env(
+        &store,
+        &["store", "synth", "--episodes", "2", "--steps", "5", "--width", "64", "--height", "64", "--seed", "2"],
+        &[("ROPELINE_FAILPOINT", "store.commit.after_manifest")],
+    );
+    assert!(!killed.status.success());
+    // Committed: readers see it, from the staged copies, and every hash checks out.
+    assert_eq!(info(&store)["snapshot"], 2);
+    assert_eq!(rows(&info(&store), "frames"), 24);
+    ok(&ropeline(&store, &["store", "check"]));
+    assert_eq!(table_files(&store).len(), 3, "moves are still pending");
+    // The next writer finishes the moves before writing.
+    ok(&synth(&store, 3));
+    assert_eq!(table_files(&store).len(), 9);
+    ok(&ropeline(&store, &["store", "check"]));
+}
+
+#[test]
+fn writers_racing_from_separate_processes_lose_no_update() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = dir.path().join("store");
+    ok(&ropeline(&store, &["store", "init"]));
+    let children: Vec<_> = (0..4)
+        .map(|seed| {
+            Command::new(BIN)
+                .arg("--store")
+                .arg(&store)
+                .args(["store", "synth", "--episodes", "1", "--steps", "3", "--width", "32", "--height", "32", "--seed"])
+                .arg((10 + seed).to_string())
+                .env("ROPELINE_STORE_COMMIT_RETRIES", "20")
+                .env_remove("ROPELINE_FAILPOINT")
+                .output()
+                .unwrap()
+        })
+        .collect();
+    // Spawned one after another, so run them truly concurrently as well:
+    let handles: Vec<_> = (0..4)
+        .map(|seed| {
+            let store = store.clone();
+            std::thread::spawn(move || {
+                Command::new(BIN)
+                    .arg("--store")
+                    .arg(&store)
+                    .args(["store", "synth", "--episodes", "1", "--steps", "3", "--width", "32", "--height", "32", "--seed"])
+                    .arg((20 + seed).to_string())
+                    .env("ROPELINE_STORE_COMMIT_RETRIES", "20")
+                    .env_remove("ROPELINE_FAILPOINT")
+                    .output()
+                    .unwrap()
+            })
+        })
+        .collect();
+    for c in children.iter().chain(handles.into_iter().map(|h| h.join().unwrap()).collect::<Vec<_>>().iter()) {
+        ok(c);
+    }
+    let i = info(&store);
+    assert_eq!(i["snapshot"], 8);
+    assert_eq!(rows(&i, "episodes"), 8);
+}
+
+#[test]
+fn check_reports_damage_and_exits_non_zero() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = dir.path().join("store");
+    ok(&synth(&store, 1));
+    let victim = table_files(&store).into_iter().find(|p| p.to_str().unwrap().contains("frames")).unwrap();
+    let mut bytes = std::fs::read(&victim).unwrap();
+    bytes[100] ^= 1;
+    std::fs::write(&victim, bytes).unwrap();
+    let out = ropeline(&store, &["store", "check"]);
+    assert_eq!(out.status.code(), Some(3));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("HashMismatch") && text.contains("frames/round=0/part-"), "{text}");
+}
+
+#[test]
+fn bad_input_gives_a_one_line_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("file");
+    std::fs::write(&file, "x").unwrap();
+    let out = ropeline(&file, &["store", "info"]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.contains("is a file, not a directory"));
+
+    let store = dir.path().join("store");
+    ok(&synth(&store, 1));
+    std::fs::write(store.join("_snapshots/00000000000000000001.json"), "{ not json").unwrap();
+    let out = ropeline(&store, &["store", "info"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1));
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.contains("is corrupt") && err.contains("00000000000000000001.json"), "{err}");
+
+    let out = ropeline_env(&store, &["store", "info"], &[("ROPELINE_STORE_ZSTD_LEVELX", "3")]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("invalid configuration"));
+}
