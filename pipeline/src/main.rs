@@ -26,6 +26,10 @@ struct Cli {
 enum Command {
     /// The episode store: init, info, check, snapshots, gc, synth.
     Store(cmd::store::Args),
+    /// The rope simulator: `sim serve` runs it as a robot over Zenoh.
+    Sim(cmd::sim::Args),
+    /// Record robot interactions into MCAP logs (`--spawn-sim` starts the simulator too).
+    Collect(cmd::collect::Args),
 }
 
 fn main() -> ExitCode {
@@ -47,6 +51,8 @@ fn run(cli: Cli) -> anyhow::Result<Outcome> {
     }
     match cli.command {
         Command::Store(args) => cmd::store::run(args, &config),
+        Command::Sim(args) => cmd::sim::run(args).map(|()| Outcome::Success),
+        Command::Collect(args) => cmd::collect::run(args).map(|()| Outcome::Success),
     }
 }
 

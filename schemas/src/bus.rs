@@ -94,7 +94,13 @@ pub enum BusCodecError {
     #[error("image is big-endian; ropeline only reads little-endian images")]
     BigEndian,
     #[error("image {width}x{height} {encoding}: step {step} and {data_len} data bytes do not match")]
-    BadLayout { width: u32, height: u32, encoding: String, step: u32, data_len: usize },
+    BadLayout {
+        width: u32,
+        height: u32,
+        encoding: String,
+        step: u32,
+        data_len: usize,
+    },
     #[error("image stamp {sec} s {nanosec} ns is not a valid robot time")]
     BadStamp { sec: i32, nanosec: u32 },
     #[error("frame header must be {FRAME_HEADER_LEN} bytes, got {0}")]
@@ -133,7 +139,13 @@ pub struct RobotKeys {
 impl RobotKeys {
     pub fn new(robot: &str) -> Result<Self, BusCodecError> {
         let ok = !robot.is_empty() && robot.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
-        if ok { Ok(Self { robot: robot.to_owned() }) } else { Err(BusCodecError::BadRobotName(robot.to_owned())) }
+        if ok {
+            Ok(Self {
+                robot: robot.to_owned(),
+            })
+        } else {
+            Err(BusCodecError::BadRobotName(robot.to_owned()))
+        }
     }
 
     pub fn robot(&self) -> &str {
@@ -256,12 +268,22 @@ pub struct CameraImage {
 
 impl CameraImage {
     pub fn rgb(stamp_ns: i64, size: ImageSize, rgb: Vec<u8>) -> Self {
-        Self { stamp_ns, size, encoding: PixelEncoding::Rgb8, data: rgb }
+        Self {
+            stamp_ns,
+            size,
+            encoding: PixelEncoding::Rgb8,
+            data: rgb,
+        }
     }
 
     pub fn depth(stamp_ns: i64, size: ImageSize, depth_m: &[f32]) -> Self {
         let data = depth_m.iter().flat_map(|d| d.to_le_bytes()).collect();
-        Self { stamp_ns, size, encoding: PixelEncoding::Depth32F, data }
+        Self {
+            stamp_ns,
+            size,
+            encoding: PixelEncoding::Depth32F,
+            data,
+        }
     }
 
     /// Bytes per row.
@@ -271,8 +293,12 @@ impl CameraImage {
 
     /// Depth values in metres, if this is a depth image.
     pub fn depth_m(&self) -> Option<Vec<f32>> {
-        (self.encoding == PixelEncoding::Depth32F)
-            .then(|| self.data.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect())
+        (self.encoding == PixelEncoding::Depth32F).then(|| {
+            self.data
+                .chunks_exact(4)
+                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                .collect()
+        })
     }
 
     /// Encodes as a ROS 2 `sensor_msgs/msg/Image` in little-endian CDR.
@@ -321,9 +347,20 @@ impl CameraImage {
         let size = ImageSize::new(width, height);
         let row = u64::from(width) * u64::from(encoding.bytes_per_pixel());
         if u64::from(step) != row || data.len() as u64 != row * u64::from(height) {
-            return Err(BusCodecError::BadLayout { width, height, encoding: encoding_name, step, data_len: data.len() });
+            return Err(BusCodecError::BadLayout {
+                width,
+                height,
+                encoding: encoding_name,
+                step,
+                data_len: data.len(),
+            });
         }
-        Ok(Self { stamp_ns, size, encoding, data: data.to_vec() })
+        Ok(Self {
+            stamp_ns,
+            size,
+            encoding,
+            data: data.to_vec(),
+        })
     }
 }
 
@@ -392,7 +429,11 @@ struct CdrReader<'a> {
 impl<'a> CdrReader<'a> {
     fn new(buf: &'a [u8]) -> Result<Self, BusCodecError> {
         if buf.len() < 4 {
-            return Err(BusCodecError::Truncated { offset: 0, needed: 4, len: buf.len() });
+            return Err(BusCodecError::Truncated {
+                offset: 0,
+                needed: 4,
+                len: buf.len(),
+            });
         }
         if buf[0..2] != CDR_HEADER[0..2] {
             return Err(BusCodecError::BadEncapsulation([buf[0], buf[1]]));
@@ -401,7 +442,11 @@ impl<'a> CdrReader<'a> {
     }
     fn take(&mut self, n: usize) -> Result<&'a [u8], BusCodecError> {
         let end = self.pos.checked_add(n).filter(|&e| e <= self.buf.len());
-        let end = end.ok_or(BusCodecError::Truncated { offset: self.pos, needed: n, len: self.buf.len() })?;
+        let end = end.ok_or(BusCodecError::Truncated {
+            offset: self.pos,
+            needed: n,
+            len: self.buf.len(),
+        })?;
         let s = &self.buf[self.pos..end];
         self.pos = end;
         Ok(s)
@@ -426,7 +471,9 @@ impl<'a> CdrReader<'a> {
         let len = self.u32()? as usize;
         let raw = self.take(len)?;
         match raw.split_last() {
-            Some((0, text)) => std::str::from_utf8(text).map(str::to_owned).map_err(|_| BusCodecError::BadString(at)),
+            Some((0, text)) => std::str::from_utf8(text)
+                .map(str::to_owned)
+                .map_err(|_| BusCodecError::BadString(at)),
             _ => Err(BusCodecError::BadString(at)),
         }
     }
@@ -490,7 +537,10 @@ pub trait JsonMessage: Serialize + for<'de> Deserialize<'de> {
     }
 
     fn from_json(buf: &[u8]) -> Result<Self, BusCodecError> {
-        serde_json::from_slice(buf).map_err(|e| BusCodecError::Json { what: Self::SCHEMA_NAME, message: e.to_string() })
+        serde_json::from_slice(buf).map_err(|e| BusCodecError::Json {
+            what: Self::SCHEMA_NAME,
+            message: e.to_string(),
+        })
     }
 }
 
@@ -514,13 +564,21 @@ pub struct ActionRequest {
 
 impl ActionRequest {
     pub fn from_action(action_id: u64, action: &Action, source: Source) -> Self {
-        Self { action_id, pick: action.pick(), theta_rad: action.theta(), length_m: action.length_m(), source }
+        Self {
+            action_id,
+            pick: action.pick(),
+            theta_rad: action.theta(),
+            length_m: action.length_m(),
+            source,
+        }
     }
 
     /// Checks every field against the camera image the pick refers to.
     pub fn validate(&self, image: ImageSize) -> Result<Action, BusCodecError> {
-        Action::new(image, self.pick, self.theta_rad, self.length_m)
-            .map_err(|source| BusCodecError::InvalidAction { action_id: self.action_id, source })
+        Action::new(image, self.pick, self.theta_rad, self.length_m).map_err(|source| BusCodecError::InvalidAction {
+            action_id: self.action_id,
+            source,
+        })
     }
 }
 
@@ -644,14 +702,29 @@ impl JsonMessage for RobotState {
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum EventKind {
     NodeStarted,
-    ActionStarted { action_id: u64 },
-    ActionFinished { action_id: u64, ok: bool },
-    ResetStarted { reset_id: u64 },
-    ResetFinished { reset_id: u64 },
+    ActionStarted {
+        action_id: u64,
+    },
+    ActionFinished {
+        action_id: u64,
+        ok: bool,
+    },
+    ResetStarted {
+        reset_id: u64,
+    },
+    ResetFinished {
+        reset_id: u64,
+    },
     /// The physics went unstable; `recovered` says whether the world reset itself successfully.
-    PhysicsUnstable { reason: String, recovered: bool },
+    PhysicsUnstable {
+        reason: String,
+        recovered: bool,
+    },
     /// A request was refused (bad payload or values); the node keeps serving.
-    RequestRejected { key: String, message: String },
+    RequestRejected {
+        key: String,
+        message: String,
+    },
 }
 
 /// An event on the robot, with its robot time.
@@ -795,9 +868,12 @@ impl McapTopic {
     pub fn schema(self) -> (&'static str, &'static str, &'static str, &'static str) {
         let json = |name, text| (name, JSON_SCHEMA_ENCODING, text, JSON_MESSAGE_ENCODING);
         match self {
-            McapTopic::Rgb | McapTopic::Depth => {
-                (IMAGE_SCHEMA_NAME, IMAGE_SCHEMA_ENCODING, IMAGE_SCHEMA_TEXT, IMAGE_MESSAGE_ENCODING)
-            }
+            McapTopic::Rgb | McapTopic::Depth => (
+                IMAGE_SCHEMA_NAME,
+                IMAGE_SCHEMA_ENCODING,
+                IMAGE_SCHEMA_TEXT,
+                IMAGE_MESSAGE_ENCODING,
+            ),
             McapTopic::State => json(RobotState::SCHEMA_NAME, RobotState::JSON_SCHEMA),
             McapTopic::Events => json(RobotEvent::SCHEMA_NAME, RobotEvent::JSON_SCHEMA),
             McapTopic::ActionRequest => json(ActionRequest::SCHEMA_NAME, ActionRequest::JSON_SCHEMA),
@@ -861,7 +937,13 @@ mod tests {
         assert_eq!(back.depth_m().unwrap(), vec![0.5, 1.0, 1.5, f32::INFINITY]);
         let mut cdr = img.to_cdr();
         CameraImage::restamp_cdr(&mut cdr, 77_000_000_123);
-        assert_eq!(CameraImage::from_cdr(&cdr).unwrap(), CameraImage { stamp_ns: 77_000_000_123, ..img });
+        assert_eq!(
+            CameraImage::from_cdr(&cdr).unwrap(),
+            CameraImage {
+                stamp_ns: 77_000_000_123,
+                ..img
+            }
+        );
     }
 
     #[test]
@@ -884,23 +966,36 @@ mod tests {
         }
         let mut bad = cdr.clone();
         bad[1] = 0; // big-endian encapsulation
-        assert!(matches!(CameraImage::from_cdr(&bad), Err(BusCodecError::BadEncapsulation(_))));
+        assert!(matches!(
+            CameraImage::from_cdr(&bad),
+            Err(BusCodecError::BadEncapsulation(_))
+        ));
         let mut bad = cdr.clone();
         bad[24] = 9; // height no longer matches the data
-        assert!(matches!(CameraImage::from_cdr(&bad), Err(BusCodecError::BadLayout { .. })));
+        assert!(matches!(
+            CameraImage::from_cdr(&bad),
+            Err(BusCodecError::BadLayout { .. })
+        ));
         let mut bad = cdr.clone();
         bad[12] = 0xff; // absurd string length
         assert!(CameraImage::from_cdr(&bad).is_err());
         let garbage: Vec<u8> = (0..200u32).map(|i| (i * 37 % 251) as u8).collect();
         assert!(CameraImage::from_cdr(&garbage).is_err());
-        let unknown = CameraImage { encoding: PixelEncoding::Rgb8, ..rgb() }.to_cdr();
+        let unknown = CameraImage {
+            encoding: PixelEncoding::Rgb8,
+            ..rgb()
+        }
+        .to_cdr();
         let text = String::from_utf8_lossy(&unknown).replace("rgb8", "bgr8");
         assert!(CameraImage::from_cdr(text.as_bytes()).is_err());
     }
 
     #[test]
     fn frame_headers_round_trip_and_check_length() {
-        let h = FrameHeader { frame_id: 42, stamp_ns: 30_000_000_000 };
+        let h = FrameHeader {
+            frame_id: 42,
+            stamp_ns: 30_000_000_000,
+        };
         assert_eq!(FrameHeader::decode(&h.encode()).unwrap(), h);
         assert_eq!(FrameHeader::decode(&[1, 2, 3]), Err(BusCodecError::BadFrameHeader(3)));
     }
@@ -918,14 +1013,28 @@ mod tests {
         assert_eq!(ActionRequest::from_json(&json).unwrap(), req);
         let text = String::from_utf8(json).unwrap();
         assert!(text.contains("\"source\":\"random\""), "{text}");
-        let ev = RobotEvent { stamp_ns: 3, event: EventKind::ActionFinished { action_id: 7, ok: true } };
+        let ev = RobotEvent {
+            stamp_ns: 3,
+            event: EventKind::ActionFinished { action_id: 7, ok: true },
+        };
         assert_eq!(RobotEvent::from_json(&ev.to_json()).unwrap(), ev);
-        assert!(String::from_utf8(ev.to_json()).unwrap().contains("\"kind\":\"action_finished\""));
+        assert!(
+            String::from_utf8(ev.to_json())
+                .unwrap()
+                .contains("\"kind\":\"action_finished\"")
+        );
     }
 
     #[test]
     fn malformed_json_is_an_error_that_names_the_message() {
-        for bad in [&b""[..], b"{", b"null", b"{\"action_id\":-1}", b"\xff\xfe", b"{\"action_id\":1,\"pick\":{\"x\":1,\"y\":2},\"theta_rad\":1,\"length_m\":0.05,\"source\":\"bogus\"}"] {
+        for bad in [
+            &b""[..],
+            b"{",
+            b"null",
+            b"{\"action_id\":-1}",
+            b"\xff\xfe",
+            b"{\"action_id\":1,\"pick\":{\"x\":1,\"y\":2},\"theta_rad\":1,\"length_m\":0.05,\"source\":\"bogus\"}",
+        ] {
             let err = ActionRequest::from_json(bad).unwrap_err();
             assert!(err.to_string().contains("ropeline.ActionRequest"), "{err}");
         }
@@ -934,19 +1043,46 @@ mod tests {
     #[test]
     fn requests_are_validated_against_the_image() {
         let img = ImageSize::new(120, 120);
-        let ok = ActionRequest { action_id: 1, pick: PixelPoint::new(5.0, 5.0), theta_rad: 0.5, length_m: 0.1, source: Source::Demo };
+        let ok = ActionRequest {
+            action_id: 1,
+            pick: PixelPoint::new(5.0, 5.0),
+            theta_rad: 0.5,
+            length_m: 0.1,
+            source: Source::Demo,
+        };
         assert!(ok.validate(img).is_ok());
         let cases = [
-            ActionRequest { pick: PixelPoint::new(120.0, 5.0), ..ok.clone() },
-            ActionRequest { pick: PixelPoint::new(f64::NAN, 5.0), ..ok.clone() },
-            ActionRequest { length_m: 0.2, ..ok.clone() },
-            ActionRequest { length_m: 0.005, ..ok.clone() },
-            ActionRequest { theta_rad: 7.0, ..ok.clone() },
-            ActionRequest { theta_rad: -0.1, ..ok.clone() },
+            ActionRequest {
+                pick: PixelPoint::new(120.0, 5.0),
+                ..ok.clone()
+            },
+            ActionRequest {
+                pick: PixelPoint::new(f64::NAN, 5.0),
+                ..ok.clone()
+            },
+            ActionRequest {
+                length_m: 0.2,
+                ..ok.clone()
+            },
+            ActionRequest {
+                length_m: 0.005,
+                ..ok.clone()
+            },
+            ActionRequest {
+                theta_rad: 7.0,
+                ..ok.clone()
+            },
+            ActionRequest {
+                theta_rad: -0.1,
+                ..ok.clone()
+            },
         ];
         for c in cases {
             let err = c.validate(img).unwrap_err();
-            assert!(matches!(err, BusCodecError::InvalidAction { action_id: 1, .. }), "{err}");
+            assert!(
+                matches!(err, BusCodecError::InvalidAction { action_id: 1, .. }),
+                "{err}"
+            );
         }
     }
 

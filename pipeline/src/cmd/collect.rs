@@ -1,0 +1,209 @@
+//! `ropeline collect`: record robot interactions into MCAP logs, optionally spawning the
+//! simulator's robot node as a child process.
+
+use std::net::{TcpListener, TcpStream};
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use ropeline_collect::{CollectConfig, Compression, RandomPolicy, RecorderConfig, ZenohPolicy, collect, collect_with};
+use ropeline_schemas::bus::{DEFAULT_ENDPOINT, DEFAULT_ROBOT};
+use ropeline_vision::{SegmentConfig, TableColour};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum PolicyKind {
+    /// The paper's self-supervised random policy.
+    Random,
+    /// Actions arriving on `ropeline/v1/<robot>/collector/actions`.
+    Zenoh,
+}
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct Args {
+    /// Zenoh endpoint of the robot (repeatable). Ignored with --spawn-sim.
+    #[arg(long, default_value = DEFAULT_ENDPOINT)]
+    pub connect: Vec<String>,
+    #[arg(long, default_value = DEFAULT_ROBOT)]
+    pub robot: String,
+    /// Actions to complete.
+    #[arg(long, default_value_t = 100)]
+    pub actions: u64,
+    /// Policy seed (and world seed with --spawn-sim unless --sim-seed is given).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Directory for the MCAP logs.
+    #[arg(long, default_value = "data/generated/raw")]
+    pub out: PathBuf,
+    /// Rope preset: red, white_jute, black_cotton (for --spawn-sim and segmentation).
+    #[arg(long)]
+    pub rope: Option<String>,
+    /// Table preset: green, white.
+    #[arg(long)]
+    pub table: Option<String>,
+    /// Start a new log file after this many MiB of messages.
+    #[arg(long, default_value_t = 1024)]
+    pub rotate_mb: u64,
+    /// Start a new log file after this many hours of robot time.
+    #[arg(long)]
+    pub rotate_robot_hours: Option<f64>,
+    /// Chunk compression: lz4, zstd or none.
+    #[arg(long, default_value = "lz4")]
+    pub compression: Compression,
+    /// MCAP chunk size, MiB.
+    #[arg(long, default_value_t = 8)]
+    pub chunk_mb: u64,
+    #[arg(long, value_enum, default_value = "random")]
+    pub policy: PolicyKind,
+    /// Reset after this many actions.
+    #[arg(long, default_value_t = 50)]
+    pub reset_every: u64,
+    /// Seconds an execute may take before the robot counts as silent.
+    #[arg(long, default_value_t = 60.0)]
+    pub reply_timeout_s: f64,
+    /// Seconds to wait for a silent robot before giving up.
+    #[arg(long, default_value_t = 300.0)]
+    pub robot_wait_s: f64,
+    /// Hide the progress bar.
+    #[arg(long)]
+    pub no_progress: bool,
+    /// Start `ropeline sim serve` as a child process on a free loopback port, and stop it after.
+    #[arg(long)]
+    pub spawn_sim: bool,
+    /// World seed for --spawn-sim (default: --seed).
+    #[arg(long)]
+    pub sim_seed: Option<u64>,
+    /// Image width for --spawn-sim.
+    #[arg(long, default_value_t = 240)]
+    pub width: u32,
+    /// Image height for --spawn-sim.
+    #[arg(long, default_value_t = 240)]
+    pub height: u32,
+    /// Frame rate (per second of robot time) for --spawn-sim.
+    #[arg(long, default_value_t = 1.0)]
+    pub frame_rate_hz: f64,
+    /// A SimConfig JSON file for --spawn-sim.
+    #[arg(long)]
+    pub sim_config: Option<PathBuf>,
+}
+
+/// The spawned robot node; killed and reaped on drop.
+struct SimChild(Child);
+
+impl Drop for SimChild {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, Arc::clone(&stop)).context("installing signal handlers")?;
+    }
+    let (_child, connect) = if args.spawn_sim {
+        spawn_sim(&args).map(|(c, e)| (Some(c), vec![e]))?
+    } else {
+        (None, args.connect.clone())
+    };
+    let config = collect_config(&args, connect)?;
+    let summary = match args.policy {
+        PolicyKind::Random => collect(config, &mut RandomPolicy::new(args.seed), &stop)?,
+        PolicyKind::Zenoh => collect_with(
+            config,
+            |session, keys| {
+                ZenohPolicy::subscribe(session, keys.collector_actions())
+                    .map_err(|e| ropeline_collect::CollectError::Config(format!("subscribing to actions: {e}")))
+            },
+            &stop,
+        )?,
+    };
+    println!(
+        "collected {} actions ({} failed, {} dropped), {} resets, {:.3} robot hours{}",
+        summary.actions,
+        summary.failed_actions,
+        summary.dropped_actions,
+        summary.resets,
+        summary.robot_time_ns as f64 / 3.6e12,
+        if summary.stopped { ", stopped by signal" } else { "" }
+    );
+    for f in &summary.files {
+        println!("wrote {}", f.display());
+    }
+    Ok(())
+}
+
+fn collect_config(args: &Args, connect: Vec<String>) -> anyhow::Result<CollectConfig> {
+    let mut recorder = RecorderConfig::new(&args.out, format!("{}-s{}", args.robot, args.seed));
+    recorder.compression = args.compression;
+    recorder.chunk_bytes = args.chunk_mb.max(1) << 20;
+    recorder.rotate_bytes = Some(args.rotate_mb.max(1) << 20);
+    recorder.rotate_log_ns = args.rotate_robot_hours.map(|h| (h * 3.6e12) as u64);
+    let mut config = CollectConfig::new(connect, &args.robot, recorder);
+    config.actions = args.actions;
+    config.seed = args.seed;
+    config.reset_every = args.reset_every.max(1);
+    config.reply_timeout = Duration::from_secs_f64(args.reply_timeout_s.max(0.1));
+    config.robot_wait = Duration::from_secs_f64(args.robot_wait_s.max(0.0));
+    config.progress = !args.no_progress;
+    if let Some(rope) = &args.rope {
+        let rope = rope.parse().map_err(|e| anyhow::anyhow!("--rope: {e}"))?;
+        let table = match &args.table {
+            Some(t) => t.parse().map_err(|e| anyhow::anyhow!("--table: {e}"))?,
+            None => TableColour::Green,
+        };
+        config.segment = Some(SegmentConfig::for_presets(rope, table));
+    }
+    Ok(config)
+}
+
+fn free_loopback_port() -> anyhow::Result<u16> {
+    let listener = TcpListener::bind("127.0.0.1:0").context("finding a free loopback port")?;
+    Ok(listener.local_addr()?.port())
+}
+
+fn spawn_sim(args: &Args) -> anyhow::Result<(SimChild, String)> {
+    let port = free_loopback_port()?;
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let exe = std::env::current_exe().context("locating the ropeline binary")?;
+    let mut cmd = Command::new(exe);
+    cmd.args(["sim", "serve", "--listen", &endpoint, "--robot", &args.robot])
+        .args(["--seed", &args.sim_seed.unwrap_or(args.seed).to_string()])
+        .args([
+            "--rope",
+            args.rope.as_deref().unwrap_or("red"),
+            "--table",
+            args.table.as_deref().unwrap_or("green"),
+        ])
+        .args(["--width", &args.width.to_string(), "--height", &args.height.to_string()])
+        .args(["--frame-rate-hz", &args.frame_rate_hz.to_string()]);
+    if let Some(path) = &args.sim_config {
+        cmd.arg("--sim-config").arg(path);
+    }
+    // Its own process group: a Ctrl-C to the collector must not kill the robot mid-action.
+    std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
+    let child = cmd
+        .stdin(Stdio::null())
+        .spawn()
+        .context("starting `ropeline sim serve`")?;
+    let mut child = SimChild(child);
+    wait_for_port(&mut child, port)?;
+    Ok((child, endpoint))
+}
+
+fn wait_for_port(child: &mut SimChild, port: u16) -> anyhow::Result<()> {
+    let started = Instant::now();
+    while started.elapsed() < Duration::from_secs(60) {
+        if let Some(status) = child.0.try_wait()? {
+            bail!("`ropeline sim serve` exited early with {status}");
+        }
+        if TcpStream::connect(("127.0.0.1", port)).is_ok() {
+            return Ok(());
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    bail!("`ropeline sim serve` did not listen on port {port} within 60 s")
+}

@@ -1,0 +1,102 @@
+//! `ropeline sim serve`: the rope simulator as a robot on the Zenoh bus.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+use anyhow::Context;
+use ropeline_robot::{NodeConfig, RobotNode};
+use ropeline_schemas::bus::{DEFAULT_ENDPOINT, DEFAULT_ROBOT};
+use ropeline_sim::{RopePreset, RopeWorld, SimConfig, TablePreset};
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    #[command(subcommand)]
+    pub command: SimCommand,
+}
+
+#[derive(Debug, clap::Subcommand)]
+pub enum SimCommand {
+    /// Serve the simulator as a robot: camera frames, state and events, execute/reset queries.
+    Serve(ServeArgs),
+}
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct ServeArgs {
+    /// Zenoh endpoint to listen on (repeatable). Keep it on loopback unless TLS and access control
+    /// are configured.
+    #[arg(long, default_value = DEFAULT_ENDPOINT)]
+    pub listen: Vec<String>,
+    /// Robot name: the `<robot>` chunk of every key.
+    #[arg(long, default_value = DEFAULT_ROBOT)]
+    pub robot: String,
+    /// World seed: the same seed and actions give the same images.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Rope preset: red, white_jute, black_cotton.
+    #[arg(long, default_value = "red")]
+    pub rope: String,
+    /// Table preset: green, white.
+    #[arg(long, default_value = "green")]
+    pub table: String,
+    /// Camera frames per second of robot time (plus one before and one after each action).
+    #[arg(long, default_value_t = 1.0)]
+    pub frame_rate_hz: f64,
+    /// Robot state messages per second of robot time.
+    #[arg(long, default_value_t = 10.0)]
+    pub state_rate_hz: f64,
+    /// Camera image width, pixels.
+    #[arg(long, default_value_t = 240)]
+    pub width: u32,
+    /// Camera image height, pixels.
+    #[arg(long, default_value_t = 240)]
+    pub height: u32,
+    /// A full simulator configuration (JSON, `SimConfig`); overrides --rope and --table.
+    #[arg(long)]
+    pub sim_config: Option<PathBuf>,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    match args.command {
+        SimCommand::Serve(serve) => run_serve(serve),
+    }
+}
+
+fn sim_config(args: &ServeArgs) -> anyhow::Result<SimConfig> {
+    let mut config = match &args.sim_config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+            serde_json::from_str(&text).with_context(|| format!("{} is not a valid SimConfig JSON", path.display()))?
+        }
+        None => {
+            let rope: RopePreset = args.rope.parse().map_err(|e| anyhow::anyhow!("--rope: {e}"))?;
+            let table: TablePreset = args.table.parse().map_err(|e| anyhow::anyhow!("--table: {e}"))?;
+            SimConfig::preset(rope, table)
+        }
+    };
+    config.camera.width_px = args.width;
+    config.camera.height_px = args.height;
+    Ok(config)
+}
+
+pub fn run_serve(args: ServeArgs) -> anyhow::Result<()> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, Arc::clone(&stop)).context("installing signal handlers")?;
+    }
+    let world = RopeWorld::new(sim_config(&args)?, args.seed).context("building the rope world")?;
+    let node = NodeConfig {
+        robot: args.robot.clone(),
+        listen: args.listen.clone(),
+        connect: Vec::new(),
+        frame_rate_hz: args.frame_rate_hz,
+        state_rate_hz: args.state_rate_hz,
+        rope: args.rope.clone(),
+        table: args.table.clone(),
+        seed: args.seed,
+    };
+    let node = RobotNode::open(world, node).context("starting the robot node")?;
+    eprintln!("robot {} listening on {}", args.robot, args.listen.join(", "));
+    node.serve(stop)?;
+    Ok(())
+}

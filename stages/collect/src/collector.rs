@@ -1,0 +1,631 @@
+//! The collection loop: observe, decide, execute, record; reset on schedule; survive the robot
+//! going silent or restarting.
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use indicatif::{ProgressBar, ProgressStyle};
+use ropeline_schemas::bus::{
+    ActionRequest, ActionResult, CameraImage, CaptureResult, CollectorEvent, EventKind, JsonMessage, LogMetadata,
+    McapTopic, ResetRequest, ResetResult, RobotEvent, RobotInfo, RobotKeys, RobotState,
+};
+use ropeline_vision::{RopeColour, SegmentConfig, TableColour, reset_threshold_pixels, segment};
+
+use crate::link::{BusSample, Incoming, LinkError, RobotLink, decode_reply};
+use crate::policy::{Decision, Observation, Policy};
+use crate::recorder::{RecordError, Recorder, RecorderConfig};
+
+#[derive(Debug, thiserror::Error)]
+pub enum CollectError {
+    #[error(transparent)]
+    Link(#[from] LinkError),
+    #[error(transparent)]
+    Record(#[from] RecordError),
+    #[error("robot {robot} did not answer for {waited:?}; start it (ropeline sim serve) or raise --robot-wait-s")]
+    RobotGone { robot: String, waited: Duration },
+    #[error("invalid collector configuration: {0}")]
+    Config(String),
+}
+
+/// Everything the collector is configured with.
+#[derive(Debug, Clone)]
+pub struct CollectConfig {
+    /// Zenoh endpoints of the robot, e.g. `tcp/127.0.0.1:7447`.
+    pub connect: Vec<String>,
+    pub robot: String,
+    /// Actions to complete (refused and dropped actions do not count).
+    pub actions: u64,
+    /// Seed of the policy (the robot has its own).
+    pub seed: u64,
+    /// Reset after this many actions (the paper: 50).
+    pub reset_every: u64,
+    /// Reset when fewer rope pixels are seen; `None`: the paper's 1000 px at 640×480, scaled.
+    pub min_rope_pixels: Option<usize>,
+    /// Segmentation; `None`: from the rope and table the robot reports.
+    pub segment: Option<SegmentConfig>,
+    pub recorder: RecorderConfig,
+    /// How long one execute or reset may take before the robot counts as silent (wall time).
+    pub reply_timeout: Duration,
+    /// How long to wait for a silent robot to come back before giving up.
+    pub robot_wait: Duration,
+    /// Draw a progress bar on stderr.
+    pub progress: bool,
+}
+
+impl CollectConfig {
+    pub fn new(connect: Vec<String>, robot: impl Into<String>, recorder: RecorderConfig) -> Self {
+        Self {
+            connect,
+            robot: robot.into(),
+            actions: 100,
+            seed: 0,
+            reset_every: 50,
+            min_rope_pixels: None,
+            segment: None,
+            recorder,
+            reply_timeout: Duration::from_secs(60),
+            robot_wait: Duration::from_secs(300),
+            progress: false,
+        }
+    }
+}
+
+/// What a run did.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct CollectSummary {
+    pub actions: u64,
+    pub resets: u64,
+    /// Actions the robot ran but reported as failed (physics unstable).
+    pub failed_actions: u64,
+    /// Actions refused by the robot or lost to a robot restart (re-planned, not counted).
+    pub dropped_actions: u64,
+    /// Robot time the log covers, ns.
+    pub robot_time_ns: u64,
+    pub files: Vec<PathBuf>,
+    /// Whether the run ended early on SIGINT/SIGTERM.
+    pub stopped: bool,
+}
+
+/// Maps robot time to log time: monotonic across robot restarts (whose clocks start again at 0).
+#[derive(Debug, Clone, Copy, Default)]
+struct LogClock {
+    offset: i64,
+    first: Option<u64>,
+    last: u64,
+}
+
+impl LogClock {
+    fn stamp(&mut self, robot_ns: i64) -> u64 {
+        let t = robot_ns.saturating_add(self.offset).max(0) as u64;
+        self.last = self.last.max(t);
+        self.first.get_or_insert(self.last);
+        self.last
+    }
+
+    /// Log time covered so far, ns.
+    fn span(&self) -> u64 {
+        self.first.map_or(0, |f| self.last - f)
+    }
+
+    fn robot_restarted(&mut self, robot_now_ns: i64) {
+        self.offset = (self.last as i64 + 1).saturating_sub(robot_now_ns);
+    }
+}
+
+/// What the loop has seen on the bus.
+#[derive(Debug, Default)]
+struct Seen {
+    rgb: Option<(u64, Vec<u8>)>,
+    depth_id: Option<u64>,
+    finished_action: Option<u64>,
+    finished_reset: Option<u64>,
+}
+
+enum Executed {
+    Done(ActionResult),
+    Dropped,
+}
+
+enum Pumped {
+    Reply(Result<Vec<u8>, Vec<u8>>),
+    NoReply,
+    Timeout,
+}
+
+struct Collector<'a> {
+    config: CollectConfig,
+    link: RobotLink,
+    robot: Option<RobotInfo>,
+    recorder: Option<Recorder>,
+    recording: bool,
+    clock: LogClock,
+    seen: Seen,
+    summary: CollectSummary,
+    stop: &'a AtomicBool,
+}
+
+/// Runs the collector until `config.actions` actions are done or `stop` is set (then it finishes
+/// the current action and closes the file properly).
+pub fn collect(
+    config: CollectConfig,
+    policy: &mut dyn Policy,
+    stop: &AtomicBool,
+) -> Result<CollectSummary, CollectError> {
+    let keys = RobotKeys::new(&config.robot).map_err(|e| CollectError::Config(e.to_string()))?;
+    let link = RobotLink::open(&config.connect, keys)?;
+    let mut c = Collector {
+        config,
+        link,
+        robot: None,
+        recorder: None,
+        recording: false,
+        clock: LogClock::default(),
+        seen: Seen::default(),
+        summary: CollectSummary::default(),
+        stop,
+    };
+    let result = c.run(policy);
+    let files = match c.recorder.take() {
+        Some(r) => r.finish()?,
+        None => Vec::new(),
+    };
+    c.summary.files = files;
+    c.summary.robot_time_ns = c.clock.span();
+    let _ = c.link.close();
+    result.map(|()| c.summary)
+}
+
+/// Subscribe a [`crate::ZenohPolicy`] on the collector's own session is not possible before it
+/// opens, so [`collect_with`] hands the policy constructor the session.
+pub fn collect_with<P: Policy>(
+    config: CollectConfig,
+    make_policy: impl FnOnce(&zenoh::Session, &RobotKeys) -> Result<P, CollectError>,
+    stop: &AtomicBool,
+) -> Result<CollectSummary, CollectError> {
+    // A separate session for the policy keeps the robot link's incoming queue for robot data only.
+    let keys = RobotKeys::new(&config.robot).map_err(|e| CollectError::Config(e.to_string()))?;
+    let zc = zenoh::Config::from_json5(&ropeline_schemas::bus::zenoh_config_json5(&[], &config.connect))
+        .map_err(|e| LinkError::Zenoh(e.to_string()))?;
+    let session = zenoh::Wait::wait(zenoh::open(zc)).map_err(|e| LinkError::Zenoh(e.to_string()))?;
+    let mut policy = make_policy(&session, &keys)?;
+    let out = collect(config, &mut policy, stop);
+    drop(policy);
+    let _ = zenoh::Wait::wait(session.close());
+    out
+}
+
+impl Collector<'_> {
+    fn run(&mut self, policy: &mut dyn Policy) -> Result<(), CollectError> {
+        let Some(info) = self.wait_for_robot()? else {
+            self.summary.stopped = true;
+            return Ok(());
+        };
+        self.start_recording(&info)?;
+        let segment_config = self.segment_config(&info);
+        let image = info.calibration.image;
+        let threshold = self
+            .config
+            .min_rope_pixels
+            .unwrap_or_else(|| reset_threshold_pixels(image));
+        let progress = self.progress_bar();
+        let started = Instant::now();
+        let mut frame = self.capture()?;
+        let mut since_reset = 0u64;
+        let mut next_action_id = 0u64;
+        let mut next_reset_id = 0u64;
+        while self.summary.actions < self.config.actions {
+            if self.stop.load(Ordering::Relaxed) {
+                self.summary.stopped = true;
+                break;
+            }
+            let mask = segment(&frame.image.data, frame.image.size, &segment_config)
+                .map_err(|e| CollectError::Config(e.to_string()))?;
+            let few_pixels = mask.count() < threshold;
+            if since_reset > 0 && (since_reset >= self.config.reset_every || few_pixels) {
+                let reason = if few_pixels {
+                    "few_rope_pixels"
+                } else {
+                    "every_n_actions"
+                };
+                frame = self.reset(ResetRequest {
+                    reset_id: next_reset_id,
+                    reason: reason.into(),
+                })?;
+                next_reset_id += 1;
+                since_reset = 0;
+                continue;
+            }
+            let observation = Observation {
+                frame_id: frame.id,
+                size: frame.image.size,
+                rgb: &frame.image.data,
+                mask: &mask,
+            };
+            let (action, source) = match policy.decide(&observation) {
+                Decision::Act { action, source } => (action, source),
+                Decision::Wait => {
+                    self.drain_for(Duration::from_millis(1))?;
+                    continue;
+                }
+                Decision::Stop => break,
+            };
+            let request = ActionRequest::from_action(next_action_id, &action, source);
+            next_action_id += 1;
+            let t = self.clock.last;
+            self.record(McapTopic::ActionRequest, None, t, t, &request.to_json())?;
+            match self.execute(&request)? {
+                Some(Executed::Done(result)) => {
+                    self.summary.actions += 1;
+                    self.summary.failed_actions += u64::from(!result.ok);
+                    since_reset += 1;
+                    frame = self.frame_after(result.frame_after, |s| s.finished_action == Some(result.action_id))?;
+                }
+                Some(Executed::Dropped) => {
+                    self.summary.dropped_actions += 1;
+                    frame = self.capture()?;
+                }
+                None => {
+                    self.summary.stopped = true;
+                    break;
+                }
+            }
+            self.rotate_if_due()?;
+            self.update_progress(&progress, started);
+        }
+        progress.finish_and_clear();
+        Ok(())
+    }
+
+    fn segment_config(&self, info: &RobotInfo) -> SegmentConfig {
+        if let Some(s) = self.config.segment {
+            return s;
+        }
+        let rope = info.rope.parse().unwrap_or_else(|e| {
+            tracing::warn!("{e}; segmenting as a red rope");
+            RopeColour::Red
+        });
+        let table = info.table.parse().unwrap_or_else(|e| {
+            tracing::warn!("{e}; segmenting on a green table");
+            TableColour::Green
+        });
+        SegmentConfig::for_presets(rope, table)
+    }
+
+    fn start_recording(&mut self, info: &RobotInfo) -> Result<(), CollectError> {
+        let metadata = LogMetadata {
+            robot: info.robot.clone(),
+            rope: info.rope.clone(),
+            table: info.table.clone(),
+            robot_seed: info.seed,
+            collector_seed: self.config.seed,
+            software_version: env!("CARGO_PKG_VERSION").to_owned(),
+            bus_version: info.bus_version,
+            calibration: info.calibration.clone(),
+        };
+        self.recorder = Some(Recorder::create(self.config.recorder.clone(), metadata)?);
+        self.clock.stamp(info.robot_time_ns);
+        self.recording = true;
+        Ok(())
+    }
+
+    /// Polls `info` until the robot answers; `None` if stopped while waiting.
+    fn wait_for_robot(&mut self) -> Result<Option<RobotInfo>, CollectError> {
+        let started = Instant::now();
+        let key = self.link.keys().info();
+        let mut warned = false;
+        let mut last_open = Instant::now();
+        loop {
+            if self.stop.load(Ordering::Relaxed) {
+                return Ok(None);
+            }
+            match self.query::<RobotInfo>(&key, None, Duration::from_secs(2)) {
+                Ok(info) => {
+                    self.note_robot(&info)?;
+                    return Ok(Some(info));
+                }
+                Err(e) if started.elapsed() < self.config.robot_wait => {
+                    if !warned {
+                        tracing::warn!("waiting for robot {}: {e}", self.config.robot);
+                        warned = true;
+                    }
+                    self.drain_for(Duration::from_millis(250))?;
+                    // Zenoh does not retry a connection that failed before it was ever up, so a
+                    // robot that starts after the collector needs a fresh session.
+                    if last_open.elapsed() > Duration::from_secs(2) {
+                        self.reopen_link()?;
+                        last_open = Instant::now();
+                    }
+                }
+                Err(_) => {
+                    return Err(CollectError::RobotGone {
+                        robot: self.config.robot.clone(),
+                        waited: started.elapsed(),
+                    });
+                }
+            }
+        }
+    }
+
+    /// Replaces the Zenoh session; samples still queued on the old one are recorded first.
+    fn reopen_link(&mut self) -> Result<(), CollectError> {
+        self.drain_for(Duration::from_millis(1))?;
+        let keys = self.link.keys().clone();
+        let fresh = RobotLink::open(&self.config.connect, keys)?;
+        let old = std::mem::replace(&mut self.link, fresh);
+        let _ = old.close();
+        Ok(())
+    }
+
+    /// Remembers the robot's session; a changed session means the robot restarted.
+    fn note_robot(&mut self, info: &RobotInfo) -> Result<(), CollectError> {
+        let restarted = self.robot.as_ref().is_some_and(|old| old.session != info.session);
+        if restarted {
+            self.clock.robot_restarted(info.robot_time_ns);
+            self.collector_event(
+                "robot_restarted",
+                format!("robot {} restarted (new session)", info.robot),
+            )?;
+        }
+        self.robot = Some(info.clone());
+        Ok(())
+    }
+
+    fn capture(&mut self) -> Result<Frame, CollectError> {
+        let key = self.link.keys().capture();
+        let result: CaptureResult = self.query(&key, None, self.config.reply_timeout)?;
+        self.frame_after(result.frame_id, |_| true)
+    }
+
+    /// Waits for frame `id` (RGB and depth) and the matching finished event, and returns its RGB
+    /// image; captures a fresh frame if it never arrives.
+    fn frame_after(&mut self, id: u64, finished: impl Fn(&Seen) -> bool) -> Result<Frame, CollectError> {
+        let arrived = self.wait_until(Duration::from_secs(10), |s| {
+            s.rgb.as_ref().is_some_and(|(f, _)| *f == id) && s.depth_id == Some(id) && finished(s)
+        })?;
+        let rgb = self
+            .seen
+            .rgb
+            .as_ref()
+            .filter(|(f, _)| *f == id)
+            .map(|(_, cdr)| CameraImage::from_cdr(cdr));
+        match (arrived, rgb) {
+            (true, Some(Ok(image))) => Ok(Frame { id, image }),
+            _ => {
+                self.collector_event(
+                    "frame_missing",
+                    format!("frame {id} did not arrive whole; capturing a new one"),
+                )?;
+                self.capture()
+            }
+        }
+    }
+
+    fn execute(&mut self, request: &ActionRequest) -> Result<Option<Executed>, CollectError> {
+        let key = self.link.keys().execute();
+        loop {
+            match self.query::<ActionResult>(&key, Some(request.to_json()), self.config.reply_timeout) {
+                Ok(result) => {
+                    let t = self.clock.stamp(result.settled_at_ns);
+                    self.record(McapTopic::ActionResult, None, t, t, &result.to_json())?;
+                    return Ok(Some(Executed::Done(result)));
+                }
+                Err(LinkError::Refused { error, .. }) => {
+                    let message = format!("robot refused action {}: {}", request.action_id, error.message);
+                    self.action_event("action_dropped", Some(request.action_id), message)?;
+                    return Ok(Some(Executed::Dropped));
+                }
+                Err(e @ LinkError::BadReply { .. }) => return Err(e.into()),
+                Err(e) => {
+                    self.collector_event("robot_silent", e.to_string())?;
+                    let session = self.robot.as_ref().map(|r| r.session);
+                    let Some(info) = self.wait_for_robot()? else {
+                        return Ok(None);
+                    };
+                    self.collector_event("robot_back", format!("robot {} answers again", info.robot))?;
+                    if Some(info.session) != session {
+                        let message = format!("action {} lost to a robot restart; re-planning", request.action_id);
+                        self.action_event("action_dropped", Some(request.action_id), message)?;
+                        return Ok(Some(Executed::Dropped));
+                    }
+                    self.action_event(
+                        "action_retried",
+                        Some(request.action_id),
+                        format!("retrying action {}", request.action_id),
+                    )?;
+                }
+            }
+        }
+    }
+
+    fn reset(&mut self, request: ResetRequest) -> Result<Frame, CollectError> {
+        let key = self.link.keys().reset();
+        let t = self.clock.last;
+        self.record(McapTopic::ResetRequest, None, t, t, &request.to_json())?;
+        loop {
+            match self.query::<ResetResult>(&key, Some(request.to_json()), self.config.reply_timeout) {
+                Ok(result) => {
+                    let t = self.clock.stamp(result.settled_at_ns);
+                    self.record(McapTopic::ResetResult, None, t, t, &result.to_json())?;
+                    self.summary.resets += 1;
+                    let id = request.reset_id;
+                    return self.frame_after(result.frame_after, move |s| s.finished_reset == Some(id));
+                }
+                Err(e @ (LinkError::BadReply { .. } | LinkError::Refused { .. })) => return Err(e.into()),
+                Err(e) => {
+                    self.collector_event("robot_silent", e.to_string())?;
+                    if self.wait_for_robot()?.is_none() {
+                        return self.capture();
+                    }
+                }
+            }
+        }
+    }
+
+    /// One query; samples arriving meanwhile are recorded.
+    fn query<T: JsonMessage>(
+        &mut self,
+        key: &str,
+        payload: Option<Vec<u8>>,
+        timeout: Duration,
+    ) -> Result<T, LinkError> {
+        let id = self.link.send_query(key, payload, timeout)?;
+        let deadline = Instant::now() + timeout + Duration::from_secs(1);
+        match self
+            .pump(deadline, Some(id))
+            .map_err(|e| LinkError::Zenoh(e.to_string()))?
+        {
+            Pumped::Reply(reply) => decode_reply(key, reply),
+            Pumped::NoReply => Err(LinkError::NoRobot { key: key.to_owned() }),
+            Pumped::Timeout => Err(LinkError::Timeout {
+                key: key.to_owned(),
+                timeout,
+            }),
+        }
+    }
+
+    /// Handles incoming samples until the reply to `query` (if any) or the deadline.
+    fn pump(&mut self, deadline: Instant, query: Option<u64>) -> Result<Pumped, RecordError> {
+        loop {
+            let Some(left) = deadline.checked_duration_since(Instant::now()) else {
+                return Ok(Pumped::Timeout);
+            };
+            let incoming = match self.link.incoming().recv_timeout(left) {
+                Ok(i) => i,
+                Err(_) => return Ok(Pumped::Timeout),
+            };
+            match incoming {
+                Incoming::Sample(s) => self.on_sample(s)?,
+                Incoming::Reply { query_id, reply } if Some(query_id) == query => return Ok(Pumped::Reply(reply)),
+                Incoming::QueryDone { query_id } if Some(query_id) == query => return Ok(Pumped::NoReply),
+                Incoming::Ignored { key, why } => tracing::debug!(%key, "ignored sample: {why}"),
+                Incoming::Reply { .. } | Incoming::QueryDone { .. } => {}
+            }
+        }
+    }
+
+    fn drain_for(&mut self, d: Duration) -> Result<(), CollectError> {
+        self.pump(Instant::now() + d, None)?;
+        Ok(())
+    }
+
+    /// Handles samples until `cond` holds or `timeout` passes; whether it holds.
+    fn wait_until(&mut self, timeout: Duration, cond: impl Fn(&Seen) -> bool) -> Result<bool, CollectError> {
+        let deadline = Instant::now() + timeout;
+        while !cond(&self.seen) {
+            let Some(left) = deadline.checked_duration_since(Instant::now()) else {
+                return Ok(false);
+            };
+            match self.link.incoming().recv_timeout(left) {
+                Ok(Incoming::Sample(s)) => self.on_sample(s)?,
+                Ok(_) => {}
+                Err(_) => return Ok(false),
+            }
+        }
+        Ok(true)
+    }
+
+    fn on_sample(&mut self, s: BusSample) -> Result<(), RecordError> {
+        if !self.recording {
+            return Ok(());
+        }
+        let (stamp, sequence) = match (s.topic, s.frame) {
+            (McapTopic::Rgb | McapTopic::Depth, Some(h)) => (h.stamp_ns, Some(h.frame_id as u32)),
+            (McapTopic::State, _) => (RobotState::from_json(&s.payload).map(|m| m.stamp_ns).unwrap_or(0), None),
+            (McapTopic::Events, _) => {
+                let stamp = match RobotEvent::from_json(&s.payload) {
+                    Ok(ev) => {
+                        self.note_event(&ev.event);
+                        ev.stamp_ns
+                    }
+                    Err(_) => 0,
+                };
+                (stamp, None)
+            }
+            _ => (0, None),
+        };
+        let log_time = self.clock.stamp(stamp);
+        self.record(s.topic, sequence, log_time, stamp.max(0) as u64, &s.payload)?;
+        match (s.topic, s.frame) {
+            (McapTopic::Rgb, Some(h)) => self.seen.rgb = Some((h.frame_id, s.payload)),
+            (McapTopic::Depth, Some(h)) => self.seen.depth_id = Some(h.frame_id),
+            _ => {}
+        }
+        Ok(())
+    }
+
+    fn note_event(&mut self, event: &EventKind) {
+        match event {
+            EventKind::ActionFinished { action_id, .. } => self.seen.finished_action = Some(*action_id),
+            EventKind::ResetFinished { reset_id } => self.seen.finished_reset = Some(*reset_id),
+            EventKind::PhysicsUnstable { reason, recovered } => {
+                tracing::warn!(recovered, "robot reports unstable physics: {reason}")
+            }
+            _ => {}
+        }
+    }
+
+    fn record(
+        &mut self,
+        topic: McapTopic,
+        sequence: Option<u32>,
+        log_time: u64,
+        publish_time: u64,
+        data: &[u8],
+    ) -> Result<(), RecordError> {
+        match self.recorder.as_mut() {
+            Some(r) => r.write(topic, sequence, log_time, publish_time, data),
+            None => Ok(()),
+        }
+    }
+
+    fn collector_event(&mut self, kind: &str, message: String) -> Result<(), RecordError> {
+        self.action_event(kind, None, message)
+    }
+
+    fn action_event(&mut self, kind: &str, action_id: Option<u64>, message: String) -> Result<(), RecordError> {
+        tracing::warn!(kind, "{message}");
+        let t = self.clock.last;
+        let ev = CollectorEvent {
+            stamp_ns: t as i64,
+            kind: kind.to_owned(),
+            action_id,
+            message,
+        };
+        self.record(McapTopic::CollectorEvents, None, t, t, &ev.to_json())
+    }
+
+    fn rotate_if_due(&mut self) -> Result<(), RecordError> {
+        if let Some(r) = self.recorder.as_mut() {
+            r.rotate_if_due(self.clock.last)?;
+        }
+        Ok(())
+    }
+
+    fn progress_bar(&self) -> ProgressBar {
+        if !self.config.progress {
+            return ProgressBar::hidden();
+        }
+        let bar = ProgressBar::new(self.config.actions);
+        if let Ok(style) = ProgressStyle::with_template("{bar:30} {pos}/{len} actions {msg} [{elapsed}]") {
+            bar.set_style(style);
+        }
+        bar
+    }
+
+    fn update_progress(&self, bar: &ProgressBar, started: Instant) {
+        bar.set_position(self.summary.actions);
+        let hours = self.clock.span() as f64 / 3.6e12;
+        let rate = self.summary.actions as f64 / started.elapsed().as_secs_f64().max(1e-9);
+        bar.set_message(format!(
+            "| {} resets | {hours:.2} robot h | {rate:.1} actions/s",
+            self.summary.resets
+        ));
+    }
+}
+
+/// A camera frame the policy sees: its id and RGB image.
+struct Frame {
+    id: u64,
+    image: CameraImage,
+}

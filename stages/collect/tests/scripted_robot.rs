@@ -1,0 +1,150 @@
+//! The collector against a robot node serving a scripted world, in one process over loopback
+//! Zenoh: actions, resets, frames around every action, and a valid MCAP file.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use ropeline_collect::{CollectConfig, RandomPolicy, RecorderConfig, collect, read_log};
+use ropeline_robot::{NodeConfig, RobotNode, ScriptedWorld};
+use ropeline_schemas::ImageSize;
+use ropeline_schemas::bus::{ActionRequest, ActionResult, JsonMessage, McapTopic, ResetResult};
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+fn serve(endpoint: &str) -> (Arc<AtomicBool>, std::thread::JoinHandle<()>) {
+    let world = ScriptedWorld::with_image(ImageSize::new(40, 40)).unwrap();
+    let config = NodeConfig {
+        robot: "scripted".into(),
+        listen: vec![endpoint.to_owned()],
+        connect: vec![],
+        frame_rate_hz: 1.0,
+        state_rate_hz: 5.0,
+        rope: "red".into(),
+        table: "green".into(),
+        seed: 0,
+    };
+    let node = RobotNode::open(world, config).unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let s = Arc::clone(&stop);
+    (stop, std::thread::spawn(move || node.serve(s).unwrap()))
+}
+
+fn run(
+    actions: u64,
+    seed: u64,
+) -> (
+    ropeline_collect::CollectSummary,
+    Vec<ropeline_collect::LogContents>,
+    tempfile::TempDir,
+) {
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let (stop_node, node) = serve(&endpoint);
+    let out = tempfile::tempdir().unwrap();
+    let mut recorder = RecorderConfig::new(out.path(), "scripted");
+    recorder.rotate_bytes = Some(2 << 20);
+    let mut config = CollectConfig::new(vec![endpoint], "scripted", recorder);
+    config.actions = actions;
+    config.seed = seed;
+    config.reply_timeout = Duration::from_secs(10);
+    config.robot_wait = Duration::from_secs(20);
+    let stop = AtomicBool::new(false);
+    let summary = collect(config, &mut RandomPolicy::new(seed), &stop).unwrap();
+    stop_node.store(true, Ordering::Relaxed);
+    node.join().unwrap();
+    let logs = summary
+        .files
+        .iter()
+        .map(|f| read_log(&std::fs::read(f).unwrap()).unwrap())
+        .collect();
+    (summary, logs, out)
+}
+
+#[test]
+fn collects_actions_and_resets_into_closed_indexed_files() {
+    let (summary, logs, _out) = run(120, 1);
+    assert_eq!(summary.actions, 120);
+    assert!(summary.resets >= 2, "reset every 50 actions: {}", summary.resets);
+    // The scripted world's pick at x in [50, 51) never happens in a 40 px image: no failures.
+    assert_eq!(summary.failed_actions, 0);
+    assert!(logs.len() >= 2, "2 MiB rotation gives several files");
+    let mut messages = Vec::new();
+    for log in &logs {
+        assert!(log.has_summary && log.indexed_chunks > 0);
+        assert_eq!(log.stats_message_count, log.messages.len() as u64);
+        let meta = log.metadata.as_ref().unwrap();
+        assert_eq!(meta["robot"], "scripted");
+        assert_eq!(meta["collector_seed"], "1");
+        messages.extend(log.messages.iter().cloned());
+    }
+    let frames: BTreeSet<u32> = messages
+        .iter()
+        .filter(|m| m.topic == Some(McapTopic::Rgb))
+        .map(|m| m.sequence)
+        .collect();
+    let depth: BTreeSet<u32> = messages
+        .iter()
+        .filter(|m| m.topic == Some(McapTopic::Depth))
+        .map(|m| m.sequence)
+        .collect();
+    assert_eq!(frames, depth);
+    let requests: Vec<ActionRequest> = messages
+        .iter()
+        .filter(|m| m.topic == Some(McapTopic::ActionRequest))
+        .map(|m| ActionRequest::from_json(&m.data).unwrap())
+        .collect();
+    let results: BTreeMap<u64, ActionResult> = messages
+        .iter()
+        .filter(|m| m.topic == Some(McapTopic::ActionResult))
+        .map(|m| ActionResult::from_json(&m.data).unwrap())
+        .map(|r| (r.action_id, r))
+        .collect();
+    assert_eq!(requests.len(), 120);
+    for r in &requests {
+        let res = &results[&r.action_id];
+        assert!(frames.contains(&(res.frame_before as u32)) && frames.contains(&(res.frame_after as u32)));
+        assert_eq!(
+            res.frame_after - res.frame_before,
+            30,
+            "29 periodic frames in 30 s of robot time"
+        );
+    }
+    let resets = messages
+        .iter()
+        .filter(|m| m.topic == Some(McapTopic::ResetResult))
+        .count();
+    assert_eq!(resets as u64, summary.resets);
+    let _ = ResetResult::from_json(
+        &messages
+            .iter()
+            .find(|m| m.topic == Some(McapTopic::ResetResult))
+            .unwrap()
+            .data,
+    )
+    .unwrap();
+    for w in messages.windows(2) {
+        assert!(w[1].log_time >= w[0].log_time);
+    }
+    assert!(summary.robot_time_ns >= 120 * 30_000_000_000);
+}
+
+#[test]
+fn the_same_seed_gives_the_same_payloads() {
+    let payloads = |logs: &[ropeline_collect::LogContents]| -> Vec<(String, Vec<u8>)> {
+        logs.iter()
+            .flat_map(|l| l.messages.iter().map(|m| (m.topic_name.clone(), m.data.clone())))
+            .collect()
+    };
+    let (_, a, _ka) = run(55, 4);
+    let (_, b, _kb) = run(55, 4);
+    let (_, c, _kc) = run(55, 5);
+    assert!(payloads(&a) == payloads(&b), "same seed, same messages");
+    assert!(payloads(&a) != payloads(&c), "another seed, other actions");
+}

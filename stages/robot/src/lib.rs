@@ -1,0 +1,20 @@
+//! The robot node: serves a world (the rope simulator, or any [`World`]) on ropeline's Zenoh key
+//! space (`ropeline_schemas::bus`), the same contract a bridge to a real robot implements.
+//!
+//! It publishes camera frames (RGB and depth) at a rate of robot time plus one frame just before
+//! and one just after every action, robot state at a higher rate, and events; it answers
+//! `execute`, `reset`, `capture` and `info` queries one at a time, refusing bad requests with an
+//! error reply that says what is wrong and serving on. All publications use
+//! `CongestionControl::Block`: a slow subscriber slows the robot down rather than losing data.
+//!
+//! It does not choose actions, record logs or segment images (that is the collector), and knows
+//! nothing of the simulator's internals beyond `ropeline_sim`'s public API.
+
+pub mod node;
+pub mod schedule;
+pub mod scripted;
+pub mod world;
+
+pub use node::{NodeConfig, RobotError, RobotNode};
+pub use scripted::ScriptedWorld;
+pub use world::{ActionDone, ResetDone, World, WorldFailure, WorldFrame};

@@ -1,0 +1,439 @@
+//! The node: one Zenoh session, publishers for camera/state/events, queryables for
+//! execute/reset/capture/info, and a loop that answers queries one at a time.
+
+use std::collections::VecDeque;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use ropeline_schemas::ImageSize;
+use ropeline_schemas::bus::{
+    ActionRequest, ActionResult, BUS_VERSION, BusError, CameraImage, CaptureResult, EventKind, FrameHeader,
+    JsonMessage, ResetRequest, ResetResult, RobotEvent, RobotInfo, RobotKeys, RobotState, zenoh_config_json5,
+};
+use zenoh::Wait;
+use zenoh::pubsub::Publisher;
+use zenoh::qos::CongestionControl;
+use zenoh::query::{Query, Queryable};
+
+use crate::schedule::{Instants, Tick, merge_ticks};
+use crate::world::{World, WorldFrame};
+
+/// How many completed actions the node remembers, so a client can retry a lost reply.
+const RESULT_CACHE: usize = 256;
+
+#[derive(Debug, thiserror::Error)]
+pub enum RobotError {
+    #[error("invalid robot node configuration: {0}")]
+    Config(String),
+    #[error("Zenoh failed ({0}); check the endpoints (e.g. tcp/127.0.0.1:7447) and that the port is free")]
+    Zenoh(String),
+}
+
+fn zenoh_err(e: impl std::fmt::Display) -> RobotError {
+    RobotError::Zenoh(e.to_string())
+}
+
+/// Everything the node is configured with.
+#[derive(Debug, Clone)]
+pub struct NodeConfig {
+    /// Robot name, the `<robot>` chunk of every key.
+    pub robot: String,
+    /// Endpoints to listen on, e.g. `tcp/127.0.0.1:7447`.
+    pub listen: Vec<String>,
+    /// Endpoints to connect to (e.g. a Zenoh router), usually none.
+    pub connect: Vec<String>,
+    /// Camera frames per second of robot time (0: only the frames before and after each action).
+    pub frame_rate_hz: f64,
+    /// Robot state messages per second of robot time.
+    pub state_rate_hz: f64,
+    /// Names reported by `info`.
+    pub rope: String,
+    pub table: String,
+    pub seed: u64,
+}
+
+impl NodeConfig {
+    fn validate(&self) -> Result<RobotKeys, RobotError> {
+        for (name, rate) in [("frame rate", self.frame_rate_hz), ("state rate", self.state_rate_hz)] {
+            if !(rate.is_finite() && (0.0..=1000.0).contains(&rate)) {
+                return Err(RobotError::Config(format!(
+                    "{name} {rate} Hz must be between 0 and 1000"
+                )));
+            }
+        }
+        RobotKeys::new(&self.robot).map_err(|e| RobotError::Config(e.to_string()))
+    }
+}
+
+/// Which queryable a query arrived on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Endpoint {
+    Execute,
+    Reset,
+    Capture,
+    Info,
+}
+
+/// A rendered frame, cached until the world changes, and its CDR encodings.
+struct Rendered {
+    rgb_cdr: Vec<u8>,
+    depth_cdr: Vec<u8>,
+}
+
+struct Publishers {
+    rgb: Publisher<'static>,
+    depth: Publisher<'static>,
+    state: Publisher<'static>,
+    events: Publisher<'static>,
+}
+
+/// A robot node serving one world.
+pub struct RobotNode<W: World> {
+    world: W,
+    config: NodeConfig,
+    image: ImageSize,
+    session_id: u64,
+    session: zenoh::Session,
+    pubs: Publishers,
+    queries: crossbeam_channel::Receiver<(Endpoint, Query)>,
+    _queryables: Vec<Queryable<()>>,
+    frames: Instants,
+    states: Instants,
+    next_frame_id: u64,
+    rendered: Option<Rendered>,
+    results: VecDeque<(ActionRequest, ActionResult)>,
+}
+
+impl<W: World> RobotNode<W> {
+    /// Opens the Zenoh session and declares every key. The node serves nothing until [`Self::serve`].
+    pub fn open(world: W, config: NodeConfig) -> Result<Self, RobotError> {
+        let keys = config.validate()?;
+        let zc = zenoh::Config::from_json5(&zenoh_config_json5(&config.listen, &config.connect)).map_err(zenoh_err)?;
+        let session = zenoh::open(zc).wait().map_err(zenoh_err)?;
+        let pubs = Publishers {
+            rgb: declare_publisher(&session, keys.rgb())?,
+            depth: declare_publisher(&session, keys.depth())?,
+            state: declare_publisher(&session, keys.state())?,
+            events: declare_publisher(&session, keys.events())?,
+        };
+        let (tx, queries) = crossbeam_channel::unbounded();
+        let mut queryables = Vec::new();
+        for (endpoint, key) in [
+            (Endpoint::Execute, keys.execute()),
+            (Endpoint::Reset, keys.reset()),
+            (Endpoint::Capture, keys.capture()),
+            (Endpoint::Info, keys.info()),
+        ] {
+            let tx = tx.clone();
+            let q = session
+                .declare_queryable(key)
+                .callback(move |query| {
+                    let _ = tx.send((endpoint, query));
+                })
+                .wait()
+                .map_err(zenoh_err)?;
+            queryables.push(q);
+        }
+        let image = world.calibration().image;
+        Ok(Self {
+            frames: Instants::new(config.frame_rate_hz),
+            states: Instants::new(config.state_rate_hz),
+            world,
+            config,
+            image,
+            session_id: session_id(),
+            session,
+            pubs,
+            queries,
+            _queryables: queryables,
+            next_frame_id: 0,
+            rendered: None,
+            results: VecDeque::new(),
+        })
+    }
+
+    /// Answers queries until `stop` is set.
+    pub fn serve(mut self, stop: Arc<AtomicBool>) -> Result<(), RobotError> {
+        let now = self.world.robot_time_ns();
+        self.publish_event(now, EventKind::NodeStarted);
+        tracing::info!(robot = %self.config.robot, listen = ?self.config.listen, "robot node serving");
+        while !stop.load(Ordering::Relaxed) {
+            match self.queries.recv_timeout(Duration::from_millis(100)) {
+                Ok((endpoint, query)) => self.answer(endpoint, &query),
+                Err(crossbeam_channel::RecvTimeoutError::Timeout) => {}
+                Err(crossbeam_channel::RecvTimeoutError::Disconnected) => break,
+            }
+        }
+        tracing::info!("robot node stopping");
+        self.session.close().wait().map_err(zenoh_err)
+    }
+
+    fn answer(&mut self, endpoint: Endpoint, query: &Query) {
+        let payload = query.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
+        let reply = match endpoint {
+            Endpoint::Execute => self.on_execute(&payload),
+            Endpoint::Reset => self.on_reset(&payload),
+            Endpoint::Capture => Ok(self.on_capture().to_json()),
+            Endpoint::Info => Ok(self.info().to_json()),
+        };
+        let sent = match reply {
+            Ok(bytes) => query.reply(query.key_expr().clone(), bytes).wait(),
+            Err(err) => {
+                let now = self.world.robot_time_ns();
+                let key = query.key_expr().to_string();
+                tracing::warn!(%key, kind = %err.kind, "rejected request: {}", err.message);
+                self.publish_event(
+                    now,
+                    EventKind::RequestRejected {
+                        key,
+                        message: err.message.clone(),
+                    },
+                );
+                query.reply_err(err.to_json()).wait()
+            }
+        };
+        if let Err(e) = sent {
+            tracing::warn!("could not send a reply: {e}");
+        }
+    }
+
+    fn on_execute(&mut self, payload: &[u8]) -> Result<Vec<u8>, BusError> {
+        let request = ActionRequest::from_json(payload).map_err(|e| bus_error("malformed", e))?;
+        if let Some((_, cached)) = self.results.iter().find(|(r, _)| *r == request) {
+            return Ok(cached.to_json());
+        }
+        let action = request.validate(self.image).map_err(|e| bus_error("invalid", e))?;
+        let result = self.run_action(&request, &action);
+        self.remember(request, result.clone());
+        Ok(result.to_json())
+    }
+
+    fn remember(&mut self, request: ActionRequest, result: ActionResult) {
+        self.results.retain(|(r, _)| r.action_id != request.action_id);
+        if self.results.len() == RESULT_CACHE {
+            self.results.pop_front();
+        }
+        self.results.push_back((request, result));
+    }
+
+    fn run_action(&mut self, request: &ActionRequest, action: &ropeline_schemas::Action) -> ActionResult {
+        let id = request.action_id;
+        let busy = format!("action:{id}");
+        let t0 = self.world.robot_time_ns();
+        let frame_before = self.publish_frame(t0);
+        self.publish_event(t0, EventKind::ActionStarted { action_id: id });
+        let outcome = self.world.execute(action);
+        self.rendered = None;
+        let t1 = self.world.robot_time_ns().max(t0);
+        let mut result = ActionResult {
+            action_id: id,
+            ok: true,
+            error: None,
+            grasped: false,
+            grasped_segment: None,
+            settled: false,
+            started_at_ns: t0,
+            settled_at_ns: t1,
+            frame_before,
+            frame_after: frame_before,
+            physics_steps: 0,
+        };
+        match outcome {
+            Ok(done) => {
+                result.grasped = done.grasped_segment.is_some();
+                result.grasped_segment = done.grasped_segment;
+                result.settled = done.settled;
+                result.started_at_ns = done.started_at_ns;
+                result.settled_at_ns = done.settled_at_ns;
+                result.physics_steps = done.physics_steps;
+            }
+            Err(failure) => {
+                tracing::warn!(action_id = id, "physics unstable: {}", failure.reason);
+                result.ok = false;
+                result.error = Some(format!(
+                    "physics unstable: {} (recovered: {})",
+                    failure.reason, failure.recovered
+                ));
+                self.publish_event(
+                    t0,
+                    EventKind::PhysicsUnstable {
+                        reason: failure.reason,
+                        recovered: failure.recovered,
+                    },
+                );
+            }
+        }
+        self.publish_span(t0, t1, &busy);
+        result.frame_after = self.publish_frame(t1);
+        self.publish_state(t1, None);
+        self.publish_event(
+            t1,
+            EventKind::ActionFinished {
+                action_id: id,
+                ok: result.ok,
+            },
+        );
+        result
+    }
+
+    fn on_reset(&mut self, payload: &[u8]) -> Result<Vec<u8>, BusError> {
+        let request = ResetRequest::from_json(payload).map_err(|e| bus_error("malformed", e))?;
+        let id = request.reset_id;
+        let t0 = self.world.robot_time_ns();
+        let frame_before = self.publish_frame(t0);
+        self.publish_event(t0, EventKind::ResetStarted { reset_id: id });
+        let outcome = self.world.reset();
+        self.rendered = None;
+        let t1 = self.world.robot_time_ns().max(t0);
+        let physics_steps = match outcome {
+            Ok(done) => done.physics_steps,
+            Err(failure) => {
+                self.publish_event(
+                    t0,
+                    EventKind::PhysicsUnstable {
+                        reason: failure.reason.clone(),
+                        recovered: failure.recovered,
+                    },
+                );
+                if !failure.recovered {
+                    return Err(BusError {
+                        kind: "unavailable".into(),
+                        message: format!("reset failed: {}", failure.reason),
+                    });
+                }
+                0
+            }
+        };
+        self.publish_span(t0, t1, &format!("reset:{id}"));
+        let frame_after = self.publish_frame(t1);
+        self.publish_state(t1, None);
+        self.publish_event(t1, EventKind::ResetFinished { reset_id: id });
+        let result = ResetResult {
+            reset_id: id,
+            started_at_ns: t0,
+            settled_at_ns: t1,
+            frame_before,
+            frame_after,
+            physics_steps,
+        };
+        Ok(result.to_json())
+    }
+
+    fn on_capture(&mut self) -> CaptureResult {
+        let now = self.world.robot_time_ns();
+        CaptureResult {
+            frame_id: self.publish_frame(now),
+            stamp_ns: now,
+        }
+    }
+
+    fn info(&self) -> RobotInfo {
+        RobotInfo {
+            bus_version: BUS_VERSION,
+            robot: self.config.robot.clone(),
+            session: self.session_id,
+            calibration: self.world.calibration(),
+            rope: self.config.rope.clone(),
+            table: self.config.table.clone(),
+            seed: self.config.seed,
+            frame_rate_hz: self.config.frame_rate_hz,
+            state_rate_hz: self.config.state_rate_hz,
+            software_version: env!("CARGO_PKG_VERSION").to_owned(),
+            robot_time_ns: self.world.robot_time_ns(),
+        }
+    }
+
+    /// Publishes the periodic frames and states strictly between `t0` and `t1`, in time order.
+    /// Frames show the world as it is now (the simulator has no mid-motion state to render).
+    fn publish_span(&mut self, t0: i64, t1: i64, busy: &str) {
+        let frames = self.frames.between(t0, t1);
+        let states = self.states.between(t0, t1);
+        for tick in merge_ticks(frames, states) {
+            match tick {
+                Tick::Frame(t) => {
+                    self.publish_frame(t);
+                }
+                Tick::State(t) => self.publish_state(t, Some(busy.to_owned())),
+            }
+        }
+    }
+
+    /// Publishes the RGB and depth image of the world now, stamped `t`; returns its frame id.
+    fn publish_frame(&mut self, t: i64) -> u64 {
+        let id = self.next_frame_id;
+        self.next_frame_id += 1;
+        let image = self.image;
+        let rendered = self.rendered.get_or_insert_with(|| encode(self.world.render(), image));
+        let header = FrameHeader {
+            frame_id: id,
+            stamp_ns: t,
+        }
+        .encode()
+        .to_vec();
+        for (publisher, cdr) in [
+            (&self.pubs.rgb, &rendered.rgb_cdr),
+            (&self.pubs.depth, &rendered.depth_cdr),
+        ] {
+            let mut bytes = cdr.clone();
+            CameraImage::restamp_cdr(&mut bytes, t);
+            if let Err(e) = publisher.put(bytes).attachment(header.clone()).wait() {
+                tracing::warn!("could not publish frame {id}: {e}");
+            }
+        }
+        id
+    }
+
+    fn publish_state(&self, t: i64, busy_with: Option<String>) {
+        let state = RobotState {
+            stamp_ns: t,
+            gripper: self.world.gripper(),
+            busy_with,
+        };
+        if let Err(e) = self.pubs.state.put(state.to_json()).wait() {
+            tracing::warn!("could not publish state: {e}");
+        }
+    }
+
+    fn publish_event(&self, t: i64, event: EventKind) {
+        let ev = RobotEvent { stamp_ns: t, event };
+        if let Err(e) = self.pubs.events.put(ev.to_json()).wait() {
+            tracing::warn!("could not publish event: {e}");
+        }
+    }
+}
+
+fn encode(frame: WorldFrame, image: ImageSize) -> Rendered {
+    let size = if frame.size.pixel_count() as usize * 3 == frame.rgb.len() {
+        frame.size
+    } else {
+        image
+    };
+    Rendered {
+        rgb_cdr: CameraImage::rgb(0, size, frame.rgb).to_cdr(),
+        depth_cdr: CameraImage::depth(0, size, &frame.depth_m).to_cdr(),
+    }
+}
+
+fn declare_publisher(session: &zenoh::Session, key: String) -> Result<Publisher<'static>, RobotError> {
+    session
+        .declare_publisher(key)
+        .congestion_control(CongestionControl::Block)
+        .wait()
+        .map_err(zenoh_err)
+}
+
+fn bus_error(kind: &str, e: impl std::fmt::Display) -> BusError {
+    BusError {
+        kind: kind.to_owned(),
+        message: e.to_string(),
+    }
+}
+
+fn session_id() -> u64 {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(0);
+    nanos ^ (u64::from(std::process::id()) << 40)
+}

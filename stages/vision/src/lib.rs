@@ -1,0 +1,19 @@
+//! Rope perception from camera images, shared by the collector, ingest and evaluation.
+//!
+//! Today: [`segment`], the rope mask of an RGB (and optionally depth) image by colour, configured
+//! per rope and table preset, and the paper's reset threshold on the rope's pixel count.
+//!
+//! This crate does no I/O, knows nothing of Zenoh, MCAP or the store, and does not depend on the
+//! simulator: it sees only pixels. Point sets, thumbnails and TPS-RPM registration come later, each
+//! in its own module beside `segment`.
+
+pub mod points;
+pub mod segment;
+pub mod thumbnail;
+
+pub use points::{DEFAULT_POINT_COUNT, sample_points};
+pub use segment::{
+    ColourRule, Range, RopeColour, RopeMask, SegmentConfig, TableColour, VisionError, reset_threshold_pixels, segment,
+    segment_with_depth,
+};
+pub use thumbnail::thumbnail;

@@ -1,0 +1,349 @@
+//! End to end: the robot node (`ropeline sim serve`) and the collector (`ropeline collect`) as
+//! separate processes over loopback Zenoh, and the MCAP logs they leave behind.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use ropeline_collect::{LoggedMessage, read_log};
+use ropeline_schemas::bus::{
+    ActionRequest, ActionResult, CameraImage, CollectorEvent, JsonMessage, McapTopic, ResetResult,
+};
+
+const BIN: &str = env!("CARGO_BIN_EXE_ropeline");
+/// Small images keep the test quick; the protocol is the same at any size.
+const SIZE: &str = "120";
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// A child process killed on drop, so a failing test leaves nothing running.
+struct Proc(Child);
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn sim_serve(endpoint: &str, seed: u64) -> Proc {
+    let child = Command::new(BIN)
+        .args([
+            "sim",
+            "serve",
+            "--listen",
+            endpoint,
+            "--seed",
+            &seed.to_string(),
+            "--width",
+            SIZE,
+            "--height",
+            SIZE,
+        ])
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    Proc(child)
+}
+
+fn collect_cmd(out: &Path, actions: u64, seed: u64) -> Command {
+    let mut cmd = Command::new(BIN);
+    cmd.args([
+        "collect",
+        "--actions",
+        &actions.to_string(),
+        "--seed",
+        &seed.to_string(),
+        "--no-progress",
+    ])
+    .arg("--out")
+    .arg(out)
+    .args([
+        "--width",
+        SIZE,
+        "--height",
+        SIZE,
+        "--reply-timeout-s",
+        "5",
+        "--robot-wait-s",
+        "60",
+    ]);
+    cmd
+}
+
+fn signal(child: &Child, sig: &str) {
+    let status = Command::new("kill")
+        .args([sig, &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+}
+
+fn wait_exit(child: &mut Child, limit: Duration) -> std::process::ExitStatus {
+    let started = Instant::now();
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return status;
+        }
+        assert!(started.elapsed() < limit, "process did not exit within {limit:?}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+fn mcap_files(dir: &Path) -> Vec<PathBuf> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .collect();
+    files.sort();
+    files
+}
+
+fn total_size(dir: &Path) -> u64 {
+    mcap_files(dir)
+        .iter()
+        .map(|p| std::fs::metadata(p).map(|m| m.len()).unwrap_or(0))
+        .sum()
+}
+
+fn wait_for_size(dir: &Path, bytes: u64, child: &mut Child) {
+    let started = Instant::now();
+    while total_size(dir) < bytes {
+        assert!(child.try_wait().unwrap().is_none(), "collector exited early");
+        assert!(
+            started.elapsed() < Duration::from_secs(120),
+            "log did not grow to {bytes} B"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// Every message of every file, in order, checking each closed file's summary and indexes.
+fn read_all(dir: &Path, expect_closed: bool) -> Vec<LoggedMessage> {
+    let mut all = Vec::new();
+    for file in mcap_files(dir) {
+        let bytes = std::fs::read(&file).unwrap();
+        let log = read_log(&bytes).unwrap_or_else(|e| panic!("{}: {e}", file.display()));
+        if expect_closed {
+            assert!(log.has_summary, "{} has no summary", file.display());
+            assert!(log.indexed_chunks > 0);
+            assert_eq!(
+                log.stats_message_count,
+                log.messages.len() as u64,
+                "statistics match the chunks"
+            );
+            let meta = log.metadata.as_ref().expect("ropeline metadata record");
+            for key in [
+                "robot",
+                "rope",
+                "table",
+                "robot_seed",
+                "collector_seed",
+                "software_version",
+                "calibration",
+            ] {
+                assert!(meta.contains_key(key), "metadata lacks {key}");
+            }
+            assert_eq!(meta["rope"], "red");
+        }
+        all.extend(log.messages);
+    }
+    all
+}
+
+fn of<T: JsonMessage>(messages: &[LoggedMessage], topic: McapTopic) -> Vec<T> {
+    messages
+        .iter()
+        .filter(|m| m.topic == Some(topic))
+        .map(|m| T::from_json(&m.data).unwrap())
+        .collect()
+}
+
+fn frame_ids(messages: &[LoggedMessage], topic: McapTopic) -> BTreeSet<u64> {
+    messages
+        .iter()
+        .filter(|m| m.topic == Some(topic))
+        .map(|m| {
+            CameraImage::from_cdr(&m.data).unwrap();
+            u64::from(m.sequence)
+        })
+        .collect()
+}
+
+/// Every request has its result and both surrounding frames; log time never goes back.
+fn check_complete(messages: &[LoggedMessage]) -> (usize, usize) {
+    let requests: Vec<ActionRequest> = of(messages, McapTopic::ActionRequest);
+    let results: BTreeMap<u64, ActionResult> = of::<ActionResult>(messages, McapTopic::ActionResult)
+        .into_iter()
+        .map(|r| (r.action_id, r))
+        .collect();
+    let dropped: BTreeSet<u64> = of::<CollectorEvent>(messages, McapTopic::CollectorEvents)
+        .into_iter()
+        .filter(|e| e.kind == "action_dropped")
+        .filter_map(|e| e.action_id)
+        .collect();
+    let rgb = frame_ids(messages, McapTopic::Rgb);
+    let depth = frame_ids(messages, McapTopic::Depth);
+    for req in &requests {
+        if dropped.contains(&req.action_id) {
+            continue;
+        }
+        let res = results
+            .get(&req.action_id)
+            .unwrap_or_else(|| panic!("action {} has no result", req.action_id));
+        for id in [res.frame_before, res.frame_after] {
+            assert!(
+                rgb.contains(&id) && depth.contains(&id),
+                "action {}: frame {id} missing",
+                req.action_id
+            );
+        }
+        assert!(res.settled_at_ns > res.started_at_ns);
+        assert!(res.frame_after > res.frame_before);
+    }
+    for w in messages.windows(2) {
+        assert!(
+            w[1].log_time >= w[0].log_time,
+            "log time went back: {} then {}",
+            w[0].log_time,
+            w[1].log_time
+        );
+    }
+    let resets: Vec<ResetResult> = of(messages, McapTopic::ResetResult);
+    (results.len(), resets.len())
+}
+
+#[test]
+fn collects_hundreds_of_actions_with_resets_into_valid_mcap() {
+    let out = tempfile::tempdir().unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let _sim = sim_serve(&endpoint, 11);
+    let status = collect_cmd(out.path(), 200, 5)
+        .args(["--connect", &endpoint, "--rotate-mb", "16"])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let files = mcap_files(out.path());
+    assert!(
+        files.len() >= 2,
+        "16 MiB rotation should give several files, got {files:?}"
+    );
+    let messages = read_all(out.path(), true);
+    let (actions, resets) = check_complete(&messages);
+    assert_eq!(actions, 200);
+    assert!(resets >= 3, "a reset every 50 actions, got {resets}");
+    // ~30 frames per action at 1 Hz of robot time.
+    assert!(frame_ids(&messages, McapTopic::Rgb).len() > 200 * 20);
+    assert!(messages.iter().any(|m| m.topic == Some(McapTopic::State)));
+    assert!(messages.iter().any(|m| m.topic == Some(McapTopic::Events)));
+}
+
+fn payloads(dir: &Path) -> BTreeMap<String, Vec<Vec<u8>>> {
+    let mut by_topic: BTreeMap<String, Vec<Vec<u8>>> = BTreeMap::new();
+    for m in read_all(dir, true) {
+        by_topic.entry(m.topic_name).or_default().push(m.data);
+    }
+    by_topic
+}
+
+#[test]
+fn the_same_seed_gives_the_same_messages() {
+    let run = || {
+        let out = tempfile::tempdir().unwrap();
+        let status = collect_cmd(out.path(), 60, 3)
+            .args(["--spawn-sim", "--sim-seed", "4"])
+            .status()
+            .unwrap();
+        assert!(status.success());
+        (payloads(out.path()), out)
+    };
+    let (a, _keep_a) = run();
+    let (b, _keep_b) = run();
+    assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
+    for (topic, messages) in &a {
+        assert_eq!(messages.len(), b[topic].len(), "{topic}: message counts differ");
+        assert!(messages == &b[topic], "{topic}: payloads differ");
+    }
+    assert_eq!(a["/collector/action_result"].len(), 60);
+}
+
+#[test]
+fn sigterm_finishes_the_action_and_closes_the_file() {
+    let out = tempfile::tempdir().unwrap();
+    let mut collector = collect_cmd(out.path(), 1_000_000, 2)
+        .args(["--spawn-sim", "--chunk-mb", "1"])
+        .spawn()
+        .unwrap();
+    wait_for_size(out.path(), 3 << 20, &mut collector);
+    signal(&collector, "-TERM");
+    let status = wait_exit(&mut collector, Duration::from_secs(60));
+    assert!(status.success(), "collector exited with {status}");
+    let messages = read_all(out.path(), true);
+    let (actions, _) = check_complete(&messages);
+    assert!(actions > 0);
+}
+
+#[test]
+fn after_sigkill_every_complete_chunk_reads_back() {
+    let out = tempfile::tempdir().unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let _sim = sim_serve(&endpoint, 1);
+    let mut collector = collect_cmd(out.path(), 1_000_000, 1)
+        .args(["--connect", &endpoint, "--chunk-mb", "1"])
+        .spawn()
+        .unwrap();
+    wait_for_size(out.path(), 4 << 20, &mut collector);
+    signal(&collector, "-KILL");
+    wait_exit(&mut collector, Duration::from_secs(10));
+    let files = mcap_files(out.path());
+    assert_eq!(files.len(), 1);
+    let bytes = std::fs::read(&files[0]).unwrap();
+    let log = read_log(&bytes).unwrap();
+    assert!(!log.has_summary, "a killed collector cannot have written the summary");
+    assert!(log.metadata.is_some(), "metadata is written before the first chunk");
+    // At least the 3 complete 1 MiB chunks before the 4 MiB mark, and every message decodes.
+    let frames: usize = log.messages.iter().filter(|m| m.topic == Some(McapTopic::Rgb)).count();
+    assert!(frames >= 20, "only {frames} frames read back");
+    for m in &log.messages {
+        match m.topic {
+            Some(McapTopic::Rgb | McapTopic::Depth) => {
+                CameraImage::from_cdr(&m.data).unwrap();
+            }
+            Some(_) => {
+                serde_json::from_slice::<serde_json::Value>(&m.data).unwrap();
+            }
+            None => panic!("unknown topic {}", m.topic_name),
+        }
+    }
+}
+
+#[test]
+fn a_robot_restart_mid_run_is_survived_without_losing_actions() {
+    let out = tempfile::tempdir().unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let sim = sim_serve(&endpoint, 8);
+    let mut collector = collect_cmd(out.path(), 120, 8)
+        .args(["--connect", &endpoint])
+        .spawn()
+        .unwrap();
+    wait_for_size(out.path(), 2 << 20, &mut collector);
+    drop(sim); // SIGKILL: the robot vanishes mid-run.
+    std::thread::sleep(Duration::from_secs(2));
+    let _sim = sim_serve(&endpoint, 8);
+    let status = wait_exit(&mut collector, Duration::from_secs(180));
+    assert!(status.success(), "collector exited with {status}");
+    let messages = read_all(out.path(), true);
+    let (actions, _) = check_complete(&messages);
+    assert_eq!(actions, 120);
+    let events: Vec<CollectorEvent> = of(&messages, McapTopic::CollectorEvents);
+    assert!(events.iter().any(|e| e.kind == "robot_silent"), "{events:?}");
+    assert!(events.iter().any(|e| e.kind == "robot_restarted"), "{events:?}");
+}
