@@ -15,12 +15,14 @@ SEED ?= 0
 ROPE ?= red
 TABLE ?= green
 
-.PHONY: build test lint fmt demo bench collect release clean help
+.PHONY: build test lint fmt demo bench collect ingest index release clean help
 
 help:
-	@echo "make demo     run the loop that exists so far on the default data (see README)"
+	@echo "make demo     collect with the simulator, ingest, check the store, build the index"
 	@echo "make test     run every test (what CI runs)"
 	@echo "make collect  simulate the robot and record ACTIONS=$(ACTIONS) random actions to OUT=$(OUT)"
+	@echo "make ingest   cut the logs under RAW=$(RAW) into episodes in STORE=$(STORE)"
+	@echo "make index    build the nearest-neighbour index of STORE=$(STORE)"
 	@echo "make bench    print throughput figures beside same-run baselines"
 	@echo "make lint     clippy (warnings are errors) and rustfmt --check"
 
@@ -43,17 +45,26 @@ fmt:
 collect: release
 	$(BIN) collect --spawn-sim --actions $(ACTIONS) --seed $(SEED) --rope $(ROPE) --table $(TABLE) --out $(OUT)
 
+ingest: release
+	$(BIN) --store $(STORE) ingest $(RAW)
+
+index: release
+	$(BIN) --store $(STORE) index build
+
 demo: release
 	$(BIN) collect --spawn-sim --actions $(ACTIONS) --seed $(SEED) --rope $(ROPE) --table $(TABLE) --out $(RAW)
-	@ls -l $(RAW)
-	$(BIN) --store $(GENERATED)/synth-store store synth --episodes 4 --steps 50 --seed $(SEED)
-	$(BIN) --store $(GENERATED)/synth-store store info
-	$(BIN) --store $(GENERATED)/synth-store store check
+	$(BIN) --store $(STORE) ingest $(RAW) --report $(GENERATED)/ingest-report.json
+	$(BIN) --store $(STORE) store info
+	$(BIN) --store $(STORE) store check
+	$(BIN) --store $(STORE) index build
 
 bench:
 	$(CARGO) bench -p ropeline --bench store
 	$(CARGO) bench -p ropeline-sim
 	$(CARGO) bench -p ropeline-robot
+	$(CARGO) bench -p ropeline-ingest
+	$(CARGO) bench -p ropeline-index
+	$(CARGO) bench -p ropeline-vision
 
 clean:
 	rm -rf $(GENERATED)

@@ -347,3 +347,43 @@ fn a_robot_restart_mid_run_is_survived_without_losing_actions() {
     assert!(events.iter().any(|e| e.kind == "robot_silent"), "{events:?}");
     assert!(events.iter().any(|e| e.kind == "robot_restarted"), "{events:?}");
 }
+
+/// Pids of the direct children of `pid`.
+fn children_of(pid: u32) -> Vec<u32> {
+    let path = format!("/proc/{pid}/task/{pid}/children");
+    std::fs::read_to_string(path)
+        .unwrap_or_default()
+        .split_whitespace()
+        .filter_map(|p| p.parse().ok())
+        .collect()
+}
+
+/// Whether a process is still running (neither gone nor a zombie).
+fn is_running(pid: u32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Ok(stat) => !stat.rsplit(')').next().unwrap_or("").trim_start().starts_with('Z'),
+        Err(_) => false,
+    }
+}
+
+#[test]
+fn a_spawned_robot_node_stops_when_its_collector_is_killed() {
+    let out = tempfile::tempdir().unwrap();
+    let mut collector = collect_cmd(out.path(), 1_000_000, 5)
+        .args(["--spawn-sim"])
+        .spawn()
+        .unwrap();
+    wait_for_size(out.path(), 1 << 20, &mut collector);
+    let robots = children_of(collector.id());
+    assert!(!robots.is_empty(), "the collector should have spawned its robot node");
+    signal(&collector, "-KILL");
+    wait_exit(&mut collector, Duration::from_secs(10));
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
+    while robots.iter().any(|&p| is_running(p)) {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the robot node outlived its collector"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}

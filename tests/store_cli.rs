@@ -12,7 +12,10 @@ fn ropeline(store: &Path, args: &[&str]) -> Output {
 
 fn ropeline_env(store: &Path, args: &[&str], env: &[(&str, &str)]) -> Output {
     let mut cmd = Command::new(BIN);
-    cmd.arg("--store").arg(store).args(args).env_remove("ROPELINE_FAILPOINT");
+    cmd.arg("--store")
+        .arg(store)
+        .args(args)
+        .env_remove("ROPELINE_FAILPOINT");
     for (k, v) in env {
         cmd.env(k, v);
     }
@@ -20,7 +23,12 @@ fn ropeline_env(store: &Path, args: &[&str], env: &[(&str, &str)]) -> Output {
 }
 
 fn ok(out: &Output) -> String {
-    assert!(out.status.success(), "stdout:\n{}\nstderr:\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "stdout:\n{}\nstderr:\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
@@ -29,7 +37,14 @@ fn info(store: &Path) -> serde_json::Value {
 }
 
 fn rows(info: &serde_json::Value, table: &str) -> u64 {
-    info["tables"].as_array().unwrap().iter().find(|t| t["table"] == table).unwrap()["rows"].as_u64().unwrap()
+    info["tables"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|t| t["table"] == table)
+        .unwrap()["rows"]
+        .as_u64()
+        .unwrap()
 }
 
 fn table_files(root: &Path) -> Vec<PathBuf> {
@@ -47,7 +62,23 @@ fn table_files(root: &Path) -> Vec<PathBuf> {
 }
 
 fn synth(store: &Path, seed: u32) -> Output {
-    ropeline(store, &["store", "synth", "--episodes", "2", "--steps", "5", "--width", "64", "--height", "64", "--seed", &seed.to_string()])
+    ropeline(
+        store,
+        &[
+            "store",
+            "synth",
+            "--episodes",
+            "2",
+            "--steps",
+            "5",
+            "--width",
+            "64",
+            "--height",
+            "64",
+            "--seed",
+            &seed.to_string(),
+        ],
+    )
 }
 
 #[test]
@@ -79,12 +110,29 @@ fn a_writer_killed_before_its_commit_leaves_the_last_snapshot_and_no_visible_fil
     let before = table_files(&store);
     let killed = ropeline_env(
         &store,
-        &["store", "synth", "--episodes", "2", "--steps", "5", "--width", "64", "--height", "64", "--seed", "2"],
+        &[
+            "store",
+            "synth",
+            "--episodes",
+            "2",
+            "--steps",
+            "5",
+            "--width",
+            "64",
+            "--height",
+            "64",
+            "--seed",
+            "2",
+        ],
         &[("ROPELINE_FAILPOINT", "store.commit.before_manifest")],
     );
     assert!(!killed.status.success());
     assert_eq!(info(&store)["snapshot"], 1);
-    assert_eq!(table_files(&store), before, "no uncommitted file is visible in a table folder");
+    assert_eq!(
+        table_files(&store),
+        before,
+        "no uncommitted file is visible in a table folder"
+    );
     ok(&ropeline(&store, &["store", "check"]));
     // The rerun completes the work.
     ok(&synth(&store, 2));
@@ -100,7 +148,20 @@ fn a_writer_killed_just_after_its_commit_is_readable_and_finished_by_the_next() 
     ok(&synth(&store, 1));
     let killed = ropeline_env(
         &store,
-        &["store", "synth", "--episodes", "2", "--steps", "5", "--width", "64", "--height", "64", "--seed", "2"],
+        &[
+            "store",
+            "synth",
+            "--episodes",
+            "2",
+            "--steps",
+            "5",
+            "--width",
+            "64",
+            "--height",
+            "64",
+            "--seed",
+            "2",
+        ],
         &[("ROPELINE_FAILPOINT", "store.commit.after_manifest")],
     );
     assert!(!killed.status.success());
@@ -125,7 +186,19 @@ fn writers_racing_from_separate_processes_lose_no_update() {
             Command::new(BIN)
                 .arg("--store")
                 .arg(&store)
-                .args(["store", "synth", "--episodes", "1", "--steps", "3", "--width", "32", "--height", "32", "--seed"])
+                .args([
+                    "store",
+                    "synth",
+                    "--episodes",
+                    "1",
+                    "--steps",
+                    "3",
+                    "--width",
+                    "32",
+                    "--height",
+                    "32",
+                    "--seed",
+                ])
                 .arg((10 + seed).to_string())
                 .env("ROPELINE_STORE_COMMIT_RETRIES", "20")
                 .env_remove("ROPELINE_FAILPOINT")
@@ -141,7 +214,19 @@ fn writers_racing_from_separate_processes_lose_no_update() {
                 Command::new(BIN)
                     .arg("--store")
                     .arg(&store)
-                    .args(["store", "synth", "--episodes", "1", "--steps", "3", "--width", "32", "--height", "32", "--seed"])
+                    .args([
+                        "store",
+                        "synth",
+                        "--episodes",
+                        "1",
+                        "--steps",
+                        "3",
+                        "--width",
+                        "32",
+                        "--height",
+                        "32",
+                        "--seed",
+                    ])
                     .arg((20 + seed).to_string())
                     .env("ROPELINE_STORE_COMMIT_RETRIES", "20")
                     .env_remove("ROPELINE_FAILPOINT")
@@ -150,7 +235,13 @@ fn writers_racing_from_separate_processes_lose_no_update() {
             })
         })
         .collect();
-    for c in children.iter().chain(handles.into_iter().map(|h| h.join().unwrap()).collect::<Vec<_>>().iter()) {
+    for c in children.iter().chain(
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap())
+            .collect::<Vec<_>>()
+            .iter(),
+    ) {
         ok(c);
     }
     let i = info(&store);
@@ -163,14 +254,20 @@ fn check_reports_damage_and_exits_non_zero() {
     let dir = tempfile::tempdir().unwrap();
     let store = dir.path().join("store");
     ok(&synth(&store, 1));
-    let victim = table_files(&store).into_iter().find(|p| p.to_str().unwrap().contains("frames")).unwrap();
+    let victim = table_files(&store)
+        .into_iter()
+        .find(|p| p.to_str().unwrap().contains("frames"))
+        .unwrap();
     let mut bytes = std::fs::read(&victim).unwrap();
     bytes[100] ^= 1;
     std::fs::write(&victim, bytes).unwrap();
     let out = ropeline(&store, &["store", "check"]);
     assert_eq!(out.status.code(), Some(3));
     let text = String::from_utf8_lossy(&out.stdout);
-    assert!(text.contains("HashMismatch") && text.contains("frames/round=0/part-"), "{text}");
+    assert!(
+        text.contains("HashMismatch") && text.contains("frames/round=0/part-"),
+        "{text}"
+    );
 }
 
 #[test]
@@ -191,7 +288,10 @@ fn bad_input_gives_a_one_line_error() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1));
     assert_eq!(err.trim().lines().count(), 1, "{err}");
-    assert!(err.contains("is corrupt") && err.contains("00000000000000000001.json"), "{err}");
+    assert!(
+        err.contains("is corrupt") && err.contains("00000000000000000001.json"),
+        "{err}"
+    );
 
     let out = ropeline_env(&store, &["store", "info"], &[("ROPELINE_STORE_ZSTD_LEVELX", "3")]);
     assert_eq!(out.status.code(), Some(1));

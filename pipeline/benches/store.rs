@@ -17,12 +17,25 @@ use ropeline_store::{ScanOptions, Store};
 const REPEATS: usize = 3;
 
 fn main() {
-    let spec = SynthSpec { seed: 1, episodes: 6, steps: 50, image: ImageSize::new(240, 240), round: 0 };
+    let spec = SynthSpec {
+        seed: 1,
+        episodes: 6,
+        steps: 50,
+        image: ImageSize::new(240, 240),
+        round: 0,
+    };
     let rows = generate(spec);
-    let batches: Vec<RecordBatch> = rows.frames.chunks(128).map(|c| FrameRow::to_batch(c).unwrap()).collect();
+    let batches: Vec<RecordBatch> = rows
+        .frames
+        .chunks(128)
+        .map(|c| FrameRow::to_batch(c).unwrap())
+        .collect();
     let mb = batches.iter().map(|b| b.get_array_memory_size()).sum::<usize>() as f64 / 1e6;
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-    println!("store benchmark: {} frames, {mb:.1} MB of Arrow data, {cores} cores", rows.frames.len());
+    println!(
+        "store benchmark: {} frames, {mb:.1} MB of Arrow data, {cores} cores",
+        rows.frames.len()
+    );
 
     let dir = tempfile::tempdir().unwrap();
     let mut store_write = f64::MAX;
@@ -39,7 +52,14 @@ fn main() {
         store_write = store_write.min(t.elapsed().as_secs_f64());
 
         let t = Instant::now();
-        let n: usize = store.snapshot(id).unwrap().read_table(Table::Frames, &ScanOptions::default()).unwrap().iter().map(|b| b.num_rows()).sum();
+        let n: usize = store
+            .snapshot(id)
+            .unwrap()
+            .read_table(Table::Frames, &ScanOptions::default())
+            .unwrap()
+            .iter()
+            .map(|b| b.num_rows())
+            .sum();
         store_read = store_read.min(t.elapsed().as_secs_f64());
         assert_eq!(n, rows.frames.len());
 
@@ -57,7 +77,10 @@ fn main() {
         raw_write = raw_write.min(t.elapsed().as_secs_f64());
 
         let t = Instant::now();
-        let reader = ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(&path).unwrap()).unwrap().build().unwrap();
+        let reader = ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(&path).unwrap())
+            .unwrap()
+            .build()
+            .unwrap();
         let n: usize = reader.map(|b| b.unwrap().num_rows()).sum();
         raw_read = raw_read.min(t.elapsed().as_secs_f64());
         assert_eq!(n, rows.frames.len());

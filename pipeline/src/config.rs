@@ -15,6 +15,8 @@ use serde::{Deserialize, Serialize};
 pub struct Config {
     pub store: StoreConfig,
     pub jobs: JobsConfig,
+    /// `[ingest]`: see `ropeline_ingest::IngestConfig`.
+    pub ingest: ropeline_ingest::IngestConfig,
 }
 
 /// `[store]`: where the episode store lives and how its files are written.
@@ -66,7 +68,9 @@ pub struct JobsConfig {
 
 impl Default for JobsConfig {
     fn default() -> Self {
-        JobsConfig { dir: "data/generated/jobs".into() }
+        JobsConfig {
+            dir: "data/generated/jobs".into(),
+        }
     }
 }
 
@@ -81,14 +85,18 @@ impl Config {
         });
         let mut table = match &path {
             Some(p) => {
-                let text = std::fs::read_to_string(p).with_context(|| format!("cannot read config file {}", p.display()))?;
+                let text =
+                    std::fs::read_to_string(p).with_context(|| format!("cannot read config file {}", p.display()))?;
                 toml::from_str::<toml::Table>(&text)
                     .with_context(|| format!("config file {} is not valid TOML", p.display()))?
             }
             None => toml::Table::new(),
         };
         apply_env(&mut table, std::env::vars())?;
-        let where_ = path.as_ref().map(|p| p.display().to_string()).unwrap_or_else(|| "the environment".into());
+        let where_ = path
+            .as_ref()
+            .map(|p| p.display().to_string())
+            .unwrap_or_else(|| "the environment".into());
         toml::Value::Table(table)
             .try_into::<Config>()
             .with_context(|| format!("invalid configuration from {where_}: see data/ropeline.toml for every key"))
@@ -99,7 +107,9 @@ impl Config {
 /// TOML (numbers, booleans) where they parse, and taken as strings otherwise.
 fn apply_env(table: &mut toml::Table, vars: impl Iterator<Item = (String, String)>) -> Result<()> {
     for (name, value) in vars {
-        let Some(rest) = name.strip_prefix(ENV_PREFIX) else { continue };
+        let Some(rest) = name.strip_prefix(ENV_PREFIX) else {
+            continue;
+        };
         if rest == "CONFIG" || rest == "LOG" || rest == "FAILPOINT" {
             continue;
         }

@@ -30,6 +30,10 @@ enum Command {
     Sim(cmd::sim::Args),
     /// Record robot interactions into MCAP logs (`--spawn-sim` starts the simulator too).
     Collect(cmd::collect::Args),
+    /// Cut raw MCAP logs into episodes, transitions and segmented frames in the store.
+    Ingest(cmd::ingest::Args),
+    /// The nearest-neighbour index of the transitions: build, query.
+    Index(cmd::index::Args),
 }
 
 fn main() -> ExitCode {
@@ -53,6 +57,8 @@ fn run(cli: Cli) -> anyhow::Result<Outcome> {
         Command::Store(args) => cmd::store::run(args, &config),
         Command::Sim(args) => cmd::sim::run(args).map(|()| Outcome::Success),
         Command::Collect(args) => cmd::collect::run(args).map(|()| Outcome::Success),
+        Command::Ingest(args) => cmd::ingest::run(args, &config),
+        Command::Index(args) => cmd::index::run(args, &config),
     }
 }
 
@@ -69,6 +75,10 @@ fn one_line(e: &anyhow::Error) -> String {
 }
 
 fn init_logging(filter: &str) {
-    let filter = tracing_subscriber::EnvFilter::try_new(filter).unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
-    tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).init();
+    let filter =
+        tracing_subscriber::EnvFilter::try_new(filter).unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .init();
 }

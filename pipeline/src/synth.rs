@@ -42,7 +42,10 @@ pub fn generate(spec: SynthSpec) -> SynthRows {
     let mut rng = XorShift(spec.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1);
     let hash = format!("{:016x}", spec.seed).repeat(4);
     let calibration = CameraCalibration::top_down(spec.image, 0.9).ok();
-    let calibration_json = calibration.as_ref().and_then(|c| serde_json::to_string(c).ok()).unwrap_or_default();
+    let calibration_json = calibration
+        .as_ref()
+        .and_then(|c| serde_json::to_string(c).ok())
+        .unwrap_or_default();
     let grid = ActionGrid::new(spec.image);
     let mut out = SynthRows::default();
     for e in 0..spec.episodes {
@@ -53,7 +56,18 @@ pub fn generate(spec: SynthSpec) -> SynthRows {
             out.frames.push(frame(&mut rng, spec, &hash, &episode_id, e, f, t0));
         }
         for s in 0..spec.steps {
-            if let Some(t) = transition(&mut rng, spec, &grid, calibration.as_ref(), &hash, &episode_id, split, e, s, t0) {
+            if let Some(t) = transition(
+                &mut rng,
+                spec,
+                &grid,
+                calibration.as_ref(),
+                &hash,
+                &episode_id,
+                split,
+                e,
+                s,
+                t0,
+            ) {
                 out.transitions.push(t);
             }
         }
@@ -89,9 +103,15 @@ fn frame(rng: &mut XorShift, spec: SynthSpec, hash: &str, episode_id: &str, e: u
     let pixels = spec.image.pixel_count() as usize;
     let base = (rng.next() & 0xff) as u8;
     // Mostly-flat images with some noise, compressible like a real table with a rope on it.
-    let image: Vec<u8> = (0..pixels * 3).map(|i| if i % 97 == 0 { rng.next() as u8 } else { base }).collect();
-    let mask: Vec<u8> = (0..pixels.div_ceil(8)).map(|i| if i % 31 == 0 { 0xff } else { 0 }).collect();
-    let points_px: Vec<f32> = (0..256).map(|_| (rng.unit() * f64::from(spec.image.width)) as f32).collect();
+    let image: Vec<u8> = (0..pixels * 3)
+        .map(|i| if i % 97 == 0 { rng.next() as u8 } else { base })
+        .collect();
+    let mask: Vec<u8> = (0..pixels.div_ceil(8))
+        .map(|i| if i % 31 == 0 { 0xff } else { 0 })
+        .collect();
+    let points_px: Vec<f32> = (0..256)
+        .map(|_| (rng.unit() * f64::from(spec.image.width)) as f32)
+        .collect();
     FrameRow {
         frame_id: frame_id(hash, e, f),
         episode_id: episode_id.into(),
@@ -176,7 +196,13 @@ mod tests {
 
     #[test]
     fn synthetic_rows_are_consistent_and_deterministic() {
-        let spec = SynthSpec { seed: 3, episodes: 2, steps: 4, image: ImageSize::new(48, 48), round: 0 };
+        let spec = SynthSpec {
+            seed: 3,
+            episodes: 2,
+            steps: 4,
+            image: ImageSize::new(48, 48),
+            round: 0,
+        };
         let a = generate(spec);
         let b = generate(spec);
         assert_eq!(a.transitions, b.transitions);

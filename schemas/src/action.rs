@@ -59,7 +59,11 @@ impl Action {
     /// Validates every component against the image it refers to.
     pub fn new(image: ImageSize, pick: PixelPoint, theta: f64, length_m: f64) -> Result<Self, ActionError> {
         if !(pick.is_finite() && image.contains(pick)) {
-            return Err(ActionError::PickOutsideImage { x: pick.x, y: pick.y, image });
+            return Err(ActionError::PickOutsideImage {
+                x: pick.x,
+                y: pick.y,
+                image,
+            });
         }
         if !(theta.is_finite() && (0.0..TAU).contains(&theta)) {
             return Err(ActionError::ThetaOutOfRange(theta));
@@ -110,7 +114,11 @@ macro_rules! bin_type {
             pub const COUNT: u32 = $count;
 
             pub fn new(index: u32) -> Result<Self, ActionError> {
-                if index < $count { Ok(Self(index as $repr)) } else { Err(ActionError::$err(index)) }
+                if index < $count {
+                    Ok(Self(index as $repr))
+                } else {
+                    Err(ActionError::$err(index))
+                }
             }
 
             pub fn index(self) -> u32 {
@@ -131,7 +139,9 @@ bin_type!(LengthBin, u8, LENGTH_BINS, LengthBinOutOfRange);
 impl PickClass {
     pub fn from_cell(row: u32, col: u32) -> Result<Self, ActionError> {
         if row >= PICK_GRID || col >= PICK_GRID {
-            return Err(ActionError::PickClassOutOfRange(row.saturating_mul(PICK_GRID).saturating_add(col)));
+            return Err(ActionError::PickClassOutOfRange(
+                row.saturating_mul(PICK_GRID).saturating_add(col),
+            ));
         }
         Self::new(row * PICK_GRID + col)
     }
@@ -203,12 +213,20 @@ impl ActionGrid {
         let pick = self.pick_cell_centre(d.pick);
         let theta = (f64::from(d.theta.index()) + 0.5) * THETA_BIN_WIDTH;
         let length = MIN_LENGTH_M + (f64::from(d.length.index()) + 0.5) * LENGTH_BIN_WIDTH;
-        Action { pick, theta, length_m: length }
+        Action {
+            pick,
+            theta,
+            length_m: length,
+        }
     }
 
     pub fn pick_class(&self, p: PixelPoint) -> Result<PickClass, ActionError> {
         if !(p.is_finite() && self.image.contains(p)) {
-            return Err(ActionError::PickOutsideImage { x: p.x, y: p.y, image: self.image });
+            return Err(ActionError::PickOutsideImage {
+                x: p.x,
+                y: p.y,
+                image: self.image,
+            });
         }
         let col = cell_of(p.x, self.image.width);
         let row = cell_of(p.y, self.image.height);

@@ -41,22 +41,20 @@ impl CameraCalibration {
         let px_per_m = f64::from(image.width) / table_width_m;
         let cx = f64::from(image.width) / 2.0;
         let cy = f64::from(image.height) / 2.0;
-        Self::from_homography(
-            image,
-            [[px_per_m, 0.0, cx], [0.0, -px_per_m, cy], [0.0, 0.0, 1.0]],
-        )
+        Self::from_homography(image, [[px_per_m, 0.0, cx], [0.0, -px_per_m, cy], [0.0, 0.0, 1.0]])
     }
 
     /// Any planar calibration, such as one estimated from a checkerboard on a real robot's table.
-    pub fn from_homography(
-        image: ImageSize,
-        table_to_image: [[f64; 3]; 3],
-    ) -> Result<Self, CalibrationError> {
+    pub fn from_homography(image: ImageSize, table_to_image: [[f64; 3]; 3]) -> Result<Self, CalibrationError> {
         if table_to_image.iter().flatten().any(|v| !v.is_finite()) {
             return Err(CalibrationError::NonFinite);
         }
         let image_to_table = invert3(&table_to_image)?;
-        Ok(Self { image, table_to_image, image_to_table })
+        Ok(Self {
+            image,
+            table_to_image,
+            image_to_table,
+        })
     }
 
     pub fn to_pixel(&self, p: TablePoint) -> PixelPoint {
@@ -103,9 +101,21 @@ fn apply(m: &[[f64; 3]; 3], x: f64, y: f64) -> (f64, f64) {
 fn invert3(m: &[[f64; 3]; 3]) -> Result<[[f64; 3]; 3], CalibrationError> {
     let c = |r: usize, k: usize| m[r][k];
     let cof = [
-        [c(1, 1) * c(2, 2) - c(1, 2) * c(2, 1), c(0, 2) * c(2, 1) - c(0, 1) * c(2, 2), c(0, 1) * c(1, 2) - c(0, 2) * c(1, 1)],
-        [c(1, 2) * c(2, 0) - c(1, 0) * c(2, 2), c(0, 0) * c(2, 2) - c(0, 2) * c(2, 0), c(0, 2) * c(1, 0) - c(0, 0) * c(1, 2)],
-        [c(1, 0) * c(2, 1) - c(1, 1) * c(2, 0), c(0, 1) * c(2, 0) - c(0, 0) * c(2, 1), c(0, 0) * c(1, 1) - c(0, 1) * c(1, 0)],
+        [
+            c(1, 1) * c(2, 2) - c(1, 2) * c(2, 1),
+            c(0, 2) * c(2, 1) - c(0, 1) * c(2, 2),
+            c(0, 1) * c(1, 2) - c(0, 2) * c(1, 1),
+        ],
+        [
+            c(1, 2) * c(2, 0) - c(1, 0) * c(2, 2),
+            c(0, 0) * c(2, 2) - c(0, 2) * c(2, 0),
+            c(0, 2) * c(1, 0) - c(0, 0) * c(1, 2),
+        ],
+        [
+            c(1, 0) * c(2, 1) - c(1, 1) * c(2, 0),
+            c(0, 1) * c(2, 0) - c(0, 0) * c(2, 1),
+            c(0, 0) * c(1, 1) - c(0, 1) * c(1, 0),
+        ],
     ];
     let det = c(0, 0) * cof[0][0] + c(0, 1) * cof[1][0] + c(0, 2) * cof[2][0];
     let scale = m.iter().flatten().map(|v| v.abs()).fold(0.0, f64::max).powi(3);

@@ -9,10 +9,11 @@ pub mod action;
 pub mod bus;
 pub mod calibration;
 pub mod geometry;
+pub mod policy;
 pub mod rows;
 pub mod tables;
 
 pub use action::{Action, ActionError, ActionGrid, DiscreteAction, LengthBin, PickClass, ThetaBin};
-pub use calibration::{CameraCalibration, CalibrationError};
+pub use calibration::{CalibrationError, CameraCalibration};
 pub use geometry::{ImageSize, PixelPoint, TablePoint};
 pub use tables::{Source, Split, Table};

@@ -6,13 +6,13 @@ use std::sync::Arc;
 
 use arrow::array::{
     Array, ArrayRef, BinaryArray, BooleanArray, FixedSizeBinaryArray, Float32Array, Float64Array, Int64Array,
-    ListArray, RecordBatch, StringArray, UInt16Array, UInt32Array, UInt64Array, UInt8Array,
+    ListArray, RecordBatch, StringArray, UInt8Array, UInt16Array, UInt32Array, UInt64Array,
 };
 use arrow::buffer::OffsetBuffer;
 use arrow::datatypes::{DataType, Field};
 use arrow::error::ArrowError;
 
-use crate::tables::{Table, THUMBNAIL_BYTES};
+use crate::tables::{THUMBNAIL_BYTES, Table};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct EpisodeRow {
@@ -134,8 +134,16 @@ impl EpisodeRow {
     pub fn from_batch(b: &RecordBatch) -> Result<Vec<Self>, ArrowError> {
         let c = Columns(b);
         let (id, round, source, split) = (c.str("episode_id")?, c.u32("round")?, c.str("source")?, c.str("split")?);
-        let (hash, name, idx) = (c.str("source_file_hash")?, c.str("source_file_name")?, c.u32("episode_index")?);
-        let (start, end, count) = (c.i64("started_at_ns")?, c.i64("ended_at_ns")?, c.u32("transition_count")?);
+        let (hash, name, idx) = (
+            c.str("source_file_hash")?,
+            c.str("source_file_name")?,
+            c.u32("episode_index")?,
+        );
+        let (start, end, count) = (
+            c.i64("started_at_ns")?,
+            c.i64("ended_at_ns")?,
+            c.u32("transition_count")?,
+        );
         let (not_copied, ended_by, robot) = (c.u64("frames_not_copied")?, c.str("ended_by")?, c.str("robot")?);
         let (rope, table, seed) = (c.str("rope_preset")?, c.str("table_preset")?, c.u64("seed")?);
         let (cal, flagged) = (c.str("calibration_json")?, c.u32("flagged_transitions")?);
@@ -216,14 +224,38 @@ impl TransitionRow {
             s("after_frame_id")?,
             s("source_file_hash")?,
         );
-        let (round, step, w, h) = (c.u32("round")?, c.u32("step")?, c.u32("image_width")?, c.u32("image_height")?);
-        let (px, py, dx, dy) = (c.f32("pick_px_x")?, c.f32("pick_px_y")?, c.f32("drop_px_x")?, c.f32("drop_px_y")?);
-        let (mx, my, th, len) = (c.f64("pick_m_x")?, c.f64("pick_m_y")?, c.f64("theta_rad")?, c.f64("length_m")?);
+        let (round, step, w, h) = (
+            c.u32("round")?,
+            c.u32("step")?,
+            c.u32("image_width")?,
+            c.u32("image_height")?,
+        );
+        let (px, py, dx, dy) = (
+            c.f32("pick_px_x")?,
+            c.f32("pick_px_y")?,
+            c.f32("drop_px_x")?,
+            c.f32("drop_px_y")?,
+        );
+        let (mx, my, th, len) = (
+            c.f64("pick_m_x")?,
+            c.f64("pick_m_y")?,
+            c.f64("theta_rad")?,
+            c.f64("length_m")?,
+        );
         let pc = c.get::<UInt16Array>("pick_class")?;
         let (tb, lb) = (c.get::<UInt8Array>("theta_bin")?, c.get::<UInt8Array>("length_bin")?);
         let (t0, t1, aid) = (c.i64("started_at_ns")?, c.i64("settled_at_ns")?, c.u64("action_id")?);
-        let (req, res, disp) = (c.u64("request_log_offset")?, c.u64("result_log_offset")?, c.f32("rope_displacement_px")?);
-        let (f1, f2, f3, f4) = (c.bool("pick_missed_rope")?, c.bool("barely_moved")?, c.bool("rope_left_workspace")?, c.bool("frozen_frame")?);
+        let (req, res, disp) = (
+            c.u64("request_log_offset")?,
+            c.u64("result_log_offset")?,
+            c.f32("rope_displacement_px")?,
+        );
+        let (f1, f2, f3, f4) = (
+            c.bool("pick_missed_rope")?,
+            c.bool("barely_moved")?,
+            c.bool("rope_left_workspace")?,
+            c.bool("frozen_frame")?,
+        );
         Ok((0..b.num_rows())
             .map(|i| TransitionRow {
                 transition_id: tid.value(i).into(),
@@ -274,8 +306,13 @@ impl FrameRow {
                 )));
             }
         }
-        let thumbs = FixedSizeBinaryArray::try_from_iter(rows.iter().map(|r| r.thumbnail.as_slice()))
-            .or_else(|e| if rows.is_empty() { Ok(FixedSizeBinaryArray::new_null(THUMBNAIL_BYTES as i32, 0)) } else { Err(e) })?;
+        let thumbs = FixedSizeBinaryArray::try_from_iter(rows.iter().map(|r| r.thumbnail.as_slice())).or_else(|e| {
+            if rows.is_empty() {
+                Ok(FixedSizeBinaryArray::new_null(THUMBNAIL_BYTES as i32, 0))
+            } else {
+                Err(e)
+            }
+        })?;
         let points = points_array(rows)?;
         let cols: Vec<ArrayRef> = vec![
             strings(rows.iter().map(|r| r.frame_id.as_str())),
@@ -300,10 +337,24 @@ impl FrameRow {
 
     pub fn from_batch(b: &RecordBatch) -> Result<Vec<Self>, ArrowError> {
         let c = Columns(b);
-        let (fid, eid, enc, denc, hash) =
-            (c.str("frame_id")?, c.str("episode_id")?, c.str("encoding")?, c.str("depth_encoding")?, c.str("source_file_hash")?);
-        let (round, t, w, h) = (c.u32("round")?, c.i64("captured_at_ns")?, c.u32("width")?, c.u32("height")?);
-        let (img, depth, mask) = (c.get::<BinaryArray>("image")?, c.get::<BinaryArray>("depth")?, c.get::<BinaryArray>("mask")?);
+        let (fid, eid, enc, denc, hash) = (
+            c.str("frame_id")?,
+            c.str("episode_id")?,
+            c.str("encoding")?,
+            c.str("depth_encoding")?,
+            c.str("source_file_hash")?,
+        );
+        let (round, t, w, h) = (
+            c.u32("round")?,
+            c.i64("captured_at_ns")?,
+            c.u32("width")?,
+            c.u32("height")?,
+        );
+        let (img, depth, mask) = (
+            c.get::<BinaryArray>("image")?,
+            c.get::<BinaryArray>("depth")?,
+            c.get::<BinaryArray>("mask")?,
+        );
         let (count, off) = (c.u32("rope_pixel_count")?, c.u64("log_offset")?);
         let points = c.get::<ListArray>("points_px")?;
         let thumbs = c.get::<FixedSizeBinaryArray>("thumbnail")?;
@@ -442,7 +493,13 @@ pub(crate) mod tests {
         let b = FrameRow::to_batch(&frames).unwrap();
         assert_eq!(b.schema(), Table::Frames.schema());
         assert_eq!(FrameRow::from_batch(&b).unwrap(), frames);
-        assert!(FrameRow::to_batch(&[FrameRow { thumbnail: vec![0; 5], ..frame(0) }]).is_err());
+        assert!(
+            FrameRow::to_batch(&[FrameRow {
+                thumbnail: vec![0; 5],
+                ..frame(0)
+            }])
+            .is_err()
+        );
         assert_eq!(FrameRow::to_batch(&[]).unwrap().num_rows(), 0);
     }
 }

@@ -126,84 +126,369 @@ fn round_col() -> Field {
 fn episodes_fields() -> Vec<Field> {
     use DataType::*;
     vec![
-        col("episode_id", Utf8, false, "Stable id: '<first 16 hex of source_file_hash>-e<index, 5 digits>'."),
+        col(
+            "episode_id",
+            Utf8,
+            false,
+            "Stable id: '<first 16 hex of source_file_hash>-e<index, 5 digits>'.",
+        ),
         round_col(),
-        col("source", Utf8, false, "How the actions were chosen: 'random', 'active' or 'demo'."),
-        col("split", Utf8, false, "'train' or 'val', decided by hashing episode_id; never changes when data is added."),
-        col("source_file_hash", Utf8, false, "BLAKE3 of the raw MCAP file, 64 lowercase hex digits."),
-        col("source_file_name", Utf8, false, "File name of the raw log when ingested (informational; the hash is the identity)."),
-        col("episode_index", UInt32, false, "Index of the episode within its source file, from 0."),
-        col("started_at_ns", Int64, false, "Robot time of the episode's first message, ns since the Unix epoch."),
-        col("ended_at_ns", Int64, false, "Robot time of the episode's last message, ns since the Unix epoch."),
-        col("transition_count", UInt32, false, "Number of transitions (executed actions) in the episode."),
-        col("frames_not_copied", UInt64, false, "Camera frames of the episode that belong to no transition and stay only in the raw log."),
-        col("ended_by", Utf8, false, "'reset' if a reset closed the episode, 'end_of_log' otherwise."),
-        col("robot", Utf8, false, "Robot name from the log's metadata ('ropeline-sim' for the simulator)."),
-        col("rope_preset", Utf8, true, "Rope preset from the log's metadata, if any ('red', 'white_jute', 'black_cotton')."),
-        col("table_preset", Utf8, true, "Table preset from the log's metadata, if any ('green', 'white')."),
+        col(
+            "source",
+            Utf8,
+            false,
+            "How the actions were chosen: 'random', 'active' or 'demo'.",
+        ),
+        col(
+            "split",
+            Utf8,
+            false,
+            "'train' or 'val', decided by hashing episode_id; never changes when data is added.",
+        ),
+        col(
+            "source_file_hash",
+            Utf8,
+            false,
+            "BLAKE3 of the raw MCAP file, 64 lowercase hex digits.",
+        ),
+        col(
+            "source_file_name",
+            Utf8,
+            false,
+            "File name of the raw log when ingested (informational; the hash is the identity).",
+        ),
+        col(
+            "episode_index",
+            UInt32,
+            false,
+            "Index of the episode within its source file, from 0.",
+        ),
+        col(
+            "started_at_ns",
+            Int64,
+            false,
+            "Robot time of the episode's first message, ns since the Unix epoch.",
+        ),
+        col(
+            "ended_at_ns",
+            Int64,
+            false,
+            "Robot time of the episode's last message, ns since the Unix epoch.",
+        ),
+        col(
+            "transition_count",
+            UInt32,
+            false,
+            "Number of transitions (executed actions) in the episode.",
+        ),
+        col(
+            "frames_not_copied",
+            UInt64,
+            false,
+            "Camera frames of the episode that belong to no transition and stay only in the raw log.",
+        ),
+        col(
+            "ended_by",
+            Utf8,
+            false,
+            "'reset' if a reset closed the episode, 'end_of_log' otherwise.",
+        ),
+        col(
+            "robot",
+            Utf8,
+            false,
+            "Robot name from the log's metadata ('ropeline-sim' for the simulator).",
+        ),
+        col(
+            "rope_preset",
+            Utf8,
+            true,
+            "Rope preset from the log's metadata, if any ('red', 'white_jute', 'black_cotton').",
+        ),
+        col(
+            "table_preset",
+            Utf8,
+            true,
+            "Table preset from the log's metadata, if any ('green', 'white').",
+        ),
         col("seed", UInt64, true, "Collector seed from the log's metadata, if any."),
-        col("calibration_json", Utf8, false, "The camera calibration (schemas::CameraCalibration) as JSON: pixels <-> table metres."),
-        col("flagged_transitions", UInt32, false, "Transitions of this episode with at least one data-quality flag set."),
+        col(
+            "calibration_json",
+            Utf8,
+            false,
+            "The camera calibration (schemas::CameraCalibration) as JSON: pixels <-> table metres.",
+        ),
+        col(
+            "flagged_transitions",
+            UInt32,
+            false,
+            "Transitions of this episode with at least one data-quality flag set.",
+        ),
     ]
 }
 
 fn transitions_fields() -> Vec<Field> {
     use DataType::*;
     vec![
-        col("transition_id", Utf8, false, "Stable id: '<episode_id>-t<step, 5 digits>'."),
-        col("episode_id", Utf8, false, "The episode this transition belongs to (episodes.episode_id)."),
+        col(
+            "transition_id",
+            Utf8,
+            false,
+            "Stable id: '<episode_id>-t<step, 5 digits>'.",
+        ),
+        col(
+            "episode_id",
+            Utf8,
+            false,
+            "The episode this transition belongs to (episodes.episode_id).",
+        ),
         round_col(),
         col("step", UInt32, false, "Index of the action within its episode, from 0."),
-        col("action_id", UInt64, false, "The robot's id of the action request (unique within the source log)."),
-        col("source", Utf8, false, "How the action was chosen: 'random', 'active' or 'demo'."),
+        col(
+            "action_id",
+            UInt64,
+            false,
+            "The robot's id of the action request (unique within the source log).",
+        ),
+        col(
+            "source",
+            Utf8,
+            false,
+            "How the action was chosen: 'random', 'active' or 'demo'.",
+        ),
         col("split", Utf8, false, "'train' or 'val', the episode's split."),
-        col("before_frame_id", Utf8, false, "Last camera frame before the action started (frames.frame_id)."),
-        col("after_frame_id", Utf8, false, "First camera frame after the rope settled (frames.frame_id)."),
-        col("image_width", UInt32, false, "Width in pixels of the image the pixel coordinates refer to."),
-        col("image_height", UInt32, false, "Height in pixels of the image the pixel coordinates refer to."),
-        col("pick_px_x", Float32, false, "Pick point x, pixels in the camera image, [0, image_width), right-positive."),
-        col("pick_px_y", Float32, false, "Pick point y, pixels in the camera image, [0, image_height), down-positive."),
-        col("drop_px_x", Float32, false, "Drop point x, pixels in the camera image (may lie outside the image)."),
-        col("drop_px_y", Float32, false, "Drop point y, pixels in the camera image (may lie outside the image)."),
-        col("pick_m_x", Float64, false, "Pick point x, metres on the table plane, table frame (origin at image centre, +x right)."),
-        col("pick_m_y", Float64, false, "Pick point y, metres on the table plane, table frame (+y toward the image top)."),
-        col("theta_rad", Float64, false, "Drag direction, radians in [0, 2pi), counter-clockwise from the table's +x axis."),
-        col("length_m", Float64, false, "Drag length on the table, metres in [0.01, 0.15]."),
-        col("pick_class", UInt16, false, "Pick label: cell of the 20x20 grid over the image, row * 20 + col, [0, 400)."),
-        col("theta_bin", UInt8, false, "Direction label: uniform bin of [0, 2pi), [0, 36)."),
-        col("length_bin", UInt8, false, "Length label: uniform bin of [0.01, 0.15] m, [0, 10)."),
-        col("started_at_ns", Int64, false, "Robot time the action started, ns since the Unix epoch."),
-        col("settled_at_ns", Int64, false, "Robot time the rope settled after the action, ns since the Unix epoch."),
-        col("source_file_hash", Utf8, false, "BLAKE3 of the raw MCAP file this row came from, 64 lowercase hex digits."),
-        col("request_log_offset", UInt64, false, "Byte offset in the source file of the MCAP chunk holding the action request."),
-        col("result_log_offset", UInt64, false, "Byte offset in the source file of the MCAP chunk holding the action result."),
-        col("rope_displacement_px", Float32, false, "Mean distance, pixels, from each rope pixel after to the nearest rope pixel before; how far the rope moved."),
-        col("pick_missed_rope", Boolean, false, "Quality flag: the pick point was not on the rope (the gripper lifted nothing)."),
-        col("barely_moved", Boolean, false, "Quality flag: the rope moved less than the ingest threshold."),
-        col("rope_left_workspace", Boolean, false, "Quality flag: after the action, fewer rope pixels than the reset threshold are visible."),
-        col("frozen_frame", Boolean, false, "Quality flag: the before and after images are byte-identical, or the frame repeats an earlier one."),
+        col(
+            "before_frame_id",
+            Utf8,
+            false,
+            "Last camera frame before the action started (frames.frame_id).",
+        ),
+        col(
+            "after_frame_id",
+            Utf8,
+            false,
+            "First camera frame after the rope settled (frames.frame_id).",
+        ),
+        col(
+            "image_width",
+            UInt32,
+            false,
+            "Width in pixels of the image the pixel coordinates refer to.",
+        ),
+        col(
+            "image_height",
+            UInt32,
+            false,
+            "Height in pixels of the image the pixel coordinates refer to.",
+        ),
+        col(
+            "pick_px_x",
+            Float32,
+            false,
+            "Pick point x, pixels in the camera image, [0, image_width), right-positive.",
+        ),
+        col(
+            "pick_px_y",
+            Float32,
+            false,
+            "Pick point y, pixels in the camera image, [0, image_height), down-positive.",
+        ),
+        col(
+            "drop_px_x",
+            Float32,
+            false,
+            "Drop point x, pixels in the camera image (may lie outside the image).",
+        ),
+        col(
+            "drop_px_y",
+            Float32,
+            false,
+            "Drop point y, pixels in the camera image (may lie outside the image).",
+        ),
+        col(
+            "pick_m_x",
+            Float64,
+            false,
+            "Pick point x, metres on the table plane, table frame (origin at image centre, +x right).",
+        ),
+        col(
+            "pick_m_y",
+            Float64,
+            false,
+            "Pick point y, metres on the table plane, table frame (+y toward the image top).",
+        ),
+        col(
+            "theta_rad",
+            Float64,
+            false,
+            "Drag direction, radians in [0, 2pi), counter-clockwise from the table's +x axis.",
+        ),
+        col(
+            "length_m",
+            Float64,
+            false,
+            "Drag length on the table, metres in [0.01, 0.15].",
+        ),
+        col(
+            "pick_class",
+            UInt16,
+            false,
+            "Pick label: cell of the 20x20 grid over the image, row * 20 + col, [0, 400).",
+        ),
+        col(
+            "theta_bin",
+            UInt8,
+            false,
+            "Direction label: uniform bin of [0, 2pi), [0, 36).",
+        ),
+        col(
+            "length_bin",
+            UInt8,
+            false,
+            "Length label: uniform bin of [0.01, 0.15] m, [0, 10).",
+        ),
+        col(
+            "started_at_ns",
+            Int64,
+            false,
+            "Robot time the action started, ns since the Unix epoch.",
+        ),
+        col(
+            "settled_at_ns",
+            Int64,
+            false,
+            "Robot time the rope settled after the action, ns since the Unix epoch.",
+        ),
+        col(
+            "source_file_hash",
+            Utf8,
+            false,
+            "BLAKE3 of the raw MCAP file this row came from, 64 lowercase hex digits.",
+        ),
+        col(
+            "request_log_offset",
+            UInt64,
+            false,
+            "Byte offset in the source file of the MCAP chunk holding the action request.",
+        ),
+        col(
+            "result_log_offset",
+            UInt64,
+            false,
+            "Byte offset in the source file of the MCAP chunk holding the action result.",
+        ),
+        col(
+            "rope_displacement_px",
+            Float32,
+            false,
+            "Mean distance, pixels, from each rope pixel after to the nearest rope pixel before; how far the rope moved.",
+        ),
+        col(
+            "pick_missed_rope",
+            Boolean,
+            false,
+            "Quality flag: the pick point was not on the rope (the gripper lifted nothing).",
+        ),
+        col(
+            "barely_moved",
+            Boolean,
+            false,
+            "Quality flag: the rope moved less than the ingest threshold.",
+        ),
+        col(
+            "rope_left_workspace",
+            Boolean,
+            false,
+            "Quality flag: after the action, fewer rope pixels than the reset threshold are visible.",
+        ),
+        col(
+            "frozen_frame",
+            Boolean,
+            false,
+            "Quality flag: the before and after images are byte-identical, or the frame repeats an earlier one.",
+        ),
     ]
 }
 
 fn frames_fields() -> Vec<Field> {
     use DataType::*;
     vec![
-        col("frame_id", Utf8, false, "Stable id: '<first 16 hex of source_file_hash>-f<camera sequence number>'."),
-        col("episode_id", Utf8, false, "The episode this frame belongs to (episodes.episode_id)."),
+        col(
+            "frame_id",
+            Utf8,
+            false,
+            "Stable id: '<first 16 hex of source_file_hash>-f<camera sequence number>'.",
+        ),
+        col(
+            "episode_id",
+            Utf8,
+            false,
+            "The episode this frame belongs to (episodes.episode_id).",
+        ),
         round_col(),
-        col("captured_at_ns", Int64, false, "Robot time the frame was captured, ns since the Unix epoch."),
+        col(
+            "captured_at_ns",
+            Int64,
+            false,
+            "Robot time the frame was captured, ns since the Unix epoch.",
+        ),
         col("width", UInt32, false, "Image width, pixels."),
         col("height", UInt32, false, "Image height, pixels."),
-        col("encoding", Utf8, false, "Encoding of `image`: 'png', 'jpeg' (bytes exactly as logged) or 'rgb8' (raw, row-major)."),
+        col(
+            "encoding",
+            Utf8,
+            false,
+            "Encoding of `image`: 'png', 'jpeg' (bytes exactly as logged) or 'rgb8' (raw, row-major).",
+        ),
         col("image", Binary, false, "The RGB camera image, bytes as logged."),
-        col("depth_encoding", Utf8, true, "Encoding of `depth`: '32FC1' (little-endian f32 metres from the camera, row-major) or '16UC1' (u16 millimetres); null when the log has no depth."),
-        col("depth", Binary, true, "The depth image aligned with `image`, if logged."),
-        col("rope_pixel_count", UInt32, false, "Number of pixels the segmentation labels as rope."),
-        col("mask", Binary, false, "Rope mask: width*height bits, row-major, least-significant bit first, 1 = rope."),
-        col("points_px", List(Arc::new(Field::new("item", Float32, false))), false, "Point set for registration: x0, y0, x1, y1, ... pixels in the camera image, evenly spread over the mask."),
-        col("thumbnail", FixedSizeBinary(THUMBNAIL_BYTES as i32), false, "32x32 RGB thumbnail (u8, row-major, area-averaged) for the nearest-neighbour baseline."),
-        col("source_file_hash", Utf8, false, "BLAKE3 of the raw MCAP file this frame came from."),
-        col("log_offset", UInt64, false, "Byte offset in the source file of the MCAP chunk holding the frame."),
+        col(
+            "depth_encoding",
+            Utf8,
+            true,
+            "Encoding of `depth`: '32FC1' (little-endian f32 metres from the camera, row-major) or '16UC1' (u16 millimetres); null when the log has no depth.",
+        ),
+        col(
+            "depth",
+            Binary,
+            true,
+            "The depth image aligned with `image`, if logged.",
+        ),
+        col(
+            "rope_pixel_count",
+            UInt32,
+            false,
+            "Number of pixels the segmentation labels as rope.",
+        ),
+        col(
+            "mask",
+            Binary,
+            false,
+            "Rope mask: width*height bits, row-major, least-significant bit first, 1 = rope.",
+        ),
+        col(
+            "points_px",
+            List(Arc::new(Field::new("item", Float32, false))),
+            false,
+            "Point set for registration: x0, y0, x1, y1, ... pixels in the camera image, evenly spread over the mask.",
+        ),
+        col(
+            "thumbnail",
+            FixedSizeBinary(THUMBNAIL_BYTES as i32),
+            false,
+            "32x32 RGB thumbnail (u8, row-major, area-averaged) for the nearest-neighbour baseline.",
+        ),
+        col(
+            "source_file_hash",
+            Utf8,
+            false,
+            "BLAKE3 of the raw MCAP file this frame came from.",
+        ),
+        col(
+            "log_offset",
+            UInt64,
+            false,
+            "Byte offset in the source file of the MCAP chunk holding the frame.",
+        ),
     ]
 }
 
@@ -226,7 +511,9 @@ impl Source {
     }
 
     pub fn parse(s: &str) -> Option<Self> {
-        [Source::Random, Source::Active, Source::Demo].into_iter().find(|v| v.as_str() == s)
+        [Source::Random, Source::Active, Source::Demo]
+            .into_iter()
+            .find(|v| v.as_str() == s)
     }
 }
 
@@ -258,7 +545,11 @@ impl Split {
     /// split whatever else is in the store. `val_per_mille` of 1000 episodes go to validation
     /// (the paper's ~2.5K of ~62.5K pairs is 40 per mille).
     pub fn for_episode(episode_id: &str, val_per_mille: u32) -> Self {
-        if fnv1a64(episode_id.as_bytes()) % 1000 < u64::from(val_per_mille) { Split::Val } else { Split::Train }
+        if fnv1a64(episode_id.as_bytes()) % 1000 < u64::from(val_per_mille) {
+            Split::Val
+        } else {
+            Split::Train
+        }
     }
 }
 
@@ -267,7 +558,9 @@ pub const DEFAULT_VAL_PER_MILLE: u32 = 40;
 
 /// FNV-1a, 64-bit: tiny, stable across platforms and releases, good enough to spread ids.
 pub fn fnv1a64(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3))
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
+    })
 }
 
 #[cfg(test)]
@@ -281,7 +574,10 @@ mod tests {
             assert_eq!(s.metadata()[TABLE_KEY], t.name());
             assert_eq!(s.metadata()[VERSION_KEY], t.version().to_string());
             for f in s.fields() {
-                let doc = f.metadata().get(DOC_KEY).unwrap_or_else(|| panic!("{t}.{} has no doc", f.name()));
+                let doc = f
+                    .metadata()
+                    .get(DOC_KEY)
+                    .unwrap_or_else(|| panic!("{t}.{} has no doc", f.name()));
                 assert!(doc.len() > 10, "{t}.{} doc too short", f.name());
             }
             for p in t.partition_columns() {
@@ -297,8 +593,13 @@ mod tests {
 
     #[test]
     fn split_is_stable_and_near_its_share() {
-        assert_eq!(Split::for_episode("abc-e00001", 40), Split::for_episode("abc-e00001", 40));
-        let val = (0..10_000).filter(|i| Split::for_episode(&format!("f00d-e{i:05}"), 40) == Split::Val).count();
+        assert_eq!(
+            Split::for_episode("abc-e00001", 40),
+            Split::for_episode("abc-e00001", 40)
+        );
+        let val = (0..10_000)
+            .filter(|i| Split::for_episode(&format!("f00d-e{i:05}"), 40) == Split::Val)
+            .count();
         assert!((250..550).contains(&val), "{val} of 10000 in val");
         assert_eq!(Split::for_episode("x", 0), Split::Train);
         assert_eq!(Split::for_episode("x", 1000), Split::Val);

@@ -170,16 +170,24 @@ fn spawn_sim(args: &Args) -> anyhow::Result<(SimChild, String)> {
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let exe = std::env::current_exe().context("locating the ropeline binary")?;
     let mut cmd = Command::new(exe);
-    cmd.args(["sim", "serve", "--listen", &endpoint, "--robot", &args.robot])
-        .args(["--seed", &args.sim_seed.unwrap_or(args.seed).to_string()])
-        .args([
-            "--rope",
-            args.rope.as_deref().unwrap_or("red"),
-            "--table",
-            args.table.as_deref().unwrap_or("green"),
-        ])
-        .args(["--width", &args.width.to_string(), "--height", &args.height.to_string()])
-        .args(["--frame-rate-hz", &args.frame_rate_hz.to_string()]);
+    cmd.args([
+        "sim",
+        "serve",
+        "--exit-with-parent",
+        "--listen",
+        &endpoint,
+        "--robot",
+        &args.robot,
+    ])
+    .args(["--seed", &args.sim_seed.unwrap_or(args.seed).to_string()])
+    .args([
+        "--rope",
+        args.rope.as_deref().unwrap_or("red"),
+        "--table",
+        args.table.as_deref().unwrap_or("green"),
+    ])
+    .args(["--width", &args.width.to_string(), "--height", &args.height.to_string()])
+    .args(["--frame-rate-hz", &args.frame_rate_hz.to_string()]);
     if let Some(path) = &args.sim_config {
         cmd.arg("--sim-config").arg(path);
     }

@@ -54,6 +54,10 @@ pub struct ServeArgs {
     /// A full simulator configuration (JSON, `SimConfig`); overrides --rope and --table.
     #[arg(long)]
     pub sim_config: Option<PathBuf>,
+    /// Stop when the parent process dies (set by `collect --spawn-sim`, so that a collector
+    /// killed with SIGKILL does not leave its robot node running).
+    #[arg(long)]
+    pub exit_with_parent: bool,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -84,6 +88,9 @@ pub fn run_serve(args: ServeArgs) -> anyhow::Result<()> {
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(signal, Arc::clone(&stop)).context("installing signal handlers")?;
     }
+    if args.exit_with_parent {
+        exit_with_parent()?;
+    }
     let world = RopeWorld::new(sim_config(&args)?, args.seed).context("building the rope world")?;
     let node = NodeConfig {
         robot: args.robot.clone(),
@@ -98,5 +105,23 @@ pub fn run_serve(args: ServeArgs) -> anyhow::Result<()> {
     let node = RobotNode::open(world, node).context("starting the robot node")?;
     eprintln!("robot {} listening on {}", args.robot, args.listen.join(", "));
     node.serve(stop)?;
+    Ok(())
+}
+
+/// Asks the kernel to send SIGTERM (handled above: finish the action, then stop) when the parent
+/// dies, and covers the race where it died before the request.
+fn exit_with_parent() -> anyhow::Result<()> {
+    let parent = std::os::unix::process::parent_id();
+    // SAFETY: prctl(PR_SET_PDEATHSIG) takes a signal number and touches no memory of ours.
+    let rc = unsafe { libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM as libc::c_ulong, 0, 0, 0) };
+    if rc != 0 {
+        anyhow::bail!(
+            "cannot ask to exit with the parent process: {}",
+            std::io::Error::last_os_error()
+        );
+    }
+    if std::os::unix::process::parent_id() != parent || parent == 1 {
+        anyhow::bail!("the parent process exited before the robot node started");
+    }
     Ok(())
 }

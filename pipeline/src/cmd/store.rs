@@ -69,7 +69,11 @@ pub fn run(args: Args, config: &Config) -> Result<Outcome> {
     match args.command {
         StoreCommand::Init => {
             let store = Store::init(root)?;
-            println!("initialised an empty store at {} (snapshot {})", store.root(), store.latest()?);
+            println!(
+                "initialised an empty store at {} (snapshot {})",
+                store.root(),
+                store.latest()?
+            );
             Ok(Outcome::Success)
         }
         StoreCommand::Info { snapshot, json } => info(&open(config)?, snapshot, json),
@@ -80,9 +84,22 @@ pub fn run(args: Args, config: &Config) -> Result<Outcome> {
             println!("removed {removed} staged file(s) left by writers that never committed");
             Ok(Outcome::Success)
         }
-        StoreCommand::Synth { episodes, steps, width, height, seed, round } => {
+        StoreCommand::Synth {
+            episodes,
+            steps,
+            width,
+            height,
+            seed,
+            round,
+        } => {
             let store = Store::open_or_init(root)?.with_write_options(config.store.write_options());
-            let spec = SynthSpec { seed, episodes, steps, image: ImageSize::new(width, height), round };
+            let spec = SynthSpec {
+                seed,
+                episodes,
+                steps,
+                image: ImageSize::new(width, height),
+                round,
+            };
             let rows = synth::generate(spec);
             let id = write_rows(&store, round, &rows, "synth", config.store.commit_retries)?;
             println!(
@@ -109,15 +126,35 @@ fn pick(store: &Store, snapshot: Option<u64>) -> Result<SnapshotId> {
 }
 
 /// Writes the rows of all three tables as one snapshot, one file per table.
-pub fn write_rows(store: &Store, round: u32, rows: &synth::SynthRows, operation: &str, retries: u32) -> Result<SnapshotId> {
+pub fn write_rows(
+    store: &Store,
+    round: u32,
+    rows: &synth::SynthRows,
+    operation: &str,
+    retries: u32,
+) -> Result<SnapshotId> {
     let mut txn = store.begin(operation)?;
     let bar = progress::bar(3, "writing tables");
-    txn.write(Table::Episodes, round, &[EpisodeRow::to_batch(&rows.episodes)?], BTreeMap::new())?;
+    txn.write(
+        Table::Episodes,
+        round,
+        &[EpisodeRow::to_batch(&rows.episodes)?],
+        BTreeMap::new(),
+    )?;
     bar.inc(1);
-    txn.write(Table::Transitions, round, &[TransitionRow::to_batch(&rows.transitions)?], BTreeMap::new())?;
+    txn.write(
+        Table::Transitions,
+        round,
+        &[TransitionRow::to_batch(&rows.transitions)?],
+        BTreeMap::new(),
+    )?;
     bar.inc(1);
     // Frames in batches, so one batch never holds more than a few hundred images.
-    let batches = rows.frames.chunks(256).map(FrameRow::to_batch).collect::<Result<Vec<_>, _>>()?;
+    let batches = rows
+        .frames
+        .chunks(256)
+        .map(FrameRow::to_batch)
+        .collect::<Result<Vec<_>, _>>()?;
     txn.write(Table::Frames, round, &batches, BTreeMap::new())?;
     bar.finish_and_clear();
     Ok(txn.commit_with_retries(retries)?)
@@ -152,23 +189,44 @@ fn info(store: &Store, snapshot: Option<u64>, json: bool) -> Result<Outcome> {
         let v = serde_json::json!({
             "store": store.root(), "snapshot": m.id, "parent": m.parent,
             "committed_at": m.committed_at, "operation": m.operation, "tables": tables,
+            "quality": ropeline_ingest::quality_summary(&store.snapshot(m.id)?)?,
         });
         println!("{}", serde_json::to_string_pretty(&v)?);
         return Ok(Outcome::Success);
     }
     println!("store     {}", store.root());
     let parent = m.parent.map(|p| p.to_string()).unwrap_or_else(|| "none".into());
-    println!("snapshot  {} (parent {parent}), {} at {}", m.id, m.operation, m.committed_at);
-    println!("{:<12} {:>7} {:>6} {:>12} {:>14}", "table", "schema", "files", "rows", "bytes");
+    println!(
+        "snapshot  {} (parent {parent}), {} at {}",
+        m.id, m.operation, m.committed_at
+    );
+    println!(
+        "{:<12} {:>7} {:>6} {:>12} {:>14}",
+        "table", "schema", "files", "rows", "bytes"
+    );
     for t in &tables {
-        println!("{:<12} {:>7} {:>6} {:>12} {:>14}", t.table, format!("v{}", t.schema_version), t.files, t.rows, human_bytes(t.bytes));
+        println!(
+            "{:<12} {:>7} {:>6} {:>12} {:>14}",
+            t.table,
+            format!("v{}", t.schema_version),
+            t.files,
+            t.rows,
+            human_bytes(t.bytes)
+        );
+    }
+    let q = ropeline_ingest::quality_summary(&store.snapshot(m.id)?)?;
+    println!("quality   {} of {} transitions flagged", q.flagged, q.transitions);
+    for (flag, n) in &q.by_flag {
+        println!("  {flag:<20} {n:>10}");
     }
     Ok(Outcome::Success)
 }
 
 fn check(store: &Store, snapshot: Option<u64>, json: bool) -> Result<Outcome> {
     let id = pick(store, snapshot)?;
-    let report = store.check(id).with_context(|| format!("checking snapshot {id} of {}", store.root()))?;
+    let report = store
+        .check(id)
+        .with_context(|| format!("checking snapshot {id} of {}", store.root()))?;
     if json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else if report.is_ok() {
@@ -178,13 +236,21 @@ fn check(store: &Store, snapshot: Option<u64>, json: bool) -> Result<Outcome> {
             human_bytes(report.bytes_checked)
         );
     } else {
-        println!("snapshot {id}: {} problem(s) in {} files:", report.problems.len(), report.files_checked);
+        println!(
+            "snapshot {id}: {} problem(s) in {} files:",
+            report.problems.len(),
+            report.files_checked
+        );
         for p in &report.problems {
             println!("  {p}");
         }
         println!("restore the listed files from a backup, or re-run the job that wrote them with --force");
     }
-    Ok(if report.is_ok() { Outcome::Success } else { Outcome::ProblemsFound })
+    Ok(if report.is_ok() {
+        Outcome::Success
+    } else {
+        Outcome::ProblemsFound
+    })
 }
 
 fn snapshots(store: &Store, json: bool) -> Result<Outcome> {
@@ -197,8 +263,17 @@ fn snapshots(store: &Store, json: bool) -> Result<Outcome> {
             "files": m.files.len(), "tables": table_infos(&m),
         }));
         if !json {
-            let counts: Vec<String> = Table::ALL.iter().map(|&t| format!("{} {}", t.name(), m.rows_of(t))).collect();
-            println!("{:>6}  {}  {:<10} {}", m.id, m.committed_at, m.operation, counts.join(", "));
+            let counts: Vec<String> = Table::ALL
+                .iter()
+                .map(|&t| format!("{} {}", t.name(), m.rows_of(t)))
+                .collect();
+            println!(
+                "{:>6}  {}  {:<10} {}",
+                m.id,
+                m.committed_at,
+                m.operation,
+                counts.join(", ")
+            );
         }
     }
     if json {
@@ -215,5 +290,9 @@ pub fn human_bytes(b: u64) -> String {
         v /= 1024.0;
         u += 1;
     }
-    if u == 0 { format!("{b} B") } else { format!("{v:.1} {}", UNITS[u]) }
+    if u == 0 {
+        format!("{b} B")
+    } else {
+        format!("{v:.1} {}", UNITS[u])
+    }
 }

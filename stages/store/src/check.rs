@@ -51,13 +51,20 @@ impl Store {
     /// row count with the manifest. Problems are collected, not raised: the report lists them all.
     pub fn check(&self, id: SnapshotId) -> Result<CheckReport> {
         let snap = self.snapshot(id)?;
-        let mut report = CheckReport { snapshot: id, files_checked: 0, bytes_checked: 0, problems: Vec::new() };
+        let mut report = CheckReport {
+            snapshot: id,
+            files_checked: 0,
+            bytes_checked: 0,
+            problems: Vec::new(),
+        };
         for entry in &snap.manifest().files {
             report.files_checked += 1;
             let bytes = match snap.read_file_bytes(entry) {
                 Ok(b) => b,
                 Err(StoreError::MissingFile { .. }) => {
-                    report.problems.push(problem(entry, ProblemKind::Missing, "the file does not exist".into()));
+                    report
+                        .problems
+                        .push(problem(entry, ProblemKind::Missing, "the file does not exist".into()));
                     continue;
                 }
                 Err(e) => return Err(e),
@@ -70,17 +77,29 @@ impl Store {
 }
 
 fn problem(entry: &FileEntry, kind: ProblemKind, detail: String) -> Problem {
-    Problem { path: entry.path.clone(), kind, detail }
+    Problem {
+        path: entry.path.clone(),
+        kind,
+        detail,
+    }
 }
 
 fn check_file(entry: &FileEntry, bytes: Bytes) -> Vec<Problem> {
     let mut out = Vec::new();
     if bytes.len() as u64 != entry.bytes {
-        out.push(problem(entry, ProblemKind::SizeMismatch, format!("{} bytes, manifest says {}", bytes.len(), entry.bytes)));
+        out.push(problem(
+            entry,
+            ProblemKind::SizeMismatch,
+            format!("{} bytes, manifest says {}", bytes.len(), entry.bytes),
+        ));
     }
     let hash = blake3::hash(&bytes).to_hex().to_string();
     if hash != entry.blake3 {
-        out.push(problem(entry, ProblemKind::HashMismatch, format!("BLAKE3 {hash}, manifest says {}", entry.blake3)));
+        out.push(problem(
+            entry,
+            ProblemKind::HashMismatch,
+            format!("BLAKE3 {hash}, manifest says {}", entry.blake3),
+        ));
     }
     let builder = match ParquetRecordBatchReaderBuilder::try_new(bytes) {
         Ok(b) => b,
@@ -94,7 +113,11 @@ fn check_file(entry: &FileEntry, bytes: Bytes) -> Vec<Problem> {
     }
     let rows = builder.metadata().file_metadata().num_rows() as u64;
     if rows != entry.rows {
-        out.push(problem(entry, ProblemKind::RowCountMismatch, format!("{rows} rows, manifest says {}", entry.rows)));
+        out.push(problem(
+            entry,
+            ProblemKind::RowCountMismatch,
+            format!("{rows} rows, manifest says {}", entry.rows),
+        ));
     }
     out
 }

@@ -23,8 +23,15 @@ pub enum StoreError {
     #[error(
         "snapshot {snapshot} uses {table} schema version {found}, but this ropeline reads versions {readable}: upgrade ropeline to read this store"
     )]
-    UnknownSchemaVersion { snapshot: SnapshotId, table: Table, found: u32, readable: String },
-    #[error("snapshot manifest {path} has format version {found}; this ropeline reads format {supported}: upgrade ropeline")]
+    UnknownSchemaVersion {
+        snapshot: SnapshotId,
+        table: Table,
+        found: u32,
+        readable: String,
+    },
+    #[error(
+        "snapshot manifest {path} has format version {found}; this ropeline reads format {supported}: upgrade ropeline"
+    )]
     UnknownManifestFormat { path: String, found: u32, supported: u32 },
     #[error("snapshot {0} does not exist in this store: list them with `ropeline store snapshots`")]
     NoSuchSnapshot(SnapshotId),

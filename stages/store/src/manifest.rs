@@ -137,10 +137,16 @@ impl Manifest {
 
     /// Parses and validates a manifest read from `path`.
     pub fn from_json(path: &str, bytes: &[u8]) -> Result<Self> {
-        let m: Manifest = serde_json::from_slice(bytes)
-            .map_err(|e| StoreError::CorruptManifest { path: path.to_string(), reason: e.to_string() })?;
+        let m: Manifest = serde_json::from_slice(bytes).map_err(|e| StoreError::CorruptManifest {
+            path: path.to_string(),
+            reason: e.to_string(),
+        })?;
         if m.format != MANIFEST_FORMAT {
-            return Err(StoreError::UnknownManifestFormat { path: path.into(), found: m.format, supported: MANIFEST_FORMAT });
+            return Err(StoreError::UnknownManifestFormat {
+                path: path.into(),
+                found: m.format,
+                supported: MANIFEST_FORMAT,
+            });
         }
         if SnapshotId::from_manifest_name(path.rsplit('/').next().unwrap_or_default()) != Some(m.id) {
             return Err(StoreError::CorruptManifest {
@@ -172,7 +178,10 @@ mod tests {
         let id = SnapshotId(42);
         let path = id.manifest_path();
         assert_eq!(path, "_snapshots/00000000000000000042.json");
-        assert_eq!(SnapshotId::from_manifest_name(path.rsplit('/').next().unwrap()), Some(id));
+        assert_eq!(
+            SnapshotId::from_manifest_name(path.rsplit('/').next().unwrap()),
+            Some(id)
+        );
         assert_eq!(SnapshotId::from_manifest_name("00000000000000000042.json#1"), None);
         assert_eq!(SnapshotId::from_manifest_name("42.json"), None);
     }
@@ -182,9 +191,15 @@ mod tests {
         let m = Manifest::empty(SnapshotId(0), "2026-01-01T00:00:00Z".into());
         let path = SnapshotId(0).manifest_path();
         assert_eq!(Manifest::from_json(&path, &m.to_json()).unwrap(), m);
-        assert!(matches!(Manifest::from_json(&path, b"{ nope"), Err(StoreError::CorruptManifest { .. })));
+        assert!(matches!(
+            Manifest::from_json(&path, b"{ nope"),
+            Err(StoreError::CorruptManifest { .. })
+        ));
         let wrong_name = SnapshotId(3).manifest_path();
-        assert!(matches!(Manifest::from_json(&wrong_name, &m.to_json()), Err(StoreError::CorruptManifest { .. })));
+        assert!(matches!(
+            Manifest::from_json(&wrong_name, &m.to_json()),
+            Err(StoreError::CorruptManifest { .. })
+        ));
         let mut future = m.clone();
         future.schema_versions.insert(Table::Transitions, 99);
         assert!(matches!(

@@ -8,8 +8,8 @@ use arrow::array::{ArrayRef, RecordBatch, UInt32Array};
 use arrow::datatypes::{DataType, SchemaRef};
 use bytes::Bytes;
 use parquet::arrow::ArrowWriter;
-use parquet::arrow::arrow_reader::{ArrowReaderOptions, ParquetRecordBatchReaderBuilder};
 use parquet::arrow::ProjectionMask;
+use parquet::arrow::arrow_reader::{ArrowReaderOptions, ParquetRecordBatchReaderBuilder};
 use parquet::basic::{Compression, ZstdLevel};
 use parquet::file::metadata::PageIndexPolicy;
 use parquet::file::properties::{EnabledStatistics, WriterProperties};
@@ -32,7 +32,11 @@ pub struct WriteOptions {
 
 impl Default for WriteOptions {
     fn default() -> Self {
-        WriteOptions { row_group_rows: 64 * 1024, row_group_bytes: 64 * 1024 * 1024, zstd_level: 1 }
+        WriteOptions {
+            row_group_rows: 64 * 1024,
+            row_group_bytes: 64 * 1024 * 1024,
+            zstd_level: 1,
+        }
     }
 }
 
@@ -54,7 +58,10 @@ pub fn writer_properties(table: Table, opts: &WriteOptions) -> Result<WriterProp
     }
     // List columns' leaves are named `<col>.list.item`: no dictionary for point sets either.
     if table == Table::Frames {
-        b = b.set_column_dictionary_enabled(ColumnPath::from(vec!["points_px".into(), "list".into(), "item".into()]), false);
+        b = b.set_column_dictionary_enabled(
+            ColumnPath::from(vec!["points_px".into(), "list".into(), "item".into()]),
+            false,
+        );
     }
     Ok(b.build())
 }
@@ -92,13 +99,17 @@ pub fn decode(
     partition: &std::collections::BTreeMap<String, String>,
     opts: &ScanOptions,
 ) -> Result<Vec<RecordBatch>> {
-    let bad = |e: &dyn std::fmt::Display| StoreError::BadParquet { path: path.into(), reason: e.to_string() };
+    let bad = |e: &dyn std::fmt::Display| StoreError::BadParquet {
+        path: path.into(),
+        reason: e.to_string(),
+    };
     let reader_opts = ArrowReaderOptions::new().with_page_index_policy(PageIndexPolicy::Optional);
     let mut builder = ParquetRecordBatchReaderBuilder::try_new_with_options(data, reader_opts).map_err(|e| bad(&e))?;
     let file_schema = builder.schema().clone();
-    let wanted: Option<Vec<usize>> = opts.columns.as_ref().map(|cols| {
-        cols.iter().filter_map(|c| file_schema.index_of(c).ok()).collect()
-    });
+    let wanted: Option<Vec<usize>> = opts
+        .columns
+        .as_ref()
+        .map(|cols| cols.iter().filter_map(|c| file_schema.index_of(c).ok()).collect());
     if let Some(indices) = &wanted {
         let mask = ProjectionMask::roots(builder.parquet_schema(), indices.iter().copied());
         builder = builder.with_projection(mask);
@@ -122,8 +133,16 @@ pub fn output_schema(table: Table, opts: &ScanOptions) -> SchemaRef {
     match &opts.columns {
         None => full,
         Some(cols) => {
-            let fields: Vec<_> = full.fields().iter().filter(|f| cols.contains(f.name())).cloned().collect();
-            Arc::new(arrow::datatypes::Schema::new_with_metadata(fields, full.metadata().clone()))
+            let fields: Vec<_> = full
+                .fields()
+                .iter()
+                .filter(|f| cols.contains(f.name()))
+                .cloned()
+                .collect();
+            Arc::new(arrow::datatypes::Schema::new_with_metadata(
+                fields,
+                full.metadata().clone(),
+            ))
         }
     }
 }
@@ -142,9 +161,18 @@ fn with_partition_columns(
         }
         let value = partition.get(field.name()).ok_or_else(|| StoreError::SchemaMismatch {
             table,
-            reason: format!("column {} is neither in the file nor in its partition path", field.name()),
+            reason: format!(
+                "column {} is neither in the file nor in its partition path",
+                field.name()
+            ),
         })?;
-        columns.push(partition_array(table, field.data_type(), field.name(), value, batch.num_rows())?);
+        columns.push(partition_array(
+            table,
+            field.data_type(),
+            field.name(),
+            value,
+            batch.num_rows(),
+        )?);
     }
     Ok(RecordBatch::try_new(target.clone(), columns)?)
 }
@@ -158,6 +186,9 @@ fn partition_array(table: Table, ty: &DataType, name: &str, value: &str, rows: u
             })?;
             Ok(Arc::new(UInt32Array::from(vec![v; rows])))
         }
-        other => Err(StoreError::SchemaMismatch { table, reason: format!("partition column {name} of type {other} is not supported") }),
+        other => Err(StoreError::SchemaMismatch {
+            table,
+            reason: format!("partition column {name} of type {other} is not supported"),
+        }),
     }
 }

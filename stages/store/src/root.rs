@@ -31,11 +31,16 @@ pub fn resolve(root: &str, create: CreateDir) -> Result<ResolvedRoot> {
 }
 
 fn resolve_url(root: &str, create: CreateDir) -> Result<ResolvedRoot> {
-    let bad = |reason: String| StoreError::BadRoot { root: root.into(), reason };
+    let bad = |reason: String| StoreError::BadRoot {
+        root: root.into(),
+        reason,
+    };
     let url = url::Url::parse(root).map_err(|e| bad(format!("not a valid URL ({e})")))?;
     match url.scheme() {
         "file" => {
-            let path = url.to_file_path().map_err(|_| bad("a file:// URL must hold an absolute path".into()))?;
+            let path = url
+                .to_file_path()
+                .map_err(|_| bad("a file:// URL must hold an absolute path".into()))?;
             resolve_local(&path, root, create)
         }
         // In-memory stores live as long as the process: for tests and trying things out.
@@ -51,7 +56,11 @@ fn resolve_url(root: &str, create: CreateDir) -> Result<ResolvedRoot> {
                     url.scheme()
                 ))
             })?;
-            Ok(ResolvedRoot { display: root.into(), store: Arc::from(store), prefix })
+            Ok(ResolvedRoot {
+                display: root.into(),
+                store: Arc::from(store),
+                prefix,
+            })
         }
     }
 }
@@ -63,12 +72,17 @@ fn resolve_local(path: &std::path::Path, display: &str, create: CreateDir) -> Re
     if !path.exists() {
         match create {
             CreateDir::No => return Err(StoreError::NotAStore { root: display.into() }),
-            CreateDir::Yes => std::fs::create_dir_all(path)
-                .map_err(|source| StoreError::Io { path: display.into(), source })?,
+            CreateDir::Yes => std::fs::create_dir_all(path).map_err(|source| StoreError::Io {
+                path: display.into(),
+                source,
+            })?,
         }
     }
     let fs = LocalFileSystem::new_with_prefix(path)
-        .map_err(|source| StoreError::ObjectStore { root: display.into(), source })?
+        .map_err(|source| StoreError::ObjectStore {
+            root: display.into(),
+            source,
+        })?
         .with_fsync(true)
         .with_automatic_cleanup(true);
     Ok(ResolvedRoot {
@@ -83,6 +97,11 @@ fn memory_store(name: &str) -> Arc<dyn ObjectStore> {
     use std::collections::HashMap;
     use std::sync::{Mutex, OnceLock};
     static STORES: OnceLock<Mutex<HashMap<String, Arc<InMemory>>>> = OnceLock::new();
-    let mut map = STORES.get_or_init(Default::default).lock().unwrap_or_else(|p| p.into_inner());
-    map.entry(name.to_string()).or_insert_with(|| Arc::new(InMemory::new())).clone()
+    let mut map = STORES
+        .get_or_init(Default::default)
+        .lock()
+        .unwrap_or_else(|p| p.into_inner());
+    map.entry(name.to_string())
+        .or_insert_with(|| Arc::new(InMemory::new()))
+        .clone()
 }

@@ -37,11 +37,17 @@ impl Store {
     pub fn init(root: &str) -> Result<Store> {
         let store = Self::connect(root, CreateDir::Yes)?;
         if let Some(latest) = store.latest_opt()? {
-            return Err(StoreError::AlreadyAStore { root: root.into(), latest });
+            return Err(StoreError::AlreadyAStore {
+                root: root.into(),
+                latest,
+            });
         }
         let m = Manifest::empty(SnapshotId(0), now_rfc3339());
         store.create_manifest(&m).map_err(|e| match e {
-            StoreError::CommitConflict { winner, .. } => StoreError::AlreadyAStore { root: root.into(), latest: winner },
+            StoreError::CommitConflict { winner, .. } => StoreError::AlreadyAStore {
+                root: root.into(),
+                latest: winner,
+            },
             other => other,
         })?;
         Ok(store)
@@ -69,7 +75,10 @@ impl Store {
         let rt = tokio::runtime::Builder::new_current_thread()
             .enable_all()
             .build()
-            .map_err(|source| StoreError::Io { path: root.into(), source })?;
+            .map_err(|source| StoreError::Io {
+                path: root.into(),
+                source,
+            })?;
         Ok(Store {
             display: resolved.display,
             os: resolved.store,
@@ -97,13 +106,19 @@ impl Store {
     }
 
     fn os_err(&self, source: object_store::Error) -> StoreError {
-        StoreError::ObjectStore { root: self.display.clone(), source }
+        StoreError::ObjectStore {
+            root: self.display.clone(),
+            source,
+        }
     }
 
     /// Every committed snapshot, oldest first.
     pub fn snapshots(&self) -> Result<Vec<SnapshotId>> {
         let dir = self.path(SNAPSHOT_DIR);
-        let listing = self.rt.block_on(self.os.list_with_delimiter(Some(&dir))).map_err(|e| self.os_err(e))?;
+        let listing = self
+            .rt
+            .block_on(self.os.list_with_delimiter(Some(&dir)))
+            .map_err(|e| self.os_err(e))?;
         let mut ids: Vec<SnapshotId> = listing
             .objects
             .iter()
@@ -119,13 +134,18 @@ impl Store {
 
     /// The newest committed snapshot.
     pub fn latest(&self) -> Result<SnapshotId> {
-        self.latest_opt()?.ok_or_else(|| StoreError::NotAStore { root: self.display.clone() })
+        self.latest_opt()?.ok_or_else(|| StoreError::NotAStore {
+            root: self.display.clone(),
+        })
     }
 
     pub fn manifest(&self, id: SnapshotId) -> Result<Manifest> {
         let rel = id.manifest_path();
         let bytes = match self.get(&rel) {
-            Err(StoreError::ObjectStore { source: object_store::Error::NotFound { .. }, .. }) => {
+            Err(StoreError::ObjectStore {
+                source: object_store::Error::NotFound { .. },
+                ..
+            }) => {
                 return Err(StoreError::NoSuchSnapshot(id));
             }
             other => other?,
@@ -135,7 +155,10 @@ impl Store {
 
     /// Pins a snapshot for reading: everything read through it is as of that commit.
     pub fn snapshot(&self, id: SnapshotId) -> Result<Snapshot<'_>> {
-        Ok(Snapshot { store: self, manifest: self.manifest(id)? })
+        Ok(Snapshot {
+            store: self,
+            manifest: self.manifest(id)?,
+        })
     }
 
     pub fn latest_snapshot(&self) -> Result<Snapshot<'_>> {
@@ -181,13 +204,20 @@ impl Store {
 
     /// The atomic commit point: the manifest appears whole or not at all, and only once.
     fn create_manifest(&self, m: &Manifest) -> Result<()> {
-        let opts = PutOptions { mode: PutMode::Create, ..Default::default() };
+        let opts = PutOptions {
+            mode: PutMode::Create,
+            ..Default::default()
+        };
         let path = self.path(&m.id.manifest_path());
-        match self.rt.block_on(self.os.put_opts(&path, PutPayload::from(m.to_json()), opts)) {
+        match self
+            .rt
+            .block_on(self.os.put_opts(&path, PutPayload::from(m.to_json()), opts))
+        {
             Ok(_) => Ok(()),
-            Err(object_store::Error::AlreadyExists { .. }) => {
-                Err(StoreError::CommitConflict { base: m.parent.unwrap_or(SnapshotId(0)), winner: m.id })
-            }
+            Err(object_store::Error::AlreadyExists { .. }) => Err(StoreError::CommitConflict {
+                base: m.parent.unwrap_or(SnapshotId(0)),
+                winner: m.id,
+            }),
             Err(e) => Err(self.os_err(e)),
         }
     }
@@ -200,7 +230,10 @@ impl Store {
                 self.delete_if_present(&mv.staged_path)?;
                 continue;
             }
-            let opts = RenameOptions { target_mode: RenameTargetMode::Create, ..Default::default() };
+            let opts = RenameOptions {
+                target_mode: RenameTargetMode::Create,
+                ..Default::default()
+            };
             let (from, to) = (self.path(&mv.staged_path), self.path(&mv.path));
             match self.rt.block_on(self.os.rename_opts(&from, &to, opts)) {
                 Ok(()) => {}
@@ -246,15 +279,27 @@ impl Store {
     /// Relative paths of every object under `dir` (for checks and tests).
     pub fn list_objects(&self, dir: &str) -> Result<Vec<String>> {
         let base = self.path(dir);
-        let objects: Vec<object_store::ObjectMeta> =
-            self.rt.block_on(self.os.list(Some(&base)).try_collect()).map_err(|e| self.os_err(e))?;
-        let strip = if self.prefix.as_ref().is_empty() { String::new() } else { format!("{}/", self.prefix) };
-        Ok(objects.into_iter().map(|o| o.location.as_ref().trim_start_matches(&strip).to_string()).collect())
+        let objects: Vec<object_store::ObjectMeta> = self
+            .rt
+            .block_on(self.os.list(Some(&base)).try_collect())
+            .map_err(|e| self.os_err(e))?;
+        let strip = if self.prefix.as_ref().is_empty() {
+            String::new()
+        } else {
+            format!("{}/", self.prefix)
+        };
+        Ok(objects
+            .into_iter()
+            .map(|o| o.location.as_ref().trim_start_matches(&strip).to_string())
+            .collect())
     }
 }
 
 fn chrono_like_now() -> f64 {
-    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs_f64())
+        .unwrap_or(0.0)
 }
 
 pub(crate) fn now_rfc3339() -> String {
@@ -282,14 +327,20 @@ impl Snapshot<'_> {
     pub fn read_file_bytes(&self, entry: &FileEntry) -> Result<Bytes> {
         match self.store.get(&entry.path) {
             Ok(b) => return Ok(b),
-            Err(StoreError::ObjectStore { source: object_store::Error::NotFound { .. }, .. }) => {}
+            Err(StoreError::ObjectStore {
+                source: object_store::Error::NotFound { .. },
+                ..
+            }) => {}
             Err(e) => return Err(e),
         }
         if let Some(mv) = self.manifest.pending_moves.iter().find(|m| m.path == entry.path) {
             match self.store.get(&mv.staged_path) {
                 Ok(b) => return Ok(b),
                 // Moved between our two reads: it is in place now.
-                Err(StoreError::ObjectStore { source: object_store::Error::NotFound { .. }, .. }) => {
+                Err(StoreError::ObjectStore {
+                    source: object_store::Error::NotFound { .. },
+                    ..
+                }) => {
                     if let Ok(b) = self.store.get(&entry.path) {
                         return Ok(b);
                     }
@@ -297,7 +348,10 @@ impl Snapshot<'_> {
                 Err(e) => return Err(e),
             }
         }
-        Err(StoreError::MissingFile { snapshot: self.manifest.id, path: entry.path.clone() })
+        Err(StoreError::MissingFile {
+            snapshot: self.manifest.id,
+            path: entry.path.clone(),
+        })
     }
 
     /// Reads one file as record batches in the table's logical schema (partition columns back).
@@ -367,7 +421,10 @@ impl Transaction<'_> {
             tags,
         };
         if self.added.iter().any(|(e, _)| e.path == entry.path) {
-            return Err(StoreError::InvalidChange(format!("{} was staged twice in one write", entry.path)));
+            return Err(StoreError::InvalidChange(format!(
+                "{} was staged twice in one write",
+                entry.path
+            )));
         }
         self.store.put(&staged, data)?;
         self.added.push((entry.clone(), staged));
@@ -377,7 +434,10 @@ impl Transaction<'_> {
     /// Removes a live file from the next snapshot (its bytes stay for older snapshots).
     pub fn remove(&mut self, path: &str) -> Result<()> {
         if !self.base.files.iter().any(|f| f.path == path) {
-            return Err(StoreError::InvalidChange(format!("{path} is not a live file of snapshot {}", self.base.id)));
+            return Err(StoreError::InvalidChange(format!(
+                "{path} is not a live file of snapshot {}",
+                self.base.id
+            )));
         }
         self.removed.insert(path.to_string());
         Ok(())
@@ -416,7 +476,10 @@ impl Transaction<'_> {
                     self.rebase()?;
                 }
                 Err(StoreError::CommitConflict { winner, .. }) => {
-                    return Err(StoreError::CommitConflict { base: self.base.id, winner });
+                    return Err(StoreError::CommitConflict {
+                        base: self.base.id,
+                        winner,
+                    });
                 }
                 Err(e) => return Err(e),
             }
@@ -424,7 +487,13 @@ impl Transaction<'_> {
     }
 
     fn build_manifest(&self) -> Result<Manifest> {
-        let mut files: Vec<FileEntry> = self.base.files.iter().filter(|f| !self.removed.contains(&f.path)).cloned().collect();
+        let mut files: Vec<FileEntry> = self
+            .base
+            .files
+            .iter()
+            .filter(|f| !self.removed.contains(&f.path))
+            .cloned()
+            .collect();
         for (entry, _) in &self.added {
             if files.iter().any(|f| f.path == entry.path) {
                 return Err(StoreError::InvalidChange(format!(
@@ -447,7 +516,10 @@ impl Transaction<'_> {
             pending_moves: self
                 .added
                 .iter()
-                .map(|(e, staged)| PendingMove { staged_path: staged.clone(), path: e.path.clone() })
+                .map(|(e, staged)| PendingMove {
+                    staged_path: staged.clone(),
+                    path: e.path.clone(),
+                })
                 .collect(),
             annotations,
         })
@@ -457,7 +529,9 @@ impl Transaction<'_> {
     fn rebase(&mut self) -> Result<()> {
         let latest = self.store.manifest(self.store.latest()?)?;
         self.store.finish_pending_moves(&latest)?;
-        let conflict = |why: String| StoreError::InvalidChange(format!("cannot re-apply the write on snapshot {}: {why}", latest.id));
+        let conflict = |why: String| {
+            StoreError::InvalidChange(format!("cannot re-apply the write on snapshot {}: {why}", latest.id))
+        };
         for path in &self.removed {
             if !latest.files.iter().any(|f| &f.path == path) {
                 return Err(conflict(format!("{path}, which it removes, was removed concurrently")));
@@ -488,12 +562,19 @@ fn to_file_batches(table: Table, round: u32, batches: &[RecordBatch]) -> Result<
             .and_then(|c| c.as_any().downcast_ref::<UInt32Array>())
             .ok_or_else(|| mismatch("round column missing".into()))?;
         if rounds.null_count() > 0 || rounds.values().iter().any(|&r| r != round) {
-            return Err(mismatch(format!("rows of another round than {round} in a round={round} file")));
+            return Err(mismatch(format!(
+                "rows of another round than {round} in a round={round} file"
+            )));
         }
         let columns = file_schema
             .fields()
             .iter()
-            .map(|f| batch.column_by_name(f.name()).cloned().ok_or_else(|| mismatch(format!("column {} missing", f.name()))))
+            .map(|f| {
+                batch
+                    .column_by_name(f.name())
+                    .cloned()
+                    .ok_or_else(|| mismatch(format!("column {} missing", f.name())))
+            })
             .collect::<Result<Vec<_>>>()?;
         out.push(RecordBatch::try_new(file_schema.clone(), columns)?);
     }
@@ -503,7 +584,11 @@ fn to_file_batches(table: Table, round: u32, batches: &[RecordBatch]) -> Result<
 /// Compares names, types and nullability (metadata aside).
 pub(crate) fn check_fields(expected: &Schema, found: &Schema) -> std::result::Result<(), String> {
     if expected.fields().len() != found.fields().len() {
-        return Err(format!("expected {} columns, found {}", expected.fields().len(), found.fields().len()));
+        return Err(format!(
+            "expected {} columns, found {}",
+            expected.fields().len(),
+            found.fields().len()
+        ));
     }
     for (e, f) in expected.fields().iter().zip(found.fields()) {
         if e.name() != f.name() || e.data_type() != f.data_type() || e.is_nullable() != f.is_nullable() {

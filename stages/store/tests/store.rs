@@ -46,7 +46,8 @@ fn new_store() -> (tempfile::TempDir, PathBuf, Store) {
 
 fn write(store: &Store, range: std::ops::Range<u32>, round: u32) -> SnapshotId {
     let mut txn = store.begin("test").unwrap();
-    txn.write(Table::Episodes, round, &[batch(range, round)], BTreeMap::new()).unwrap();
+    txn.write(Table::Episodes, round, &[batch(range, round)], BTreeMap::new())
+        .unwrap();
     txn.commit().unwrap()
 }
 
@@ -54,7 +55,12 @@ fn ids(store: &Store, snapshot: SnapshotId) -> Vec<String> {
     let snap = store.snapshot(snapshot).unwrap();
     let mut out = Vec::new();
     for b in snap.read_table(Table::Episodes, &ScanOptions::default()).unwrap() {
-        let col = b.column_by_name("episode_id").unwrap().as_any().downcast_ref::<StringArray>().unwrap();
+        let col = b
+            .column_by_name("episode_id")
+            .unwrap()
+            .as_any()
+            .downcast_ref::<StringArray>()
+            .unwrap();
         out.extend(col.iter().map(|v| v.unwrap().to_string()));
     }
     out.sort();
@@ -88,13 +94,24 @@ fn commits_are_snapshots_and_readers_pin_them() {
     assert_eq!(ids(&store, s2).len(), 5);
     // A reader pinned on snapshot 1 keeps seeing snapshot 1.
     assert_eq!(pinned.manifest().rows_of(Table::Episodes), 3);
-    assert_eq!(pinned.read_table(Table::Episodes, &ScanOptions::default()).unwrap()[0].num_rows(), 3);
+    assert_eq!(
+        pinned.read_table(Table::Episodes, &ScanOptions::default()).unwrap()[0].num_rows(),
+        3
+    );
     let m2 = store.manifest(s2).unwrap();
     assert_eq!(m2.parent, Some(s1));
     assert_eq!(m2.files.len(), 2);
-    assert!(m2.files.iter().all(|f| f.path.starts_with("episodes/round=") && f.path.contains("/part-")));
+    assert!(
+        m2.files
+            .iter()
+            .all(|f| f.path.starts_with("episodes/round=") && f.path.contains("/part-"))
+    );
     // Partition columns come back from the path.
-    let b = store.snapshot(s2).unwrap().read_table(Table::Episodes, &ScanOptions::default()).unwrap();
+    let b = store
+        .snapshot(s2)
+        .unwrap()
+        .read_table(Table::Episodes, &ScanOptions::default())
+        .unwrap();
     assert_eq!(b[0].schema(), Table::Episodes.schema());
     assert_eq!(EpisodeRow::from_batch(&b[1]).unwrap()[0].round, 1);
     assert_eq!(store.snapshots().unwrap(), vec![SnapshotId(0), s1, s2]);
@@ -104,7 +121,10 @@ fn commits_are_snapshots_and_readers_pin_them() {
 fn projection_reads_only_the_asked_columns() {
     let (_d, _root, store) = new_store();
     let s = write(&store, 0..4, 2);
-    let opts = ScanOptions { columns: Some(vec!["episode_id".into(), "round".into()]), batch_size: 2 };
+    let opts = ScanOptions {
+        columns: Some(vec!["episode_id".into(), "round".into()]),
+        batch_size: 2,
+    };
     let batches = store.snapshot(s).unwrap().read_table(Table::Episodes, &opts).unwrap();
     assert_eq!(batches.len(), 2);
     assert_eq!(batches[0].num_columns(), 2);
@@ -117,13 +137,22 @@ fn a_writer_dropped_before_commit_leaves_the_previous_snapshot_and_no_visible_or
     let s1 = write(&store, 0..3, 0);
     {
         let mut txn = store.begin("crashing").unwrap();
-        txn.write(Table::Episodes, 0, &[batch(10..20, 0)], BTreeMap::new()).unwrap();
+        txn.write(Table::Episodes, 0, &[batch(10..20, 0)], BTreeMap::new())
+            .unwrap();
         // Dropped without commit: what a killed process leaves.
     }
     assert_eq!(store.latest().unwrap(), s1);
     assert_eq!(ids(&store, s1).len(), 3);
-    assert_eq!(parquet_files(&root.join("episodes")).len(), 1, "only the committed file is in the table folder");
-    assert_eq!(parquet_files(&root.join("_staging")).len(), 1, "the orphan stays in staging");
+    assert_eq!(
+        parquet_files(&root.join("episodes")).len(),
+        1,
+        "only the committed file is in the table folder"
+    );
+    assert_eq!(
+        parquet_files(&root.join("_staging")).len(),
+        1,
+        "the orphan stays in staging"
+    );
     assert!(store.check(s1).unwrap().is_ok());
     assert_eq!(store.gc_staging(std::time::Duration::ZERO).unwrap(), 1);
     assert!(parquet_files(&root.join("_staging")).is_empty());
@@ -166,7 +195,8 @@ fn racing_writer_threads_never_lose_an_update() {
                 for k in 0..3u32 {
                     let mut txn = store.begin("race").unwrap();
                     let start = w * 100 + k * 10;
-                    txn.write(Table::Episodes, 0, &[batch(start..start + 2, 0)], BTreeMap::new()).unwrap();
+                    txn.write(Table::Episodes, 0, &[batch(start..start + 2, 0)], BTreeMap::new())
+                        .unwrap();
                     txn.commit_with_retries(50).unwrap();
                 }
             })
@@ -185,7 +215,8 @@ fn writing_the_same_rows_twice_is_refused() {
     let (_d, _root, store) = new_store();
     write(&store, 0..3, 0);
     let mut txn = store.begin("again").unwrap();
-    txn.write(Table::Episodes, 0, &[batch(0..3, 0)], BTreeMap::new()).unwrap();
+    txn.write(Table::Episodes, 0, &[batch(0..3, 0)], BTreeMap::new())
+        .unwrap();
     assert!(matches!(txn.commit(), Err(StoreError::InvalidChange(_))));
 }
 
@@ -196,11 +227,18 @@ fn removing_a_file_replaces_rows_without_touching_older_snapshots() {
     let path = store.manifest(s1).unwrap().files[0].path.clone();
     let mut txn = store.begin("replace").unwrap();
     txn.remove(&path).unwrap();
-    txn.write(Table::Episodes, 0, &[batch(0..2, 0)], BTreeMap::new()).unwrap();
+    txn.write(Table::Episodes, 0, &[batch(0..2, 0)], BTreeMap::new())
+        .unwrap();
     let s2 = txn.commit().unwrap();
     assert_eq!(ids(&store, s2).len(), 2);
     assert_eq!(ids(&store, s1).len(), 3);
-    assert!(store.begin("x").unwrap().remove("episodes/round=0/nope.parquet").is_err());
+    assert!(
+        store
+            .begin("x")
+            .unwrap()
+            .remove("episodes/round=0/nope.parquet")
+            .is_err()
+    );
 }
 
 #[test]
@@ -238,7 +276,12 @@ fn check_finds_a_flipped_byte_a_missing_file_and_a_schema_mismatch() {
     // Round 2's file is valid Parquet of another table.
     let other = ropeline_store::parquet_io::encode(
         Table::Transitions,
-        &arrow::datatypes::Schema::new(vec![arrow::datatypes::Field::new("x", arrow::datatypes::DataType::Int32, false)]).into(),
+        &arrow::datatypes::Schema::new(vec![arrow::datatypes::Field::new(
+            "x",
+            arrow::datatypes::DataType::Int32,
+            false,
+        )])
+        .into(),
         &[RecordBatch::try_new(
             std::sync::Arc::new(arrow::datatypes::Schema::new(vec![arrow::datatypes::Field::new(
                 "x",
@@ -256,11 +299,20 @@ fn check_finds_a_flipped_byte_a_missing_file_and_a_schema_mismatch() {
     let report = store.check(s3).unwrap();
     let kinds = |round: &str| -> Vec<ProblemKind> {
         let path = &m.files.iter().find(|f| f.partition["round"] == round).unwrap().path;
-        report.problems.iter().filter(|p| &p.path == path).map(|p| p.kind.clone()).collect()
+        report
+            .problems
+            .iter()
+            .filter(|p| &p.path == path)
+            .map(|p| p.kind.clone())
+            .collect()
     };
     assert!(kinds("0").contains(&ProblemKind::HashMismatch), "{:?}", report.problems);
     assert_eq!(kinds("1"), vec![ProblemKind::Missing]);
-    assert!(kinds("2").contains(&ProblemKind::SchemaMismatch), "{:?}", report.problems);
+    assert!(
+        kinds("2").contains(&ProblemKind::SchemaMismatch),
+        "{:?}",
+        report.problems
+    );
     assert!(!report.is_ok());
 }
 
@@ -273,17 +325,29 @@ fn files_are_plain_parquet_that_the_parquet_crate_reads_alone() {
     let file = &store.manifest(s).unwrap().files[0];
     let path = root.join(&file.path);
     assert!(path.to_str().unwrap().contains("episodes/round=4/part-"));
-    let reader = ParquetRecordBatchReaderBuilder::try_new(fs::File::open(&path).unwrap()).unwrap().build().unwrap();
+    let reader = ParquetRecordBatchReaderBuilder::try_new(fs::File::open(&path).unwrap())
+        .unwrap()
+        .build()
+        .unwrap();
     let batches: Vec<RecordBatch> = reader.map(|b| b.unwrap()).collect();
     assert_eq!(batches.iter().map(|b| b.num_rows()).sum::<usize>(), 7);
-    let ids = batches[0].column_by_name("episode_id").unwrap().as_any().downcast_ref::<StringArray>().unwrap();
+    let ids = batches[0]
+        .column_by_name("episode_id")
+        .unwrap()
+        .as_any()
+        .downcast_ref::<StringArray>()
+        .unwrap();
     assert_eq!(ids.value(6), "feed-e00006");
     // The partition column lives in the path, as Hive readers expect.
     assert!(batches[0].column_by_name("round").is_none());
     // Row-group statistics are there for engines to prune with.
     let meta = SerializedFileReader::new(fs::File::open(&path).unwrap()).unwrap();
     let rg = meta.metadata().row_group(0);
-    let col = rg.columns().iter().find(|c| c.column_path().string() == "started_at_ns").unwrap();
+    let col = rg
+        .columns()
+        .iter()
+        .find(|c| c.column_path().string() == "started_at_ns")
+        .unwrap();
     assert!(col.statistics().is_some());
     assert!(col.column_index_offset().is_some(), "the page index is written");
 }
@@ -301,7 +365,10 @@ fn bad_roots_and_manifests_give_one_line_errors_that_say_what_to_do() {
 
     let root = dir.path().join("s");
     let store = Store::init(root.to_str().unwrap()).unwrap();
-    assert!(matches!(Store::init(root.to_str().unwrap()), Err(StoreError::AlreadyAStore { .. })));
+    assert!(matches!(
+        Store::init(root.to_str().unwrap()),
+        Err(StoreError::AlreadyAStore { .. })
+    ));
     write(&store, 0..2, 0);
     let manifest = root.join(SnapshotId(1).manifest_path());
     let good = fs::read(&manifest).unwrap();
@@ -311,7 +378,9 @@ fn bad_roots_and_manifests_give_one_line_errors_that_say_what_to_do() {
     assert!(!e.to_string().contains('\n'));
     assert!(e.to_string().contains("restore the file"), "{e}");
 
-    let text = String::from_utf8(good).unwrap().replacen("\"episodes\": 1", "\"episodes\": 42", 1);
+    let text = String::from_utf8(good)
+        .unwrap()
+        .replacen("\"episodes\": 1", "\"episodes\": 42", 1);
     fs::write(&manifest, text).unwrap();
     let e = store.manifest(SnapshotId(1)).unwrap_err();
     assert!(matches!(e, StoreError::UnknownSchemaVersion { found: 42, .. }), "{e}");

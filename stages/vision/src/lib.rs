@@ -1,15 +1,17 @@
 //! Rope perception from camera images, shared by the collector, ingest and evaluation.
 //!
-//! Today: [`segment`], the rope mask of an RGB (and optionally depth) image by colour, configured
-//! per rope and table preset, and the paper's reset threshold on the rope's pixel count.
+//! [`segment`]: the rope mask of an RGB (and optionally depth) image by colour, configured per rope
+//! and table preset, and the paper's reset threshold on the rope's pixel count; [`points`]: an
+//! evenly spread, fixed-size point set of a mask; [`thumbnail`]: the paper's 32×32 RGB thumbnail;
+//! [`tps_rpm`]: TPS-RPM registration and the paper's rope distance.
 //!
 //! This crate does no I/O, knows nothing of Zenoh, MCAP or the store, and does not depend on the
-//! simulator: it sees only pixels. Point sets, thumbnails and TPS-RPM registration come later, each
-//! in its own module beside `segment`.
+//! simulator: it sees only pixels and points.
 
 pub mod points;
 pub mod segment;
 pub mod thumbnail;
+pub mod tps_rpm;
 
 pub use points::{DEFAULT_POINT_COUNT, sample_points};
 pub use segment::{

@@ -51,7 +51,7 @@ fn segmentation_matches_the_rendered_rope_mask() {
             let action = Action::new(
                 frame.size,
                 pick,
-                rng.random_range(0.0..6.28),
+                rng.random_range(0.0..std::f64::consts::TAU),
                 rng.random_range(0.02..0.15),
             )
             .unwrap();

@@ -19,10 +19,30 @@ fn mean_iou_over_hundreds_of_frames_holds_its_floor() {
     let presets = [
         (RopePreset::Red, RopeColour::Red, TablePreset::Green, TableColour::Green),
         (RopePreset::Red, RopeColour::Red, TablePreset::White, TableColour::White),
-        (RopePreset::WhiteJute, RopeColour::WhiteJute, TablePreset::Green, TableColour::Green),
-        (RopePreset::WhiteJute, RopeColour::WhiteJute, TablePreset::White, TableColour::White),
-        (RopePreset::BlackCotton, RopeColour::BlackCotton, TablePreset::Green, TableColour::Green),
-        (RopePreset::BlackCotton, RopeColour::BlackCotton, TablePreset::White, TableColour::White),
+        (
+            RopePreset::WhiteJute,
+            RopeColour::WhiteJute,
+            TablePreset::Green,
+            TableColour::Green,
+        ),
+        (
+            RopePreset::WhiteJute,
+            RopeColour::WhiteJute,
+            TablePreset::White,
+            TableColour::White,
+        ),
+        (
+            RopePreset::BlackCotton,
+            RopeColour::BlackCotton,
+            TablePreset::Green,
+            TableColour::Green,
+        ),
+        (
+            RopePreset::BlackCotton,
+            RopeColour::BlackCotton,
+            TablePreset::White,
+            TableColour::White,
+        ),
     ];
     let (mut sum, mut n, mut worst) = (0.0f64, 0usize, 1.0f64);
     for (rp, rc, tp, tc) in presets {
@@ -42,10 +62,19 @@ fn mean_iou_over_hundreds_of_frames_holds_its_floor() {
             let i = rope[rng.random_range(0..rope.len())];
             let w = frame.size.width as usize;
             let pick = PixelPoint::new((i % w) as f64 + 0.5, (i / w) as f64 + 0.5);
-            let action = Action::new(frame.size, pick, rng.random_range(0.0..6.28), rng.random_range(0.01..0.15)).unwrap();
+            let action = Action::new(
+                frame.size,
+                pick,
+                rng.random_range(0.0..std::f64::consts::TAU),
+                rng.random_range(0.01..0.15),
+            )
+            .unwrap();
             let _ = world.execute(&action);
         }
-        println!("{rc:?} on {tc:?}: mean IoU {:.3} over {FRAMES_PER_PRESET} frames", preset_sum / FRAMES_PER_PRESET as f64);
+        println!(
+            "{rc:?} on {tc:?}: mean IoU {:.3} over {FRAMES_PER_PRESET} frames",
+            preset_sum / FRAMES_PER_PRESET as f64
+        );
         sum += preset_sum;
         n += FRAMES_PER_PRESET;
     }

@@ -1,0 +1,161 @@
+//! `ropeline index build [--incremental]` and `ropeline index query --current A.png --goal B.png`.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use ropeline_index::{Filter, KnnIndex, build, build_incremental, load_for};
+use ropeline_schemas::{ImageSize, Source, Split};
+use ropeline_store::Store;
+
+use crate::Outcome;
+use crate::config::Config;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Where index files live (default: `<store root>/_indexes` for a local store).
+    #[arg(long, global = true)]
+    pub index_dir: Option<PathBuf>,
+    #[command(subcommand)]
+    pub command: IndexCommand,
+}
+
+#[derive(Debug, clap::Subcommand)]
+pub enum IndexCommand {
+    /// Build the kNN index of the latest snapshot's transitions.
+    Build {
+        /// Start from the newest existing index and copy only the transitions it lacks.
+        #[arg(long)]
+        incremental: bool,
+    },
+    /// The transitions nearest to a (current, goal) pair of images, with their recorded actions.
+    Query {
+        #[arg(long)]
+        current: PathBuf,
+        #[arg(long)]
+        goal: PathBuf,
+        #[arg(long, default_value_t = 1)]
+        k: usize,
+        /// Only this split (train or val).
+        #[arg(long)]
+        split: Option<String>,
+        #[arg(long)]
+        round: Option<u32>,
+        /// Only this source (random, active or demo).
+        #[arg(long)]
+        source: Option<String>,
+    },
+}
+
+pub fn run(args: Args, config: &Config) -> Result<Outcome> {
+    let root = config.store.root.as_str();
+    let store = Store::open(root).with_context(|| format!("opening the store at {root}"))?;
+    let dir = index_dir(args.index_dir, root)?;
+    match args.command {
+        IndexCommand::Build { incremental } => build_cmd(&store, &dir, incremental),
+        IndexCommand::Query {
+            current,
+            goal,
+            k,
+            split,
+            round,
+            source,
+        } => {
+            let filter = Filter {
+                split: split
+                    .map(|s| Split::parse(&s).context("--split must be train or val"))
+                    .transpose()?,
+                round,
+                source: source
+                    .map(|s| Source::parse(&s).context("--source must be random, active or demo"))
+                    .transpose()?,
+            };
+            query_cmd(&store, &dir, &current, &goal, k, &filter)
+        }
+    }
+}
+
+fn index_dir(explicit: Option<PathBuf>, root: &str) -> Result<PathBuf> {
+    if let Some(d) = explicit {
+        return Ok(d);
+    }
+    let local = root.strip_prefix("file://").unwrap_or(root);
+    if local.contains("://") {
+        bail!("the store root {root} is not a local directory; pass --index-dir for the index files");
+    }
+    Ok(Path::new(local).join("_indexes"))
+}
+
+fn build_cmd(store: &Store, dir: &Path, incremental: bool) -> Result<Outcome> {
+    let snap = store.latest_snapshot()?;
+    let previous = if incremental {
+        ropeline_index::build::latest_in(dir)
+    } else {
+        None
+    };
+    let start = std::time::Instant::now();
+    let (index, reused) = match previous {
+        Some((_, path)) => {
+            let prev = KnnIndex::load(&path)?;
+            let n = prev.len();
+            (build_incremental(&snap, Some(prev))?, n)
+        }
+        None => (build(&snap)?, 0),
+    };
+    let path = index.save(dir)?;
+    println!(
+        "indexed {} transitions of snapshot {} ({} reused) in {:.1} s -> {}",
+        index.len(),
+        snap.id(),
+        reused.min(index.len()),
+        start.elapsed().as_secs_f64(),
+        path.display()
+    );
+    Ok(Outcome::Success)
+}
+
+fn query_cmd(store: &Store, dir: &Path, current: &Path, goal: &Path, k: usize, filter: &Filter) -> Result<Outcome> {
+    let snap = store.latest_snapshot()?;
+    let index = load_for(dir, snap.id().0)?;
+    let cur = thumbnail_of(current)?;
+    let goal = thumbnail_of(goal)?;
+    for n in index.query(&cur, &goal, k, filter) {
+        let e = &index.entries()[n.index];
+        println!(
+            "{:.1}\t{}\tpick=({:.1},{:.1}) px\ttheta={:.3} rad\tlength={:.3} m\t{} round {} {}",
+            n.distance,
+            e.transition_id,
+            e.pick_px_x,
+            e.pick_px_y,
+            e.theta_rad,
+            e.length_m,
+            e.split.as_str(),
+            e.round,
+            e.source.as_str()
+        );
+    }
+    Ok(Outcome::Success)
+}
+
+/// Decodes a PNG to rgb8 and returns its 32×32 thumbnail.
+fn thumbnail_of(path: &Path) -> Result<Vec<u8>> {
+    let file = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
+    let mut decoder = png::Decoder::new(std::io::BufReader::new(file));
+    decoder.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16);
+    let mut reader = decoder
+        .read_info()
+        .with_context(|| format!("reading PNG {}", path.display()))?;
+    let mut buf = vec![0; reader.output_buffer_size().context("PNG too large")?];
+    let info = reader
+        .next_frame(&mut buf)
+        .with_context(|| format!("decoding PNG {}", path.display()))?;
+    let px = &buf[..info.buffer_size()];
+    let rgb: Vec<u8> = match info.color_type {
+        png::ColorType::Rgb => px.to_vec(),
+        png::ColorType::Rgba => px.chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]).collect(),
+        png::ColorType::Grayscale => px.iter().flat_map(|&g| [g, g, g]).collect(),
+        png::ColorType::GrayscaleAlpha => px.chunks_exact(2).flat_map(|p| [p[0], p[0], p[0]]).collect(),
+        png::ColorType::Indexed => bail!("{}: indexed PNG was not expanded", path.display()),
+    };
+    let size = ImageSize::new(info.width, info.height);
+    Ok(ropeline_vision::thumbnail(&rgb, size)?)
+}

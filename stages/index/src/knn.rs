@@ -1,0 +1,169 @@
+//! The in-memory index and its exact, parallel, batched search.
+
+use rayon::prelude::*;
+use ropeline_schemas::tables::THUMBNAIL_BYTES;
+use ropeline_schemas::{Action, ActionError, ImageSize, PixelPoint, Source, Split};
+use serde::{Deserialize, Serialize};
+
+use crate::kernel::squared_l2;
+
+/// Bytes per indexed transition: the before thumbnail then the after thumbnail.
+pub const PAIR_BYTES: usize = 2 * THUMBNAIL_BYTES;
+
+/// Transitions per block of the scan: each block (256 × 6 KiB = 1.5 MiB) is read once and compared
+/// with every query of the batch while it is in cache.
+const BLOCK: usize = 256;
+
+/// What the index keeps of one transition besides its thumbnails.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Entry {
+    pub transition_id: String,
+    pub episode_id: String,
+    pub split: Split,
+    pub round: u32,
+    pub source: Source,
+    pub image_width: u32,
+    pub image_height: u32,
+    pub pick_px_x: f32,
+    pub pick_px_y: f32,
+    pub theta_rad: f64,
+    pub length_m: f64,
+}
+
+impl Entry {
+    /// The transition's recorded action.
+    pub fn action(&self) -> Result<Action, ActionError> {
+        let size = ImageSize::new(self.image_width, self.image_height);
+        let pick = PixelPoint::new(f64::from(self.pick_px_x), f64::from(self.pick_px_y));
+        Action::new(size, pick, self.theta_rad, self.length_m)
+    }
+}
+
+/// Which transitions a query may return; `None` admits all.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Filter {
+    pub split: Option<Split>,
+    pub round: Option<u32>,
+    pub source: Option<Source>,
+}
+
+impl Filter {
+    pub fn admits(&self, e: &Entry) -> bool {
+        self.split.is_none_or(|s| s == e.split)
+            && self.round.is_none_or(|r| r == e.round)
+            && self.source.is_none_or(|s| s == e.source)
+    }
+}
+
+/// One search result: the entry's position in the index and its pair distance.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Neighbour {
+    pub index: usize,
+    pub distance: f64,
+}
+
+/// Thumbnail pairs of one snapshot's transitions.
+#[derive(Debug, Clone, PartialEq)]
+pub struct KnnIndex {
+    pub(crate) snapshot: u64,
+    pub(crate) entries: Vec<Entry>,
+    pub(crate) data: Vec<u8>,
+}
+
+impl KnnIndex {
+    /// An index of `entries` whose thumbnail pairs are `data` (`entries.len() * PAIR_BYTES` bytes).
+    pub fn from_parts(snapshot: u64, entries: Vec<Entry>, data: Vec<u8>) -> Option<Self> {
+        (data.len() == entries.len() * PAIR_BYTES).then_some(Self {
+            snapshot,
+            entries,
+            data,
+        })
+    }
+
+    pub fn snapshot(&self) -> u64 {
+        self.snapshot
+    }
+
+    pub fn len(&self) -> usize {
+        self.entries.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.entries.is_empty()
+    }
+
+    pub fn entries(&self) -> &[Entry] {
+        &self.entries
+    }
+
+    /// The before and after thumbnails of entry `i`.
+    pub fn pair(&self, i: usize) -> (&[u8], &[u8]) {
+        let p = &self.data[i * PAIR_BYTES..(i + 1) * PAIR_BYTES];
+        p.split_at(THUMBNAIL_BYTES)
+    }
+
+    /// The `k` nearest admitted transitions to one (current, goal) query, nearest first.
+    pub fn query(&self, current: &[u8], goal: &[u8], k: usize, filter: &Filter) -> Vec<Neighbour> {
+        self.query_batch(&[(current, goal)], k, filter)
+            .pop()
+            .unwrap_or_default()
+    }
+
+    /// The `k` nearest admitted transitions for each query, nearest first; ties go to the earlier
+    /// entry. Thumbnails shorter than [`THUMBNAIL_BYTES`] compare only their common prefix.
+    pub fn query_batch(&self, queries: &[(&[u8], &[u8])], k: usize, filter: &Filter) -> Vec<Vec<Neighbour>> {
+        let k = k.max(1);
+        let empty = || vec![Vec::new(); queries.len()];
+        self.data
+            .par_chunks(BLOCK * PAIR_BYTES)
+            .enumerate()
+            .map(|(b, block)| self.scan_block(b * BLOCK, block, queries, k, filter))
+            .reduce(empty, |mut acc, other| {
+                for (a, o) in acc.iter_mut().zip(other) {
+                    for n in o {
+                        push_top(a, n, k);
+                    }
+                }
+                acc
+            })
+    }
+
+    fn scan_block(
+        &self,
+        first: usize,
+        block: &[u8],
+        queries: &[(&[u8], &[u8])],
+        k: usize,
+        filter: &Filter,
+    ) -> Vec<Vec<Neighbour>> {
+        let mut out = vec![Vec::with_capacity(k + 1); queries.len()];
+        for (off, pair) in block.chunks_exact(PAIR_BYTES).enumerate() {
+            let index = first + off;
+            if !filter.admits(&self.entries[index]) {
+                continue;
+            }
+            let (before, after) = pair.split_at(THUMBNAIL_BYTES);
+            for (top, (cur, goal)) in out.iter_mut().zip(queries) {
+                let distance = pair_distance(before, after, cur, goal);
+                push_top(top, Neighbour { index, distance }, k);
+            }
+        }
+        out
+    }
+}
+
+/// `‖before − current‖₂ + ‖after − goal‖₂`.
+pub fn pair_distance(before: &[u8], after: &[u8], current: &[u8], goal: &[u8]) -> f64 {
+    (squared_l2(before, current) as f64).sqrt() + (squared_l2(after, goal) as f64).sqrt()
+}
+
+/// Inserts into a sorted top-`k` list (ascending distance, then index).
+fn push_top(top: &mut Vec<Neighbour>, n: Neighbour, k: usize) {
+    let worse = |a: &Neighbour, b: &Neighbour| (a.distance, a.index) > (b.distance, b.index);
+    if top.len() == k && top.last().is_some_and(|last| !worse(last, &n)) {
+        return;
+    }
+    let pos = top.partition_point(|x| !worse(x, &n));
+    top.insert(pos, n);
+    top.truncate(k);
+}

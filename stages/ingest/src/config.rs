@@ -1,0 +1,49 @@
+//! `[ingest]` configuration: memory bounds, parallelism, point sets and quality thresholds.
+
+use serde::{Deserialize, Serialize};
+
+/// How ingest runs. Memory per worker is about `frame_window` camera frames plus `batch_mb` of
+/// rows waiting to be staged, plus one chunk (`max_record_mb` at most); `threads` workers run at
+/// once and `in_flight_batches` finished batches wait for the writer.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct IngestConfig {
+    /// Worker threads reading files in parallel; 0 = one per core.
+    pub threads: usize,
+    /// Largest MCAP record (chunk) accepted, MiB; a larger length is treated as corruption.
+    pub max_record_mb: u64,
+    /// Rows of one file are staged as Parquet once their frames reach this many MiB.
+    pub batch_mb: u64,
+    /// Finished batches waiting for the writer, at most (back-pressure on the workers).
+    pub in_flight_batches: usize,
+    /// Recent camera frames kept per file to match action results to (older frames that no
+    /// transition uses are counted as not copied).
+    pub frame_window: usize,
+    /// Files per store commit; a very long run commits one snapshot per this many files.
+    pub files_per_commit: usize,
+    /// Points in each frame's registration point set.
+    pub point_count: usize,
+    /// Episodes in validation, per mille (see `Split::for_episode`).
+    pub val_per_mille: u32,
+    /// A transition whose rope moved less than this (mean pixels) is flagged `barely_moved`.
+    pub barely_moved_px: f32,
+    /// A pick with no rope pixel within this many pixels is flagged `pick_missed_rope`.
+    pub pick_radius_px: f32,
+}
+
+impl Default for IngestConfig {
+    fn default() -> Self {
+        Self {
+            threads: 0,
+            max_record_mb: 256,
+            batch_mb: 64,
+            in_flight_batches: 2,
+            frame_window: 128,
+            files_per_commit: 256,
+            point_count: ropeline_vision::DEFAULT_POINT_COUNT,
+            val_per_mille: ropeline_schemas::tables::DEFAULT_VAL_PER_MILLE,
+            barely_moved_px: 1.0,
+            pick_radius_px: 2.0,
+        }
+    }
+}

@@ -1,0 +1,34 @@
+//! Ingest: raw MCAP robot logs into the episode store.
+//!
+//! `ingest` finds `*.mcap` files, hashes each (BLAKE3, streamed), skips sources the store already
+//! holds (`ingested/<hash>` annotation), and streams the rest, in parallel over files with
+//! `rayon`, through a reader that frames records itself so that damage costs only the damaged
+//! chunk. Each file's messages are cut into episodes (stretches between resets) and transitions
+//! (one action result with the last frame before it and the first frame after the rope settled,
+//! matched by the frame ids in the result); the frames transitions use are segmented (mask, pixel
+//! count, point set, thumbnail) and copied with their image bytes as logged. Rows are staged in
+//! bounded batches and committed as one snapshot per group of files, each staged file tagged with
+//! its source's hash so `--force` can replace a source's rows. Every problem is reported with the
+//! file, the byte offset and what was wrong, and counted; nothing on any input panics.
+//!
+//! What it does not do: it does not talk to robots or Zenoh, does not re-encode images, does not
+//! train or index, and does not delete raw logs. It reads the topics and schemas of
+//! `ropeline_schemas::bus` and ignores (but counts) any other topic. Within one file work is
+//! sequential: parallelism is across files.
+
+pub mod config;
+pub mod cut;
+pub mod discover;
+pub mod error;
+pub mod frames;
+pub mod quality;
+pub mod reader;
+pub mod report;
+pub mod run;
+pub mod synth;
+
+pub use config::IngestConfig;
+pub use error::IngestError;
+pub use quality::{QualitySummary, quality_summary};
+pub use report::{Damage, DamageKind, FileReport, FileStatus, RunReport};
+pub use run::{INGESTED_PREFIX, IngestOptions, OPERATION, Progress, SOURCE_TAG, ingest, ingested_sources};

@@ -1,0 +1,202 @@
+//! What a run did, per file: the machine-readable report (`--report`) and its human summary.
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+/// What was wrong with one part of a file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DamageKind {
+    /// Not an MCAP file at all.
+    NotMcap,
+    /// The file ends early (the writer crashed): what came before was read.
+    Truncated,
+    /// A record's framing or content does not parse.
+    CorruptRecord,
+    /// A chunk fails decompression or its CRC.
+    CorruptChunk,
+    /// A ropeline topic logged with a schema this version does not read.
+    UnknownSchema,
+    /// A topic ingest needs is not in the file.
+    MissingTopic,
+    /// A message's log time is earlier than the one before it.
+    OutOfOrder,
+    /// A message that does not decode (bad JSON, bad CDR).
+    BadMessage,
+    /// An action request with NaN or out-of-range values.
+    BadAction,
+    /// An action result whose before or after frame is not in the log.
+    MissingFrame,
+    /// A camera image whose size is not the calibrated camera's.
+    WrongImageSize,
+    /// The `ropeline` metadata record is missing or unreadable.
+    BadMetadata,
+}
+
+/// One problem, with where it was.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Damage {
+    /// Byte offset in the file of the record (or chunk) concerned; 0 for whole-file problems (a missing topic).
+    pub offset: u64,
+    pub kind: DamageKind,
+    pub message: String,
+}
+
+/// What happened to one input file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FileStatus {
+    /// Read whole, every row written.
+    Ingested,
+    /// Already in the store (same content hash), or a duplicate of another input of this run.
+    Skipped,
+    /// Read with problems: every recoverable row written, the problems listed.
+    Damaged,
+    /// Could not be read at all (I/O error).
+    Failed,
+}
+
+/// Rows and events counted for one file.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct FileCounts {
+    pub messages: u64,
+    pub chunks: u64,
+    pub chunks_skipped: u64,
+    pub episodes: u64,
+    pub transitions: u64,
+    pub frames_copied: u64,
+    pub frames_not_copied: u64,
+    /// Actions the robot reported as failed (`ok: false`): no transition, the episode ends.
+    pub failed_actions: u64,
+    /// Transitions with at least one quality flag.
+    pub flagged_transitions: u64,
+}
+
+/// The report of one file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FileReport {
+    pub path: String,
+    /// BLAKE3 of the file, 64 hex digits (empty if it could not be read).
+    pub hash: String,
+    pub bytes: u64,
+    pub status: FileStatus,
+    /// Why it was skipped, or the I/O error that failed it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub note: Option<String>,
+    pub counts: FileCounts,
+    /// Messages on topics ingest does not read, by topic (kept in the raw log, not an error).
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub foreign_topics: BTreeMap<String, u64>,
+    /// Problems by kind.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub damage_counts: BTreeMap<DamageKind, u64>,
+    /// The first problems in file order (at most [`MAX_LISTED_DAMAGE`]); all are counted above.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub damage: Vec<Damage>,
+}
+
+/// Problems listed per file in the report; the rest are only counted.
+pub const MAX_LISTED_DAMAGE: usize = 100;
+
+impl FileReport {
+    pub fn new(path: String, hash: String, bytes: u64, status: FileStatus) -> Self {
+        Self {
+            path,
+            hash,
+            bytes,
+            status,
+            note: None,
+            counts: FileCounts::default(),
+            foreign_topics: BTreeMap::new(),
+            damage_counts: BTreeMap::new(),
+            damage: Vec::new(),
+        }
+    }
+
+    pub fn add_damage(&mut self, d: Damage) {
+        tracing::warn!(file = %self.path, offset = d.offset, kind = ?d.kind, "{}", d.message);
+        *self.damage_counts.entry(d.kind).or_insert(0) += 1;
+        if self.damage.len() < MAX_LISTED_DAMAGE {
+            self.damage.push(d);
+        }
+    }
+
+    pub fn damage_total(&self) -> u64 {
+        self.damage_counts.values().sum()
+    }
+}
+
+/// The report of one run.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct RunReport {
+    pub store: String,
+    /// Snapshots this run committed, in order (empty when nothing changed).
+    pub snapshots: Vec<u64>,
+    pub files: Vec<FileReport>,
+    pub totals: Totals,
+}
+
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Totals {
+    pub ingested: u64,
+    pub skipped: u64,
+    pub damaged: u64,
+    pub failed: u64,
+    pub bytes: u64,
+    pub episodes: u64,
+    pub transitions: u64,
+    pub frames_copied: u64,
+    pub damage: u64,
+}
+
+impl RunReport {
+    pub fn finish_totals(&mut self) {
+        let mut t = Totals::default();
+        for f in &self.files {
+            match f.status {
+                FileStatus::Ingested => t.ingested += 1,
+                FileStatus::Skipped => t.skipped += 1,
+                FileStatus::Damaged => t.damaged += 1,
+                FileStatus::Failed => t.failed += 1,
+            }
+            t.bytes += f.bytes;
+            t.episodes += f.counts.episodes;
+            t.transitions += f.counts.transitions;
+            t.frames_copied += f.counts.frames_copied;
+            t.damage += f.damage_total();
+        }
+        self.totals = t;
+    }
+
+    /// Whether any file was damaged or failed.
+    pub fn any_damage(&self) -> bool {
+        self.totals.damaged + self.totals.failed > 0
+    }
+
+    /// One line for people.
+    pub fn human_summary(&self) -> String {
+        let t = &self.totals;
+        let snap = match self.snapshots.last() {
+            Some(s) => format!("snapshot {s}"),
+            None => "store unchanged".into(),
+        };
+        format!(
+            "ingest: {} files ({} ingested, {} skipped, {} damaged, {} failed), {:.1} MB, {} episodes, {} transitions, {} frames, {} problems; {snap}",
+            self.files.len(),
+            t.ingested,
+            t.skipped,
+            t.damaged,
+            t.failed,
+            t.bytes as f64 / 1e6,
+            t.episodes,
+            t.transitions,
+            t.frames_copied,
+            t.damage
+        )
+    }
+
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).unwrap_or_else(|e| format!("{{\"error\":\"{e}\"}}"))
+    }
+}

@@ -1,0 +1,375 @@
+//! One ingest run: discover, hash, skip what the store has, cut the rest in parallel, stage the
+//! rows and commit one snapshot per group of files.
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use crossbeam_channel::{Receiver, Sender};
+use rayon::prelude::*;
+use ropeline_schemas::Table;
+use ropeline_schemas::rows::{EpisodeRow, FrameRow, TransitionRow};
+use ropeline_store::{Store, Transaction};
+
+use crate::config::IngestConfig;
+use crate::cut::{Cutter, Rows};
+use crate::discover::{discover, hash_file};
+use crate::error::IngestError;
+use crate::reader::{LogEvent, ReadLimits, read_log};
+use crate::report::{FileReport, FileStatus, RunReport};
+
+/// Annotation key prefix: `ingested/<source hash>` → JSON summary of that source's ingest.
+pub const INGESTED_PREFIX: &str = "ingested/";
+/// File tag naming the source file's content hash on every file ingest writes.
+pub const SOURCE_TAG: &str = "source_file_hash";
+/// Store operation name of ingest commits.
+pub const OPERATION: &str = "ingest";
+
+/// Live counters for a progress display (read them from another thread).
+#[derive(Debug, Default)]
+pub struct Progress {
+    pub total_bytes: AtomicU64,
+    pub bytes: AtomicU64,
+    pub transitions: AtomicU64,
+    pub files_done: AtomicU64,
+}
+
+/// What to ingest and how.
+#[derive(Debug, Clone)]
+pub struct IngestOptions {
+    pub config: IngestConfig,
+    /// Re-ingest sources already in the store, replacing their rows.
+    pub force: bool,
+    /// Retries of a commit that races another writer.
+    pub commit_retries: u32,
+}
+
+struct Job {
+    index: usize,
+    path: PathBuf,
+    hash: String,
+    bytes: u64,
+}
+
+enum Msg {
+    Batch {
+        hash: String,
+        file: String,
+        round: u32,
+        rows: Rows,
+    },
+    Done {
+        index: usize,
+        report: FileReport,
+    },
+}
+
+/// Ingests every MCAP file under `inputs` into `store`.
+pub fn ingest(
+    store: &Store,
+    inputs: &[PathBuf],
+    opts: &IngestOptions,
+    progress: &Progress,
+) -> Result<RunReport, IngestError> {
+    let files = discover(inputs)?;
+    let pool = pool(&opts.config)?;
+    let hashed: Vec<(PathBuf, std::io::Result<(String, u64)>)> =
+        pool.install(|| files.par_iter().map(|p| (p.clone(), hash_and_size(p))).collect());
+    let mut report = RunReport {
+        store: store.root().to_string(),
+        ..Default::default()
+    };
+    let ingested = ingested_sources(store)?;
+    let mut reports: Vec<Option<FileReport>> = Vec::new();
+    let mut jobs = Vec::new();
+    let mut seen: HashMap<String, String> = HashMap::new();
+    for (path, hashed) in hashed {
+        let name = path.display().to_string();
+        let index = reports.len();
+        match hashed {
+            Err(e) => {
+                let mut r = FileReport::new(name, String::new(), 0, FileStatus::Failed);
+                r.note = Some(format!("cannot read the file: {e}"));
+                reports.push(Some(r));
+            }
+            Ok((hash, bytes)) => {
+                if let Some(first) = seen.get(&hash) {
+                    let mut r = FileReport::new(name, hash, bytes, FileStatus::Skipped);
+                    r.note = Some(format!("same content as {first}, ingested once"));
+                    reports.push(Some(r));
+                } else if ingested.contains_key(&hash) && !opts.force {
+                    seen.insert(hash.clone(), name.clone());
+                    let mut r = FileReport::new(name, hash, bytes, FileStatus::Skipped);
+                    r.note = Some("already in the store (same content hash); use --force to re-ingest".into());
+                    reports.push(Some(r));
+                } else {
+                    seen.insert(hash.clone(), name.clone());
+                    progress.total_bytes.fetch_add(bytes, Ordering::Relaxed);
+                    jobs.push(Job {
+                        index,
+                        path,
+                        hash,
+                        bytes,
+                    });
+                    reports.push(None);
+                }
+            }
+        }
+    }
+    for group in jobs.chunks(opts.config.files_per_commit.max(1)) {
+        let (done, snapshot) = ingest_group(store, group, opts, &pool, progress)?;
+        for (index, r) in done {
+            reports[index] = Some(r);
+        }
+        report.snapshots.extend(snapshot);
+    }
+    report.files = reports.into_iter().flatten().collect();
+    report.finish_totals();
+    Ok(report)
+}
+
+fn pool(config: &IngestConfig) -> Result<rayon::ThreadPool, IngestError> {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(config.threads)
+        .thread_name(|i| format!("ingest-{i}"))
+        .build()
+        .map_err(|e| IngestError::Threads(config.threads, e.to_string()))
+}
+
+fn hash_and_size(path: &Path) -> std::io::Result<(String, u64)> {
+    let bytes = std::fs::metadata(path)?.len();
+    Ok((hash_file(path)?, bytes))
+}
+
+/// `ingested/<hash>` annotations of the latest snapshot.
+pub fn ingested_sources(store: &Store) -> Result<BTreeMap<String, String>, IngestError> {
+    let snapshot = store.latest_snapshot()?;
+    Ok(snapshot
+        .manifest()
+        .annotations
+        .iter()
+        .filter_map(|(k, v)| k.strip_prefix(INGESTED_PREFIX).map(|h| (h.to_string(), v.clone())))
+        .collect())
+}
+
+/// Events handed from the reader thread in batches of about this many message bytes.
+const EVENT_BATCH_BYTES: usize = 4 << 20;
+
+fn read_in_batches(
+    path: &Path,
+    limits: ReadLimits,
+    out: &Sender<Vec<LogEvent<'static>>>,
+) -> std::io::Result<crate::reader::ReadSummary> {
+    let mut batch = Vec::new();
+    let mut bytes = 0usize;
+    let summary = read_log(path, limits, &mut |event: LogEvent<'_>| {
+        let event = event.into_owned();
+        if let LogEvent::Message { data, .. } = &event {
+            bytes += data.len();
+        }
+        batch.push(event);
+        if bytes >= EVENT_BATCH_BYTES || batch.len() >= 4096 {
+            let _ = out.send(std::mem::take(&mut batch));
+            bytes = 0;
+        }
+    });
+    if !batch.is_empty() {
+        let _ = out.send(batch);
+    }
+    summary
+}
+
+type GroupResult = (Vec<(usize, FileReport)>, Option<u64>);
+
+fn ingest_group(
+    store: &Store,
+    group: &[Job],
+    opts: &IngestOptions,
+    pool: &rayon::ThreadPool,
+    progress: &Progress,
+) -> Result<GroupResult, IngestError> {
+    let mut tx = store.begin(OPERATION)?;
+    remove_previous_rows(&mut tx, group)?;
+    let (send, recv) = crossbeam_channel::bounded::<Msg>(opts.config.in_flight_batches.max(1));
+    let done = std::thread::scope(|scope| {
+        scope.spawn(move || {
+            pool.install(|| {
+                group
+                    .par_iter()
+                    .for_each(|job| cut_file(job, &opts.config, &send, progress))
+            })
+        });
+        write_batches(&mut tx, &recv)
+    })?;
+    for (_, r) in &done {
+        if r.status != FileStatus::Failed {
+            tx.annotate(&format!("{INGESTED_PREFIX}{}", r.hash), &annotation(r));
+        }
+    }
+    if tx.is_empty() {
+        return Ok((done, None));
+    }
+    let id = tx.commit_with_retries(opts.commit_retries)?;
+    Ok((done, Some(id.0)))
+}
+
+/// Removes live rows of these sources: the rows of a forced re-ingest, or left by a run whose
+/// file failed mid-way (a source without its `ingested/` annotation).
+fn remove_previous_rows(tx: &mut Transaction<'_>, group: &[Job]) -> Result<(), IngestError> {
+    let hashes: std::collections::HashSet<&str> = group.iter().map(|j| j.hash.as_str()).collect();
+    let stale: Vec<String> = tx
+        .base()
+        .files
+        .iter()
+        .filter(|f| f.tags.get(SOURCE_TAG).is_some_and(|h| hashes.contains(h.as_str())))
+        .map(|f| f.path.clone())
+        .collect();
+    for path in stale {
+        tx.remove(&path)?;
+    }
+    Ok(())
+}
+
+fn write_batches(tx: &mut Transaction<'_>, recv: &Receiver<Msg>) -> Result<Vec<(usize, FileReport)>, IngestError> {
+    let mut done = Vec::new();
+    let mut first_error = None;
+    for msg in recv {
+        match msg {
+            Msg::Done { index, report } => done.push((index, report)),
+            Msg::Batch {
+                hash,
+                file,
+                round,
+                rows,
+            } if first_error.is_none() => {
+                if let Err(e) = stage(tx, &hash, &file, round, &rows) {
+                    first_error = Some(e);
+                }
+            }
+            Msg::Batch { .. } => {}
+        }
+    }
+    match first_error {
+        Some(e) => Err(e),
+        None => Ok(done),
+    }
+}
+
+fn stage(tx: &mut Transaction<'_>, hash: &str, file: &str, round: u32, rows: &Rows) -> Result<(), IngestError> {
+    let tags = BTreeMap::from([(SOURCE_TAG.to_string(), hash.to_string())]);
+    let rows_err = |table: &'static str| {
+        move |source| IngestError::Rows {
+            table,
+            file: file.to_string(),
+            source,
+        }
+    };
+    if !rows.episodes.is_empty() {
+        let b = EpisodeRow::to_batch(&rows.episodes).map_err(rows_err("episodes"))?;
+        tx.write(Table::Episodes, round, &[b], tags.clone())?;
+    }
+    if !rows.transitions.is_empty() {
+        let b = TransitionRow::to_batch(&rows.transitions).map_err(rows_err("transitions"))?;
+        tx.write(Table::Transitions, round, &[b], tags.clone())?;
+    }
+    if !rows.frames.is_empty() {
+        let b = FrameRow::to_batch(&rows.frames).map_err(rows_err("frames"))?;
+        tx.write(Table::Frames, round, &[b], tags)?;
+    }
+    Ok(())
+}
+
+fn annotation(r: &FileReport) -> String {
+    let name = Path::new(&r.path)
+        .file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_default();
+    serde_json::json!({
+        "file_name": name,
+        "bytes": r.bytes,
+        "status": r.status,
+        "episodes": r.counts.episodes,
+        "transitions": r.counts.transitions,
+        "frames_copied": r.counts.frames_copied,
+        "frames_not_copied": r.counts.frames_not_copied,
+        "flagged_transitions": r.counts.flagged_transitions,
+        "damage": r.damage_total(),
+    })
+    .to_string()
+}
+
+fn cut_file(job: &Job, config: &IngestConfig, send: &Sender<Msg>, progress: &Progress) {
+    let name = job.path.display().to_string();
+    let file_name = job
+        .path
+        .file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_default();
+    let report = FileReport::new(name.clone(), job.hash.clone(), job.bytes, FileStatus::Ingested);
+    let mut cutter = Cutter::new(config, job.hash.clone(), file_name, report);
+    let limits = ReadLimits {
+        max_record_bytes: config.max_record_mb.max(1) << 20,
+    };
+    let mut reported_bytes = 0u64;
+    let mut reported_transitions = 0u64;
+    // Reading and decompressing run on their own thread, cutting and perception on this one.
+    let (events_in, events_out) = crossbeam_channel::bounded::<Vec<LogEvent<'static>>>(2);
+    let read = std::thread::scope(|scope| {
+        let reader = scope.spawn(move || read_in_batches(&job.path, limits, &events_in));
+        for event in events_out.iter().flatten() {
+            if let LogEvent::Message { offset, .. } = &event
+                && *offset > reported_bytes
+            {
+                progress.bytes.fetch_add(offset - reported_bytes, Ordering::Relaxed);
+                reported_bytes = *offset;
+            }
+            cutter.on_event(event);
+            let t = cutter.report.counts.transitions;
+            progress
+                .transitions
+                .fetch_add(t - reported_transitions, Ordering::Relaxed);
+            reported_transitions = t;
+            if let Some(rows) = cutter.take_batch_if_full() {
+                let round = cutter.round();
+                let _ = send.send(Msg::Batch {
+                    hash: job.hash.clone(),
+                    file: name.clone(),
+                    round,
+                    rows,
+                });
+            }
+        }
+        reader
+            .join()
+            .unwrap_or_else(|_| Err(std::io::Error::other("the reader thread panicked")))
+    });
+    progress
+        .bytes
+        .fetch_add(job.bytes.saturating_sub(reported_bytes), Ordering::Relaxed);
+    let round = cutter.round();
+    let (rows, mut report) = cutter.finish();
+    match read {
+        Ok(summary) => {
+            report.counts.chunks = summary.chunks;
+            report.counts.chunks_skipped = summary.chunks_skipped;
+        }
+        Err(e) => {
+            report.status = FileStatus::Failed;
+            report.note = Some(format!("reading failed: {e}; rerun ingest once the file is readable"));
+        }
+    }
+    if report.status != FileStatus::Failed && report.damage_total() > 0 {
+        report.status = FileStatus::Damaged;
+    }
+    let _ = send.send(Msg::Batch {
+        hash: job.hash.clone(),
+        file: name,
+        round,
+        rows,
+    });
+    progress.files_done.fetch_add(1, Ordering::Relaxed);
+    let _ = send.send(Msg::Done {
+        index: job.index,
+        report,
+    });
+}

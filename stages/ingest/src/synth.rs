@@ -1,0 +1,289 @@
+//! Synthetic ropeline logs for tests and benchmarks: a red rope on a green table that moves with
+//! every action, logged the way the collector logs (metadata, frames with their ids as MCAP
+//! sequences, requests, results, resets), with optional faults injected.
+
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::Path;
+
+use ropeline_schemas::bus::{
+    ActionRequest, ActionResult, CameraImage, JsonMessage, LogMetadata, MCAP_METADATA_NAME, MCAP_PROFILE, McapTopic,
+    ResetRequest, ResetResult,
+};
+use ropeline_schemas::{CameraCalibration, ImageSize, PixelPoint, Source};
+
+/// Faults a synthetic log can carry.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Fault {
+    /// Messages on a topic ingest does not know.
+    ForeignTopic,
+    /// Action `n`'s request has NaN in its pick point.
+    NanAction(u64),
+    /// Action `n`'s after frame is the wrong size.
+    WrongSizeFrame(u64),
+    /// Action `n`'s result names frames that were never logged.
+    ResultWithoutFrames(u64),
+    /// Action `n`'s request is logged with a time before the previous message.
+    OutOfOrder(u64),
+    /// A second `/robot/state` channel whose schema ingest does not know, with one message.
+    UnknownSchema,
+}
+
+/// What to write.
+#[derive(Debug, Clone)]
+pub struct SynthSpec {
+    pub size: ImageSize,
+    pub actions: u64,
+    pub reset_every: u64,
+    /// Periodic frames logged while each action runs (not used by any transition).
+    pub frames_during_action: u32,
+    pub depth: bool,
+    pub chunk_bytes: u64,
+    pub compression: Option<mcap::Compression>,
+    pub faults: Vec<Fault>,
+    pub seed: u64,
+}
+
+impl Default for SynthSpec {
+    fn default() -> Self {
+        Self {
+            size: ImageSize::new(64, 64),
+            actions: 20,
+            reset_every: 8,
+            frames_during_action: 2,
+            depth: false,
+            chunk_bytes: 256 << 10,
+            compression: Some(mcap::Compression::Lz4),
+            faults: Vec::new(),
+            seed: 0,
+        }
+    }
+}
+
+/// What was written, to check ingest against.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct SynthSummary {
+    pub actions: u64,
+    pub resets: u64,
+    pub frames: u64,
+}
+
+struct W {
+    writer: mcap::Writer<BufWriter<File>>,
+    channels: std::collections::HashMap<&'static str, u16>,
+    seq: u32,
+    t: u64,
+    size: ImageSize,
+    depth: bool,
+}
+
+const STEP_NS: u64 = 1_000_000_000;
+
+/// Writes a synthetic log to `path`.
+pub fn write_synthetic_log(path: &Path, spec: &SynthSpec) -> Result<SynthSummary, mcap::McapError> {
+    let file = File::create(path)?;
+    let options = mcap::WriteOptions::new()
+        .profile(MCAP_PROFILE)
+        .compression(spec.compression)
+        .chunk_size(Some(spec.chunk_bytes));
+    let mut writer = options.create(BufWriter::new(file))?;
+    let calibration =
+        CameraCalibration::top_down(spec.size, 1.0).map_err(|e| mcap::McapError::ConflictingSchemas(e.to_string()))?;
+    let metadata = LogMetadata {
+        robot: "synth".into(),
+        rope: "red".into(),
+        table: "green".into(),
+        robot_seed: spec.seed,
+        collector_seed: spec.seed,
+        software_version: "synth".into(),
+        bus_version: 1,
+        calibration,
+    };
+    writer.write_metadata(&mcap::records::Metadata {
+        name: MCAP_METADATA_NAME.into(),
+        metadata: metadata.to_map(),
+    })?;
+    let mut w = W {
+        writer,
+        channels: Default::default(),
+        seq: 0,
+        t: 1_472_688_000_000_000_000,
+        size: spec.size,
+        depth: spec.depth,
+    };
+    for topic in McapTopic::ALL {
+        w.add(topic.name(), topic.schema())?;
+    }
+    if spec.faults.contains(&Fault::ForeignTopic) {
+        w.add("/foreign/lidar", ("foreign.Lidar", "jsonschema", "{}", "json"))?;
+    }
+    if spec.faults.contains(&Fault::UnknownSchema) {
+        w.add("/robot/state#other", ("other.RobotState", "jsonschema", "{}", "json"))?;
+        let header = mcap::records::MessageHeader {
+            channel_id: w.channels.get("/robot/state#other").copied().unwrap_or(0),
+            sequence: 0,
+            log_time: w.t,
+            publish_time: w.t,
+        };
+        w.writer.write_to_known_channel(&header, b"{}")?;
+    }
+    let mut summary = SynthSummary::default();
+    let mut rope_y = spec.size.height / 2;
+    let mut last = w.frame(rope_y, None)?;
+    let mut since_reset = 0;
+    let mut reset_id = 0;
+    for id in 0..spec.actions {
+        if since_reset >= spec.reset_every {
+            rope_y = spec.size.height / 2;
+            last = w.reset(reset_id, last, rope_y)?;
+            reset_id += 1;
+            summary.resets += 1;
+            since_reset = 0;
+        }
+        let next_y = 4 + (rope_y + 3 + (id as u32 * 7 + spec.seed as u32) % 5) % (spec.size.height - 8);
+        last = w.action(id, last, rope_y, next_y, spec)?;
+        rope_y = next_y;
+        since_reset += 1;
+        summary.actions += 1;
+        if spec.faults.contains(&Fault::ForeignTopic) {
+            w.raw("/foreign/lidar", w.t, b"{\"points\":[]}")?;
+        }
+    }
+    summary.frames = u64::from(w.seq);
+    w.writer.finish()?;
+    Ok(summary)
+}
+
+impl W {
+    fn add(&mut self, key: &'static str, schema: (&str, &str, &str, &str)) -> Result<(), mcap::McapError> {
+        let (name, enc, text, msg_enc) = schema;
+        let topic = key.split('#').next().unwrap_or(key);
+        let sid = self.writer.add_schema(name, enc, text.as_bytes())?;
+        let cid = self.writer.add_channel(sid, topic, msg_enc, &Default::default())?;
+        self.channels.insert(key, cid);
+        Ok(())
+    }
+
+    fn raw(&mut self, topic: &str, t: u64, data: &[u8]) -> Result<(), mcap::McapError> {
+        self.raw_seq(topic, 0, t, data)
+    }
+
+    fn raw_seq(&mut self, topic: &str, sequence: u32, t: u64, data: &[u8]) -> Result<(), mcap::McapError> {
+        let channel_id = self.channels.get(topic).copied().unwrap_or(0);
+        let header = mcap::records::MessageHeader {
+            channel_id,
+            sequence,
+            log_time: t,
+            publish_time: t,
+        };
+        self.writer.write_to_known_channel(&header, data)
+    }
+
+    /// Logs one frame showing the rope at row `rope_y` (or an image of `size`); returns its id.
+    fn frame(&mut self, rope_y: u32, size: Option<ImageSize>) -> Result<u32, mcap::McapError> {
+        self.t += STEP_NS;
+        let size = size.unwrap_or(self.size);
+        let seq = self.seq;
+        self.seq += 1;
+        let rgb = render(size, rope_y, seq);
+        let img = CameraImage::rgb(self.t as i64, size, rgb);
+        self.raw_seq(McapTopic::Rgb.name(), seq, self.t, &img.to_cdr())?;
+        if self.depth {
+            let depth = vec![1.0f32; size.pixel_count() as usize];
+            let d = CameraImage::depth(self.t as i64, size, &depth);
+            self.raw_seq(McapTopic::Depth.name(), seq, self.t, &d.to_cdr())?;
+        }
+        Ok(seq)
+    }
+
+    fn action(&mut self, id: u64, before: u32, y: u32, next_y: u32, spec: &SynthSpec) -> Result<u32, mcap::McapError> {
+        let pick = PixelPoint::new(f64::from(spec.size.width) / 2.0 + 0.5, f64::from(y) + 0.5);
+        let request = ActionRequest {
+            action_id: id,
+            pick,
+            theta_rad: 1.0 + (id % 5) as f64,
+            length_m: 0.02 + 0.01 * (id % 10) as f64,
+            source: Source::Random,
+        };
+        let mut json = request.to_json();
+        if spec.faults.contains(&Fault::NanAction(id)) {
+            json = String::from_utf8_lossy(&json)
+                .replacen("\"x\":", "\"x\":NaN,\"_\":", 1)
+                .into_bytes();
+        }
+        let t_req = if spec.faults.contains(&Fault::OutOfOrder(id)) {
+            self.t - 5 * STEP_NS
+        } else {
+            self.t
+        };
+        self.raw(McapTopic::ActionRequest.name(), t_req, &json)?;
+        let started = self.t + 1;
+        for _ in 0..spec.frames_during_action {
+            self.frame(y, None)?;
+        }
+        self.t += STEP_NS;
+        let settled = self.t;
+        let bad_size = spec
+            .faults
+            .contains(&Fault::WrongSizeFrame(id))
+            .then(|| ImageSize::new(spec.size.width / 2, spec.size.height / 2));
+        let after = self.seq;
+        let (fb, fa) = if spec.faults.contains(&Fault::ResultWithoutFrames(id)) {
+            (1_000_000, 1_000_001)
+        } else {
+            (before, after)
+        };
+        let result = ActionResult {
+            action_id: id,
+            ok: true,
+            error: None,
+            grasped: true,
+            grasped_segment: Some(3),
+            settled: true,
+            started_at_ns: started as i64,
+            settled_at_ns: settled as i64,
+            frame_before: u64::from(fb),
+            frame_after: u64::from(fa),
+            physics_steps: 100,
+        };
+        self.raw(McapTopic::ActionResult.name(), settled, &result.to_json())?;
+        self.frame(next_y, bad_size)
+    }
+
+    fn reset(&mut self, reset_id: u64, before: u32, y: u32) -> Result<u32, mcap::McapError> {
+        let req = ResetRequest {
+            reset_id,
+            reason: "every_n_actions".into(),
+        };
+        self.raw(McapTopic::ResetRequest.name(), self.t, &req.to_json())?;
+        self.t += STEP_NS;
+        let res = ResetResult {
+            reset_id,
+            started_at_ns: self.t as i64,
+            settled_at_ns: self.t as i64,
+            frame_before: u64::from(before),
+            frame_after: u64::from(self.seq),
+            physics_steps: 10,
+        };
+        self.raw(McapTopic::ResetResult.name(), self.t, &res.to_json())?;
+        self.frame(y, None)
+    }
+}
+
+/// A green table with a 3-pixel red rope across the middle half of row `rope_y`, and a faint
+/// per-frame noise pixel so no two frames are byte-identical.
+fn render(size: ImageSize, rope_y: u32, seq: u32) -> Vec<u8> {
+    let (w, h) = (size.width, size.height);
+    let mut rgb: Vec<u8> = Vec::with_capacity((w * h * 3) as usize);
+    for y in 0..h {
+        for x in 0..w {
+            let on = y + 1 >= rope_y && y <= rope_y + 1 && x >= w / 4 && x < 3 * w / 4;
+            rgb.extend_from_slice(if on { &[200, 25, 25] } else { &[40, 140, 40] });
+        }
+    }
+    let i = ((seq as usize * 7919) % (w * h) as usize) * 3;
+    if let Some(p) = rgb.get_mut(i) {
+        *p = p.wrapping_add(1);
+    }
+    rgb
+}

@@ -1,0 +1,300 @@
+//! Ingest of synthetic logs: counts, idempotence, --force, and every kind of damage.
+
+use std::path::{Path, PathBuf};
+
+use ropeline_ingest::synth::{Fault, SynthSpec, write_synthetic_log};
+use ropeline_ingest::{DamageKind, FileStatus, IngestConfig, IngestOptions, Progress, RunReport, ingest};
+use ropeline_schemas::Table;
+use ropeline_schemas::rows::{EpisodeRow, FrameRow, TransitionRow};
+use ropeline_store::{ScanOptions, Store};
+
+fn opts() -> IngestOptions {
+    IngestOptions {
+        config: IngestConfig {
+            threads: 2,
+            ..Default::default()
+        },
+        force: false,
+        commit_retries: 0,
+    }
+}
+
+fn run(store: &Store, inputs: &[PathBuf], o: &IngestOptions) -> RunReport {
+    ingest(store, inputs, o, &Progress::default()).unwrap()
+}
+
+fn rows(store: &Store) -> (Vec<EpisodeRow>, Vec<TransitionRow>, Vec<FrameRow>) {
+    let snap = store.latest_snapshot().unwrap();
+    let read = |t| snap.read_table(t, &ScanOptions::default()).unwrap();
+    let eps = read(Table::Episodes)
+        .iter()
+        .flat_map(|b| EpisodeRow::from_batch(b).unwrap())
+        .collect();
+    let ts = read(Table::Transitions)
+        .iter()
+        .flat_map(|b| TransitionRow::from_batch(b).unwrap())
+        .collect();
+    let fs = read(Table::Frames)
+        .iter()
+        .flat_map(|b| FrameRow::from_batch(b).unwrap())
+        .collect();
+    (eps, ts, fs)
+}
+
+fn log(dir: &Path, name: &str, spec: &SynthSpec) -> PathBuf {
+    let p = dir.join(name);
+    write_synthetic_log(&p, spec).unwrap();
+    p
+}
+
+#[test]
+fn a_clean_log_becomes_episodes_transitions_and_frames_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let spec = SynthSpec {
+        actions: 20,
+        reset_every: 8,
+        ..Default::default()
+    };
+    let path = log(dir.path(), "a.mcap", &spec);
+    let store = Store::open_or_init(dir.path().join("store").to_str().unwrap()).unwrap();
+    let report = run(&store, std::slice::from_ref(&path), &opts());
+    assert_eq!(report.files[0].status, FileStatus::Ingested, "{}", report.to_json());
+    let (eps, ts, fs) = rows(&store);
+    assert_eq!(ts.len(), 20);
+    assert_eq!(eps.len(), 3, "2 resets + 1");
+    assert_eq!(eps.iter().map(|e| e.transition_count).sum::<u32>(), 20);
+    assert!(eps[..2].iter().all(|e| e.ended_by == "reset"));
+    assert_eq!(eps[2].ended_by, "end_of_log");
+    let frame_ids: std::collections::HashSet<_> = fs.iter().map(|f| f.frame_id.clone()).collect();
+    for t in &ts {
+        assert!(frame_ids.contains(&t.before_frame_id) && frame_ids.contains(&t.after_frame_id));
+        assert!(!t.pick_missed_rope, "{t:?}");
+        assert!(!t.frozen_frame);
+    }
+    let not_copied: u64 = eps.iter().map(|e| e.frames_not_copied).sum();
+    assert_eq!(
+        not_copied + fs.len() as u64,
+        1 + 20 * 3 + 2,
+        "every frame is copied or counted"
+    );
+    assert!(
+        fs.iter()
+            .all(|f| f.thumbnail.len() == 3072 && f.points_px.len() == 128 && f.rope_pixel_count > 0)
+    );
+    // Idempotent: a second run changes nothing.
+    let before = store.latest().unwrap();
+    let again = run(&store, std::slice::from_ref(&path), &opts());
+    assert_eq!(again.files[0].status, FileStatus::Skipped);
+    assert_eq!(store.latest().unwrap(), before);
+    // --force replaces the rows, never duplicates them.
+    let forced = run(&store, &[path], &IngestOptions { force: true, ..opts() });
+    assert_eq!(forced.files[0].status, FileStatus::Ingested);
+    let (eps2, ts2, fs2) = rows(&store);
+    assert_eq!((eps2.len(), ts2.len(), fs2.len()), (eps.len(), ts.len(), fs.len()));
+}
+
+#[test]
+fn faults_are_reported_and_the_rest_is_ingested() {
+    let dir = tempfile::tempdir().unwrap();
+    let faults = vec![
+        Fault::ForeignTopic,
+        Fault::NanAction(2),
+        Fault::WrongSizeFrame(4),
+        Fault::ResultWithoutFrames(6),
+        Fault::OutOfOrder(9),
+        Fault::UnknownSchema,
+    ];
+    let spec = SynthSpec {
+        actions: 12,
+        reset_every: 100,
+        faults,
+        depth: true,
+        ..Default::default()
+    };
+    let path = log(dir.path(), "faulty.mcap", &spec);
+    let store = Store::open_or_init(dir.path().join("store").to_str().unwrap()).unwrap();
+    let report = run(&store, &[path], &opts());
+    let f = &report.files[0];
+    assert_eq!(f.status, FileStatus::Damaged);
+    for kind in [
+        DamageKind::BadMessage,
+        DamageKind::WrongImageSize,
+        DamageKind::MissingFrame,
+        DamageKind::OutOfOrder,
+        DamageKind::UnknownSchema,
+    ] {
+        assert!(
+            f.damage_counts.contains_key(&kind),
+            "{kind:?} missing: {}",
+            report.to_json()
+        );
+    }
+    assert_eq!(f.foreign_topics.get("/foreign/lidar"), Some(&12));
+    // Lost: action 2 (NaN), 4 (its after frame is unusable), 6 (no frames). Action 5's before frame is 4's after frame.
+    let (_, ts, fs) = rows(&store);
+    let ids: Vec<u64> = ts.iter().map(|t| t.action_id).collect();
+    assert_eq!(ids, vec![0, 1, 3, 7, 8, 9, 10, 11], "{}", report.to_json());
+    assert!(
+        fs.iter()
+            .all(|f| f.depth.as_ref().is_some_and(|d| d.len() == 64 * 64 * 4))
+    );
+}
+
+fn truncated_copy(src: &Path, dir: &Path, len: usize) -> PathBuf {
+    let bytes = std::fs::read(src).unwrap();
+    let p = dir.join(format!("cut-{len}.mcap"));
+    std::fs::write(&p, &bytes[..len.min(bytes.len())]).unwrap();
+    p
+}
+
+#[test]
+fn truncated_files_yield_every_complete_chunk() {
+    let dir = tempfile::tempdir().unwrap();
+    let spec = SynthSpec {
+        actions: 30,
+        reset_every: 10,
+        chunk_bytes: 64 << 10,
+        ..Default::default()
+    };
+    let full = log(dir.path(), "full.mcap", &spec);
+    let len = std::fs::metadata(&full).unwrap().len() as usize;
+    let mut last = 0;
+    for cut in [
+        0,
+        4,
+        8,
+        20,
+        200,
+        len / 4,
+        len / 3,
+        len / 2,
+        2 * len / 3,
+        len - 600,
+        len - 100,
+        len - 10,
+        len - 1,
+    ] {
+        let path = truncated_copy(&full, dir.path(), cut);
+        let store = Store::open_or_init(dir.path().join(format!("store-{cut}")).to_str().unwrap()).unwrap();
+        let report = run(&store, &[path], &opts());
+        let f = &report.files[0];
+        assert_eq!(f.status, FileStatus::Damaged, "cut at {cut}");
+        assert!(
+            f.damage_counts.contains_key(&DamageKind::Truncated),
+            "cut at {cut}: {}",
+            report.to_json()
+        );
+        assert!(f.damage.iter().all(|d| d.offset <= cut as u64));
+        let n = f.counts.transitions;
+        assert!(
+            n >= last,
+            "a longer prefix never yields fewer transitions ({cut}: {n} < {last})"
+        );
+        last = n;
+    }
+    assert!(last >= 29, "a file cut in its summary keeps all its data: {last}");
+}
+
+#[test]
+fn a_flipped_byte_loses_one_chunk_only() {
+    let dir = tempfile::tempdir().unwrap();
+    let spec = SynthSpec {
+        actions: 30,
+        reset_every: 100,
+        chunk_bytes: 64 << 10,
+        compression: None,
+        ..Default::default()
+    };
+    let full = log(dir.path(), "full.mcap", &spec);
+    let mut bytes = std::fs::read(&full).unwrap();
+    let at = bytes.len() / 2;
+    bytes[at] ^= 0x5a;
+    let bad = dir.path().join("flipped.mcap");
+    std::fs::write(&bad, &bytes).unwrap();
+    let store = Store::open_or_init(dir.path().join("store").to_str().unwrap()).unwrap();
+    let report = run(&store, &[bad], &opts());
+    let f = &report.files[0];
+    assert_eq!(f.status, FileStatus::Damaged);
+    assert_eq!(f.counts.chunks_skipped, 1, "{}", report.to_json());
+    assert!(
+        f.counts.transitions >= 20 && f.counts.transitions < 30,
+        "{}",
+        f.counts.transitions
+    );
+}
+
+#[test]
+fn garbage_and_empty_files_never_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut inputs = Vec::new();
+    for (i, bytes) in [
+        vec![],
+        b"hello".to_vec(),
+        (0..5000u32).map(|i| (i * 31 % 256) as u8).collect::<Vec<u8>>(),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let p = dir.path().join(format!("g{i}.mcap"));
+        std::fs::write(&p, bytes).unwrap();
+        inputs.push(p);
+    }
+    let mut header_only = mcap::MAGIC.to_vec();
+    header_only.extend_from_slice(&[0xff; 40]);
+    let p = dir.path().join("g9.mcap");
+    std::fs::write(&p, header_only).unwrap();
+    inputs.push(p);
+    let store = Store::open_or_init(dir.path().join("store").to_str().unwrap()).unwrap();
+    let report = run(&store, &inputs, &opts());
+    assert!(
+        report.files.iter().all(|f| f.status == FileStatus::Damaged),
+        "{}",
+        report.to_json()
+    );
+}
+
+#[test]
+fn a_log_without_the_topics_ingest_needs_is_reported() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("only-foreign.mcap");
+    let mut w = mcap::WriteOptions::new()
+        .create(std::io::BufWriter::new(std::fs::File::create(&path).unwrap()))
+        .unwrap();
+    let cal = ropeline_schemas::CameraCalibration::top_down(ropeline_schemas::ImageSize::new(8, 8), 1.0).unwrap();
+    let meta = ropeline_schemas::bus::LogMetadata {
+        robot: "x".into(),
+        rope: "red".into(),
+        table: "green".into(),
+        robot_seed: 0,
+        collector_seed: 0,
+        software_version: "t".into(),
+        bus_version: 1,
+        calibration: cal,
+    };
+    w.write_metadata(&mcap::records::Metadata {
+        name: "ropeline".into(),
+        metadata: meta.to_map(),
+    })
+    .unwrap();
+    let sid = w.add_schema("x.Y", "jsonschema", b"{}").unwrap();
+    let cid = w.add_channel(sid, "/other", "json", &Default::default()).unwrap();
+    let header = mcap::records::MessageHeader {
+        channel_id: cid,
+        sequence: 0,
+        log_time: 5,
+        publish_time: 5,
+    };
+    w.write_to_known_channel(&header, b"{}").unwrap();
+    w.finish().unwrap();
+    drop(w);
+    let store = Store::open_or_init(dir.path().join("store").to_str().unwrap()).unwrap();
+    let report = run(&store, &[path], &opts());
+    let f = &report.files[0];
+    assert_eq!(
+        f.damage_counts.get(&DamageKind::MissingTopic),
+        Some(&3),
+        "{}",
+        report.to_json()
+    );
+    assert_eq!(f.foreign_topics.get("/other"), Some(&1));
+}

@@ -1,0 +1,352 @@
+//! End to end: collect with the simulator, ingest the logs, and check what the store holds;
+//! then damaged logs, and an ingest killed at its commit point.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use ropeline_collect::read_log;
+use ropeline_ingest::synth::{Fault, SynthSpec, write_synthetic_log};
+use ropeline_schemas::bus::{ActionRequest, JsonMessage, McapTopic};
+use ropeline_schemas::rows::{EpisodeRow, FrameRow, TransitionRow};
+use ropeline_schemas::{Action, ActionGrid, CameraCalibration, Split, Table};
+use ropeline_store::{ScanOptions, Store};
+
+const BIN: &str = env!("CARGO_BIN_EXE_ropeline");
+
+struct Collected {
+    files: Vec<PathBuf>,
+    actions: u64,
+    failed: u64,
+    resets: u64,
+}
+
+/// `ropeline collect --spawn-sim`, small images, resets every 25 actions.
+fn collect(out: &Path, actions: u64, seed: u64) -> Collected {
+    let o = Command::new(BIN)
+        .args([
+            "collect",
+            "--spawn-sim",
+            "--no-progress",
+            "--width",
+            "96",
+            "--height",
+            "96",
+            "--reset-every",
+            "25",
+        ])
+        .args(["--actions", &actions.to_string(), "--seed", &seed.to_string()])
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(
+        o.status.success(),
+        "collect failed: {stdout}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    // "collected 60 actions (0 failed, 0 dropped), 2 resets, ..."
+    let line = stdout.lines().find(|l| l.starts_with("collected ")).unwrap();
+    let nums: Vec<u64> = line
+        .split(|c: char| !c.is_ascii_digit() && c != '.')
+        .filter(|s| !s.is_empty() && !s.contains('.'))
+        .map(|s| s.parse().unwrap())
+        .collect();
+    let mut files: Vec<PathBuf> = std::fs::read_dir(out).unwrap().map(|e| e.unwrap().path()).collect();
+    files.sort();
+    Collected {
+        files,
+        actions: nums[0],
+        failed: nums[1],
+        resets: nums[3],
+    }
+}
+
+fn ingest(store: &Path, args: &[&str], env: Option<(&str, &str)>) -> Output {
+    let mut cmd = Command::new(BIN);
+    cmd.arg("--store")
+        .arg(store)
+        .arg("ingest")
+        .arg("--no-progress")
+        .args(args);
+    if let Some((k, v)) = env {
+        cmd.env(k, v);
+    }
+    cmd.output().unwrap()
+}
+
+fn report_of(path: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap()
+}
+
+fn rows(store: &Path) -> (Vec<EpisodeRow>, Vec<TransitionRow>, Vec<FrameRow>) {
+    let store = Store::open(store.to_str().unwrap()).unwrap();
+    let snap = store.latest_snapshot().unwrap();
+    let read = |t| snap.read_table(t, &ScanOptions::default()).unwrap();
+    (
+        read(Table::Episodes)
+            .iter()
+            .flat_map(|b| EpisodeRow::from_batch(b).unwrap())
+            .collect(),
+        read(Table::Transitions)
+            .iter()
+            .flat_map(|b| TransitionRow::from_batch(b).unwrap())
+            .collect(),
+        read(Table::Frames)
+            .iter()
+            .flat_map(|b| FrameRow::from_batch(b).unwrap())
+            .collect(),
+    )
+}
+
+/// Live files (path, rows, content hash) and annotations of a snapshot.
+type Content = (BTreeSet<(String, u64, String)>, BTreeMap<String, String>);
+
+/// What a snapshot holds, independent of when it was committed: files (content-hashed) and annotations.
+fn content(store: &Path) -> Content {
+    let store = Store::open(store.to_str().unwrap()).unwrap();
+    let m = store.latest_snapshot().unwrap().manifest().clone();
+    (
+        m.files
+            .iter()
+            .map(|f| (f.path.clone(), f.rows, f.blake3.clone()))
+            .collect(),
+        m.annotations,
+    )
+}
+
+fn requests(files: &[PathBuf]) -> BTreeMap<u64, ActionRequest> {
+    let mut out = BTreeMap::new();
+    for f in files {
+        let log = read_log(&std::fs::read(f).unwrap()).unwrap();
+        for m in log
+            .messages
+            .iter()
+            .filter(|m| m.topic == Some(McapTopic::ActionRequest))
+        {
+            let r = ActionRequest::from_json(&m.data).unwrap();
+            out.insert(r.action_id, r);
+        }
+    }
+    out
+}
+
+#[test]
+fn collected_logs_ingest_into_consistent_rows_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let raw = dir.path().join("raw");
+    let c = collect(&raw, 60, 1);
+    let store = dir.path().join("store");
+    let report = dir.path().join("report.json");
+    let o = ingest(
+        &store,
+        &[raw.to_str().unwrap(), "--report", report.to_str().unwrap()],
+        None,
+    );
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(stdout.contains("transitions"), "{stdout}");
+    let r = report_of(&report);
+    assert_eq!(r["totals"]["ingested"], c.files.len() as u64);
+
+    let (eps, ts, fs) = rows(&store);
+    assert_eq!(ts.len() as u64, c.actions - c.failed, "transitions = executed actions");
+    assert_eq!(
+        eps.len() as u64,
+        c.resets + c.failed + c.files.len() as u64,
+        "episodes = resets + 1"
+    );
+    let reqs = requests(&c.files);
+    let by_episode: BTreeMap<&str, &EpisodeRow> = eps.iter().map(|e| (e.episode_id.as_str(), e)).collect();
+    let frames: BTreeSet<&str> = fs.iter().map(|f| f.frame_id.as_str()).collect();
+    for t in &ts {
+        let req = &reqs[&t.action_id];
+        assert_eq!(
+            (f64::from(t.pick_px_x), f64::from(t.pick_px_y)),
+            (req.pick.x as f32 as f64, req.pick.y as f32 as f64)
+        );
+        assert_eq!((t.theta_rad, t.length_m), (req.theta_rad, req.length_m));
+        let size = ropeline_schemas::ImageSize::new(t.image_width, t.image_height);
+        let labels = ActionGrid::new(size)
+            .encode(&Action::new(size, req.pick, req.theta_rad, req.length_m).unwrap())
+            .unwrap();
+        assert_eq!(
+            (t.pick_class, t.theta_bin, t.length_bin),
+            (
+                labels.pick.index() as u16,
+                labels.theta.index() as u8,
+                labels.length.index() as u8
+            )
+        );
+        let ep = by_episode[t.episode_id.as_str()];
+        let cal: CameraCalibration = serde_json::from_str(&ep.calibration_json).unwrap();
+        let drop = cal.to_pixel(cal.to_table(req.pick).displaced(req.theta_rad, req.length_m));
+        assert!((f64::from(t.drop_px_x) - drop.x).abs() < 1e-3 && (f64::from(t.drop_px_y) - drop.y).abs() < 1e-3);
+        assert_eq!(t.split, ep.split);
+        assert_eq!(
+            Split::parse(&t.split),
+            Some(Split::for_episode(&t.episode_id, 40)),
+            "split is the episode hash's"
+        );
+        assert!(frames.contains(t.before_frame_id.as_str()) && frames.contains(t.after_frame_id.as_str()));
+        assert_eq!(t.source, "random");
+    }
+    assert!(
+        fs.iter()
+            .all(|f| f.encoding == "rgb8" && f.image.len() == 96 * 96 * 3 && f.thumbnail.len() == 3072)
+    );
+    assert!(fs.iter().all(|f| f.depth.is_some()), "the simulator logs depth");
+    assert!(eps.iter().all(|e| e.frames_not_copied > 0));
+
+    // A second ingest changes nothing: same snapshot.
+    let before = Store::open(store.to_str().unwrap()).unwrap().latest().unwrap();
+    let o = ingest(&store, &[raw.to_str().unwrap()], None);
+    assert_eq!(o.status.code(), Some(0));
+    assert_eq!(Store::open(store.to_str().unwrap()).unwrap().latest().unwrap(), before);
+
+    // `store info` summarises the quality flags.
+    let info = Command::new(BIN)
+        .arg("--store")
+        .arg(&store)
+        .args(["store", "info"])
+        .output()
+        .unwrap();
+    let info = String::from_utf8_lossy(&info.stdout);
+    assert!(info.contains("quality") && info.contains("barely_moved"), "{info}");
+
+    // --force replaces the rows: same content, never duplicated.
+    let o = ingest(&store, &[raw.to_str().unwrap(), "--force"], None);
+    assert_eq!(o.status.code(), Some(0));
+    let (eps2, ts2, fs2) = rows(&store);
+    assert_eq!((eps2.len(), ts2.len(), fs2.len()), (eps.len(), ts.len(), fs.len()));
+}
+
+fn cut(src: &Path, dst: &Path, len: usize) {
+    let bytes = std::fs::read(src).unwrap();
+    std::fs::write(dst, &bytes[..len.min(bytes.len())]).unwrap();
+}
+
+#[test]
+fn damaged_logs_are_reported_and_everything_recoverable_is_ingested() {
+    let dir = tempfile::tempdir().unwrap();
+    let raw = dir.path().join("raw");
+    let c = collect(&raw, 40, 2);
+    let src = &c.files[0];
+    let len = std::fs::metadata(src).unwrap().len() as usize;
+    let bad = dir.path().join("bad");
+    std::fs::create_dir_all(&bad).unwrap();
+    // Cuts inside the header, inside chunks, and inside the summary.
+    let cuts = [4, 30, len / 3, len / 2, 3 * len / 4, len - 200, len - 20];
+    for (i, &n) in cuts.iter().enumerate() {
+        cut(src, &bad.join(format!("cut{i}.mcap")), n);
+    }
+    let mut bytes = std::fs::read(src).unwrap();
+    bytes[len / 2] ^= 0xff;
+    std::fs::write(bad.join("flipped.mcap"), &bytes).unwrap();
+    let spec = SynthSpec {
+        faults: vec![Fault::ForeignTopic, Fault::NanAction(3)],
+        ..Default::default()
+    };
+    write_synthetic_log(&bad.join("foreign.mcap"), &spec).unwrap();
+
+    let store = dir.path().join("store");
+    let report = dir.path().join("report.json");
+    let o = ingest(
+        &store,
+        &[bad.to_str().unwrap(), "--report", report.to_str().unwrap()],
+        None,
+    );
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(3), "damage exits 3: {stderr}");
+    assert!(stderr.contains("offset"), "problems name the offset: {stderr}");
+    let r = report_of(&report);
+    let files = r["files"].as_array().unwrap();
+    assert_eq!(files.len(), cuts.len() + 2);
+    let by_name = |n: &str| files.iter().find(|f| f["path"].as_str().unwrap().ends_with(n)).unwrap();
+    for i in 0..cuts.len() {
+        let f = by_name(&format!("cut{i}.mcap"));
+        assert_eq!(f["status"], "damaged");
+        assert!(f["damage_counts"]["truncated"].as_u64().unwrap() >= 1, "{f}");
+    }
+    let t = |n: &str| by_name(n)["counts"]["transitions"].as_u64().unwrap();
+    assert_eq!(t("cut0.mcap"), 0);
+    assert!(t("cut2.mcap") > 0 && t("cut2.mcap") <= t("cut3.mcap") && t("cut3.mcap") <= t("cut4.mcap"));
+    assert_eq!(
+        t("cut6.mcap"),
+        c.actions - c.failed,
+        "cut in the summary: all data ingested"
+    );
+    let flipped = by_name("flipped.mcap");
+    assert_eq!(flipped["status"], "damaged");
+    assert!(
+        flipped["damage"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|d| d["kind"] == "corrupt_chunk"),
+        "{flipped}"
+    );
+    assert!(t("flipped.mcap") > 0);
+    let foreign = by_name("foreign.mcap");
+    assert_eq!(foreign["foreign_topics"]["/foreign/lidar"], 20);
+    assert_eq!(t("foreign.mcap"), 19, "all but the NaN action");
+    // Every transition reported is in the store.
+    let reported: u64 = files.iter().map(|f| f["counts"]["transitions"].as_u64().unwrap()).sum();
+    assert_eq!(rows(&store).1.len() as u64, reported);
+}
+
+#[test]
+fn an_ingest_killed_at_its_commit_leaves_the_last_snapshot_and_reruns_to_the_same_content() {
+    let dir = tempfile::tempdir().unwrap();
+    let raw = dir.path().join("raw");
+    let spec = SynthSpec {
+        actions: 30,
+        ..Default::default()
+    };
+    std::fs::create_dir_all(&raw).unwrap();
+    for i in 0..3 {
+        write_synthetic_log(
+            &raw.join(format!("log{i}.mcap")),
+            &SynthSpec {
+                seed: i,
+                ..spec.clone()
+            },
+        )
+        .unwrap();
+    }
+    let (killed, clean) = (dir.path().join("killed"), dir.path().join("clean"));
+    for s in [&killed, &clean] {
+        let o = Command::new(BIN)
+            .arg("--store")
+            .arg(s)
+            .args(["store", "init"])
+            .output()
+            .unwrap();
+        assert!(o.status.success());
+    }
+    let initial = content(&killed);
+    let o = ingest(
+        &killed,
+        &[raw.to_str().unwrap()],
+        Some(("ROPELINE_FAILPOINT", "store.commit.before_manifest")),
+    );
+    assert!(!o.status.success(), "the failpoint aborts the process");
+    assert_eq!(
+        content(&killed),
+        initial,
+        "a kill before the commit changes nothing visible"
+    );
+    assert_eq!(ingest(&killed, &[raw.to_str().unwrap()], None).status.code(), Some(0));
+    assert_eq!(ingest(&clean, &[raw.to_str().unwrap()], None).status.code(), Some(0));
+    assert_eq!(
+        content(&killed),
+        content(&clean),
+        "the rerun ends with the content of an uninterrupted run"
+    );
+}
