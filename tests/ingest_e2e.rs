@@ -350,3 +350,28 @@ fn an_ingest_killed_at_its_commit_leaves_the_last_snapshot_and_reruns_to_the_sam
         "the rerun ends with the content of an uninterrupted run"
     );
 }
+
+#[test]
+fn logs_given_as_a_url_ingest_like_the_same_files_given_as_paths() {
+    let dir = tempfile::tempdir().unwrap();
+    let raw = dir.path().join("raw");
+    std::fs::create_dir_all(&raw).unwrap();
+    for i in 0..2 {
+        let spec = SynthSpec {
+            seed: 10 + i,
+            actions: 12,
+            ..Default::default()
+        };
+        write_synthetic_log(&raw.join(format!("log{i}.mcap")), &spec).unwrap();
+    }
+    let (by_path, by_url) = (dir.path().join("by-path"), dir.path().join("by-url"));
+    assert_eq!(ingest(&by_path, &[raw.to_str().unwrap()], None).status.code(), Some(0));
+    let url = format!("file://{}", raw.display());
+    let o = ingest(&by_url, &[&url], None);
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(content(&by_url), content(&by_path));
+    assert_eq!(rows(&by_url).1.len(), 24);
+    let bad = ingest(&by_url, &["s3://bucket/logs"], None);
+    assert_eq!(bad.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--features cloud"));
+}

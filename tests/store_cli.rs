@@ -61,23 +61,38 @@ fn table_files(root: &Path) -> Vec<PathBuf> {
     out
 }
 
+fn synth_args(seed: u32) -> Vec<String> {
+    [
+        "store",
+        "synth",
+        "--episodes",
+        "2",
+        "--steps",
+        "5",
+        "--width",
+        "64",
+        "--height",
+        "64",
+        "--seed",
+    ]
+    .iter()
+    .map(|a| a.to_string())
+    .chain([seed.to_string()])
+    .collect()
+}
+
 fn synth(store: &Path, seed: u32) -> Output {
-    ropeline(
+    let args = synth_args(seed);
+    ropeline(store, &args.iter().map(String::as_str).collect::<Vec<_>>())
+}
+
+/// A synth write whose process aborts at `failpoint`, as a `kill -9` would stop it there.
+fn synth_crashing_at(store: &Path, seed: u32, failpoint: &str) -> Output {
+    let args = synth_args(seed);
+    ropeline_env(
         store,
-        &[
-            "store",
-            "synth",
-            "--episodes",
-            "2",
-            "--steps",
-            "5",
-            "--width",
-            "64",
-            "--height",
-            "64",
-            "--seed",
-            &seed.to_string(),
-        ],
+        &args.iter().map(String::as_str).collect::<Vec<_>>(),
+        &[("ROPELINE_FAILPOINT", failpoint)],
     )
 }
 
@@ -108,24 +123,7 @@ fn a_writer_killed_before_its_commit_leaves_the_last_snapshot_and_no_visible_fil
     let store = dir.path().join("store");
     ok(&synth(&store, 1));
     let before = table_files(&store);
-    let killed = ropeline_env(
-        &store,
-        &[
-            "store",
-            "synth",
-            "--episodes",
-            "2",
-            "--steps",
-            "5",
-            "--width",
-            "64",
-            "--height",
-            "64",
-            "--seed",
-            "2",
-        ],
-        &[("ROPELINE_FAILPOINT", "store.commit.before_manifest")],
-    );
+    let killed = synth_crashing_at(&store, 2, "store.commit.before_manifest");
     assert!(!killed.status.success());
     assert_eq!(info(&store)["snapshot"], 1);
     assert_eq!(
@@ -146,24 +144,7 @@ fn a_writer_killed_just_after_its_commit_is_readable_and_finished_by_the_next() 
     let dir = tempfile::tempdir().unwrap();
     let store = dir.path().join("store");
     ok(&synth(&store, 1));
-    let killed = ropeline_env(
-        &store,
-        &[
-            "store",
-            "synth",
-            "--episodes",
-            "2",
-            "--steps",
-            "5",
-            "--width",
-            "64",
-            "--height",
-            "64",
-            "--seed",
-            "2",
-        ],
-        &[("ROPELINE_FAILPOINT", "store.commit.after_manifest")],
-    );
+    let killed = synth_crashing_at(&store, 2, "store.commit.after_manifest");
     assert!(!killed.status.success());
     // Committed: readers see it, from the staged copies, and every hash checks out.
     assert_eq!(info(&store)["snapshot"], 2);
@@ -181,68 +162,32 @@ fn writers_racing_from_separate_processes_lose_no_update() {
     let dir = tempfile::tempdir().unwrap();
     let store = dir.path().join("store");
     ok(&ropeline(&store, &["store", "init"]));
-    let children: Vec<_> = (0..4)
-        .map(|seed| {
-            Command::new(BIN)
-                .arg("--store")
-                .arg(&store)
-                .args([
-                    "store",
-                    "synth",
-                    "--episodes",
-                    "1",
-                    "--steps",
-                    "3",
-                    "--width",
-                    "32",
-                    "--height",
-                    "32",
-                    "--seed",
-                ])
-                .arg((10 + seed).to_string())
-                .env("ROPELINE_STORE_COMMIT_RETRIES", "20")
-                .env_remove("ROPELINE_FAILPOINT")
-                .output()
-                .unwrap()
-        })
-        .collect();
-    // Spawned one after another, so run them truly concurrently as well:
-    let handles: Vec<_> = (0..4)
-        .map(|seed| {
-            let store = store.clone();
-            std::thread::spawn(move || {
-                Command::new(BIN)
-                    .arg("--store")
-                    .arg(&store)
-                    .args([
-                        "store",
-                        "synth",
-                        "--episodes",
-                        "1",
-                        "--steps",
-                        "3",
-                        "--width",
-                        "32",
-                        "--height",
-                        "32",
-                        "--seed",
-                    ])
-                    .arg((20 + seed).to_string())
-                    .env("ROPELINE_STORE_COMMIT_RETRIES", "20")
-                    .env_remove("ROPELINE_FAILPOINT")
-                    .output()
-                    .unwrap()
-            })
-        })
-        .collect();
-    for c in children.iter().chain(
-        handles
-            .into_iter()
-            .map(|h| h.join().unwrap())
-            .collect::<Vec<_>>()
-            .iter(),
-    ) {
-        ok(c);
+    let writer = |seed: u32| {
+        let mut cmd = Command::new(BIN);
+        cmd.arg("--store")
+            .arg(&store)
+            .args([
+                "store",
+                "synth",
+                "--episodes",
+                "1",
+                "--steps",
+                "3",
+                "--width",
+                "32",
+                "--height",
+                "32",
+                "--seed",
+            ])
+            .arg(seed.to_string())
+            .env("ROPELINE_STORE_COMMIT_RETRIES", "20")
+            .env_remove("ROPELINE_FAILPOINT");
+        cmd
+    };
+    // Eight writer processes at once, all racing for the next snapshot id.
+    let children: Vec<_> = (0..8).map(|seed| writer(10 + seed).spawn().unwrap()).collect();
+    for child in children {
+        ok(&child.wait_with_output().unwrap());
     }
     let i = info(&store);
     assert_eq!(i["snapshot"], 8);

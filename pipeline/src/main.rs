@@ -16,7 +16,7 @@ struct Cli {
     #[arg(long, global = true)]
     store: Option<String>,
     /// Log filter, e.g. `info`, `debug`, `ropeline_store=trace`.
-    #[arg(long, global = true, env = "ROPELINE_LOG", default_value = "warn")]
+    #[arg(long, global = true, env = "ROPELINE_LOG", default_value = "warn,zenoh=error")]
     log: String,
     #[command(subcommand)]
     command: Command,

@@ -23,9 +23,10 @@ use crate::config::Config;
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct Args {
-    /// MCAP log files, or folders searched recursively for `*.mcap`.
+    /// MCAP log files, folders searched recursively for `*.mcap`, or object-store URLs of a log
+    /// or of a prefix holding logs (`file:///…`, `memory://…`; cloud schemes in a cloud build).
     #[arg(required = true)]
-    pub inputs: Vec<PathBuf>,
+    pub inputs: Vec<String>,
     /// Re-ingest sources already in the store, replacing their rows.
     #[arg(long)]
     pub force: bool,
@@ -47,9 +48,12 @@ pub fn run(args: Args, config: &Config) -> Result<Outcome> {
         force: args.force,
         commit_retries: config.store.commit_retries,
     };
+    // Remote logs are copied to a local spool first: ingest streams local files.
+    let spool = tempfile::tempdir().context("creating a spool directory for remote logs")?;
+    let inputs = local_inputs(&args.inputs, spool.path())?;
     let progress = Progress::default();
     let report = with_progress(&progress, !args.no_progress, || {
-        ingest(&store, &args.inputs, &opts, &progress)
+        ingest(&store, &inputs, &opts, &progress)
     })?;
     if let Some(path) = &args.report {
         std::fs::write(path, report.to_json()).with_context(|| format!("writing the report to {}", path.display()))?;
@@ -61,6 +65,22 @@ pub fn run(args: Args, config: &Config) -> Result<Outcome> {
     } else {
         Outcome::Success
     })
+}
+
+fn local_inputs(inputs: &[String], spool: &std::path::Path) -> Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    for (i, input) in inputs.iter().enumerate() {
+        if input.contains("://") {
+            let dir = spool.join(i.to_string());
+            out.extend(
+                ropeline_store::fetch::local_inputs(input, ".mcap", &dir)
+                    .with_context(|| format!("fetching the logs at {input}"))?,
+            );
+        } else {
+            out.push(PathBuf::from(input));
+        }
+    }
+    Ok(out)
 }
 
 fn print_problems(report: &RunReport) {

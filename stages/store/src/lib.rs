@@ -16,6 +16,7 @@
 
 mod check;
 pub mod error;
+pub mod fetch;
 pub mod manifest;
 pub mod parquet_io;
 mod root;
