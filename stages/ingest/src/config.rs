@@ -29,6 +29,9 @@ pub struct IngestConfig {
     pub barely_moved_px: f32,
     /// A pick with no rope pixel within this many pixels is flagged `pick_missed_rope`.
     pub pick_radius_px: f32,
+    /// Where a frame has depth, a rope pixel must also be at least this far above the table
+    /// (metres; the table is the image's median depth). 0 segments by colour alone.
+    pub depth_min_height_m: f32,
 }
 
 impl Default for IngestConfig {
@@ -44,6 +47,7 @@ impl Default for IngestConfig {
             val_per_mille: ropeline_schemas::tables::DEFAULT_VAL_PER_MILLE,
             barely_moved_px: 1.0,
             pick_radius_px: 2.0,
+            depth_min_height_m: 0.002,
         }
     }
 }

@@ -433,10 +433,13 @@ impl<'c> Cutter<'c> {
 
     fn perceive_at(&mut self, i: usize) -> bool {
         let Some(meta) = &self.meta else { return false };
-        let (seg, n) = (meta.segment, self.config.point_count);
+        let (mut seg, n) = (meta.segment, self.config.point_count);
+        if self.config.depth_min_height_m > 0.0 {
+            seg.min_height_above_table_m = Some(self.config.depth_min_height_m);
+        }
         let f = &mut self.window[i];
         if f.perceived.is_none() {
-            match frames::perceive(&f.image.data, f.image.size, &seg, n) {
+            match frames::perceive(&f.image.data, f.depth.as_deref(), f.image.size, &seg, n) {
                 Ok(p) => f.perceived = Some(p),
                 Err(_) => return false,
             }

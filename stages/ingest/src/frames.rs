@@ -3,7 +3,7 @@
 
 use ropeline_schemas::ImageSize;
 use ropeline_vision::{
-    RopeMask, SegmentConfig, VisionError, reset_threshold_pixels, sample_points, segment, thumbnail,
+    RopeMask, SegmentConfig, VisionError, reset_threshold_pixels, sample_points, segment, segment_with_depth, thumbnail,
 };
 
 /// What ingest derives from one RGB frame.
@@ -15,13 +15,25 @@ pub struct Perceived {
     pub image_hash: [u8; 32],
 }
 
+/// Segments by colour, and by height above the table where the frame has a `32FC1` depth image
+/// (little-endian f32 metres from the camera) and `seg` asks for it.
 pub fn perceive(
     rgb: &[u8],
+    depth_32fc1: Option<&[u8]>,
     size: ImageSize,
     seg: &SegmentConfig,
     point_count: usize,
 ) -> Result<Perceived, VisionError> {
-    let mask = segment(rgb, size, seg)?;
+    let mask = match depth_32fc1 {
+        Some(bytes) if seg.min_height_above_table_m.is_some() => {
+            let depth: Vec<f32> = bytes
+                .chunks_exact(4)
+                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                .collect();
+            segment_with_depth(rgb, &depth, size, seg)?
+        }
+        _ => segment(rgb, size, seg)?,
+    };
     let points = sample_points(&mask, point_count);
     let thumbnail = thumbnail(rgb, size)?;
     Ok(Perceived {
@@ -156,6 +168,24 @@ fn edt_1d(f: &[f32], d: &mut [f32]) {
 mod tests {
     use super::*;
     use ropeline_vision::{RopeColour, TableColour};
+
+    #[test]
+    fn depth_removes_rope_coloured_pixels_lying_on_the_table() {
+        let size = ImageSize::new(4, 1);
+        let rgb: Vec<u8> = [[200, 20, 20], [200, 20, 20], [40, 140, 40], [40, 140, 40]].concat();
+        // 1 m to the table; pixel 0 is 1 cm above it, pixel 1 (red paint on the table) is not.
+        let depth: Vec<u8> = [0.99f32, 1.0, 1.0, 1.0].iter().flat_map(|d| d.to_le_bytes()).collect();
+        let mut seg = SegmentConfig::for_presets(RopeColour::Red, TableColour::Green);
+        let colour_only = perceive(&rgb, Some(&depth), size, &seg, 4).unwrap();
+        assert_eq!(colour_only.mask.count(), 2, "depth is ignored unless asked for");
+        seg.min_height_above_table_m = Some(0.002);
+        assert_eq!(perceive(&rgb, Some(&depth), size, &seg, 4).unwrap().mask.count(), 1);
+        assert_eq!(
+            perceive(&rgb, None, size, &seg, 4).unwrap().mask.count(),
+            2,
+            "no depth: colour alone"
+        );
+    }
 
     fn mask(size: ImageSize, on: impl Fn(u32, u32) -> bool) -> RopeMask {
         let mut rgb = Vec::new();
