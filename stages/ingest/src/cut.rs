@@ -7,9 +7,10 @@
 //! that needs them arrives; frames no transition uses are counted, not copied.
 //!
 //! The round comes from the metadata record's `round` key (absent: 0, the random collection); each
-//! transition's source from its action request. Known limit: frame ids are the camera sequence
-//! numbers, so a robot restart inside one file (its sequence starts again at 0) can give two copied
-//! frames the same `frame_id`.
+//! transition's source from its action request. Frame ids are the camera sequence numbers; a robot
+//! restart inside one file starts that sequence again, so a sequence number going backwards opens a
+//! new camera generation: the window of older frames is flushed and later frame ids carry the
+//! generation (`-g<n>-f<seq>`), so no two frames of a file share an id.
 
 use std::collections::{BTreeMap, HashMap, HashSet, VecDeque};
 
@@ -52,6 +53,8 @@ enum ChannelUse {
 }
 
 struct WindowFrame {
+    /// Camera restarts seen in this file before the frame (0 until the first).
+    generation: u32,
     seq: u32,
     episode: u32,
     offset: u64,
@@ -102,6 +105,8 @@ pub struct Cutter<'c> {
     requests: HashMap<u64, (ActionRequest, u64)>,
     done_actions: HashSet<u64>,
     window: VecDeque<WindowFrame>,
+    generation: u32,
+    last_seq: Option<u32>,
     pending: Vec<(ActionResult, u64)>,
     episode: Episode,
     closed: Vec<Episode>,
@@ -129,6 +134,8 @@ impl<'c> Cutter<'c> {
             requests: HashMap::new(),
             done_actions: HashSet::new(),
             window: VecDeque::new(),
+            generation: 0,
+            last_seq: None,
             pending: Vec::new(),
             episode: Episode::new(0),
             closed: Vec::new(),
@@ -289,7 +296,12 @@ impl<'c> Cutter<'c> {
             );
             return self.damage(offset, DamageKind::WrongImageSize, msg);
         }
+        if self.last_seq.is_some_and(|last| h.sequence < last) {
+            self.on_camera_restart();
+        }
+        self.last_seq = Some(h.sequence);
         let frame = WindowFrame {
+            generation: self.generation,
             seq: h.sequence,
             episode: self.episode.index,
             offset,
@@ -476,8 +488,20 @@ impl<'c> Cutter<'c> {
         format!("{}-e{index:05}", self.short)
     }
 
-    fn frame_id(&self, seq: u32) -> String {
-        format!("{}-f{seq}", self.short)
+    fn frame_id(&self, generation: u32, seq: u32) -> String {
+        match generation {
+            0 => format!("{}-f{seq}", self.short),
+            g => format!("{}-g{g}-f{seq}", self.short),
+        }
+    }
+
+    /// The camera's sequence went backwards: results from now on name the new frames, so the
+    /// older ones leave the window (copied if a transition used them, counted otherwise).
+    fn on_camera_restart(&mut self) {
+        while !self.window.is_empty() {
+            self.evict_oldest();
+        }
+        self.generation += 1;
     }
 
     fn transition_row(
@@ -516,8 +540,8 @@ impl<'c> Cutter<'c> {
             step,
             action_id: request.action_id,
             source: request.source.as_str().into(),
-            before_frame_id: self.frame_id(before.seq),
-            after_frame_id: self.frame_id(after.seq),
+            before_frame_id: self.frame_id(before.generation, before.seq),
+            after_frame_id: self.frame_id(after.generation, after.seq),
             image_width: meta.calibration.image.width,
             image_height: meta.calibration.image.height,
             pick_px_x: action.pick().x as f32,
@@ -560,7 +584,7 @@ impl<'c> Cutter<'c> {
         let Some(p) = f.perceived else { return };
         let Some(meta) = &self.meta else { return };
         let row = FrameRow {
-            frame_id: self.frame_id(f.seq),
+            frame_id: self.frame_id(f.generation, f.seq),
             episode_id: self.episode_id(episode),
             round: meta.round,
             captured_at_ns: f.image.stamp_ns,

@@ -27,6 +27,8 @@ pub enum Fault {
     OutOfOrder(u64),
     /// A second `/robot/state` channel whose schema ingest does not know, with one message.
     UnknownSchema,
+    /// The robot restarts just before action `n`: its camera sequence starts again at 0.
+    CameraRestart(u64),
 }
 
 /// What to write.
@@ -141,6 +143,10 @@ pub fn write_synthetic_log(path: &Path, spec: &SynthSpec) -> Result<SynthSummary
             since_reset = 0;
         }
         let next_y = 4 + (rope_y + 3 + (id as u32 * 7 + spec.seed as u32) % 5) % (spec.size.height - 8);
+        if spec.faults.contains(&Fault::CameraRestart(id)) {
+            w.seq = 0;
+            last = w.frame(rope_y, None)?;
+        }
         last = w.action(id, last, rope_y, next_y, spec)?;
         rope_y = next_y;
         since_reset += 1;

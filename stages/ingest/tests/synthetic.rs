@@ -298,3 +298,38 @@ fn a_log_without_the_topics_ingest_needs_is_reported() {
     );
     assert_eq!(f.foreign_topics.get("/other"), Some(&1));
 }
+
+#[test]
+fn a_robot_restart_inside_a_file_keeps_every_frame_id_unique() {
+    let dir = tempfile::tempdir().unwrap();
+    let spec = SynthSpec {
+        actions: 20,
+        reset_every: 50,
+        faults: vec![Fault::CameraRestart(10)],
+        ..Default::default()
+    };
+    let path = log(dir.path(), "restart.mcap", &spec);
+    let store = Store::open_or_init(dir.path().join("store").to_str().unwrap()).unwrap();
+    let report = run(&store, std::slice::from_ref(&path), &opts());
+    assert_eq!(report.files[0].counts.transitions, 20, "{:?}", report.files[0]);
+    let (_, transitions, frames) = rows(&store);
+    assert_eq!(transitions.len(), 20);
+    let mut ids: Vec<&str> = frames.iter().map(|f| f.frame_id.as_str()).collect();
+    ids.sort();
+    let total = ids.len();
+    ids.dedup();
+    assert_eq!(ids.len(), total, "two frames share a frame_id");
+    for t in &transitions {
+        for id in [&t.before_frame_id, &t.after_frame_id] {
+            let f = frames.iter().find(|f| &f.frame_id == id).unwrap();
+            assert!(
+                f.captured_at_ns <= t.settled_at_ns + 1_000_000_000,
+                "{id} is not this transition's frame"
+            );
+        }
+    }
+    assert!(
+        frames.iter().any(|f| f.frame_id.contains("-g1-f")),
+        "frames after the restart carry the generation"
+    );
+}
