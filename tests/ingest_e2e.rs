@@ -375,3 +375,76 @@ fn logs_given_as_a_url_ingest_like_the_same_files_given_as_paths() {
     assert_eq!(bad.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("--features cloud"));
 }
+
+#[test]
+fn an_io_error_part_way_through_a_file_fails_it_and_the_rerun_completes_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let raw = dir.path().join("raw");
+    std::fs::create_dir_all(&raw).unwrap();
+    for i in 0..3 {
+        let spec = SynthSpec {
+            seed: 20 + i,
+            actions: 30,
+            chunk_bytes: 64 << 10,
+            ..Default::default()
+        };
+        write_synthetic_log(&raw.join(format!("log{i}.mcap")), &spec).unwrap();
+    }
+    let failing = raw.join("log1.mcap");
+    let half = std::fs::metadata(&failing).unwrap().len() / 2;
+    let fault = format!("ingest.read.io_error:log1.mcap:{half}");
+    let (store, clean) = (dir.path().join("store"), dir.path().join("clean"));
+    let report = dir.path().join("report.json");
+    let o = ingest(
+        &store,
+        &[raw.to_str().unwrap(), "--report", report.to_str().unwrap()],
+        Some(("ROPELINE_FAILPOINT", &fault)),
+    );
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(3), "a failed file exits 3: {stderr}");
+    assert!(stderr.contains("failed: I/O error at offset"), "{stderr}");
+    assert!(stderr.contains("will be retried"), "{stderr}");
+    let r = report_of(&report);
+    let files = r["files"].as_array().unwrap();
+    let by_name = |n: &str| files.iter().find(|f| f["path"].as_str().unwrap().ends_with(n)).unwrap();
+    let failed = by_name("log1.mcap");
+    assert_eq!(failed["status"], "failed", "{failed}");
+    let offset = failed["io_error_offset"].as_u64().unwrap();
+    assert!(offset > 0 && offset <= half, "{failed}");
+    let partial = failed["counts"]["transitions"].as_u64().unwrap();
+    assert!(partial < 30, "{failed}");
+    for n in ["log0.mcap", "log2.mcap"] {
+        assert_eq!(by_name(n)["status"], "ingested", "the other files are committed");
+    }
+    // The rows read before the error are committed and the source is marked partial.
+    assert_eq!(rows(&store).1.len() as u64, 60 + partial);
+    let hash = failed["hash"].as_str().unwrap();
+    let (_, annotations) = content(&store);
+    let a: serde_json::Value = serde_json::from_str(&annotations[&format!("ingested/{hash}")]).unwrap();
+    assert_eq!(a["partial"], true, "{a}");
+    assert_eq!(a["io_error_offset"], offset);
+
+    // Without the fault, the rerun reads that file whole and skips the others.
+    let report2 = dir.path().join("report2.json");
+    let o = ingest(
+        &store,
+        &[raw.to_str().unwrap(), "--report", report2.to_str().unwrap()],
+        None,
+    );
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    let r2 = report_of(&report2);
+    let statuses: Vec<&str> = r2["files"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f["status"].as_str().unwrap())
+        .collect();
+    assert_eq!(statuses, ["skipped", "ingested", "skipped"]);
+    assert_eq!(rows(&store).1.len(), 90, "no duplicates");
+    assert_eq!(ingest(&clean, &[raw.to_str().unwrap()], None).status.code(), Some(0));
+    assert_eq!(
+        content(&store),
+        content(&clean),
+        "the rerun ends where a clean run does"
+    );
+}

@@ -9,7 +9,10 @@
 //! count, point set, thumbnail) and copied with their image bytes as logged. Rows are staged in
 //! bounded batches and committed as one snapshot per group of files, each staged file tagged with
 //! its source's hash so `--force` can replace a source's rows. Every problem is reported with the
-//! file, the byte offset and what was wrong, and counted; nothing on any input panics.
+//! file, the byte offset and what was wrong, and counted; nothing on any input panics. A file whose
+//! read fails with an I/O error part-way is reported `failed` with the offset: the rows read before
+//! it are committed, its `ingested/` annotation marks it `partial`, and the next run reads it whole
+//! and replaces them.
 //!
 //! What it does not do: it does not talk to robots or Zenoh, does not re-encode images, does not
 //! train or index, and does not delete raw logs. It reads the topics and schemas of

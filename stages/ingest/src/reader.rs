@@ -2,12 +2,20 @@
 //! buffered reader (never loaded whole), each chunk is decompressed and CRC-checked on its own, and
 //! a chunk that does not read back is reported and skipped while the rest of the file is read.
 //!
+//! When the file was closed properly, its summary section (footer → summary start → chunk and
+//! metadata indexes) is read first. A record whose declared length is corrupt (over the limit,
+//! past the end of the file, disagreeing with the index, or running over a record the index places
+//! further on) is then reported and skipped, and reading resumes at the next record the index
+//! knows: the next chunk, an indexed metadata record, the summary or the footer. Without a readable
+//! summary (a truncated file) a corrupt length ends the read, which is reported.
+//!
 //! Memory is bounded by the largest record allowed ([`ReadLimits::max_record_bytes`]): one chunk's
-//! compressed and decompressed bytes at a time.
+//! compressed and decompressed bytes at a time (and the summary section, no larger than that).
 
 use std::borrow::Cow;
+use std::collections::BTreeMap;
 use std::fs::File;
-use std::io::{BufReader, Read};
+use std::io::{BufReader, Read, Seek, SeekFrom};
 use std::path::Path;
 
 use mcap::records::{self, Record, op};
@@ -75,44 +83,333 @@ pub struct ReadSummary {
     pub complete: bool,
 }
 
+/// An I/O error that stopped reading a file part-way (damage in the bytes is not one: it is
+/// reported through [`LogEvent::Damage`]).
+#[derive(Debug, thiserror::Error)]
+#[error("I/O error at offset {offset}: {source}")]
+pub struct ReadError {
+    /// The first byte of the file that could not be read.
+    pub offset: u64,
+    #[source]
+    pub source: std::io::Error,
+}
+
+/// `ROPELINE_FAILPOINT=ingest.read.io_error:<file name>:<offset>` makes reading the file of that
+/// name (its last path component) fail with an I/O error at that byte offset, as a failing disk
+/// would; for tests of how a run handles it. Only the streaming read fails (hashing and the
+/// summary read are unaffected).
+pub const IO_ERROR_FAILPOINT: &str = "ingest.read.io_error";
+
+fn failpoint_offset(path: &Path) -> Option<u64> {
+    let value = std::env::var("ROPELINE_FAILPOINT").ok()?;
+    let rest = value.strip_prefix(IO_ERROR_FAILPOINT)?.strip_prefix(':')?;
+    let (name, offset) = rest.rsplit_once(':')?;
+    let file_name = path.file_name()?.to_str()?;
+    (file_name == name).then(|| offset.parse().ok()).flatten()
+}
+
 /// Reads `path` from start to end, calling `visit` for every record. Never panics on any input;
-/// damage is reported through [`LogEvent::Damage`] and reading goes on where it can.
-pub fn read_log(path: &Path, limits: ReadLimits, visit: &mut dyn FnMut(LogEvent<'_>)) -> std::io::Result<ReadSummary> {
-    let file = File::open(path)?;
-    let len = file.metadata()?.len();
+/// damage is reported through [`LogEvent::Damage`] and reading goes on where it can. An I/O error
+/// stops the read and is returned with the offset it happened at (the events before it were
+/// visited).
+pub fn read_log(
+    path: &Path,
+    limits: ReadLimits,
+    visit: &mut dyn FnMut(LogEvent<'_>),
+) -> Result<ReadSummary, ReadError> {
+    let at_start = |source| ReadError { offset: 0, source };
+    let mut file = File::open(path).map_err(at_start)?;
+    let len = file.metadata().map_err(at_start)?.len();
+    let index = match Index::load(&mut file, len, limits) {
+        Ok(Ok(index)) => index,
+        Ok(Err((offset, why))) => {
+            damage(visit, offset, DamageKind::CorruptRecord, why);
+            None
+        }
+        Err(source) => {
+            let offset = len.saturating_sub(FOOTER_AND_MAGIC);
+            return Err(ReadError { offset, source });
+        }
+    };
+    file.seek(SeekFrom::Start(0)).map_err(at_start)?;
+    let source = Source {
+        file,
+        pos: 0,
+        fail_at: failpoint_offset(path),
+    };
     let mut r = Framer {
-        inner: BufReader::with_capacity(1 << 20, file),
+        inner: BufReader::with_capacity(1 << 20, source),
         pos: 0,
         len,
+        index,
     };
     let mut summary = ReadSummary::default();
-    if !r.magic(visit)? {
-        summary.bytes_read = r.pos;
-        return Ok(summary);
+    let result = read_records(&mut r, limits, &mut summary, visit);
+    summary.bytes_read = r.pos;
+    match result {
+        Ok(()) => Ok(summary),
+        Err(source) => Err(ReadError { offset: r.pos, source }),
     }
-    loop {
-        let at = r.pos;
-        let Some((opcode, body)) = r.record(limits, visit)? else {
-            break;
-        };
+}
+
+fn read_records(
+    r: &mut Framer,
+    limits: ReadLimits,
+    summary: &mut ReadSummary,
+    visit: &mut dyn FnMut(LogEvent<'_>),
+) -> std::io::Result<()> {
+    if !r.magic(visit)? {
+        return Ok(());
+    }
+    while let Some((at, opcode, body)) = r.record(limits, summary, visit)? {
         if opcode == op::FOOTER {
             summary.complete = r.end_magic(visit)?;
             break;
         }
-        dispatch(at, opcode, &body, &mut summary, visit);
+        dispatch(at, opcode, &body, summary, visit);
     }
-    summary.bytes_read = r.pos;
-    Ok(summary)
+    Ok(())
 }
 
 fn damage(visit: &mut dyn FnMut(LogEvent<'_>), offset: u64, kind: DamageKind, message: String) {
     visit(LogEvent::Damage(Damage { offset, kind, message }));
 }
 
+/// The file, read through the I/O failpoint.
+struct Source {
+    file: File,
+    pos: u64,
+    fail_at: Option<u64>,
+}
+
+impl Read for Source {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let buf = match self.fail_at {
+            Some(at) if self.pos >= at => {
+                return Err(std::io::Error::other(format!(
+                    "injected by ROPELINE_FAILPOINT={IO_ERROR_FAILPOINT}"
+                )));
+            }
+            Some(at) => {
+                let n = usize::try_from(at - self.pos).unwrap_or(usize::MAX).min(buf.len());
+                &mut buf[..n]
+            }
+            None => buf,
+        };
+        let n = self.file.read(buf)?;
+        self.pos += n as u64;
+        Ok(n)
+    }
+}
+
+impl Seek for Source {
+    fn seek(&mut self, to: SeekFrom) -> std::io::Result<u64> {
+        self.pos = self.file.seek(to)?;
+        Ok(self.pos)
+    }
+}
+
+/// Footer record (opcode, length, summary start, summary offset start, CRC) and closing magic.
+const FOOTER_AND_MAGIC: u64 = 1 + 8 + 20 + 8;
+
+/// What kind of record the summary places at an offset.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Known {
+    /// A chunk record of this many bytes (opcode and length prefix included).
+    Chunk(u64),
+    /// A metadata record of this many bytes.
+    Metadata(u64),
+    /// The start of the summary section.
+    Summary,
+    /// The footer record.
+    Footer,
+}
+
+impl Known {
+    fn name(self) -> &'static str {
+        match self {
+            Known::Chunk(_) => "chunk",
+            Known::Metadata(_) => "metadata record",
+            Known::Summary => "summary section",
+            Known::Footer => "footer",
+        }
+    }
+}
+
+/// Where the summary section says records start: every indexed chunk and metadata record, the
+/// summary and the footer. Read once, before the data; only used to resynchronise.
+#[derive(Debug)]
+struct Index {
+    known: BTreeMap<u64, Known>,
+}
+
+type Loaded = Result<Option<Index>, (u64, String)>;
+
+impl Index {
+    /// The index of a properly closed file; `Ok(None)` without a footer or summary (a truncated
+    /// file, or one written without a summary), `Err` (offset, why) for a damaged summary.
+    fn load(file: &mut File, len: u64, limits: ReadLimits) -> std::io::Result<Loaded> {
+        if len < 8 + FOOTER_AND_MAGIC {
+            return Ok(Ok(None));
+        }
+        let footer_at = len - FOOTER_AND_MAGIC;
+        let mut footer = [0u8; FOOTER_AND_MAGIC as usize];
+        file.seek(SeekFrom::Start(footer_at))?;
+        file.read_exact(&mut footer)?;
+        let u64_at = |i: usize| u64::from_le_bytes(footer[i..i + 8].try_into().unwrap_or_default());
+        if footer[29..] != mcap::MAGIC[..] || footer[0] != op::FOOTER || u64_at(1) != 20 {
+            return Ok(Ok(None));
+        }
+        let summary_start = u64_at(9);
+        let crc = u32::from_le_bytes(footer[25..29].try_into().unwrap_or_default());
+        if summary_start == 0 {
+            return Ok(Ok(None));
+        }
+        if summary_start < 8 || summary_start > footer_at {
+            let why =
+                format!("the footer puts the summary at offset {summary_start}, outside the file: it is not used");
+            return Ok(Err((footer_at, why)));
+        }
+        let summary_len = footer_at - summary_start;
+        if summary_len > limits.max_record_bytes {
+            let why = format!(
+                "summary section of {summary_len} bytes is over the {} byte limit: it is not used to resynchronise after damage",
+                limits.max_record_bytes
+            );
+            return Ok(Err((summary_start, why)));
+        }
+        let mut summary = vec![0u8; summary_len as usize];
+        file.seek(SeekFrom::Start(summary_start))?;
+        file.read_exact(&mut summary)?;
+        if crc != 0 && crc32(crc32(0, &summary), &footer[..25]) != crc {
+            let why =
+                "summary section fails its CRC: its indexes are not used to resynchronise after damage".to_string();
+            return Ok(Err((summary_start, why)));
+        }
+        let mut entries = Vec::new();
+        let mut p = 0usize;
+        while let Some(head) = summary.get(p..p + 9) {
+            let opcode = head[0];
+            let body_len = u64::from_le_bytes(head[1..9].try_into().unwrap_or_default());
+            let Some(body) = usize::try_from(body_len)
+                .ok()
+                .and_then(|n| (p + 9).checked_add(n))
+                .and_then(|end| summary.get(p + 9..end))
+            else {
+                break;
+            };
+            match opcode {
+                op::CHUNK_INDEX | op::METADATA_INDEX => match mcap::parse_record(opcode, body) {
+                    Ok(Record::ChunkIndex(c)) => entries.push((c.chunk_start_offset, Known::Chunk(c.chunk_length))),
+                    Ok(Record::MetadataIndex(m)) => entries.push((m.offset, Known::Metadata(m.length))),
+                    _ => {}
+                },
+                _ => {}
+            }
+            p += 9 + body.len();
+        }
+        // Only records that fit the data section and do not overlap each other are trusted.
+        entries.sort_by_key(|&(at, _)| at);
+        let mut known = BTreeMap::new();
+        let mut data_end = 8u64;
+        for (at, kind) in entries {
+            let (Known::Chunk(n) | Known::Metadata(n)) = kind else {
+                continue;
+            };
+            let fits = n >= 9 && at >= data_end && at.checked_add(n).is_some_and(|end| end <= summary_start);
+            if fits {
+                known.insert(at, kind);
+                data_end = at + n;
+            }
+        }
+        known.insert(summary_start, Known::Summary);
+        known.insert(footer_at, Known::Footer);
+        Ok(Ok(Some(Index { known })))
+    }
+
+    /// What is wrong with a record at `at` that declares `body_len` bytes, if the index says
+    /// anything is.
+    fn check(&self, at: u64, opcode: u8, body_len: u64) -> Option<String> {
+        let end = at.saturating_add(9).saturating_add(body_len);
+        match self.known.get(&at).copied() {
+            Some(known @ (Known::Chunk(n) | Known::Metadata(n))) => {
+                let expected = if matches!(known, Known::Chunk(_)) {
+                    op::CHUNK
+                } else {
+                    op::METADATA
+                };
+                let kind = known.name();
+                if opcode != expected {
+                    return Some(format!(
+                        "the summary indexes a {kind} here, but the record has opcode 0x{opcode:02x}"
+                    ));
+                }
+                if end != at.saturating_add(n) {
+                    return Some(format!(
+                        "{kind} claims {body_len} bytes, the summary's index says {}",
+                        n.saturating_sub(9)
+                    ));
+                }
+            }
+            Some(Known::Footer) if opcode != op::FOOTER => {
+                return Some(format!(
+                    "the footer should be here, but the record has opcode 0x{opcode:02x}"
+                ));
+            }
+            _ => {}
+        }
+        let (&next, &kind) = self.known.range(at + 1..).next()?;
+        (end > next).then(|| {
+            format!(
+                "record (opcode 0x{opcode:02x}) claims {body_len} bytes, running over the {} the summary places at offset {next}",
+                kind.name()
+            )
+        })
+    }
+
+    /// The first record the index knows after `at`.
+    fn next_after(&self, at: u64) -> Option<(u64, Known)> {
+        self.known.range(at.saturating_add(1)..).next().map(|(&o, &k)| (o, k))
+    }
+
+    /// Indexed chunks starting in `from..to`.
+    fn chunks_in(&self, from: u64, to: u64) -> u64 {
+        self.known
+            .range(from..to)
+            .filter(|(_, k)| matches!(k, Known::Chunk(_)))
+            .count() as u64
+    }
+}
+
+/// CRC-32 (IEEE), as MCAP uses, continued from `crc`.
+fn crc32(crc: u32, bytes: &[u8]) -> u32 {
+    const TABLE: [u32; 256] = {
+        let mut table = [0u32; 256];
+        let mut i = 0;
+        while i < 256 {
+            let mut c = i as u32;
+            let mut k = 0;
+            while k < 8 {
+                c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
+                k += 1;
+            }
+            table[i] = c;
+            i += 1;
+        }
+        table
+    };
+    let mut c = !crc;
+    for &b in bytes {
+        c = TABLE[((c ^ u32::from(b)) & 0xff) as usize] ^ (c >> 8);
+    }
+    !c
+}
+
 struct Framer {
-    inner: BufReader<File>,
+    inner: BufReader<Source>,
     pos: u64,
     len: u64,
+    index: Option<Index>,
 }
 
 impl Framer {
@@ -120,13 +417,45 @@ impl Framer {
     fn fill(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
         let mut got = 0;
         while got < buf.len() {
-            match self.inner.read(&mut buf[got..])? {
-                0 => break,
-                n => got += n,
+            match self.inner.read(&mut buf[got..]) {
+                Ok(0) => break,
+                Ok(n) => {
+                    got += n;
+                    self.pos += n as u64;
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                Err(e) => return Err(e),
             }
         }
-        self.pos += got as u64;
         Ok(got)
+    }
+
+    /// Handles a record at `at` whose length is corrupt (`why`): with an index, reports the
+    /// skipped bytes and moves to the next record it knows (returns true); without, reports that
+    /// reading stops here (returns false).
+    fn resync(
+        &mut self,
+        at: u64,
+        why: String,
+        summary: &mut ReadSummary,
+        visit: &mut dyn FnMut(LogEvent<'_>),
+    ) -> std::io::Result<bool> {
+        let Some((to, kind)) = self.index.as_ref().and_then(|ix| ix.next_after(at)) else {
+            return Ok(false);
+        };
+        let lost = self.index.as_ref().map_or(0, |ix| ix.chunks_in(at, to));
+        summary.chunks += lost;
+        summary.chunks_skipped += lost;
+        let msg = format!(
+            "{why}: the length is corrupt; skipped bytes {at}..{to} ({} bytes, {lost} indexed chunk{} lost) and resumed at the {} the summary places at offset {to}",
+            to - at,
+            if lost == 1 { "" } else { "s" },
+            kind.name()
+        );
+        damage(visit, at, DamageKind::CorruptRecord, msg);
+        self.inner.seek(SeekFrom::Start(to))?;
+        self.pos = to;
+        Ok(true)
     }
 
     fn magic(&mut self, visit: &mut dyn FnMut(LogEvent<'_>)) -> std::io::Result<bool> {
@@ -163,59 +492,88 @@ impl Framer {
         Ok(true)
     }
 
-    /// The next record's opcode and body, or `None` at the end of what can be framed.
+    /// The next record's offset, opcode and body, or `None` at the end of what can be framed.
     fn record(
         &mut self,
         limits: ReadLimits,
+        summary: &mut ReadSummary,
         visit: &mut dyn FnMut(LogEvent<'_>),
-    ) -> std::io::Result<Option<(u8, Vec<u8>)>> {
-        let at = self.pos;
-        let mut head = [0u8; 9];
-        let got = self.fill(&mut head)?;
-        if got == 0 {
-            let msg = "file ends without a footer (not closed properly): every complete record before it was read";
-            damage(visit, at, DamageKind::Truncated, msg.into());
-            return Ok(None);
+    ) -> std::io::Result<Option<(u64, u8, Vec<u8>)>> {
+        loop {
+            let at = self.pos;
+            let mut head = [0u8; 9];
+            let got = self.fill(&mut head)?;
+            if got == 0 {
+                let msg = "file ends without a footer (not closed properly): every complete record before it was read";
+                damage(visit, at, DamageKind::Truncated, msg.into());
+                return Ok(None);
+            }
+            if got < 9 {
+                damage(
+                    visit,
+                    at,
+                    DamageKind::Truncated,
+                    format!("file ends inside a record header ({got} of 9 bytes)"),
+                );
+                return Ok(None);
+            }
+            let opcode = head[0];
+            let body_len = u64::from_le_bytes(head[1..9].try_into().unwrap_or_default());
+            let remaining = self.len.saturating_sub(self.pos);
+            let over_limit = body_len > limits.max_record_bytes;
+            if self.index.is_some() {
+                // The file was closed properly: a length that does not fit is corruption, not truncation.
+                let why = if over_limit {
+                    Some(format!(
+                        "record (opcode 0x{opcode:02x}) claims {body_len} bytes, over the {} byte limit (raise [ingest] max_record_mb if the file is sound)",
+                        limits.max_record_bytes
+                    ))
+                } else if body_len > remaining {
+                    Some(format!(
+                        "record (opcode 0x{opcode:02x}) claims {body_len} bytes, {remaining} are left in the file"
+                    ))
+                } else {
+                    self.index.as_ref().and_then(|ix| ix.check(at, opcode, body_len))
+                };
+                if let Some(why) = why {
+                    if self.resync(at, why.clone(), summary, visit)? {
+                        continue;
+                    }
+                    let msg = format!(
+                        "{why}: the length is corrupt and the summary knows no later record; the rest of the file is not read"
+                    );
+                    damage(visit, at, DamageKind::CorruptRecord, msg);
+                    return Ok(None);
+                }
+            }
+            if over_limit && body_len <= remaining {
+                let msg = format!(
+                    "record (opcode 0x{opcode:02x}) claims {body_len} bytes, over the {} byte limit; raise [ingest] max_record_mb if the file is sound",
+                    limits.max_record_bytes
+                );
+                damage(visit, at, DamageKind::CorruptRecord, msg);
+                return Ok(None);
+            }
+            if body_len > remaining {
+                let msg = format!(
+                    "file ends inside a record (opcode 0x{opcode:02x}): {body_len} bytes declared, {remaining} left; the record is lost"
+                );
+                damage(visit, at, DamageKind::Truncated, msg);
+                return Ok(None);
+            }
+            let mut body = vec![0u8; body_len as usize];
+            let got = self.fill(&mut body)?;
+            if got as u64 != body_len {
+                damage(
+                    visit,
+                    at,
+                    DamageKind::Truncated,
+                    format!("file ends inside a record: {got} of {body_len} bytes"),
+                );
+                return Ok(None);
+            }
+            return Ok(Some((at, opcode, body)));
         }
-        if got < 9 {
-            damage(
-                visit,
-                at,
-                DamageKind::Truncated,
-                format!("file ends inside a record header ({got} of 9 bytes)"),
-            );
-            return Ok(None);
-        }
-        let opcode = head[0];
-        let body_len = u64::from_le_bytes(head[1..9].try_into().unwrap_or_default());
-        let remaining = self.len.saturating_sub(self.pos);
-        if body_len > limits.max_record_bytes && body_len <= remaining {
-            let msg = format!(
-                "record (opcode 0x{opcode:02x}) claims {body_len} bytes, over the {} byte limit; raise [ingest] max_record_mb if the file is sound",
-                limits.max_record_bytes
-            );
-            damage(visit, at, DamageKind::CorruptRecord, msg);
-            return Ok(None);
-        }
-        if body_len > remaining {
-            let msg = format!(
-                "file ends inside a record (opcode 0x{opcode:02x}): {body_len} bytes declared, {remaining} left; the record is lost"
-            );
-            damage(visit, at, DamageKind::Truncated, msg);
-            return Ok(None);
-        }
-        let mut body = vec![0u8; body_len as usize];
-        let got = self.fill(&mut body)?;
-        if got as u64 != body_len {
-            damage(
-                visit,
-                at,
-                DamageKind::Truncated,
-                format!("file ends inside a record: {got} of {body_len} bytes"),
-            );
-            return Ok(None);
-        }
-        Ok(Some((opcode, body)))
     }
 }
 

@@ -53,7 +53,9 @@ pub enum FileStatus {
     Skipped,
     /// Read with problems: every recoverable row written, the problems listed.
     Damaged,
-    /// Could not be read at all (I/O error).
+    /// An I/O error stopped reading it: at the start (`note`), or part-way (`io_error_offset`),
+    /// in which case the rows read before it are committed, the store marks the source partial,
+    /// and the next run reads the whole file again and replaces them.
     Failed,
 }
 
@@ -84,6 +86,9 @@ pub struct FileReport {
     /// Why it was skipped, or the I/O error that failed it.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub note: Option<String>,
+    /// Where reading failed with an I/O error part-way (status `failed`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub io_error_offset: Option<u64>,
     pub counts: FileCounts,
     /// Messages on topics ingest does not read, by topic (kept in the raw log, not an error).
     #[serde(skip_serializing_if = "BTreeMap::is_empty")]
@@ -107,6 +112,7 @@ impl FileReport {
             bytes,
             status,
             note: None,
+            io_error_offset: None,
             counts: FileCounts::default(),
             foreign_topics: BTreeMap::new(),
             damage_counts: BTreeMap::new(),

@@ -15,7 +15,7 @@ use crate::config::IngestConfig;
 use crate::cut::{Cutter, Rows};
 use crate::discover::{discover, hash_file};
 use crate::error::IngestError;
-use crate::reader::{LogEvent, ReadLimits, read_log};
+use crate::reader::{LogEvent, ReadError, ReadLimits, read_log};
 use crate::report::{FileReport, FileStatus, RunReport};
 
 /// Annotation key prefix: `ingested/<source hash>` → JSON summary of that source's ingest.
@@ -141,15 +141,25 @@ fn hash_and_size(path: &Path) -> std::io::Result<(String, u64)> {
     Ok((hash_file(path)?, bytes))
 }
 
-/// `ingested/<hash>` annotations of the latest snapshot.
+/// `ingested/<hash>` annotations of the latest snapshot of sources ingested whole (a source whose
+/// annotation says `"partial": true` failed part-way and is read again by the next run).
 pub fn ingested_sources(store: &Store) -> Result<BTreeMap<String, String>, IngestError> {
     let snapshot = store.latest_snapshot()?;
     Ok(snapshot
         .manifest()
         .annotations
         .iter()
+        .filter(|(_, v)| !is_partial(v))
         .filter_map(|(k, v)| k.strip_prefix(INGESTED_PREFIX).map(|h| (h.to_string(), v.clone())))
         .collect())
+}
+
+/// Whether an `ingested/` annotation marks a source whose read failed part-way.
+fn is_partial(annotation: &str) -> bool {
+    serde_json::from_str::<serde_json::Value>(annotation)
+        .ok()
+        .and_then(|v| v.get("partial").and_then(serde_json::Value::as_bool))
+        .unwrap_or(false)
 }
 
 /// Events handed from the reader thread in batches of about this many message bytes.
@@ -159,7 +169,7 @@ fn read_in_batches(
     path: &Path,
     limits: ReadLimits,
     out: &Sender<Vec<LogEvent<'static>>>,
-) -> std::io::Result<crate::reader::ReadSummary> {
+) -> Result<crate::reader::ReadSummary, ReadError> {
     let mut batch = Vec::new();
     let mut bytes = 0usize;
     let summary = read_log(path, limits, &mut |event: LogEvent<'_>| {
@@ -201,10 +211,10 @@ fn ingest_group(
         });
         write_batches(&mut tx, &recv)
     })?;
+    // Every source read gets its annotation; one whose read failed part-way is marked partial
+    // (its rows read so far are committed, and the next run replaces them with the whole file's).
     for (_, r) in &done {
-        if r.status != FileStatus::Failed {
-            tx.annotate(&format!("{INGESTED_PREFIX}{}", r.hash), &annotation(r));
-        }
+        tx.annotate(&format!("{INGESTED_PREFIX}{}", r.hash), &annotation(r));
     }
     if tx.is_empty() {
         return Ok((done, None));
@@ -213,8 +223,8 @@ fn ingest_group(
     Ok((done, Some(id.0)))
 }
 
-/// Removes live rows of these sources: the rows of a forced re-ingest, or left by a run whose
-/// file failed mid-way (a source without its `ingested/` annotation).
+/// Removes live rows of these sources: the rows of a forced re-ingest, or the partial rows left by
+/// a run whose read of the file failed part-way (its `ingested/` annotation says `partial`).
 fn remove_previous_rows(tx: &mut Transaction<'_>, group: &[Job]) -> Result<(), IngestError> {
     let hashes: std::collections::HashSet<&str> = group.iter().map(|j| j.hash.as_str()).collect();
     let stale: Vec<String> = tx
@@ -284,7 +294,7 @@ fn annotation(r: &FileReport) -> String {
         .file_name()
         .map(|n| n.to_string_lossy().to_string())
         .unwrap_or_default();
-    serde_json::json!({
+    let mut value = serde_json::json!({
         "file_name": name,
         "bytes": r.bytes,
         "status": r.status,
@@ -294,8 +304,13 @@ fn annotation(r: &FileReport) -> String {
         "frames_not_copied": r.counts.frames_not_copied,
         "flagged_transitions": r.counts.flagged_transitions,
         "damage": r.damage_total(),
-    })
-    .to_string()
+    });
+    if r.status == FileStatus::Failed {
+        value["partial"] = serde_json::Value::Bool(true);
+        value["io_error_offset"] = serde_json::json!(r.io_error_offset);
+        value["note"] = serde_json::json!(r.note);
+    }
+    value.to_string()
 }
 
 fn cut_file(job: &Job, config: &IngestConfig, send: &Sender<Msg>, progress: &Progress) {
@@ -339,9 +354,12 @@ fn cut_file(job: &Job, config: &IngestConfig, send: &Sender<Msg>, progress: &Pro
                 });
             }
         }
-        reader
-            .join()
-            .unwrap_or_else(|_| Err(std::io::Error::other("the reader thread panicked")))
+        reader.join().unwrap_or_else(|_| {
+            Err(ReadError {
+                offset: reported_bytes,
+                source: std::io::Error::other("the reader thread panicked"),
+            })
+        })
     });
     progress
         .bytes
@@ -354,8 +372,15 @@ fn cut_file(job: &Job, config: &IngestConfig, send: &Sender<Msg>, progress: &Pro
             report.counts.chunks_skipped = summary.chunks_skipped;
         }
         Err(e) => {
+            // Rows cut before the error are staged and committed like any others, but the source's
+            // annotation marks it partial, so the next run reads the whole file again and replaces
+            // them: nothing committed is lost, nothing is duplicated.
             report.status = FileStatus::Failed;
-            report.note = Some(format!("reading failed: {e}; rerun ingest once the file is readable"));
+            report.io_error_offset = Some(e.offset);
+            report.note = Some(format!(
+                "failed: I/O error at offset {} ({}), will be retried: the {} transitions read before it are committed as partial rows of this source and the next run replaces them with the whole file's",
+                e.offset, e.source, report.counts.transitions
+            ));
         }
     }
     if report.status != FileStatus::Failed && report.damage_total() > 0 {

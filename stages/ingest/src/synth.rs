@@ -29,6 +29,14 @@ pub enum Fault {
     UnknownSchema,
     /// The robot restarts just before action `n`: its camera sequence starts again at 0.
     CameraRestart(u64),
+    /// The length field of the `n`-th chunk record (0-based, in file order) is overwritten with
+    /// the given length (the rest of the file is intact, summary included).
+    ChunkLength(usize, u64),
+    /// The `n`-th chunk's CRC field is flipped: the chunk fails its check and is lost whole.
+    ChunkCrc(usize),
+    /// The length field of the first record after the `n`-th chunk (a message index) is
+    /// overwritten with the given length.
+    AfterChunkLength(usize, u64),
 }
 
 /// What to write.
@@ -157,7 +165,74 @@ pub fn write_synthetic_log(path: &Path, spec: &SynthSpec) -> Result<SynthSummary
     }
     summary.frames = u64::from(w.seq);
     w.writer.finish()?;
+    drop(w);
+    damage_bytes(path, &spec.faults)?;
     Ok(summary)
+}
+
+/// The data section's records of an MCAP file: (offset, opcode, body length), up to the footer.
+pub fn records(path: &Path) -> std::io::Result<Vec<(u64, u8, u64)>> {
+    let bytes = std::fs::read(path)?;
+    let mut out = Vec::new();
+    let mut at = 8usize;
+    while let Some(head) = bytes.get(at..at + 9) {
+        let opcode = head[0];
+        let len = u64::from_le_bytes(head[1..9].try_into().unwrap_or_default());
+        out.push((at as u64, opcode, len));
+        if opcode == mcap::records::op::FOOTER {
+            break;
+        }
+        at = match usize::try_from(len).ok().and_then(|n| (at + 9).checked_add(n)) {
+            Some(next) => next,
+            None => break,
+        };
+    }
+    Ok(out)
+}
+
+/// Applies the faults that damage the written bytes.
+fn damage_bytes(path: &Path, faults: &[Fault]) -> std::io::Result<()> {
+    let records = records(path)?;
+    let chunks: Vec<u64> = records
+        .iter()
+        .filter(|r| r.1 == mcap::records::op::CHUNK)
+        .map(|r| r.0)
+        .collect();
+    let mut bytes = None;
+    let missing = |n: usize| std::io::Error::other(format!("the log has no chunk {n} to damage"));
+    for fault in faults {
+        let (at, patch): (u64, Vec<u8>) = match *fault {
+            Fault::ChunkLength(n, len) => (
+                *chunks.get(n).ok_or_else(|| missing(n))? + 1,
+                len.to_le_bytes().to_vec(),
+            ),
+            // Chunk body: start time, end time, uncompressed size (8 bytes each), then the CRC.
+            Fault::ChunkCrc(n) => (*chunks.get(n).ok_or_else(|| missing(n))? + 9 + 24, vec![0x5a]),
+            Fault::AfterChunkLength(n, len) => {
+                let chunk = *chunks.get(n).ok_or_else(|| missing(n))?;
+                let next = records.iter().find(|r| r.0 > chunk).ok_or_else(|| missing(n))?;
+                (next.0 + 1, len.to_le_bytes().to_vec())
+            }
+            _ => continue,
+        };
+        let bytes = match &mut bytes {
+            Some(b) => b,
+            None => bytes.insert(std::fs::read(path)?),
+        };
+        for (i, p) in patch.iter().enumerate() {
+            if let Some(b) = bytes.get_mut(at as usize + i) {
+                if matches!(fault, Fault::ChunkCrc(_)) {
+                    *b ^= p;
+                } else {
+                    *b = *p;
+                }
+            }
+        }
+    }
+    match bytes {
+        Some(b) => std::fs::write(path, b),
+        None => Ok(()),
+    }
 }
 
 impl W {

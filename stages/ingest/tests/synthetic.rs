@@ -2,7 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
-use ropeline_ingest::synth::{Fault, SynthSpec, write_synthetic_log};
+use ropeline_ingest::synth::{Fault, SynthSpec, records, write_synthetic_log};
 use ropeline_ingest::{DamageKind, FileStatus, IngestConfig, IngestOptions, Progress, RunReport, ingest};
 use ropeline_schemas::Table;
 use ropeline_schemas::rows::{EpisodeRow, FrameRow, TransitionRow};
@@ -332,4 +332,175 @@ fn a_robot_restart_inside_a_file_keeps_every_frame_id_unique() {
         frames.iter().any(|f| f.frame_id.contains("-g1-f")),
         "frames after the restart carry the generation"
     );
+}
+
+/// A multi-chunk log and its chunks' offsets.
+fn chunked(dir: &Path) -> (SynthSpec, PathBuf, Vec<(u64, u64)>) {
+    let spec = SynthSpec {
+        actions: 30,
+        reset_every: 100,
+        chunk_bytes: 64 << 10,
+        ..Default::default()
+    };
+    let clean = log(dir, "clean.mcap", &spec);
+    let chunks: Vec<(u64, u64)> = records(&clean)
+        .unwrap()
+        .into_iter()
+        .filter(|r| r.1 == mcap::records::op::CHUNK)
+        .map(|r| (r.0, r.2))
+        .collect();
+    assert!(chunks.len() >= 5, "{} chunks", chunks.len());
+    (spec, clean, chunks)
+}
+
+fn with_faults(dir: &Path, name: &str, spec: &SynthSpec, faults: Vec<Fault>) -> PathBuf {
+    log(dir, name, &SynthSpec { faults, ..spec.clone() })
+}
+
+fn ingest_one(dir: &Path, path: &Path) -> (RunReport, usize) {
+    let name = path.file_stem().unwrap().to_string_lossy().to_string();
+    let store = Store::open_or_init(dir.join(format!("store-{name}")).to_str().unwrap()).unwrap();
+    let report = run(&store, &[path.to_path_buf()], &opts());
+    let stored = rows(&store).1.len();
+    (report, stored)
+}
+
+#[test]
+fn a_corrupt_chunk_length_resyncs_at_the_next_indexed_chunk() {
+    let dir = tempfile::tempdir().unwrap();
+    let (spec, clean, chunks) = chunked(dir.path());
+    let k = chunks.len() / 2;
+    let (at, real) = chunks[k];
+    // What stopping at the corrupt chunk would keep: the file cut there.
+    let stop = truncated_copy(&clean, dir.path(), at as usize);
+    let (stopped, _) = ingest_one(dir.path(), &stop);
+    // What losing exactly that chunk keeps: the same chunk failing its CRC.
+    let crc = with_faults(dir.path(), "crc.mcap", &spec, vec![Fault::ChunkCrc(k)]);
+    let (lost_one, _) = ingest_one(dir.path(), &crc);
+    assert_eq!(lost_one.files[0].counts.chunks_skipped, 1, "{}", lost_one.to_json());
+    let expected = lost_one.files[0].counts.transitions;
+    assert!(
+        expected > stopped.files[0].counts.transitions && expected < 30,
+        "{expected} vs a stop's {}",
+        stopped.files[0].counts.transitions
+    );
+    // Absurd, past the end, and plausible-but-wrong lengths all cost that one chunk only.
+    for (i, len) in [1u64 << 40, u64::MAX, real + 100, real - 7, 3].into_iter().enumerate() {
+        let bad = with_faults(
+            dir.path(),
+            &format!("len{i}.mcap"),
+            &spec,
+            vec![Fault::ChunkLength(k, len)],
+        );
+        let (report, stored) = ingest_one(dir.path(), &bad);
+        let f = &report.files[0];
+        assert_eq!(f.status, FileStatus::Damaged, "length {len}");
+        assert_eq!(f.counts.transitions, expected, "length {len}: {}", report.to_json());
+        assert_eq!(
+            stored as u64, expected,
+            "length {len}: every reported transition is stored"
+        );
+        assert_eq!(f.counts.chunks_skipped, 1, "length {len}: {}", report.to_json());
+        assert_eq!(f.counts.chunks, chunks.len() as u64, "length {len}");
+        let d = f
+            .damage
+            .iter()
+            .find(|d| d.kind == DamageKind::CorruptRecord)
+            .unwrap_or_else(|| panic!("length {len}: no corrupt_record damage: {}", report.to_json()));
+        assert_eq!(d.offset, at, "length {len}: {}", d.message);
+        let next = chunks[k + 1].0;
+        assert!(
+            d.message.contains(&format!("skipped bytes {at}..{next}")) && d.message.contains("1 indexed chunk lost"),
+            "length {len}: {}",
+            d.message
+        );
+        assert!(
+            !f.damage_counts.contains_key(&DamageKind::Truncated),
+            "length {len}: a closed file is not truncated: {}",
+            report.to_json()
+        );
+    }
+}
+
+#[test]
+fn a_corrupt_length_between_chunks_loses_no_chunk() {
+    let dir = tempfile::tempdir().unwrap();
+    let (spec, _, chunks) = chunked(dir.path());
+    let k = chunks.len() / 2;
+    for (i, len) in [1u64 << 40, 200_000].into_iter().enumerate() {
+        let bad = with_faults(
+            dir.path(),
+            &format!("idx{i}.mcap"),
+            &spec,
+            vec![Fault::AfterChunkLength(k, len)],
+        );
+        let (report, stored) = ingest_one(dir.path(), &bad);
+        let f = &report.files[0];
+        assert_eq!(f.status, FileStatus::Damaged, "length {len}");
+        assert_eq!(f.counts.transitions, 30, "length {len}: {}", report.to_json());
+        assert_eq!(stored, 30);
+        assert_eq!(f.counts.chunks_skipped, 0, "length {len}");
+        let d = f.damage.iter().find(|d| d.kind == DamageKind::CorruptRecord).unwrap();
+        assert!(d.offset > chunks[k].0 && d.offset < chunks[k + 1].0, "{d:?}");
+        assert!(d.message.contains("0 indexed chunks lost"), "{}", d.message);
+    }
+}
+
+#[test]
+fn without_a_summary_a_corrupt_length_still_stops_the_read() {
+    let dir = tempfile::tempdir().unwrap();
+    let (spec, clean, chunks) = chunked(dir.path());
+    let k = chunks.len() / 2;
+    let len = std::fs::metadata(&clean).unwrap().len() as usize;
+    let (stopped, _) = ingest_one(dir.path(), &truncated_copy(&clean, dir.path(), chunks[k].0 as usize));
+    let bad = with_faults(dir.path(), "bad.mcap", &spec, vec![Fault::ChunkLength(k, 1 << 40)]);
+    // Cut inside the summary: no footer, so no index to resume from.
+    let cut = truncated_copy(&bad, dir.path(), len - 100);
+    let (report, _) = ingest_one(dir.path(), &cut);
+    let f = &report.files[0];
+    assert_eq!(f.status, FileStatus::Damaged);
+    assert_eq!(
+        f.counts.transitions,
+        stopped.files[0].counts.transitions,
+        "{}",
+        report.to_json()
+    );
+    assert!(f.damage.iter().any(|d| d.offset == chunks[k].0), "{}", report.to_json());
+}
+
+#[test]
+fn corrupt_lengths_anywhere_never_panic_and_keep_everything_before_them() {
+    use ropeline_ingest::reader::{LogEvent, ReadLimits, read_log};
+    let dir = tempfile::tempdir().unwrap();
+    let (_, clean, _) = chunked(dir.path());
+    let bytes = std::fs::read(&clean).unwrap();
+    let limits = ReadLimits {
+        max_record_bytes: 16 << 20,
+    };
+    let messages = |path: &Path| {
+        let mut offsets = Vec::new();
+        let summary = read_log(path, limits, &mut |e| {
+            if let LogEvent::Message { offset, .. } = e {
+                offsets.push(offset);
+            }
+        })
+        .unwrap();
+        (offsets, summary)
+    };
+    let (all, summary) = messages(&clean);
+    assert!(summary.complete);
+    let bad = dir.path().join("bad.mcap");
+    for (at, _, real) in records(&clean).unwrap() {
+        for len in [0, 1, real.saturating_sub(1), real + 1, real + 5000, 1 << 40, u64::MAX] {
+            let mut b = bytes.clone();
+            b[at as usize + 1..at as usize + 9].copy_from_slice(&len.to_le_bytes());
+            std::fs::write(&bad, &b).unwrap();
+            let (got, _) = messages(&bad);
+            let before = all.iter().filter(|&&o| o < at).count();
+            assert!(
+                got.iter().filter(|&&o| o < at).count() >= before,
+                "record at {at} with length {len}: messages before it lost"
+            );
+        }
+    }
 }
