@@ -1,5 +1,6 @@
-# ropeline: the user's verbs. `make demo` runs the whole loop that exists so far on the embedded
-# defaults; `make test` runs every test. Cargo's build cache lives outside the checkout.
+# ropeline: the user's verbs. `make demo` collects and ingests the default data set, `make train`
+# trains the inverse model on it; `make test` runs every test. Cargo's build cache lives outside
+# the checkout.
 
 export CARGO_TARGET_DIR ?= $(HOME)/.cache/ropeline/target
 CARGO ?= cargo
@@ -10,12 +11,14 @@ GENERATED := data/generated
 STORE ?= $(GENERATED)/store
 RAW ?= $(GENERATED)/raw
 OUT ?= $(RAW)
-ACTIONS ?= 200
+MODEL ?= $(GENERATED)/model
+# The default data set: about 100 episodes, enough for the model to beat the kNN baseline.
+ACTIONS ?= 3000
 SEED ?= 0
 ROPE ?= red
 TABLE ?= green
 
-.PHONY: build test lint fmt demo bench collect ingest index release clean help
+.PHONY: build test lint fmt demo bench collect ingest index shard train release clean help
 
 help:
 	@echo "make demo     collect with the simulator, ingest, check the store, build the index"
@@ -23,6 +26,8 @@ help:
 	@echo "make collect  simulate the robot and record ACTIONS=$(ACTIONS) random actions to OUT=$(OUT)"
 	@echo "make ingest   cut the logs under RAW=$(RAW) into episodes in STORE=$(STORE)"
 	@echo "make index    build the nearest-neighbour index of STORE=$(STORE)"
+	@echo "make shard    cut the latest snapshot of STORE=$(STORE) into training shards"
+	@echo "make train    train the inverse model on STORE=$(STORE) into MODEL=$(MODEL)"
 	@echo "make bench    print throughput figures beside same-run baselines"
 	@echo "make lint     clippy (warnings are errors) and rustfmt --check"
 
@@ -51,6 +56,13 @@ ingest: release
 index: release
 	$(BIN) --store $(STORE) index build
 
+shard: release
+	$(BIN) --store $(STORE) shard
+
+# Builds the shards if they are missing; resumes a killed run; `MINUTES=30` bounds a scheduled slot.
+train: release
+	$(BIN) --store $(STORE) train --model-dir $(MODEL) $(if $(MINUTES),--max-minutes $(MINUTES))
+
 demo: release
 	$(BIN) collect --spawn-sim --actions $(ACTIONS) --seed $(SEED) --rope $(ROPE) --table $(TABLE) --out $(RAW)
 	$(BIN) --store $(STORE) ingest $(RAW) --report $(GENERATED)/ingest-report.json
@@ -65,6 +77,7 @@ bench:
 	$(CARGO) bench -p ropeline-ingest
 	$(CARGO) bench -p ropeline-index
 	$(CARGO) bench -p ropeline-vision
+	$(CARGO) bench -p ropeline-train
 
 clean:
 	rm -rf $(GENERATED)

@@ -17,6 +17,44 @@ pub struct Config {
     pub jobs: JobsConfig,
     /// `[ingest]`: see `ropeline_ingest::IngestConfig`.
     pub ingest: ropeline_ingest::IngestConfig,
+    pub shard: ShardSection,
+    /// `[train]`: see `crate::cmd::train::TrainSection`.
+    pub train: crate::cmd::train::TrainSection,
+}
+
+/// `[shard]`: how `ropeline shard` (and `ropeline train`) cut a snapshot into training shards.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ShardSection {
+    /// Side of the square model input, pixels: frames are resized to input_size × input_size.
+    pub input_size: u32,
+    /// Samples per shard file (the last shard of a split may be short).
+    pub samples_per_shard: u32,
+    /// Seed of the build-time shuffle.
+    pub seed: u64,
+}
+
+impl Default for ShardSection {
+    fn default() -> Self {
+        let d = ropeline_shard::ShardConfig::default();
+        ShardSection {
+            input_size: d.input_size,
+            samples_per_shard: d.samples_per_shard,
+            seed: d.seed,
+        }
+    }
+}
+
+impl ShardSection {
+    /// The shard configuration of this section, with the other keys at their defaults.
+    pub fn shard_config(&self) -> ropeline_shard::ShardConfig {
+        ropeline_shard::ShardConfig {
+            input_size: self.input_size,
+            samples_per_shard: self.samples_per_shard,
+            seed: self.seed,
+            ..ropeline_shard::ShardConfig::default()
+        }
+    }
 }
 
 /// `[store]`: where the episode store lives and how its files are written.

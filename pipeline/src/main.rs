@@ -34,6 +34,12 @@ enum Command {
     Ingest(cmd::ingest::Args),
     /// The nearest-neighbour index of the transitions: build, query.
     Index(cmd::index::Args),
+    /// Cut a snapshot into shuffled, fixed-size training and validation shards for the inverse model.
+    Shard(cmd::shard::Args),
+    /// Train the inverse model on the latest snapshot's shards (built if missing), with its card.
+    Train(cmd::train::TrainArgs),
+    /// The action a trained model predicts between a current and a goal image.
+    Predict(cmd::train::PredictArgs),
 }
 
 fn main() -> ExitCode {
@@ -59,6 +65,9 @@ fn run(cli: Cli) -> anyhow::Result<Outcome> {
         Command::Collect(args) => cmd::collect::run(args).map(|()| Outcome::Success),
         Command::Ingest(args) => cmd::ingest::run(args, &config),
         Command::Index(args) => cmd::index::run(args, &config),
+        Command::Shard(args) => cmd::shard::run(args, &config),
+        Command::Train(args) => cmd::train::run_train(args, &config),
+        Command::Predict(args) => cmd::train::run_predict(args, &config),
     }
 }
 

@@ -553,8 +553,10 @@ impl Split {
     }
 }
 
-/// Default share of episodes in validation, per mille.
-pub const DEFAULT_VAL_PER_MILLE: u32 = 40;
+/// Default share of episodes in validation, per mille. The paper held out about 4 % of its pairs;
+/// at demo scale (a hundred-odd episodes) 4 % is a handful of episodes and a noisy measure, so the
+/// default holds out 10 %.
+pub const DEFAULT_VAL_PER_MILLE: u32 = 100;
 
 /// FNV-1a, 64-bit: tiny, stable across platforms and releases, good enough to spread ids.
 pub fn fnv1a64(bytes: &[u8]) -> u64 {

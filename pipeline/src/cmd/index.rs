@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use ropeline_index::{Filter, KnnIndex, build, build_incremental, load_for};
-use ropeline_schemas::{ImageSize, Source, Split};
+use ropeline_schemas::{Source, Split};
 use ropeline_store::Store;
 
 use crate::Outcome;
@@ -138,24 +138,6 @@ fn query_cmd(store: &Store, dir: &Path, current: &Path, goal: &Path, k: usize, f
 
 /// Decodes a PNG to rgb8 and returns its 32×32 thumbnail.
 fn thumbnail_of(path: &Path) -> Result<Vec<u8>> {
-    let file = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
-    let mut decoder = png::Decoder::new(std::io::BufReader::new(file));
-    decoder.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16);
-    let mut reader = decoder
-        .read_info()
-        .with_context(|| format!("reading PNG {}", path.display()))?;
-    let mut buf = vec![0; reader.output_buffer_size().context("PNG too large")?];
-    let info = reader
-        .next_frame(&mut buf)
-        .with_context(|| format!("decoding PNG {}", path.display()))?;
-    let px = &buf[..info.buffer_size()];
-    let rgb: Vec<u8> = match info.color_type {
-        png::ColorType::Rgb => px.to_vec(),
-        png::ColorType::Rgba => px.chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]).collect(),
-        png::ColorType::Grayscale => px.iter().flat_map(|&g| [g, g, g]).collect(),
-        png::ColorType::GrayscaleAlpha => px.chunks_exact(2).flat_map(|p| [p[0], p[0], p[0]]).collect(),
-        png::ColorType::Indexed => bail!("{}: indexed PNG was not expanded", path.display()),
-    };
-    let size = ImageSize::new(info.width, info.height);
+    let (size, rgb) = super::read_png_rgb(path)?;
     Ok(ropeline_vision::thumbnail(&rgb, size)?)
 }

@@ -1,0 +1,584 @@
+//! Building a shard set from a pinned store snapshot.
+//!
+//! 1. The transitions table is read by column (ids, split, source, frame ids, labels, flags) and
+//!    filtered; the kept transitions are sorted by id and each split is permuted by a ChaCha8 RNG
+//!    seeded from `config.seed`, so the order depends only on the snapshot and the config.
+//! 2. The frames table is streamed file by file, reading only `frame_id`, `width`, `height`,
+//!    `encoding` and `image`; each needed frame is decoded, resized to `input_size` and appended
+//!    to a spill file, so memory holds one store file's images at a time whatever the store size.
+//! 3. The shards are written in the shuffled order from the spill file (positional reads).
+//!
+//! The set is written in a temporary directory beside its final place and renamed into place
+//! whole, so a crash never leaves a half-written set under the set's id.
+
+use std::collections::{BTreeSet, HashMap, HashSet};
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::os::unix::fs::FileExt;
+use std::path::{Path, PathBuf};
+
+use arrow::array::{Array, AsArray, RecordBatch};
+use arrow::datatypes::{UInt8Type, UInt16Type, UInt32Type};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use ropeline_schemas::{DiscreteAction, ImageSize, LengthBin, PickClass, Source, Split, Table, ThetaBin};
+use ropeline_store::{FileEntry, ScanOptions, Snapshot};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Result, ShardError, io};
+use crate::format::{
+    FORMAT_VERSION, FilterCounts, MAGIC, MANIFEST_FILE, ShardFileEntry, ShardHeader, ShardManifest, SkippedTransition,
+    SplitIndex, image_bytes, label_bytes, shard_file_name,
+};
+use crate::image::{RESIZE_METHOD, decode_frame, resize_rgb};
+use crate::set::{ShardSet, permutation};
+
+/// What goes into a shard set. Together with the snapshot id it determines the set id.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ShardConfig {
+    /// Side of the square model input, pixels: frames are resized to `input_size × input_size`.
+    pub input_size: u32,
+    /// Samples per shard file (the last shard of a split may be short).
+    pub samples_per_shard: u32,
+    /// Seed of the build-time shuffle.
+    pub seed: u64,
+    /// Transitions of these sources are used.
+    pub sources: Vec<Source>,
+    /// Drop transitions with any quality flag (pick_missed_rope, barely_moved,
+    /// rope_left_workspace, frozen_frame). Off by default: the paper trained on every interaction.
+    pub exclude_flagged: bool,
+}
+
+impl Default for ShardConfig {
+    fn default() -> Self {
+        ShardConfig {
+            input_size: 64,
+            samples_per_shard: 256,
+            seed: 0,
+            sources: vec![Source::Random, Source::Active],
+            exclude_flagged: false,
+        }
+    }
+}
+
+fn source_rank(s: Source) -> u8 {
+    match s {
+        Source::Random => 0,
+        Source::Active => 1,
+        Source::Demo => 2,
+    }
+}
+
+impl ShardConfig {
+    /// The same configuration with `sources` sorted and deduplicated (sources are a set).
+    pub fn normalized(&self) -> ShardConfig {
+        let mut c = self.clone();
+        c.sources.sort_by_key(|&s| source_rank(s));
+        c.sources.dedup();
+        c
+    }
+
+    /// Rejects configurations that cannot give a set.
+    pub fn validate(&self) -> Result<()> {
+        if self.input_size == 0 || self.input_size > 4096 {
+            return Err(ShardError::BadConfig(format!(
+                "input_size {} is not in 1..=4096",
+                self.input_size
+            )));
+        }
+        if self.samples_per_shard == 0 {
+            return Err(ShardError::BadConfig("samples_per_shard must be at least 1".into()));
+        }
+        if self.sources.is_empty() {
+            return Err(ShardError::BadConfig(
+                "sources is empty: no transition would be used".into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The id of the set built from `snapshot` with `cfg`: the first 16 hex digits of the BLAKE3 of
+/// (format version, snapshot, normalised config).
+pub fn set_id(snapshot: u64, cfg: &ShardConfig) -> String {
+    let key = serde_json::json!({
+        "format_version": FORMAT_VERSION,
+        "snapshot": snapshot,
+        "config": cfg.normalized(),
+    });
+    let bytes = serde_json::to_vec(&key).expect("a config serialises");
+    blake3::hash(&bytes).to_hex()[..16].to_string()
+}
+
+/// What [`build`] did.
+#[derive(Debug)]
+pub struct BuildOutcome {
+    pub set: ShardSet,
+    /// `false`: an identical set already existed and nothing was written.
+    pub created: bool,
+}
+
+/// A transition that passed the filters.
+struct Candidate {
+    id: String,
+    split: Split,
+    round: u32,
+    before: String,
+    after: String,
+    label: DiscreteAction,
+}
+
+/// Builds (or finds) the shard set of `snap` with `cfg` under `shards_root/<set id>/`.
+pub fn build(snap: &Snapshot<'_>, cfg: &ShardConfig, shards_root: &Path) -> Result<BuildOutcome> {
+    cfg.validate()?;
+    let cfg = cfg.normalized();
+    let snapshot = snap.id().0;
+    let id = set_id(snapshot, &cfg);
+    let final_dir = shards_root.join(&id);
+    if let Some(set) = existing(&final_dir, &id, snapshot, &cfg) {
+        return Ok(BuildOutcome { set, created: false });
+    }
+    std::fs::create_dir_all(shards_root).map_err(io(shards_root))?;
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos())
+        .unwrap_or(0);
+    let tmp = TempDir(shards_root.join(format!(".tmp-{id}-{}-{nanos}", std::process::id())));
+    std::fs::create_dir(&tmp.0).map_err(io(&tmp.0))?;
+
+    let (candidates, mut skipped, filtered) = read_transitions(snap, &cfg)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+    let mut order: [Vec<usize>; 2] = [Vec::new(), Vec::new()];
+    for (i, c) in candidates.iter().enumerate() {
+        order[usize::from(c.split == Split::Val)].push(i);
+    }
+    for o in &mut order {
+        let perm = permutation(o.len(), &mut rng);
+        *o = perm.into_iter().map(|k| o[k]).collect();
+    }
+
+    let spill_path = tmp.0.join("spill.bin");
+    let frames = spill_frames(snap, &candidates, cfg.input_size, &spill_path)?;
+    let spill = File::open(&spill_path).map_err(io(&spill_path))?;
+
+    let img = image_bytes(cfg.input_size);
+    let mut splits = [SplitIndex::default(), SplitIndex::default()];
+    for (s, split) in [Split::Train, Split::Val].into_iter().enumerate() {
+        let mut usable: Vec<(usize, u64, u64)> = Vec::new();
+        for &i in &order[s] {
+            let c = &candidates[i];
+            match (
+                frame_slot(&frames, &c.before, "before", snapshot),
+                frame_slot(&frames, &c.after, "after", snapshot),
+            ) {
+                (Ok(b), Ok(a)) => usable.push((i, b, a)),
+                (Err(reason), _) | (_, Err(reason)) => skipped.push(SkippedTransition {
+                    transition_id: c.id.clone(),
+                    reason,
+                }),
+            }
+        }
+        for (j, chunk) in usable.chunks(cfg.samples_per_shard as usize).enumerate() {
+            let file = shard_file_name(split, j);
+            let path = tmp.0.join(&file);
+            let header = ShardHeader {
+                format_version: FORMAT_VERSION,
+                set_id: id.clone(),
+                split,
+                index: j as u32,
+                input_size: cfg.input_size,
+                transition_ids: chunk.iter().map(|&(i, _, _)| candidates[i].id.clone()).collect(),
+            };
+            let header = serde_json::to_vec(&header).expect("a header serialises");
+            let mut w = HashWriter::create(&path)?;
+            w.write(MAGIC)?;
+            w.write(&(header.len() as u64).to_le_bytes())?;
+            w.write(&header)?;
+            let mut buf = vec![0u8; img];
+            for &(i, b, a) in chunk {
+                for slot in [b, a] {
+                    spill
+                        .read_exact_at(&mut buf, slot * img as u64)
+                        .map_err(io(&spill_path))?;
+                    w.write(&buf)?;
+                }
+                w.write(&label_bytes(&candidates[i].label))?;
+            }
+            let (bytes, blake3) = w.finish()?;
+            splits[s].shards.push(ShardFileEntry {
+                file,
+                samples: chunk.len() as u32,
+                bytes,
+                blake3,
+            });
+            splits[s].samples += chunk.len() as u64;
+        }
+    }
+    drop(spill);
+    std::fs::remove_file(&spill_path).map_err(io(&spill_path))?;
+    skipped.sort_by(|a, b| a.transition_id.cmp(&b.transition_id));
+
+    let [train, val] = splits;
+    let manifest = ShardManifest {
+        format_version: FORMAT_VERSION,
+        set_id: id.clone(),
+        snapshot,
+        input_size: cfg.input_size,
+        samples_per_shard: cfg.samples_per_shard,
+        config: cfg.clone(),
+        resize: RESIZE_METHOD.into(),
+        train,
+        val,
+        skipped,
+        filtered,
+        created_at: time::OffsetDateTime::now_utc()
+            .format(&time::format_description::well_known::Rfc3339)
+            .unwrap_or_else(|_| "unknown".into()),
+    };
+    let mpath = tmp.0.join(MANIFEST_FILE);
+    let text = serde_json::to_vec_pretty(&manifest).expect("a manifest serialises");
+    let mut f = File::create(&mpath).map_err(io(&mpath))?;
+    f.write_all(&text).and_then(|()| f.sync_all()).map_err(io(&mpath))?;
+    drop(f);
+
+    publish(&tmp.0, &final_dir, &id, snapshot, &cfg)?;
+    tmp.disarm();
+    if let Ok(d) = File::open(shards_root) {
+        let _ = d.sync_all();
+    }
+    Ok(BuildOutcome {
+        set: ShardSet::open(&final_dir)?,
+        created: true,
+    })
+}
+
+/// The set at `dir` if it is complete and was built from `snapshot` with `cfg`.
+fn existing(dir: &Path, id: &str, snapshot: u64, cfg: &ShardConfig) -> Option<ShardSet> {
+    if !dir.join(MANIFEST_FILE).is_file() {
+        return None;
+    }
+    let set = ShardSet::open(dir).ok()?;
+    let m = set.manifest();
+    let same = m.set_id == id && m.snapshot == snapshot && &m.config == cfg;
+    (same && set.verify().is_ok()).then_some(set)
+}
+
+/// Renames the finished `tmp` to `final_dir`. If another builder got there first with a valid set,
+/// ours is dropped; an invalid leftover there is moved aside and deleted.
+fn publish(tmp: &Path, final_dir: &Path, id: &str, snapshot: u64, cfg: &ShardConfig) -> Result<()> {
+    if !final_dir.exists() {
+        if std::fs::rename(tmp, final_dir).is_ok() {
+            return Ok(());
+        }
+        if !final_dir.exists() {
+            return std::fs::rename(tmp, final_dir).map_err(io(final_dir));
+        }
+    }
+    if existing(final_dir, id, snapshot, cfg).is_some() {
+        // A concurrent build of the same set won; the sets are identical.
+        let _ = std::fs::remove_dir_all(tmp);
+        return Ok(());
+    }
+    let stale = final_dir.with_file_name(format!(".stale-{id}-{}", std::process::id()));
+    std::fs::rename(final_dir, &stale).map_err(io(final_dir))?;
+    std::fs::remove_dir_all(&stale).map_err(io(&stale))?;
+    std::fs::rename(tmp, final_dir).map_err(io(final_dir))
+}
+
+/// Removes the temporary set directory unless the build finished.
+struct TempDir(PathBuf);
+
+impl TempDir {
+    fn disarm(self) {
+        std::mem::forget(self);
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// A buffered file writer that hashes and counts what it writes.
+struct HashWriter {
+    path: PathBuf,
+    out: BufWriter<File>,
+    hasher: blake3::Hasher,
+    bytes: u64,
+}
+
+impl HashWriter {
+    fn create(path: &Path) -> Result<Self> {
+        let f = File::create(path).map_err(io(path))?;
+        Ok(HashWriter {
+            path: path.to_path_buf(),
+            out: BufWriter::with_capacity(1 << 20, f),
+            hasher: blake3::Hasher::new(),
+            bytes: 0,
+        })
+    }
+
+    fn write(&mut self, data: &[u8]) -> Result<()> {
+        self.hasher.update(data);
+        self.bytes += data.len() as u64;
+        self.out.write_all(data).map_err(io(&self.path))
+    }
+
+    fn finish(self) -> Result<(u64, String)> {
+        let f = self.out.into_inner().map_err(|e| ShardError::Io {
+            path: self.path.clone(),
+            source: e.into_error(),
+        })?;
+        f.sync_all().map_err(io(&self.path))?;
+        Ok((self.bytes, self.hasher.finalize().to_hex().to_string()))
+    }
+}
+
+fn bad(column: &'static str, reason: impl Into<String>) -> ShardError {
+    ShardError::BadColumn {
+        column,
+        reason: reason.into(),
+    }
+}
+
+fn strings<'b>(b: &'b RecordBatch, column: &'static str) -> Result<&'b arrow::array::StringArray> {
+    b.column_by_name(column)
+        .and_then(|c| c.as_string_opt::<i32>())
+        .ok_or_else(|| bad(column, "missing or not utf8"))
+}
+
+fn prim<'b, T: arrow::datatypes::ArrowPrimitiveType>(
+    b: &'b RecordBatch,
+    column: &'static str,
+) -> Result<&'b arrow::array::PrimitiveArray<T>> {
+    b.column_by_name(column)
+        .and_then(|c| c.as_primitive_opt::<T>())
+        .ok_or_else(|| bad(column, "missing or wrong type"))
+}
+
+fn bools<'b>(b: &'b RecordBatch, column: &'static str) -> Result<&'b arrow::array::BooleanArray> {
+    b.column_by_name(column)
+        .and_then(|c| c.as_boolean_opt())
+        .ok_or_else(|| bad(column, "missing or not boolean"))
+}
+
+const FLAGS: [&str; 4] = [
+    "pick_missed_rope",
+    "barely_moved",
+    "rope_left_workspace",
+    "frozen_frame",
+];
+
+/// The transitions passing the filters (sorted by id), those that cannot be samples, and counts.
+fn read_transitions(
+    snap: &Snapshot<'_>,
+    cfg: &ShardConfig,
+) -> Result<(Vec<Candidate>, Vec<SkippedTransition>, FilterCounts)> {
+    let mut columns: Vec<String> = [
+        "transition_id",
+        "round",
+        "source",
+        "split",
+        "before_frame_id",
+        "after_frame_id",
+        "pick_class",
+        "theta_bin",
+        "length_bin",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    columns.extend(FLAGS.iter().map(|s| s.to_string()));
+    let opts = ScanOptions {
+        columns: Some(columns),
+        batch_size: 8192,
+    };
+    let (mut out, mut skipped, mut counts) = (Vec::new(), Vec::new(), FilterCounts::default());
+    for batches in snap.scan(Table::Transitions, &opts) {
+        for b in batches? {
+            let (tid, src, split) = (
+                strings(&b, "transition_id")?,
+                strings(&b, "source")?,
+                strings(&b, "split")?,
+            );
+            let (before, after) = (strings(&b, "before_frame_id")?, strings(&b, "after_frame_id")?);
+            let round = prim::<UInt32Type>(&b, "round")?;
+            let pick = prim::<UInt16Type>(&b, "pick_class")?;
+            let (theta, length) = (
+                prim::<UInt8Type>(&b, "theta_bin")?,
+                prim::<UInt8Type>(&b, "length_bin")?,
+            );
+            let flags = FLAGS.iter().map(|f| bools(&b, f)).collect::<Result<Vec<_>>>()?;
+            for i in 0..b.num_rows() {
+                counts.transitions += 1;
+                let source = Source::parse(src.value(i)).ok_or_else(|| bad("source", src.value(i)))?;
+                if !cfg.sources.contains(&source) {
+                    counts.other_source += 1;
+                    continue;
+                }
+                if cfg.exclude_flagged && flags.iter().any(|f| f.is_valid(i) && f.value(i)) {
+                    counts.flagged += 1;
+                    continue;
+                }
+                counts.kept += 1;
+                let id = tid.value(i).to_string();
+                let label = (|| {
+                    Ok::<_, ropeline_schemas::ActionError>(DiscreteAction {
+                        pick: PickClass::new(u32::from(pick.value(i)))?,
+                        theta: ThetaBin::new(u32::from(theta.value(i)))?,
+                        length: LengthBin::new(u32::from(length.value(i)))?,
+                    })
+                })();
+                let label = match label {
+                    Ok(l) => l,
+                    Err(e) => {
+                        skipped.push(SkippedTransition {
+                            transition_id: id,
+                            reason: format!("labels out of range: {e}"),
+                        });
+                        continue;
+                    }
+                };
+                out.push(Candidate {
+                    id,
+                    split: Split::parse(split.value(i)).ok_or_else(|| bad("split", split.value(i)))?,
+                    round: round.value(i),
+                    before: before.value(i).into(),
+                    after: after.value(i).into(),
+                    label,
+                });
+            }
+        }
+    }
+    out.sort_by(|a, b| a.id.cmp(&b.id));
+    let mut seen = HashSet::new();
+    out.retain(|c| {
+        let first = seen.insert(c.id.clone());
+        if !first {
+            skipped.push(SkippedTransition {
+                transition_id: c.id.clone(),
+                reason: "duplicate transition id in the snapshot; only its first row is used".into(),
+            });
+        }
+        first
+    });
+    Ok((out, skipped, counts))
+}
+
+/// A needed frame: not found yet, spilled at a slot, or failed to decode.
+enum FrameState {
+    Wanted,
+    Spilled(u64),
+    Failed(String),
+}
+
+fn frame_slot(
+    frames: &HashMap<String, FrameState>,
+    id: &str,
+    which: &str,
+    snapshot: u64,
+) -> std::result::Result<u64, String> {
+    match frames.get(id) {
+        Some(FrameState::Spilled(s)) => Ok(*s),
+        Some(FrameState::Failed(reason)) => Err(format!("{which} frame {id} cannot be decoded: {reason}")),
+        Some(FrameState::Wanted) | None => Err(format!("{which} frame {id} is not in snapshot {snapshot}")),
+    }
+}
+
+/// Decodes and resizes every frame the candidates need into the spill file at `path`, one image
+/// per slot, in the order the frames are met in the store.
+fn spill_frames(
+    snap: &Snapshot<'_>,
+    candidates: &[Candidate],
+    input_size: u32,
+    path: &Path,
+) -> Result<HashMap<String, FrameState>> {
+    let mut frames: HashMap<String, FrameState> = HashMap::new();
+    let mut rounds = BTreeSet::new();
+    for c in candidates {
+        frames.insert(c.before.clone(), FrameState::Wanted);
+        frames.insert(c.after.clone(), FrameState::Wanted);
+        rounds.insert(c.round.to_string());
+    }
+    let file = File::create(path).map_err(io(path))?;
+    let mut out = BufWriter::with_capacity(1 << 20, file);
+    let mut next_slot = 0u64;
+    let mut wanted = frames.len();
+    let opts = ScanOptions {
+        columns: Some(
+            ["frame_id", "width", "height", "encoding", "image"]
+                .iter()
+                .map(|s| s.to_string())
+                .collect(),
+        ),
+        batch_size: 256,
+    };
+    // Frames live in their episode's round: read those files first, the others only if needed.
+    let all: Vec<&FileEntry> = snap.manifest().files_of(Table::Frames).collect();
+    let in_round = |f: &FileEntry| f.partition.get("round").is_some_and(|r| rounds.contains(r));
+    let (first, rest): (Vec<&FileEntry>, Vec<&FileEntry>) = all.into_iter().partition(|f| in_round(f));
+    for (pass, files) in [first, rest].into_iter().enumerate() {
+        if pass == 1 && wanted == 0 {
+            break;
+        }
+        for entry in files {
+            if wanted == 0 {
+                break;
+            }
+            for b in snap.read_file(entry, &opts)? {
+                let ids = strings(&b, "frame_id")?;
+                let (w, h) = (prim::<UInt32Type>(&b, "width")?, prim::<UInt32Type>(&b, "height")?);
+                let enc = strings(&b, "encoding")?;
+                let img = b
+                    .column_by_name("image")
+                    .and_then(|c| c.as_binary_opt::<i32>())
+                    .ok_or_else(|| bad("image", "missing or not binary"))?;
+                let mut todo = Vec::new();
+                let mut in_batch = HashSet::new();
+                for i in 0..b.num_rows() {
+                    let id = ids.value(i);
+                    if matches!(frames.get(id), Some(FrameState::Wanted)) && in_batch.insert(id) {
+                        todo.push(i);
+                    }
+                }
+                let done: Vec<(usize, Result<Vec<u8>>)> = todo
+                    .par_iter()
+                    .map(|&i| {
+                        let (fw, fh) = (w.value(i), h.value(i));
+                        let r = if img.is_null(i) {
+                            Err(ShardError::Decode {
+                                encoding: enc.value(i).into(),
+                                reason: "the image is null".into(),
+                            })
+                        } else {
+                            decode_frame(enc.value(i), fw, fh, img.value(i))
+                                .map(|rgb| resize_rgb(&rgb, ImageSize::new(fw, fh), input_size))
+                        };
+                        (i, r)
+                    })
+                    .collect();
+                for (i, r) in done {
+                    let state = match r {
+                        Ok(px) => {
+                            out.write_all(&px).map_err(io(path))?;
+                            next_slot += 1;
+                            FrameState::Spilled(next_slot - 1)
+                        }
+                        Err(e) => FrameState::Failed(e.to_string()),
+                    };
+                    frames.insert(ids.value(i).to_string(), state);
+                    wanted -= 1;
+                }
+            }
+        }
+    }
+    // A temporary file: flushed, not synced.
+    out.into_inner().map_err(|e| ShardError::Io {
+        path: path.to_path_buf(),
+        source: e.into_error(),
+    })?;
+    Ok(frames)
+}

@@ -1,0 +1,204 @@
+//! The shard file format and the set manifest.
+//!
+//! A shard file (`train-00000.bin`, `val-00003.bin`, ...) is: the 8-byte magic `RLSHARD1`, the
+//! header length as a little-endian `u64`, a JSON [`ShardHeader`] (the transition ids in record
+//! order), then `samples` fixed-size records of [`record_bytes`]: the before image, the after image
+//! (each `input_size² · 3` bytes of `rgb8`, row-major), `pick_class` as a little-endian `u16`,
+//! `theta_bin` as a `u8` and `length_bin` as a `u8`.
+
+use std::path::Path;
+
+use ropeline_schemas::{DiscreteAction, LengthBin, PickClass, Split, ThetaBin};
+use serde::{Deserialize, Serialize};
+
+use crate::ShardConfig;
+use crate::error::{Result, ShardError};
+
+/// The version of the shard file and manifest format; part of every set id.
+pub const FORMAT_VERSION: u32 = 1;
+/// The first 8 bytes of every shard file.
+pub const MAGIC: &[u8; 8] = b"RLSHARD1";
+/// The manifest's file name inside a set directory.
+pub const MANIFEST_FILE: &str = "manifest.json";
+
+/// One training pair: the images before and after an action, and the action's three labels.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Sample {
+    pub transition_id: String,
+    /// `rgb8`, row-major, `input_size * input_size * 3` bytes.
+    pub before: Vec<u8>,
+    /// `rgb8`, row-major, `input_size * input_size * 3` bytes.
+    pub after: Vec<u8>,
+    pub label: DiscreteAction,
+}
+
+/// Bytes of one image at `input_size`.
+pub fn image_bytes(input_size: u32) -> usize {
+    input_size as usize * input_size as usize * 3
+}
+
+/// Bytes of one record: two images and 4 bytes of labels.
+pub fn record_bytes(input_size: u32) -> usize {
+    2 * image_bytes(input_size) + 4
+}
+
+/// The JSON header of a shard file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ShardHeader {
+    pub format_version: u32,
+    pub set_id: String,
+    pub split: Split,
+    pub index: u32,
+    pub input_size: u32,
+    pub transition_ids: Vec<String>,
+}
+
+/// A shard set's description: what it was built from and how, and its files.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ShardManifest {
+    pub format_version: u32,
+    pub set_id: String,
+    /// The store snapshot the set was built from.
+    pub snapshot: u64,
+    /// The configuration, normalised (sources sorted and deduplicated).
+    pub config: ShardConfig,
+    pub input_size: u32,
+    pub samples_per_shard: u32,
+    /// The resampling to `input_size` ([`crate::RESIZE_METHOD`]).
+    pub resize: String,
+    pub train: SplitIndex,
+    pub val: SplitIndex,
+    /// Transitions that passed the filters but could not be made into samples, with why.
+    pub skipped: Vec<SkippedTransition>,
+    /// How many transitions the filters kept and dropped.
+    pub filtered: FilterCounts,
+    /// RFC 3339, UTC.
+    pub created_at: String,
+}
+
+impl ShardManifest {
+    pub fn split(&self, split: Split) -> &SplitIndex {
+        match split {
+            Split::Train => &self.train,
+            Split::Val => &self.val,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct SplitIndex {
+    pub samples: u64,
+    pub shards: Vec<ShardFileEntry>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ShardFileEntry {
+    /// File name inside the set directory.
+    pub file: String,
+    pub samples: u32,
+    pub bytes: u64,
+    /// BLAKE3 of the whole file, hex.
+    pub blake3: String,
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SkippedTransition {
+    pub transition_id: String,
+    pub reason: String,
+}
+
+/// The transitions of the snapshot and what the filters did with them.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct FilterCounts {
+    /// Transitions in the snapshot.
+    pub transitions: u64,
+    /// Dropped because their source is not in `config.sources`.
+    pub other_source: u64,
+    /// Dropped because they carry a quality flag and `config.exclude_flagged` is set.
+    pub flagged: u64,
+    /// Kept by the filters (samples + skipped).
+    pub kept: u64,
+}
+
+/// The file name of shard `index` of `split`.
+pub fn shard_file_name(split: Split, index: usize) -> String {
+    format!("{}-{index:05}.bin", split.as_str())
+}
+
+/// Encodes a sample's labels as the record's last 4 bytes.
+pub(crate) fn label_bytes(label: &DiscreteAction) -> [u8; 4] {
+    let p = (label.pick.index() as u16).to_le_bytes();
+    [p[0], p[1], label.theta.index() as u8, label.length.index() as u8]
+}
+
+/// Parses a whole shard file, checking it against its manifest entry.
+pub(crate) fn parse_shard(path: &Path, data: &[u8], entry: &ShardFileEntry, input_size: u32) -> Result<Vec<Sample>> {
+    let corrupt = |reason: String| ShardError::CorruptShard {
+        path: path.to_path_buf(),
+        reason,
+    };
+    if data.len() as u64 != entry.bytes {
+        return Err(corrupt(format!(
+            "{} bytes, the manifest says {}",
+            data.len(),
+            entry.bytes
+        )));
+    }
+    let hash = blake3::hash(data).to_hex().to_string();
+    if hash != entry.blake3 {
+        return Err(corrupt(format!(
+            "BLAKE3 {hash} differs from the manifest's {}",
+            entry.blake3
+        )));
+    }
+    if data.len() < 16 || &data[..8] != MAGIC {
+        return Err(corrupt("no RLSHARD1 magic".into()));
+    }
+    let hlen = u64::from_le_bytes(data[8..16].try_into().expect("8 bytes")) as usize;
+    let body = 16usize
+        .checked_add(hlen)
+        .filter(|&b| b <= data.len())
+        .ok_or_else(|| corrupt(format!("header length {hlen} runs past the end")))?;
+    let header: ShardHeader =
+        serde_json::from_slice(&data[16..body]).map_err(|e| corrupt(format!("bad header: {e}")))?;
+    if header.input_size != input_size {
+        return Err(corrupt(format!(
+            "input size {} in the header, {input_size} in the manifest",
+            header.input_size
+        )));
+    }
+    let n = header.transition_ids.len();
+    if n != entry.samples as usize {
+        return Err(corrupt(format!(
+            "{n} transition ids in the header, the manifest says {}",
+            entry.samples
+        )));
+    }
+    let rec = record_bytes(input_size);
+    let img = image_bytes(input_size);
+    if data.len() - body != n * rec {
+        return Err(corrupt(format!(
+            "{} bytes of records, expected {n} records of {rec}",
+            data.len() - body
+        )));
+    }
+    let mut out = Vec::with_capacity(n);
+    for (i, id) in header.transition_ids.into_iter().enumerate() {
+        let r = &data[body + i * rec..body + (i + 1) * rec];
+        let l = &r[2 * img..];
+        let pick = u16::from_le_bytes([l[0], l[1]]);
+        let bad_label = |e: ropeline_schemas::ActionError| corrupt(format!("record {i} ({id}): {e}"));
+        let label = DiscreteAction {
+            pick: PickClass::new(u32::from(pick)).map_err(bad_label)?,
+            theta: ThetaBin::new(u32::from(l[2])).map_err(bad_label)?,
+            length: LengthBin::new(u32::from(l[3])).map_err(bad_label)?,
+        };
+        out.push(Sample {
+            transition_id: id,
+            before: r[..img].to_vec(),
+            after: r[img..2 * img].to_vec(),
+            label,
+        });
+    }
+    Ok(out)
+}

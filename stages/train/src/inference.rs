@@ -1,0 +1,144 @@
+//! A trained model as a [`Policy`]: current image and goal image in, action out, with the three
+//! distributions behind it (the evaluation report draws the pick distribution as a heat map).
+
+use std::path::Path;
+
+use burn::tensor::activation::softmax;
+use burn::tensor::{Device, Tensor};
+use ropeline_schemas::action::{LENGTH_BINS, PICK_CLASSES, THETA_BINS};
+use ropeline_schemas::policy::{Observation, Policy, PolicyError};
+use ropeline_schemas::{Action, ActionGrid, DiscreteAction};
+use ropeline_shard::resize_rgb;
+
+use crate::card::Card;
+use crate::checkpoint::{ModelDir, load_safetensors};
+use crate::input::{images_to_tensor, to_rows};
+use crate::model::InverseNet;
+use crate::train::{argmax_rows, discrete, one_hot_rows};
+use crate::{Result, TrainError};
+
+/// One prediction: the action at the centre of the chosen bins, and the distributions.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Prediction {
+    pub action: Action,
+    pub discrete: DiscreteAction,
+    /// Softmax over the 400 pick cells, row-major over the 20×20 grid (row 0 at the top).
+    pub pick_probs: Vec<f32>,
+    /// Softmax over the 36 direction bins, given the chosen pick.
+    pub theta_probs: Vec<f32>,
+    /// Softmax over the 10 length bins, given the chosen pick and direction.
+    pub length_probs: Vec<f32>,
+}
+
+/// A loaded model, ready to predict on the CPU.
+pub struct InverseModel {
+    net: InverseNet,
+    card: Card,
+    device: Device,
+    name: String,
+}
+
+impl InverseModel {
+    /// Loads `model.safetensors` of a model directory, shaped by its `card.json`.
+    pub fn load(dir: &Path) -> Result<Self> {
+        let dir = ModelDir::open(dir)?;
+        let card = dir.load_card()?;
+        let device = Device::flex();
+        let net = load_safetensors(InverseNet::new(&card.model, &device), &dir.weights_path())?;
+        Ok(Self {
+            net,
+            card,
+            device,
+            name: "inverse_model".into(),
+        })
+    }
+
+    /// The same model under another report name (the "without imitation" variant, say).
+    pub fn with_name(mut self, name: &str) -> Self {
+        self.name = name.into();
+        self
+    }
+
+    pub fn card(&self) -> &Card {
+        &self.card
+    }
+
+    /// The network's input side, pixels.
+    pub fn input_size(&self) -> u32 {
+        self.card.model.input_size
+    }
+
+    pub fn predict(&self, current: &Observation<'_>, goal: &Observation<'_>) -> Result<Prediction> {
+        Ok(self.predict_batch(&[(*current, *goal)])?.remove(0))
+    }
+
+    /// Predicts a batch of (current, goal) pairs in one pass.
+    pub fn predict_batch(&self, pairs: &[(Observation<'_>, Observation<'_>)]) -> Result<Vec<Prediction>> {
+        if pairs.is_empty() {
+            return Ok(Vec::new());
+        }
+        let side = self.input_size();
+        let current: Vec<Vec<u8>> = pairs.iter().map(|(c, _)| resize_rgb(c.rgb, c.size, side)).collect();
+        let goal: Vec<Vec<u8>> = pairs.iter().map(|(_, g)| resize_rgb(g.rgb, g.size, side)).collect();
+        let s = side as usize;
+        let b = images_to_tensor(current.iter().map(Vec::as_slice), s, &self.device);
+        let a = images_to_tensor(goal.iter().map(Vec::as_slice), s, &self.device);
+
+        let joint = self.net.joint_features(b, a);
+        let pick_logits = self.net.pick_logits(joint.clone());
+        let picks = argmax_rows(pick_logits.clone());
+        let pick_oh = one_hot_rows(&picks, PICK_CLASSES as usize, &self.device);
+        let theta_logits = self.net.theta_logits(joint.clone(), pick_oh.clone());
+        let thetas = argmax_rows(theta_logits.clone());
+        let theta_oh = one_hot_rows(&thetas, THETA_BINS as usize, &self.device);
+        let length_logits = self.net.length_logits(joint, pick_oh, theta_oh);
+        let lengths = argmax_rows(length_logits.clone());
+
+        let pick_p = probs(pick_logits, PICK_CLASSES as usize);
+        let theta_p = probs(theta_logits, THETA_BINS as usize);
+        let length_p = probs(length_logits, LENGTH_BINS as usize);
+        Ok(pairs
+            .iter()
+            .enumerate()
+            .map(|(i, (c, _))| {
+                let d = discrete(picks[i], thetas[i], lengths[i]);
+                Prediction {
+                    action: ActionGrid::new(c.size).decode(&d),
+                    discrete: d,
+                    pick_probs: pick_p[i].clone(),
+                    theta_probs: theta_p[i].clone(),
+                    length_probs: length_p[i].clone(),
+                }
+            })
+            .collect())
+    }
+
+    /// Each image's stream feature (200-d), for embeddings such as the report's t-SNE.
+    pub fn features(&self, images: &[Observation<'_>]) -> Result<Vec<Vec<f32>>> {
+        if images.is_empty() {
+            return Ok(Vec::new());
+        }
+        let side = self.input_size();
+        let small: Vec<Vec<u8>> = images.iter().map(|o| resize_rgb(o.rgb, o.size, side)).collect();
+        let x = images_to_tensor(small.iter().map(Vec::as_slice), side as usize, &self.device);
+        let (_, k, v) = to_rows(self.net.image_features(x));
+        Ok(v.chunks_exact(k.max(1)).map(<[f32]>::to_vec).collect())
+    }
+}
+
+fn probs(logits: Tensor<2>, k: usize) -> Vec<Vec<f32>> {
+    let (_, _, v) = to_rows(softmax(logits, 1));
+    v.chunks_exact(k).map(<[f32]>::to_vec).collect()
+}
+
+impl Policy for InverseModel {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn act(&self, current: &Observation<'_>, goal: &Observation<'_>) -> std::result::Result<Action, PolicyError> {
+        self.predict(current, goal)
+            .map(|p| p.action)
+            .map_err(|e: TrainError| PolicyError::NoAction(e.to_string()))
+    }
+}

@@ -1,0 +1,162 @@
+//! Training end to end on a synthetic task, checkpoints, and resumption after a kill.
+
+mod common;
+
+use burn::tensor::{Device, Distribution, Tensor};
+use ropeline_schemas::Split;
+use ropeline_schemas::policy::Observation;
+use ropeline_shard::ReadOptions;
+use ropeline_train::checkpoint::{load_safetensors, save_safetensors};
+use ropeline_train::input::to_rows;
+use ropeline_train::model::InverseNet;
+use ropeline_train::{InverseModel, RunLimits, StopReason, TrainConfig, train};
+
+fn config() -> TrainConfig {
+    TrainConfig {
+        model: common::tiny_model(),
+        learning_rate: 2e-3,
+        batch_size: 32,
+        max_epochs: 12,
+        patience: 12,
+        seed: 5,
+        checkpoint_every_steps: 4,
+        ..TrainConfig::default()
+    }
+}
+
+#[test]
+fn loss_falls_and_accuracy_climbs_far_above_chance_on_a_displacement_task() {
+    let dir = tempfile::tempdir().unwrap();
+    let set = common::synthetic_shards(dir.path(), 800, 11);
+    assert!(set.samples(Split::Val) >= 60, "{}", set.samples(Split::Val));
+    let out = train(
+        &set,
+        &config(),
+        &dir.path().join("model"),
+        RunLimits::default(),
+        &mut |_| {},
+    )
+    .unwrap();
+    let card = out.card;
+    let first = card.epochs.first().unwrap();
+    let best = card.best.clone().unwrap();
+    eprintln!("first {first:?}\nbest {best:?}");
+    assert!(best.val_loss.total() < 0.5 * first.train_loss.total());
+    // Chance is 1/400 for the pick and 1/36 for the direction (1/25 and 1/4 even knowing which
+    // cells and directions the task uses).
+    let acc = best.val_accuracy;
+    assert!(acc.pick_within_one > 0.5, "{acc:?}");
+    assert!(acc.pick_exact > 0.2, "{acc:?}");
+    assert!(acc.theta_exact > 0.5, "{acc:?}");
+    assert!(acc.length_exact > 0.7, "{acc:?}");
+
+    // The saved model predicts through the Policy API what validation measured.
+    let model = InverseModel::load(&dir.path().join("model")).unwrap();
+    let mut hits = 0;
+    let val: Vec<_> = set
+        .reader(Split::Val, &ReadOptions::default())
+        .unwrap()
+        .map(Result::unwrap)
+        .collect();
+    let size = ropeline_schemas::ImageSize::new(32, 32);
+    for s in &val {
+        let p = model
+            .predict(
+                &Observation::new(size, &s.before).unwrap(),
+                &Observation::new(size, &s.after).unwrap(),
+            )
+            .unwrap();
+        assert_eq!(p.pick_probs.len(), 400);
+        assert!((p.pick_probs.iter().sum::<f32>() - 1.0).abs() < 1e-3);
+        hits += usize::from(p.discrete.theta == s.label.theta);
+    }
+    let theta_acc = hits as f64 / val.len() as f64;
+    assert!(
+        (theta_acc - acc.theta_exact).abs() < 1e-9,
+        "{theta_acc} vs {}",
+        acc.theta_exact
+    );
+}
+
+#[test]
+fn saved_and_loaded_weights_predict_identically() {
+    let dir = tempfile::tempdir().unwrap();
+    let device = Device::flex();
+    device.seed(9);
+    let cfg = common::tiny_model();
+    let net = InverseNet::new(&cfg, &device);
+    let path = dir.path().join("w.safetensors");
+    save_safetensors(&net, &path).unwrap();
+    device.seed(10);
+    let other = InverseNet::new(&cfg, &device);
+    let loaded = load_safetensors(other, &path).unwrap();
+    let x = || Tensor::<4>::random([4, 3, 32, 32], Distribution::Uniform(-0.5, 0.5), &device);
+    let (a, b) = (x(), x());
+    let l1 = net.forward_chained(a.clone(), b.clone());
+    let l2 = loaded.forward_chained(a, b);
+    for (p, q) in [(l1.pick, l2.pick), (l1.theta, l2.theta), (l1.length, l2.length)] {
+        assert_eq!(to_rows(p).2, to_rows(q).2);
+    }
+    // A file for another shape of network is refused, not half-loaded.
+    let mut wider = cfg.clone();
+    wider.hidden_dim = 32;
+    assert!(load_safetensors(InverseNet::new(&wider, &device), &path).is_err());
+}
+
+#[test]
+fn a_killed_run_resumes_to_the_same_weights_as_an_uninterrupted_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let set = common::synthetic_shards(dir.path(), 300, 3);
+    let cfg = TrainConfig {
+        max_epochs: 2,
+        ..config()
+    };
+    let whole = dir.path().join("whole");
+    let out = train(&set, &cfg, &whole, RunLimits::default(), &mut |_| {}).unwrap();
+    assert_eq!(out.stop, StopReason::MaxEpochs);
+
+    // Killed at step 6 of epoch 0: the checkpoint of step 4 is the last one written.
+    let killed = dir.path().join("killed");
+    let abort = RunLimits {
+        abort_after_steps: Some(6),
+        ..RunLimits::default()
+    };
+    assert_eq!(
+        train(&set, &cfg, &killed, abort, &mut |_| {}).unwrap().stop,
+        StopReason::Aborted
+    );
+    // Then killed again, in epoch 1, after the resumed run passed an epoch end.
+    let abort = RunLimits {
+        abort_after_steps: Some(9),
+        ..RunLimits::default()
+    };
+    let again = train(&set, &cfg, &killed, abort, &mut |_| {}).unwrap();
+    assert!(again.resumed);
+    let done = train(&set, &cfg, &killed, RunLimits::default(), &mut |_| {}).unwrap();
+    assert!(done.resumed);
+    assert_eq!(done.stop, StopReason::MaxEpochs);
+
+    let (a, b) = (out.card, done.card);
+    assert_eq!(a.global_step, b.global_step);
+    assert_eq!(a.epochs.len(), b.epochs.len());
+    for (x, y) in a.epochs.iter().zip(&b.epochs) {
+        assert_eq!(x.val_loss, y.val_loss);
+        assert_eq!(x.train_loss, y.train_loss);
+    }
+    let weights = |d: &std::path::Path| std::fs::read(d.join("model.safetensors")).unwrap();
+    assert!(
+        weights(&whole) == weights(&killed),
+        "resumed weights differ from the uninterrupted run"
+    );
+
+    // A finished run is not trained again.
+    let rerun = train(&set, &cfg, &killed, RunLimits::default(), &mut |_| {}).unwrap();
+    assert_eq!(rerun.stop, StopReason::AlreadyFinished);
+    assert_eq!(weights(&killed), weights(&whole));
+    // A different configuration in the same directory is refused rather than mixed in.
+    let other = TrainConfig {
+        learning_rate: 1e-5,
+        ..cfg.clone()
+    };
+    assert!(train(&set, &other, &killed, RunLimits::default(), &mut |_| {}).is_err());
+}

@@ -1,0 +1,145 @@
+//! End to end as a user runs it: `ropeline train` on a synthetic store (shards built on the way),
+//! the card, a rerun that does nothing, a SIGKILLed run that resumes to the same weights, and
+//! `ropeline predict` on two PNG files.
+
+use std::path::Path;
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+const BIN: &str = env!("CARGO_BIN_EXE_ropeline");
+
+fn ropeline(args: &[&str]) -> Command {
+    let mut c = Command::new(BIN);
+    c.args(args)
+        .env_remove("ROPELINE_FAILPOINT")
+        .env("ROPELINE_TRAIN_CHECKPOINT_EVERY_STEPS", "1");
+    c
+}
+
+fn ok(out: Output) -> String {
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "stdout:\n{text}\nstderr:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    text
+}
+
+fn write_png(path: &Path, w: u32, h: u32, rgb: &[u8]) {
+    let file = std::fs::File::create(path).unwrap();
+    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w, h);
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(png::BitDepth::Eight);
+    enc.write_header().unwrap().write_image_data(rgb).unwrap();
+}
+
+#[test]
+fn train_writes_a_card_resumes_after_sigkill_and_predicts() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = dir.path().join("store");
+    let s = store.to_str().unwrap();
+    ok(ropeline(&["--store", s, "store", "init"]).output().unwrap());
+    // 40 episodes: the split hash puts some of them (deterministically, for this seed) in validation.
+    ok(ropeline(&[
+        "--store",
+        s,
+        "store",
+        "synth",
+        "--episodes",
+        "40",
+        "--steps",
+        "2",
+        "--width",
+        "48",
+        "--height",
+        "40",
+        "--seed",
+        "2",
+    ])
+    .output()
+    .unwrap());
+
+    let train = |model: &Path| {
+        ropeline(&[
+            "--store",
+            s,
+            "train",
+            "--model-dir",
+            model.to_str().unwrap(),
+            "--max-epochs",
+            "2",
+            "--batch-size",
+            "8",
+            "--learning-rate",
+            "0.001",
+        ])
+    };
+    let whole = dir.path().join("whole");
+    let text = ok(train(&whole).output().unwrap());
+    assert!(text.contains("nearest_neighbour"), "{text}");
+    let card: serde_json::Value = serde_json::from_slice(&std::fs::read(whole.join("card.json")).unwrap()).unwrap();
+    assert_eq!(card["epochs"].as_array().unwrap().len(), 2, "{card}");
+    assert_eq!(card["stop"], "max_epochs");
+    assert!(card["shards"]["snapshot"].as_u64().is_some(), "{card}");
+    assert!(card["shards"]["val_samples"].as_u64().unwrap() > 0, "{card}");
+    for b in ["nearest_neighbour", "uniform_chance", "majority_class"] {
+        assert!(card["baselines"][b]["pick_exact"].is_number(), "{b}: {card}");
+    }
+    assert!(card["code_version"].as_str().unwrap().starts_with("ropeline "));
+
+    let again = ok(train(&whole).output().unwrap());
+    assert!(again.contains("already trained"), "{again}");
+
+    // Killed as soon as its first checkpoint exists, then run again to the end.
+    let killed = dir.path().join("killed");
+    let mut child = train(&killed)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while !killed.join("checkpoint/state.json").exists() && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(
+        !killed.join("card.json").exists(),
+        "the run finished before it could be killed"
+    );
+    let resumed = ok(train(&killed).output().unwrap());
+    assert!(resumed.contains("epoch   2"), "{resumed}");
+    let weights = |d: &Path| std::fs::read(d.join("model.safetensors")).unwrap();
+    assert!(weights(&whole) == weights(&killed), "the resumed run's weights differ");
+
+    // predict: two images of the size the store holds.
+    let (a, b) = (dir.path().join("a.png"), dir.path().join("b.png"));
+    write_png(&a, 48, 40, &vec![90; 48 * 40 * 3]);
+    write_png(&b, 48, 40, &vec![160; 48 * 40 * 3]);
+    let p = ok(ropeline(&[
+        "predict",
+        "--model",
+        whole.to_str().unwrap(),
+        "--current",
+        a.to_str().unwrap(),
+        "--goal",
+        b.to_str().unwrap(),
+    ])
+    .output()
+    .unwrap());
+    assert!(p.starts_with("pick ("), "{p}");
+    let missing = ropeline(&[
+        "predict",
+        "--model",
+        dir.path().join("none").to_str().unwrap(),
+        "--current",
+        "x",
+        "--goal",
+        "y",
+    ])
+    .output()
+    .unwrap();
+    assert!(!missing.status.success());
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("train a model there first"));
+}
