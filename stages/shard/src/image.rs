@@ -41,7 +41,8 @@ pub fn decode_frame(encoding: &str, width: u32, height: u32, bytes: &[u8]) -> Re
     Ok(rgb)
 }
 
-fn decode_png(bytes: &[u8]) -> std::result::Result<(u32, u32, Vec<u8>), String> {
+/// Decodes PNG bytes of any colour type to `rgb8`: `(width, height, pixels)`, or why not.
+pub fn decode_png(bytes: &[u8]) -> std::result::Result<(u32, u32, Vec<u8>), String> {
     let mut decoder = png::Decoder::new(std::io::Cursor::new(bytes));
     decoder.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16);
     let mut reader = decoder.read_info().map_err(|e| e.to_string())?;
