@@ -313,11 +313,7 @@ impl InverseNet {
         Logits { pick, theta, length }
     }
 
-    /// The stream, for freezing it during the first steps when it starts from supplied weights.
-    pub fn stream_param_prefix() -> &'static str {
-        "stream."
-    }
-
+    /// Freezes (or thaws) the streams, for the first steps after starting from supplied weights.
     pub fn set_stream_trainable(mut self, trainable: bool) -> Self {
         self.stream = self.stream.set_require_grad(trainable);
         self

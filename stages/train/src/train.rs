@@ -165,8 +165,10 @@ pub fn train(
         batches.skip_batches(state.step_in_epoch)?;
         let mut seen_in_run = 0u64;
         while let Some(batch) = batches.next_batch()? {
-            let frozen = state.global_step < cfg.freeze_stream_steps;
-            net = net.set_stream_trainable(!frozen);
+            // Freeze at the start of the schedule, thaw once when it ends; untouched otherwise.
+            if cfg.freeze_stream_steps > 0 && state.global_step <= cfg.freeze_stream_steps {
+                net = net.set_stream_trainable(state.global_step == cfg.freeze_stream_steps);
+            }
             let (b, a, pick, theta, length) = batch.tensors(side, &device);
             let logits = net.forward_teacher(b, a, pick.clone(), theta.clone());
             let lp = loss_fn.forward(logits.pick, pick);

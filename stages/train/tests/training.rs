@@ -160,3 +160,56 @@ fn a_killed_run_resumes_to_the_same_weights_as_an_uninterrupted_one() {
     };
     assert!(train(&set, &other, &killed, RunLimits::default(), &mut |_| {}).is_err());
 }
+
+#[test]
+fn supplied_stream_weights_stay_frozen_for_the_configured_steps() {
+    use ropeline_train::checkpoint::ModelDir;
+    let dir = tempfile::tempdir().unwrap();
+    let set = common::synthetic_shards(dir.path(), 200, 4);
+    let device = Device::flex();
+    device.seed(77);
+    let init = dir.path().join("init.safetensors");
+    save_safetensors(&InverseNet::new(&common::tiny_model(), &device), &init).unwrap();
+    let stream_and_heads = |net: &InverseNet| {
+        let x = Tensor::<4>::ones([1, 3, 32, 32], &device);
+        let logits = net.forward_chained(x.clone(), x.clone());
+        (to_rows(net.image_features(x)).2, to_rows(logits.pick).2)
+    };
+    let (init_stream, init_pick) =
+        stream_and_heads(&load_safetensors(InverseNet::new(&common::tiny_model(), &device), &init).unwrap());
+
+    let cfg = TrainConfig {
+        init_weights: Some(init.clone()),
+        freeze_stream_steps: 3,
+        checkpoint_every_steps: 1,
+        ..config()
+    };
+    // Runs until `steps` more steps are done, then stops as if killed; returns the last checkpoint.
+    let at = |steps: u64, model: &std::path::Path| {
+        let limits = RunLimits {
+            abort_after_steps: Some(steps),
+            ..RunLimits::default()
+        };
+        train(&set, &cfg, model, limits, &mut |_| {}).unwrap();
+        let (net, _) = ModelDir::create(model)
+            .unwrap()
+            .load_training(&cfg, &Device::flex())
+            .unwrap();
+        stream_and_heads(&net)
+    };
+    let (stream, pick) = at(3, &dir.path().join("a"));
+    assert_eq!(stream, init_stream, "the streams moved while frozen");
+    assert_ne!(pick, init_pick, "the heads did not train");
+    let (stream, _) = at(5, &dir.path().join("b"));
+    assert_ne!(
+        stream, init_stream,
+        "the streams stayed frozen after the schedule (one run)"
+    );
+    // Killed after step 3, the last checkpoint is step 2's: the resumed run trains step 3 frozen,
+    // then thaws, so its checkpoint of step 4 has moved streams.
+    let (stream, _) = at(3, &dir.path().join("a"));
+    assert_ne!(
+        stream, init_stream,
+        "the streams stayed frozen after the schedule (resumed)"
+    );
+}
