@@ -18,7 +18,7 @@ SEED ?= 0
 ROPE ?= red
 TABLE ?= green
 
-.PHONY: build test lint fmt demo bench collect ingest index shard train release clean help
+.PHONY: build test lint fmt demo bench collect ingest index shard train nightly release clean help
 
 help:
 	@echo "make demo     collect with the simulator, ingest, check the store, build the index"
@@ -28,6 +28,7 @@ help:
 	@echo "make index    build the nearest-neighbour index of STORE=$(STORE)"
 	@echo "make shard    cut the latest snapshot of STORE=$(STORE) into training shards"
 	@echo "make train    train the inverse model on STORE=$(STORE) into MODEL=$(MODEL)"
+	@echo "make nightly  ingest -> index (incremental) -> shard -> train on whatever is new (cron-safe)"
 	@echo "make bench    print throughput figures beside same-run baselines"
 	@echo "make lint     clippy (warnings are errors) and rustfmt --check"
 
@@ -62,6 +63,24 @@ shard: release
 # Builds the shards if they are missing; resumes a killed run; `MINUTES=30` bounds a scheduled slot.
 train: release
 	$(BIN) --store $(STORE) train --model-dir $(MODEL) $(if $(MINUTES),--max-minutes $(MINUTES))
+
+# The scheduled chain (README, "Scheduled jobs"): ingest -> index build --incremental -> shard ->
+# train, each a locked job with its own log under [jobs] dir, each a no-op where nothing is new.
+# A step's failure stops the chain with that step's exit status, except ingest's exit 3 (damaged
+# input, everything recoverable committed): the rest still runs on what was committed, and the
+# chain then fails with 3 so the damage is not missed. A step that finds its job already running
+# (exit 4) stops the chain with 4. (make itself exits 2 on any failure; its "Error N" line and the
+# job logs under [jobs] dir/logs give the step's own status.) It runs the release binary and does
+# not build it (`make release` once, and after updates), so a scheduled run never compiles.
+nightly:
+	@test -x $(BIN) || { echo "nightly: $(BIN) is missing; run 'make release' first" >&2; exit 1; }
+	@ingest=0; $(BIN) --store $(STORE) ingest --no-progress $(RAW) || ingest=$$?; \
+	if [ $$ingest -ne 0 ] && [ $$ingest -ne 3 ]; then echo "nightly: ingest exited $$ingest; stopping" >&2; exit $$ingest; fi; \
+	$(BIN) --store $(STORE) index build --incremental || exit $$?; \
+	$(BIN) --store $(STORE) shard || exit $$?; \
+	$(BIN) --store $(STORE) train --model-dir $(MODEL) $(if $(MINUTES),--max-minutes $(MINUTES)) || exit $$?; \
+	if [ $$ingest -eq 3 ]; then echo "nightly: done, but ingest found damaged input (exit 3; see its log)" >&2; fi; \
+	exit $$ingest
 
 demo: release
 	$(BIN) collect --spawn-sim --actions $(ACTIONS) --seed $(SEED) --rope $(ROPE) --table $(TABLE) --out $(RAW)

@@ -14,6 +14,7 @@ fn run(args: &[&str]) -> Output {
     Command::new(BIN)
         .args(args)
         .env_remove("ROPELINE_FAILPOINT")
+        .env("ROPELINE_JOBS_DIR", concat!(env!("CARGO_TARGET_TMPDIR"), "/jobs"))
         .output()
         .expect("run ropeline")
 }

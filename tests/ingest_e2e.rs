@@ -65,6 +65,8 @@ fn collect(out: &Path, actions: u64, seed: u64) -> Collected {
 
 fn ingest(store: &Path, args: &[&str], env: Option<(&str, &str)>) -> Output {
     let mut cmd = Command::new(BIN);
+    // Job logs and locks away from the checkout (the default is relative to the working folder).
+    cmd.env("ROPELINE_JOBS_DIR", concat!(env!("CARGO_TARGET_TMPDIR"), "/jobs"));
     cmd.arg("--store")
         .arg(store)
         .arg("ingest")

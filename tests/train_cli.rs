@@ -12,6 +12,7 @@ fn ropeline(args: &[&str]) -> Command {
     let mut c = Command::new(BIN);
     c.args(args)
         .env_remove("ROPELINE_FAILPOINT")
+        .env("ROPELINE_JOBS_DIR", concat!(env!("CARGO_TARGET_TMPDIR"), "/jobs"))
         .env("ROPELINE_TRAIN_CHECKPOINT_EVERY_STEPS", "1");
     c
 }

@@ -6,6 +6,7 @@
 
 pub mod cmd;
 pub mod config;
+pub mod jobs;
 pub mod progress;
 pub mod synth;
 
@@ -31,3 +32,6 @@ impl Outcome {
 pub const EXIT_ERROR: u8 = 1;
 /// Exit status of a usage error (clap's own).
 pub const EXIT_USAGE: u8 = 2;
+/// Exit status of a scheduled job (`ingest`, `index build`, `shard`, `train`) that did not start
+/// because another run of the same job holds its lock on the same store (see `jobs`).
+pub const EXIT_LOCKED: u8 = 4;

@@ -3,7 +3,7 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use ropeline::config::Config;
-use ropeline::{EXIT_ERROR, Outcome, cmd};
+use ropeline::{EXIT_ERROR, EXIT_LOCKED, Outcome, cmd, jobs};
 
 /// ropeline: the data system for learning rope manipulation from a robot's own experience.
 #[derive(Debug, Parser)]
@@ -18,6 +18,9 @@ struct Cli {
     /// Log filter, e.g. `info`, `debug`, `ropeline_store=trace`.
     #[arg(long, global = true, env = "ROPELINE_LOG", default_value = "warn,zenoh=error")]
     log: String,
+    /// Run a scheduled job (ingest, index build, shard, train) without its lock (see README).
+    #[arg(long, global = true)]
+    no_lock: bool,
     #[command(subcommand)]
     command: Command,
 }
@@ -49,7 +52,8 @@ fn main() -> ExitCode {
         Ok(outcome) => ExitCode::from(outcome.exit_code()),
         Err(e) => {
             eprintln!("error: {}", one_line(&e));
-            ExitCode::from(EXIT_ERROR)
+            let locked = e.downcast_ref::<jobs::Locked>().is_some();
+            ExitCode::from(if locked { EXIT_LOCKED } else { EXIT_ERROR })
         }
     }
 }
@@ -63,10 +67,13 @@ fn run(cli: Cli) -> anyhow::Result<Outcome> {
         Command::Store(args) => cmd::store::run(args, &config),
         Command::Sim(args) => cmd::sim::run(args).map(|()| Outcome::Success),
         Command::Collect(args) => cmd::collect::run(args).map(|()| Outcome::Success),
-        Command::Ingest(args) => cmd::ingest::run(args, &config),
+        Command::Ingest(args) => jobs::run("ingest", &config, cli.no_lock, || cmd::ingest::run(args, &config)),
+        Command::Index(args) if matches!(args.command, cmd::index::IndexCommand::Build { .. }) => {
+            jobs::run("index-build", &config, cli.no_lock, || cmd::index::run(args, &config))
+        }
         Command::Index(args) => cmd::index::run(args, &config),
-        Command::Shard(args) => cmd::shard::run(args, &config),
-        Command::Train(args) => cmd::train::run_train(args, &config),
+        Command::Shard(args) => jobs::run("shard", &config, cli.no_lock, || cmd::shard::run(args, &config)),
+        Command::Train(args) => jobs::run("train", &config, cli.no_lock, || cmd::train::run_train(args, &config)),
         Command::Predict(args) => cmd::train::run_predict(args, &config),
     }
 }
