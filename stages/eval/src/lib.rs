@@ -8,8 +8,14 @@
 //! above", reduced with Reidemeister I and II moves, and decided with an exact knot invariant (the
 //! knot determinant).
 //!
+//! Beside it: [`snap`], the paper's rule that a pick missing the rope moves to the nearest rope
+//! pixel, and [`demo`], a scripted demonstrator that plays the human in the simulator (the shapes
+//! "L", "S" and "W" from a straight rope, as images, with the true states and actions kept for
+//! evaluation only), and reading a user's folder of demonstration images.
+//!
 //! This crate does NOT yet run the imitation loop, talk to the robot node or Zenoh, compute TPS-RPM
-//! distances, read demonstrations or write the report; and the knot detector does not look at
+//! distances, ingest demonstrations into the store (MCAP or source `demo`), script a knot
+//! demonstration, or write the report; and the knot detector does not look at
 //! images (it needs the true state, which only the simulator has) nor tell knots apart beyond what
 //! the determinant can (see [`knot`]).
 //!
@@ -24,6 +30,10 @@
 //! assert_eq!(analyse_polyline(&[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]).crossings, 0);
 //! ```
 
+pub mod demo;
 pub mod knot;
+pub mod snap;
 
+pub use demo::{DemoConfig, DemoError, Demonstration, Shape, demonstrate, load_image_folder, save_demo_folder};
 pub use knot::{KnotReport, analyse, analyse_polyline, has_overhand_knot};
+pub use snap::{Snapped, snap_pick};

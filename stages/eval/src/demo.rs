@@ -1,0 +1,608 @@
+//! Demonstrations: a scripted demonstrator that plays the human in the simulator, and reading the
+//! images of a demonstration as a user gives them (a folder of PNG or JPEG files).
+//!
+//! The demonstrator knows the simulator's true rope state. It lays out the target shape ("L", "S"
+//! or "W") as a polyline with the rope's length, leaving the clamp along the clamp's direction, and
+//! samples it at the rope's segment centres: segment `i`'s target is the point at arc length
+//! `(i + ½) · segment length` along it. From a straight rope it then repeats: find the segment
+//! farthest from its target (the clamped segment 0 cannot move), pick it at its centre's pixel and
+//! drag it straight toward its target (θ its direction, length clamped to the action space's
+//! 1–15 cm). With `lookahead > 0` it instead tries the `lookahead` farthest segments on a scratch
+//! copy of the world and executes the one that brings the whole rope closest to the target. It
+//! stops after `max_steps` actions or when the mean segment distance to the target is below
+//! `tolerance_m`. Every state is rendered; the images are the demonstration, the true states and
+//! actions are kept for evaluation only.
+//!
+//! The seed varies the target slightly (which side of the clamp's line the shape lies on, the
+//! L's corner, the waves' amplitude), so two seeds give two different demonstrations of a shape.
+//!
+//! The overhand knot is NOT scripted: a knot needs the free end passed under a strand, which the
+//! straight-toward-target drag cannot plan. [`demonstrate`] returns [`DemoError::NotScripted`].
+
+use std::f64::consts::TAU;
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use ropeline_schemas::action::{MAX_LENGTH_M, MIN_LENGTH_M};
+use ropeline_schemas::{Action, ActionError, ImageSize, PixelPoint, TablePoint};
+use ropeline_sim::{RopeState, RopeWorld, SimConfig, SimError};
+use serde::{Deserialize, Serialize};
+
+/// The shapes of the paper's demonstrations.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum Shape {
+    L,
+    S,
+    W,
+    OverhandKnot,
+}
+
+impl Shape {
+    pub const ALL: [Shape; 4] = [Shape::L, Shape::S, Shape::W, Shape::OverhandKnot];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::L => "L",
+            Self::S => "S",
+            Self::W => "W",
+            Self::OverhandKnot => "overhand_knot",
+        }
+    }
+}
+
+impl fmt::Display for Shape {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum DemoError {
+    #[error("the {0} demonstration is not yet scripted (the straight-drag demonstrator cannot tie a knot)")]
+    NotScripted(Shape),
+    #[error("simulator: {0}")]
+    Sim(#[from] SimError),
+    #[error("demonstrator built an invalid action: {0}")]
+    Action(#[from] ActionError),
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: {reason}")]
+    Image { path: PathBuf, reason: String },
+    #[error("demo.json: {0}")]
+    Json(#[from] serde_json::Error),
+}
+
+fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> DemoError + '_ {
+    move |source| DemoError::Io {
+        path: path.to_owned(),
+        source,
+    }
+}
+
+/// How the demonstrator works.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DemoConfig {
+    /// The world; its rope always starts straight (`initial_bend_std_rad` is overridden to 0).
+    pub sim: SimConfig,
+    /// Most actions in a demonstration (the paper's demonstrations are a handful of steps).
+    pub max_steps: usize,
+    /// Stop once the mean segment distance to the target is below this, metres.
+    pub tolerance_m: f64,
+    /// Candidates tried on a scratch world per step (0: plain greedy, drag the farthest segment).
+    pub lookahead: usize,
+}
+
+impl Default for DemoConfig {
+    fn default() -> Self {
+        Self {
+            sim: SimConfig::default(),
+            max_steps: 8,
+            tolerance_m: 0.01,
+            lookahead: 0,
+        }
+    }
+}
+
+/// A demonstration: what a person shows the robot (the images), plus what only the simulator
+/// knows (the true states and actions, for evaluation only — never hand them to a policy).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Demonstration {
+    pub id: String,
+    pub shape: Shape,
+    pub seed: u64,
+    pub image_size: ImageSize,
+    /// `rgb8` images; `images[0]` is the start, `images[t + 1]` is after action `t`.
+    pub images: Vec<Vec<u8>>,
+    /// True rope states, `states[t]` shown in `images[t]` (evaluation only).
+    pub states: Vec<RopeState>,
+    /// The demonstrator's actions (evaluation only).
+    pub actions: Vec<Action>,
+    /// Segment centres the demonstrator aimed at, table frame, clamped end first.
+    pub target: Vec<TablePoint>,
+}
+
+impl Demonstration {
+    /// Mean table-plane distance of each state's segments to the target, metres, per image.
+    pub fn distances_m(&self) -> Vec<f64> {
+        self.states.iter().map(|s| mean_distance(s, &self.target)).collect()
+    }
+}
+
+/// Mean table-plane distance between segment centres and their targets, metres.
+pub fn mean_distance(state: &RopeState, target: &[TablePoint]) -> f64 {
+    let n = state.segments.len().min(target.len());
+    if n == 0 {
+        return 0.0;
+    }
+    let sum: f64 = state
+        .segments
+        .iter()
+        .zip(target)
+        .map(|(s, t)| s.table_point().distance(*t))
+        .sum();
+    sum / n as f64
+}
+
+/// A small deterministic generator for the seed's variations (SplitMix64).
+struct SplitMix(u64);
+
+impl SplitMix {
+    fn unit(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        (z >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    fn range(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * self.unit()
+    }
+}
+
+/// The target's segment centres for `shape` on the world of `config`, varied by `seed`.
+pub fn target_shape(shape: Shape, seed: u64, config: &SimConfig) -> Result<Vec<TablePoint>, DemoError> {
+    let rope = &config.rope;
+    let length = rope.length_m;
+    let mut rng = SplitMix(seed ^ 0x0000_005E_ED0F_DE30);
+    let side = if rng.unit() < 0.5 { 1.0 } else { -1.0 };
+    // The shape in the clamp's frame: u along the clamp's direction, v to its left.
+    let uv: Vec<(f64, f64)> = match shape {
+        Shape::L => {
+            let corner = length * rng.range(0.56, 0.64);
+            vec![(0.0, 0.0), (corner, 0.0), (corner, length - corner)]
+        }
+        Shape::S => wave(length, 0.10, 1.0, rng.range(0.08, 0.10), false),
+        Shape::W => wave(length, 0.05, 2.0, rng.range(0.05, 0.06), true),
+        Shape::OverhandKnot => return Err(DemoError::NotScripted(shape)),
+    };
+    let uv: Vec<(f64, f64)> = uv.into_iter().map(|(u, v)| (u, side * v)).collect();
+    let clamp = &config.table.clamp;
+    let (c, s) = (clamp.direction_rad.cos(), clamp.direction_rad.sin());
+    let table: Vec<TablePoint> = uv
+        .iter()
+        .map(|&(u, v)| TablePoint::new(clamp.x_m + u * c - v * s, clamp.y_m + u * s + v * c))
+        .collect();
+    let seg = rope.segment_length_m();
+    Ok((0..rope.segments)
+        .map(|i| point_at_arc(&table, (i as f64 + 0.5) * seg))
+        .collect())
+}
+
+/// A straight lead of `lead` metres, then `periods` periods of a wave of amplitude `amplitude`
+/// stretched so the whole curve is `length` long: a sine (an S lying on its side) or, with
+/// `cosine`, `A·(cos − 1)` (a W: it starts at a top with the clamp's heading).
+fn wave(length: f64, lead: f64, periods: f64, amplitude: f64, cosine: bool) -> Vec<(f64, f64)> {
+    const N: usize = 400;
+    let curve = |extent: f64| -> Vec<(f64, f64)> {
+        let mut pts = vec![(0.0, 0.0)];
+        for k in 0..=N {
+            let t = extent * k as f64 / N as f64;
+            let phase = TAU * periods * t / extent.max(1e-9);
+            let v = if cosine {
+                amplitude * (phase.cos() - 1.0)
+            } else {
+                amplitude * phase.sin()
+            };
+            pts.push((lead + t, v));
+        }
+        pts
+    };
+    let arc = |pts: &[(f64, f64)]| -> f64 { pts.windows(2).map(|w| (w[1].0 - w[0].0).hypot(w[1].1 - w[0].1)).sum() };
+    // Arc length grows with the extent: bisect for the extent that uses the whole rope.
+    let (mut lo, mut hi) = (0.0, length - lead);
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if arc(&curve(mid)) < length {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    let mut pts = curve(hi);
+    // Extend past the end a little so the last centre never falls off the polyline.
+    let (u, v) = pts[pts.len() - 1];
+    pts.push((u + 0.05, v));
+    pts
+}
+
+/// The point at arc length `s` along a polyline (extended straight past its last point).
+fn point_at_arc(poly: &[TablePoint], s: f64) -> TablePoint {
+    let mut left = s;
+    for w in poly.windows(2) {
+        let d = w[0].distance(w[1]);
+        if left <= d && d > 0.0 {
+            let f = left / d;
+            return TablePoint::new(w[0].x + f * (w[1].x - w[0].x), w[0].y + f * (w[1].y - w[0].y));
+        }
+        left -= d;
+    }
+    match poly {
+        [.., a, b] => {
+            let d = a.distance(*b).max(1e-12);
+            TablePoint::new(b.x + left * (b.x - a.x) / d, b.y + left * (b.y - a.y) / d)
+        }
+        [a] => *a,
+        [] => TablePoint::default(),
+    }
+}
+
+/// The drag that moves segment `k` toward its target, or `None` if its pick pixel is off the image.
+fn drag_for(world: &RopeWorld, state: &RopeState, target: &[TablePoint], k: usize) -> Option<Action> {
+    let p = state.segments[k].table_point();
+    let t = target[k];
+    let theta = Action::wrap_theta((t.y - p.y).atan2(t.x - p.x));
+    let length = p.distance(t).clamp(MIN_LENGTH_M, MAX_LENGTH_M);
+    let pick: PixelPoint = world.calibration().to_pixel(p);
+    Action::new(world.image_size(), pick, theta, length).ok()
+}
+
+/// Movable segments, farthest from their target first.
+fn farthest_first(state: &RopeState, target: &[TablePoint]) -> Vec<usize> {
+    let mut order: Vec<(usize, f64)> = (1..state.segments.len().min(target.len()))
+        .map(|i| (i, state.segments[i].table_point().distance(target[i])))
+        .collect();
+    order.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+    order.into_iter().map(|(i, _)| i).collect()
+}
+
+/// Plays the human: a demonstration of `shape` from a straight rope, varied by `seed`.
+pub fn demonstrate(shape: Shape, seed: u64, cfg: &DemoConfig) -> Result<Demonstration, DemoError> {
+    let mut sim = cfg.sim.clone();
+    sim.rope.initial_bend_std_rad = 0.0;
+    let target = target_shape(shape, seed, &sim)?;
+    let mut world = RopeWorld::new(sim.clone(), seed)?;
+    let mut scratch = if cfg.lookahead > 0 {
+        Some(RopeWorld::new(sim, seed)?)
+    } else {
+        None
+    };
+    let image_size = world.image_size();
+    let mut state = world.rope_state();
+    let mut images = vec![world.render().rgb];
+    let mut states = vec![state.clone()];
+    let mut actions = Vec::new();
+    while actions.len() < cfg.max_steps && mean_distance(&state, &target) >= cfg.tolerance_m {
+        let order = farthest_first(&state, &target);
+        let candidates: Vec<Action> = order
+            .iter()
+            .filter_map(|&k| drag_for(&world, &state, &target, k))
+            .collect();
+        let Some(&first) = candidates.first() else { break };
+        let action = match scratch.as_mut() {
+            None => first,
+            Some(scratch) => {
+                let mut best: Option<(f64, Action)> = None;
+                for &a in candidates.iter().take(cfg.lookahead) {
+                    scratch.set_rope_state(&state)?;
+                    scratch.execute(&a)?;
+                    let d = mean_distance(&scratch.rope_state(), &target);
+                    if best.is_none_or(|(b, _)| d < b) {
+                        best = Some((d, a));
+                    }
+                }
+                best.map_or(first, |(_, a)| a)
+            }
+        };
+        world.execute(&action)?;
+        state = world.rope_state();
+        actions.push(action);
+        images.push(world.render().rgb);
+        states.push(state.clone());
+    }
+    Ok(Demonstration {
+        id: format!("sim-{}-{seed}", shape.name()),
+        shape,
+        seed,
+        image_size,
+        images,
+        states,
+        actions,
+        target,
+    })
+}
+
+/// What `demo.json` holds beside the images.
+#[derive(Debug, Serialize, Deserialize)]
+pub struct DemoRecord {
+    pub id: String,
+    pub shape: Shape,
+    pub seed: u64,
+    pub image_size: ImageSize,
+    /// The image files, in order.
+    pub images: Vec<String>,
+    pub actions: Vec<Action>,
+    pub states: Vec<RopeState>,
+    pub target: Vec<TablePoint>,
+}
+
+/// Writes `step-000.png`, `step-001.png`, … and `demo.json` (shape, seed, true actions and states)
+/// into `dir`, creating it. A user's demonstration folder is the same without `demo.json`.
+pub fn save_demo_folder(demo: &Demonstration, dir: &Path) -> Result<(), DemoError> {
+    std::fs::create_dir_all(dir).map_err(io_err(dir))?;
+    let mut names = Vec::new();
+    for (t, rgb) in demo.images.iter().enumerate() {
+        let name = format!("step-{t:03}.png");
+        let path = dir.join(&name);
+        let bytes = encode_png(demo.image_size, rgb).map_err(|reason| DemoError::Image {
+            path: path.clone(),
+            reason,
+        })?;
+        std::fs::write(&path, bytes).map_err(io_err(&path))?;
+        names.push(name);
+    }
+    let record = DemoRecord {
+        id: demo.id.clone(),
+        shape: demo.shape,
+        seed: demo.seed,
+        image_size: demo.image_size,
+        images: names,
+        actions: demo.actions.clone(),
+        states: demo.states.clone(),
+        target: demo.target.clone(),
+    };
+    let path = dir.join("demo.json");
+    std::fs::write(&path, serde_json::to_vec_pretty(&record)?).map_err(io_err(&path))?;
+    Ok(())
+}
+
+/// Reads a user's demonstration: every `.png`, `.jpg` or `.jpeg` file of `dir` (not its
+/// subfolders), in file-name order, decoded to `rgb8`. Other files (like `demo.json`) are ignored.
+pub fn load_image_folder(dir: &Path) -> Result<Vec<(ImageSize, Vec<u8>)>, DemoError> {
+    let mut files: Vec<PathBuf> = Vec::new();
+    for entry in std::fs::read_dir(dir).map_err(io_err(dir))? {
+        let path = entry.map_err(io_err(dir))?.path();
+        let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+        if path.is_file() && matches!(ext.as_deref(), Some("png" | "jpg" | "jpeg")) {
+            files.push(path);
+        }
+    }
+    files.sort_by(|a, b| a.file_name().cmp(&b.file_name()));
+    files
+        .iter()
+        .map(|path| {
+            let bytes = std::fs::read(path).map_err(io_err(path))?;
+            let ext = path
+                .extension()
+                .and_then(|e| e.to_str())
+                .unwrap_or("")
+                .to_ascii_lowercase();
+            let decoded = if ext == "png" {
+                decode_png(&bytes)
+            } else {
+                decode_jpeg(&bytes)
+            };
+            decoded.map_err(|reason| DemoError::Image {
+                path: path.clone(),
+                reason,
+            })
+        })
+        .collect()
+}
+
+fn encode_png(size: ImageSize, rgb: &[u8]) -> Result<Vec<u8>, String> {
+    let want = size.pixel_count() as usize * 3;
+    if rgb.len() != want {
+        return Err(format!(
+            "image has {} bytes, a {size} rgb8 image needs {want}",
+            rgb.len()
+        ));
+    }
+    let mut out = Vec::new();
+    let mut enc = png::Encoder::new(&mut out, size.width, size.height);
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(png::BitDepth::Eight);
+    let mut writer = enc.write_header().map_err(|e| e.to_string())?;
+    writer.write_image_data(rgb).map_err(|e| e.to_string())?;
+    writer.finish().map_err(|e| e.to_string())?;
+    Ok(out)
+}
+
+fn decode_png(bytes: &[u8]) -> Result<(ImageSize, Vec<u8>), String> {
+    let mut decoder = png::Decoder::new(std::io::Cursor::new(bytes));
+    decoder.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16);
+    let mut reader = decoder.read_info().map_err(|e| e.to_string())?;
+    let len = reader.output_buffer_size().ok_or("PNG too large")?;
+    let mut buf = vec![0; len];
+    let info = reader.next_frame(&mut buf).map_err(|e| e.to_string())?;
+    let px = &buf[..info.buffer_size()];
+    let rgb: Vec<u8> = match info.color_type {
+        png::ColorType::Rgb => px.to_vec(),
+        png::ColorType::Rgba => px.chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]).collect(),
+        png::ColorType::Grayscale => px.iter().flat_map(|&g| [g, g, g]).collect(),
+        png::ColorType::GrayscaleAlpha => px.chunks_exact(2).flat_map(|p| [p[0], p[0], p[0]]).collect(),
+        png::ColorType::Indexed => return Err("indexed PNG was not expanded".into()),
+    };
+    Ok((ImageSize::new(info.width, info.height), rgb))
+}
+
+fn decode_jpeg(bytes: &[u8]) -> Result<(ImageSize, Vec<u8>), String> {
+    let mut decoder = zune_jpeg::JpegDecoder::new(std::io::Cursor::new(bytes));
+    let px = decoder.decode().map_err(|e| format!("{e:?}"))?;
+    let (w, h) = decoder.dimensions().ok_or("no image dimensions after decoding")?;
+    let n = w * h;
+    let rgb = if px.len() == n * 3 {
+        px
+    } else if px.len() == n {
+        px.iter().flat_map(|&g| [g, g, g]).collect()
+    } else {
+        return Err(format!("JPEG decoded to {} bytes for {w}×{h}", px.len()));
+    };
+    let size = ImageSize::new(
+        u32::try_from(w).map_err(|e| e.to_string())?,
+        u32::try_from(h).map_err(|e| e.to_string())?,
+    );
+    Ok((size, rgb))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cfg() -> DemoConfig {
+        DemoConfig::default()
+    }
+
+    #[test]
+    fn targets_have_the_ropes_length_and_leave_the_clamp() {
+        let sim = SimConfig::default();
+        let seg = sim.rope.segment_length_m();
+        for shape in [Shape::L, Shape::S, Shape::W] {
+            for seed in [1, 2] {
+                let t = target_shape(shape, seed, &sim).unwrap();
+                assert_eq!(t.len(), sim.rope.segments);
+                let clamp = TablePoint::new(sim.table.clamp.x_m, sim.table.clamp.y_m);
+                assert!((t[0].distance(clamp) - seg / 2.0).abs() < 1e-6, "{shape}: {:?}", t[0]);
+                for w in t.windows(2) {
+                    let d = w[0].distance(w[1]);
+                    assert!(d <= seg + 1e-9 && d > 0.6 * seg, "{shape} seed {seed}: spacing {d}");
+                }
+                let (lo, hi) = sim.calibration().table_bounds();
+                assert!(t.iter().all(|p| p.x > lo.x && p.x < hi.x && p.y > lo.y && p.y < hi.y));
+            }
+            assert_ne!(
+                target_shape(shape, 1, &sim).unwrap(),
+                target_shape(shape, 2, &sim).unwrap()
+            );
+        }
+    }
+
+    #[test]
+    fn the_knot_is_not_faked() {
+        let err = demonstrate(Shape::OverhandKnot, 1, &cfg()).unwrap_err();
+        assert!(matches!(err, DemoError::NotScripted(Shape::OverhandKnot)));
+        assert!(err.to_string().contains("not yet scripted"));
+    }
+
+    #[test]
+    fn demonstrations_bring_the_rope_to_its_shape() {
+        let cfg = cfg();
+        for shape in [Shape::L, Shape::S, Shape::W] {
+            for seed in [1, 2] {
+                let demo = demonstrate(shape, seed, &cfg).unwrap();
+                let d = demo.distances_m();
+                eprintln!(
+                    "{shape} seed {seed}: {} steps, mean distance {:?}",
+                    demo.actions.len(),
+                    d
+                );
+                let (start, end) = (d[0], d[d.len() - 1]);
+                assert!(end <= 0.6 * start, "{shape} seed {seed}: {start} → {end}");
+                assert!(!demo.actions.is_empty() && demo.actions.len() <= cfg.max_steps);
+                assert_eq!(demo.images.len(), demo.actions.len() + 1);
+                assert_eq!(demo.states.len(), demo.images.len());
+                let size = demo.image_size;
+                assert_eq!(size, ImageSize::new(cfg.sim.camera.width_px, cfg.sim.camera.height_px));
+                for img in &demo.images {
+                    assert_eq!(img.len(), size.pixel_count() as usize * 3);
+                }
+                for a in &demo.actions {
+                    assert_eq!(Action::new(size, a.pick(), a.theta(), a.length_m()).unwrap(), *a);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_lookahead_demonstrator_also_converges() {
+        let cfg = DemoConfig { lookahead: 3, ..cfg() };
+        for seed in [1, 2] {
+            let demo = demonstrate(Shape::W, seed, &cfg).unwrap();
+            let d = demo.distances_m();
+            eprintln!(
+                "lookahead W seed {seed}: {} steps, mean distance {d:?}",
+                demo.actions.len()
+            );
+            assert!(d[d.len() - 1] <= 0.6 * d[0]);
+        }
+    }
+
+    #[test]
+    fn a_seed_gives_the_same_bytes_twice() {
+        let cfg = DemoConfig { max_steps: 2, ..cfg() };
+        let a = demonstrate(Shape::S, 7, &cfg).unwrap();
+        let b = demonstrate(Shape::S, 7, &cfg).unwrap();
+        assert_eq!(a, b);
+        assert_eq!(a.images, b.images);
+    }
+
+    #[test]
+    fn a_saved_folder_reads_back_as_the_same_images() {
+        let cfg = DemoConfig { max_steps: 2, ..cfg() };
+        let demo = demonstrate(Shape::L, 3, &cfg).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        save_demo_folder(&demo, dir.path()).unwrap();
+        std::fs::write(dir.path().join("notes.txt"), "not an image").unwrap();
+        let names: Vec<String> = {
+            let mut v: Vec<String> = std::fs::read_dir(dir.path())
+                .unwrap()
+                .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+                .collect();
+            v.sort();
+            v
+        };
+        assert_eq!(
+            names,
+            ["demo.json", "notes.txt", "step-000.png", "step-001.png", "step-002.png"]
+        );
+        let loaded = load_image_folder(dir.path()).unwrap();
+        assert_eq!(loaded.len(), demo.images.len());
+        for ((size, rgb), want) in loaded.iter().zip(&demo.images) {
+            assert_eq!(*size, demo.image_size);
+            assert_eq!(rgb, want);
+        }
+        let record: DemoRecord = serde_json::from_slice(&std::fs::read(dir.path().join("demo.json")).unwrap()).unwrap();
+        assert_eq!(
+            (record.shape, record.seed, record.id.as_str()),
+            (Shape::L, 3, "sim-L-3")
+        );
+        // JSON keeps floats to within an ulp or so.
+        assert_eq!(record.actions.len(), demo.actions.len());
+        for (r, a) in record.actions.iter().zip(&demo.actions) {
+            assert!(r.pick().distance(a.pick()) < 1e-9 && (r.theta() - a.theta()).abs() < 1e-12);
+            assert!((r.length_m() - a.length_m()).abs() < 1e-12);
+        }
+        assert_eq!(record.states.len(), demo.states.len());
+        assert_eq!(record.images, ["step-000.png", "step-001.png", "step-002.png"]);
+    }
+
+    #[test]
+    fn a_user_folder_is_read_in_name_order_and_bad_files_are_errors() {
+        let dir = tempfile::tempdir().unwrap();
+        let size = ImageSize::new(3, 2);
+        for (name, shade) in [("b.png", 20u8), ("a.PNG", 10), ("c.png", 30)] {
+            let rgb = vec![shade; 18];
+            std::fs::write(dir.path().join(name), encode_png(size, &rgb).unwrap()).unwrap();
+        }
+        let loaded = load_image_folder(dir.path()).unwrap();
+        let shades: Vec<u8> = loaded.iter().map(|(_, rgb)| rgb[0]).collect();
+        assert_eq!(shades, [10, 20, 30]);
+        std::fs::write(dir.path().join("d.jpg"), b"not a jpeg").unwrap();
+        assert!(matches!(load_image_folder(dir.path()), Err(DemoError::Image { .. })));
+        assert!(matches!(
+            load_image_folder(&dir.path().join("missing")),
+            Err(DemoError::Io { .. })
+        ));
+    }
+}
