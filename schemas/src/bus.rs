@@ -19,7 +19,7 @@
 //! | `info` | queryable | no payload → [`RobotInfo`], JSON |
 //! | `capture` | queryable | no payload → publishes one frame now, replies [`CaptureResult`], JSON |
 //! | `execute` | queryable | [`ActionRequest`] → [`ActionResult`], or an error reply [`BusError`], JSON |
-//! | `reset` | queryable | [`ResetRequest`] → [`ResetResult`], or an error reply [`BusError`], JSON |
+//! | `reset` | queryable | [`ResetRequest`] (simulator only: with a `rope_state` to place) → [`ResetResult`], or an error reply [`BusError`], JSON |
 //! | `collector/actions` | publication | [`ActionProposal`], JSON: actions for the collector to run |
 //!
 //! Every camera sample carries a [`FrameHeader`] as its Zenoh attachment (16 bytes): the frame's
@@ -627,11 +627,16 @@ pub struct ResetRequest {
     pub reset_id: u64,
     /// Why the client asks, e.g. `"every_50_actions"`, `"few_rope_pixels"`.
     pub reason: String,
+    /// Simulator only: instead of pulling the rope straight, place it in this true state (a
+    /// `ropeline_sim::RopeState` as JSON, opaque here), e.g. a demonstration's first state. A real
+    /// robot refuses it with an `unavailable` error. Absent in an ordinary reset.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rope_state: Option<serde_json::Value>,
 }
 
 impl JsonMessage for ResetRequest {
     const SCHEMA_NAME: &'static str = "ropeline.ResetRequest";
-    const JSON_SCHEMA: &'static str = r#"{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"ropeline.ResetRequest","description":"Reset the rope: find its free end and pull it straight in a fixed direction.","type":"object","required":["reset_id","reason"],"additionalProperties":false,"properties":{"reset_id":{"type":"integer","minimum":0,"description":"Client-chosen id, unique in its run."},"reason":{"type":"string","description":"Why the client resets, e.g. every_50_actions or few_rope_pixels."}}}"#;
+    const JSON_SCHEMA: &'static str = r#"{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"ropeline.ResetRequest","description":"Reset the rope: find its free end and pull it straight in a fixed direction.","type":"object","required":["reset_id","reason"],"additionalProperties":false,"properties":{"reset_id":{"type":"integer","minimum":0,"description":"Client-chosen id, unique in its run."},"reason":{"type":"string","description":"Why the client resets, e.g. every_50_actions or few_rope_pixels."},"rope_state":{"type":"object","description":"Simulator only: place the rope in this true state (a ropeline_sim RopeState) instead of pulling it straight; a real robot refuses it."}}}"#;
 }
 
 /// What the robot reports for a reset.
@@ -1103,6 +1108,27 @@ mod tests {
         ] {
             serde_json::from_str::<serde_json::Value>(s).unwrap();
         }
+    }
+
+    #[test]
+    fn reset_requests_carry_an_optional_rope_state() {
+        // An ordinary reset reads and writes exactly as before the field existed.
+        let plain = ResetRequest::from_json(br#"{"reset_id":3,"reason":"every_n_actions"}"#).unwrap();
+        assert_eq!(plain.rope_state, None);
+        assert_eq!(
+            String::from_utf8(plain.to_json()).unwrap(),
+            r#"{"reset_id":3,"reason":"every_n_actions"}"#
+        );
+        let state = serde_json::json!({"segments": [{"x": 0.1, "y": 0.2, "z": 0.0065}], "radius_m": 0.0065});
+        let to_state = ResetRequest {
+            reset_id: 4,
+            reason: "demonstration_start".into(),
+            rope_state: Some(state.clone()),
+        };
+        let back = ResetRequest::from_json(&to_state.to_json()).unwrap();
+        assert_eq!(back, to_state);
+        assert_eq!(back.rope_state, Some(state));
+        assert!(ResetRequest::from_json(br#"{"reset_id":1,"reason":"x","rope":1}"#).is_err());
     }
 
     #[test]

@@ -231,6 +231,7 @@ impl Collector<'_> {
                 frame = self.reset(ResetRequest {
                     reset_id: next_reset_id,
                     reason: reason.into(),
+                    rope_state: None,
                 })?;
                 next_reset_id += 1;
                 since_reset = 0;

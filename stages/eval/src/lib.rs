@@ -13,9 +13,15 @@
 //! "L", "S" and "W" from a straight rope, as images, with the true states and actions kept for
 //! evaluation only), and reading a user's folder of demonstration images.
 //!
-//! This crate does NOT yet run the imitation loop, talk to the robot node or Zenoh, compute TPS-RPM
-//! distances, ingest demonstrations into the store (MCAP or source `demo`), script a knot
-//! demonstration, or write the report; and the knot detector does not look at
+//! And [`imitate`]: the imitation loop's core. A [`RobotClient`] talks to a robot node over Zenoh;
+//! [`imitate()`] resets it (in the simulator, to the demonstration's first true state), then for each
+//! step asks a [`Policy`](ropeline_schemas::policy::Policy) for the action from the current image
+//! toward the demonstration's next one, snaps its pick, executes it and records the TPS-RPM rope
+//! distance to the demonstration; [`ReplayPolicy`] replays recorded actions (a test stub).
+//!
+//! This crate does NOT yet have the `ropeline imitate` command, record runs (MCAP, the store's
+//! evaluation runs), run the paper's four methods or repeats, ingest demonstrations into the store
+//! (MCAP or source `demo`), script a knot demonstration, or write the report; and the knot detector does not look at
 //! images (it needs the true state, which only the simulator has) nor tell knots apart beyond what
 //! the determinant can (see [`knot`]).
 //!
@@ -31,9 +37,11 @@
 //! ```
 
 pub mod demo;
+pub mod imitate;
 pub mod knot;
 pub mod snap;
 
 pub use demo::{DemoConfig, DemoError, Demonstration, Shape, demonstrate, load_image_folder, save_demo_folder};
+pub use imitate::{ImitateConfig, ImitateError, ImitationRun, ReplayPolicy, RobotClient, imitate};
 pub use knot::{KnotReport, analyse, analyse_polyline, has_overhand_knot};
 pub use snap::{Snapped, snap_pick};

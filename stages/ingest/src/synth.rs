@@ -335,6 +335,7 @@ impl W {
         let req = ResetRequest {
             reset_id,
             reason: "every_n_actions".into(),
+            rope_state: None,
         };
         self.raw(McapTopic::ResetRequest.name(), self.t, &req.to_json())?;
         self.t += STEP_NS;

@@ -17,4 +17,4 @@ pub mod world;
 
 pub use node::{NodeConfig, RobotError, RobotNode};
 pub use scripted::ScriptedWorld;
-pub use world::{ActionDone, ResetDone, World, WorldFailure, WorldFrame};
+pub use world::{ActionDone, ResetDone, SetStateError, World, WorldFailure, WorldFrame};

@@ -17,7 +17,7 @@ use zenoh::qos::CongestionControl;
 use zenoh::query::{Query, Queryable};
 
 use crate::schedule::{Instants, Tick, merge_ticks};
-use crate::world::{World, WorldFrame};
+use crate::world::{SetStateError, World, WorldFrame};
 
 /// How many completed actions the node remembers, so a client can retry a lost reply.
 const RESULT_CACHE: usize = 256;
@@ -282,8 +282,30 @@ impl<W: World> RobotNode<W> {
         let id = request.reset_id;
         let t0 = self.world.robot_time_ns();
         let frame_before = self.publish_frame(t0);
-        self.publish_event(t0, EventKind::ResetStarted { reset_id: id });
-        let outcome = self.world.reset();
+        let outcome = match &request.rope_state {
+            None => {
+                self.publish_event(t0, EventKind::ResetStarted { reset_id: id });
+                self.world.reset()
+            }
+            Some(state) => match self.world.reset_to_state(state) {
+                Ok(done) => {
+                    self.publish_event(t0, EventKind::ResetStarted { reset_id: id });
+                    Ok(done)
+                }
+                Err(SetStateError::Unsupported) => {
+                    return Err(bus_error(
+                        "unavailable",
+                        "this robot cannot place the rope in a given state (rope_state is simulator-only); \
+                         send the reset without rope_state",
+                    ));
+                }
+                Err(SetStateError::Invalid(why)) => return Err(bus_error("invalid", why)),
+                Err(SetStateError::Failed(failure)) => {
+                    self.publish_event(t0, EventKind::ResetStarted { reset_id: id });
+                    Err(failure)
+                }
+            },
+        };
         self.rendered = None;
         let t1 = self.world.robot_time_ns().max(t0);
         let physics_steps = match outcome {

@@ -39,12 +39,29 @@ pub struct WorldFailure {
     pub recovered: bool,
 }
 
+/// Why a world could not be placed in a given rope state.
+#[derive(Debug, Clone, PartialEq)]
+pub enum SetStateError {
+    /// This world cannot do it at all (a real robot cannot teleport its rope).
+    Unsupported,
+    /// The state is not one this world can read or place (e.g. malformed JSON, wrong segments).
+    Invalid(String),
+    /// Placing it failed (e.g. the physics went unstable).
+    Failed(WorldFailure),
+}
+
 /// A robot's world, driven by the node one call at a time.
 pub trait World: Send {
     fn calibration(&self) -> CameraCalibration;
     fn robot_time_ns(&self) -> i64;
     fn execute(&mut self, action: &Action) -> Result<ActionDone, WorldFailure>;
     fn reset(&mut self) -> Result<ResetDone, WorldFailure>;
+    /// Places the rope in a true state given as JSON (the simulator's `RopeState`), for a reset
+    /// request that carries one. Only a simulator can; by default this is unsupported.
+    fn reset_to_state(&mut self, state: &serde_json::Value) -> Result<ResetDone, SetStateError> {
+        let _ = state;
+        Err(SetStateError::Unsupported)
+    }
     fn render(&mut self) -> WorldFrame;
     fn gripper(&self) -> GripperPose;
 }
@@ -77,6 +94,22 @@ impl World for ropeline_sim::RopeWorld {
             settled_at_ns: o.settled_at_ns,
             physics_steps: u64::from(o.physics_steps),
         })
+    }
+
+    fn reset_to_state(&mut self, state: &serde_json::Value) -> Result<ResetDone, SetStateError> {
+        let state: ropeline_sim::RopeState = serde_json::from_value(state.clone())
+            .map_err(|e| SetStateError::Invalid(format!("rope_state is not a simulator RopeState: {e}")))?;
+        let t = ropeline_sim::RopeWorld::robot_time_ns(self);
+        let steps = ropeline_sim::RopeWorld::physics_steps(self);
+        match ropeline_sim::RopeWorld::set_rope_state(self, &state) {
+            Ok(()) => Ok(ResetDone {
+                started_at_ns: t,
+                settled_at_ns: ropeline_sim::RopeWorld::robot_time_ns(self),
+                physics_steps: ropeline_sim::RopeWorld::physics_steps(self).saturating_sub(steps),
+            }),
+            Err(e @ ropeline_sim::SimError::Unstable { .. }) => Err(SetStateError::Failed(failure(e))),
+            Err(e) => Err(SetStateError::Invalid(e.to_string())),
+        }
     }
 
     fn render(&mut self) -> WorldFrame {

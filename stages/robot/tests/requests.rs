@@ -9,8 +9,8 @@ use std::time::Duration;
 use ropeline_robot::{NodeConfig, RobotNode, ScriptedWorld};
 use ropeline_schemas::ImageSize;
 use ropeline_schemas::bus::{
-    ActionResult, BusError, CameraImage, EventKind, FrameHeader, JsonMessage, RobotEvent, RobotInfo, RobotKeys,
-    zenoh_config_json5,
+    ActionResult, BusError, CameraImage, EventKind, FrameHeader, JsonMessage, ResetRequest, ResetResult, RobotEvent,
+    RobotInfo, RobotKeys, zenoh_config_json5,
 };
 use zenoh::Wait;
 
@@ -169,6 +169,28 @@ fn bad_requests_get_error_replies_and_the_node_keeps_serving() {
         ActionResult::from_json(&ask(&session, &keys.execute(), Some(&request(10.0, 10.0, 1.0, 0.05))).unwrap())
             .unwrap();
     assert_eq!(again, ok);
+}
+
+#[test]
+fn a_reset_to_a_given_rope_state_is_refused_by_a_world_that_cannot_do_it() {
+    let node = start_node();
+    let session = client(&node.endpoint);
+    let keys = RobotKeys::new("test").unwrap();
+    let to_state = ResetRequest {
+        reset_id: 1,
+        reason: "demonstration_start".into(),
+        rope_state: Some(serde_json::json!({"segments": [], "radius_m": 0.0065, "segment_length_m": 0.025})),
+    };
+    let err = BusError::from_json(&ask(&session, &keys.reset(), Some(&to_state.to_json())).unwrap_err()).unwrap();
+    assert_eq!(err.kind, "unavailable", "{err:?}");
+    assert!(err.message.contains("rope_state"), "{err:?}");
+    // The same reset without a state is served.
+    let plain = ResetRequest {
+        rope_state: None,
+        ..to_state
+    };
+    let done = ResetResult::from_json(&ask(&session, &keys.reset(), Some(&plain.to_json())).unwrap()).unwrap();
+    assert_eq!(done.reset_id, 1);
 }
 
 #[test]

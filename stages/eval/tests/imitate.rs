@@ -1,0 +1,198 @@
+//! The imitation loop against the simulator's robot node over loopback Zenoh: replaying the
+//! demonstrator's own actions from the demonstration's first state reproduces the demonstration,
+//! and a pick off the rope is snapped onto it.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::JoinHandle;
+
+use ropeline_eval::demo::{DemoConfig, Demonstration, Shape, demonstrate};
+use ropeline_eval::imitate::{ImitateConfig, ImitateError, ReplayPolicy, RobotClient, image_rope_distance, imitate};
+use ropeline_robot::{NodeConfig, RobotNode};
+use ropeline_schemas::policy::{Observation, Policy, PolicyError};
+use ropeline_schemas::{Action, ImageSize, PixelPoint};
+use ropeline_sim::RopeWorld;
+use ropeline_vision::{RopeColour, SegmentConfig, TableColour, segment};
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+struct Node {
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<()>>,
+    endpoint: String,
+}
+
+impl Drop for Node {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            t.join().unwrap();
+        }
+    }
+}
+
+/// A robot node serving a simulator like the demonstrator's (another seed: the start state comes
+/// over the bus, not from the seed).
+fn start_sim_node(cfg: &DemoConfig) -> Node {
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let mut sim = cfg.sim.clone();
+    sim.rope.initial_bend_std_rad = 0.0;
+    let world = RopeWorld::new(sim, 99).unwrap();
+    let config = NodeConfig {
+        robot: "imitate".into(),
+        listen: vec![endpoint.clone()],
+        connect: vec![],
+        frame_rate_hz: 0.0,
+        state_rate_hz: 0.0,
+        rope: "red".into(),
+        table: "green".into(),
+        seed: 99,
+    };
+    let node = RobotNode::open(world, config).unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let s = Arc::clone(&stop);
+    let thread = std::thread::spawn(move || node.serve(s).unwrap());
+    Node {
+        stop,
+        thread: Some(thread),
+        endpoint,
+    }
+}
+
+fn demo_images(demo: &Demonstration) -> Vec<(ImageSize, Vec<u8>)> {
+    demo.images.iter().map(|i| (demo.image_size, i.clone())).collect()
+}
+
+fn seg() -> SegmentConfig {
+    SegmentConfig::for_presets(RopeColour::Red, TableColour::Green)
+}
+
+#[test]
+fn replaying_the_demonstrators_actions_reproduces_the_demonstration() {
+    let cfg = DemoConfig::default();
+    let demo = demonstrate(Shape::L, 1, &cfg).unwrap();
+    assert!(demo.actions.len() >= 2, "{} actions", demo.actions.len());
+    let node = start_sim_node(&cfg);
+    let mut robot = RobotClient::open(std::slice::from_ref(&node.endpoint), "imitate").unwrap();
+    let start = serde_json::to_value(&demo.states[0]).unwrap();
+    let policy = ReplayPolicy::new(demo.actions.clone());
+    let run = imitate(
+        &mut robot,
+        &demo_images(&demo),
+        Some(&start),
+        &policy,
+        &ImitateConfig::default(),
+    )
+    .unwrap();
+    robot.close().unwrap();
+
+    let steps = demo.actions.len();
+    assert_eq!(run.actions.len(), steps);
+    assert_eq!(run.images.len(), steps + 1);
+    assert_eq!(run.distances_px.len(), steps);
+    eprintln!("replay distances (px): {:?}", run.distances_px);
+    eprintln!("snapped: {:?}", run.snapped);
+    // The start reset placed the rope as the demonstration started.
+    let iou0 = segment(&run.images[0], demo.image_size, &seg())
+        .unwrap()
+        .iou(segment(&demo.images[0], demo.image_size, &seg()).unwrap().flags());
+    // The metric tells ropes apart: one demonstration step moves the rope by far more than the
+    // replay misses it by, and identical images are at distance 0.
+    let c = ImitateConfig::default();
+    let d = |a: &[u8], b: &[u8]| {
+        image_rope_distance((demo.image_size, a), (demo.image_size, b), &seg(), c.points, &c.tps_rpm).unwrap()
+    };
+    assert!(d(&demo.images[0], &demo.images[0]) < 1e-6);
+    let demo_steps: Vec<f64> = (0..steps).map(|t| d(&demo.images[t], &demo.images[t + 1])).collect();
+    eprintln!("demonstration step distances (px): {demo_steps:?}");
+    // Every step lands close to where the demonstration's did (measured: 0.5-4 px, mean 1.4 px,
+    // against 8-18 px per demonstration step; the true states stay within a millimetre, the
+    // rest is the registration of sampled mask points).
+    for (t, dist) in run.distances_px.iter().enumerate() {
+        assert!(*dist < 5.0, "step {t}: TPS-RPM distance {dist} px");
+        assert!(
+            *dist < 0.5 * demo_steps[t],
+            "step {t}: {dist} px against {} px",
+            demo_steps[t]
+        );
+    }
+    let mean = run.distances_px.iter().sum::<f64>() / steps as f64;
+    assert!(mean < 2.5, "mean TPS-RPM distance {mean} px");
+    let last = segment(&run.images[steps], demo.image_size, &seg()).unwrap();
+    let iou = last.iou(segment(&demo.images[steps], demo.image_size, &seg()).unwrap().flags());
+    eprintln!("start IoU {iou0:.3}, final IoU {iou:.3}");
+    assert!(iou0 > 0.9, "start IoU {iou0}");
+    assert!(iou > 0.8, "final IoU {iou}");
+}
+
+/// Always picks the image's top-left corner (off the rope) and drags a little.
+struct OffRope;
+
+impl Policy for OffRope {
+    fn name(&self) -> &str {
+        "off_rope"
+    }
+
+    fn act(&self, current: &Observation<'_>, _goal: &Observation<'_>) -> Result<Action, PolicyError> {
+        Action::new(current.size, PixelPoint::new(0.5, 0.5), 1.0, 0.03)
+            .map_err(|e| PolicyError::NoAction(e.to_string()))
+    }
+}
+
+#[test]
+fn a_pick_off_the_rope_is_snapped_onto_it() {
+    let cfg = DemoConfig {
+        max_steps: 1,
+        ..DemoConfig::default()
+    };
+    let demo = demonstrate(Shape::L, 2, &cfg).unwrap();
+    let node = start_sim_node(&cfg);
+    let mut robot = RobotClient::open(std::slice::from_ref(&node.endpoint), "imitate").unwrap();
+    let start = serde_json::to_value(&demo.states[0]).unwrap();
+    let run = imitate(
+        &mut robot,
+        &demo_images(&demo),
+        Some(&start),
+        &OffRope,
+        &ImitateConfig::default(),
+    )
+    .unwrap();
+    robot.close().unwrap();
+    assert_eq!(run.snapped, vec![true]);
+    let pick = run.actions[0].pick();
+    let mask = segment(&run.images[0], demo.image_size, &seg()).unwrap();
+    let w = demo.image_size.width as usize;
+    assert!(
+        mask.flags()[pick.y as usize * w + pick.x as usize],
+        "snapped pick {pick:?} is not on the rope"
+    );
+    assert_eq!(run.distances_px.len(), 1);
+    assert!(run.distances_px[0].is_finite());
+}
+
+#[test]
+fn the_simulator_refuses_a_rope_state_it_cannot_read() {
+    let cfg = DemoConfig::default();
+    let node = start_sim_node(&cfg);
+    let mut robot = RobotClient::open(std::slice::from_ref(&node.endpoint), "imitate").unwrap();
+    let err = robot
+        .reset(Some(&serde_json::json!({"segments": "none"})), "test")
+        .unwrap_err();
+    match err {
+        ImitateError::Refused { error, .. } => {
+            assert_eq!(error.kind, "invalid", "{error:?}");
+            assert!(error.message.contains("RopeState"), "{error:?}");
+        }
+        other => panic!("expected a refusal, got {other}"),
+    }
+    // The node keeps serving: an ordinary reset works.
+    let (_, image) = robot.reset(None, "test").unwrap();
+    assert_eq!(image.size, RopeWorld::new(cfg.sim.clone(), 1).unwrap().image_size());
+    robot.close().unwrap();
+}
