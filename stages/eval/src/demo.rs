@@ -389,9 +389,9 @@ pub fn load_image_folder(dir: &Path) -> Result<Vec<(ImageSize, Vec<u8>)>, DemoEr
                 .unwrap_or("")
                 .to_ascii_lowercase();
             let decoded = if ext == "png" {
-                decode_png(&bytes)
+                decode_with(ropeline_shard::decode_png, &bytes)
             } else {
-                decode_jpeg(&bytes)
+                decode_with(ropeline_shard::decode_jpeg, &bytes)
             };
             decoded.map_err(|reason| DemoError::Image {
                 path: path.clone(),
@@ -419,41 +419,12 @@ fn encode_png(size: ImageSize, rgb: &[u8]) -> Result<Vec<u8>, String> {
     Ok(out)
 }
 
-fn decode_png(bytes: &[u8]) -> Result<(ImageSize, Vec<u8>), String> {
-    let mut decoder = png::Decoder::new(std::io::Cursor::new(bytes));
-    decoder.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16);
-    let mut reader = decoder.read_info().map_err(|e| e.to_string())?;
-    let len = reader.output_buffer_size().ok_or("PNG too large")?;
-    let mut buf = vec![0; len];
-    let info = reader.next_frame(&mut buf).map_err(|e| e.to_string())?;
-    let px = &buf[..info.buffer_size()];
-    let rgb: Vec<u8> = match info.color_type {
-        png::ColorType::Rgb => px.to_vec(),
-        png::ColorType::Rgba => px.chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]).collect(),
-        png::ColorType::Grayscale => px.iter().flat_map(|&g| [g, g, g]).collect(),
-        png::ColorType::GrayscaleAlpha => px.chunks_exact(2).flat_map(|p| [p[0], p[0], p[0]]).collect(),
-        png::ColorType::Indexed => return Err("indexed PNG was not expanded".into()),
-    };
-    Ok((ImageSize::new(info.width, info.height), rgb))
-}
+/// An image decoder of `ropeline_shard`: bytes to `(width, height, rgb8)`, or why not.
+type Decoder = fn(&[u8]) -> Result<(u32, u32, Vec<u8>), String>;
 
-fn decode_jpeg(bytes: &[u8]) -> Result<(ImageSize, Vec<u8>), String> {
-    let mut decoder = zune_jpeg::JpegDecoder::new(std::io::Cursor::new(bytes));
-    let px = decoder.decode().map_err(|e| format!("{e:?}"))?;
-    let (w, h) = decoder.dimensions().ok_or("no image dimensions after decoding")?;
-    let n = w * h;
-    let rgb = if px.len() == n * 3 {
-        px
-    } else if px.len() == n {
-        px.iter().flat_map(|&g| [g, g, g]).collect()
-    } else {
-        return Err(format!("JPEG decoded to {} bytes for {w}×{h}", px.len()));
-    };
-    let size = ImageSize::new(
-        u32::try_from(w).map_err(|e| e.to_string())?,
-        u32::try_from(h).map_err(|e| e.to_string())?,
-    );
-    Ok((size, rgb))
+/// PNG or JPEG bytes to `rgb8` with the shards' decoders, so every stage reads images alike.
+fn decode_with(decode: Decoder, bytes: &[u8]) -> Result<(ImageSize, Vec<u8>), String> {
+    decode(bytes).map(|(w, h, rgb)| (ImageSize::new(w, h), rgb))
 }
 
 #[cfg(test)]

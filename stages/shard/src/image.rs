@@ -60,7 +60,8 @@ pub fn decode_png(bytes: &[u8]) -> std::result::Result<(u32, u32, Vec<u8>), Stri
     Ok((info.width, info.height, rgb))
 }
 
-fn decode_jpeg(bytes: &[u8]) -> std::result::Result<(u32, u32, Vec<u8>), String> {
+/// Decodes JPEG bytes (colour or grey) to `rgb8`: `(width, height, pixels)`, or why not.
+pub fn decode_jpeg(bytes: &[u8]) -> std::result::Result<(u32, u32, Vec<u8>), String> {
     let mut decoder = zune_jpeg::JpegDecoder::new(std::io::Cursor::new(bytes));
     let px = decoder.decode().map_err(|e| format!("{e:?}"))?;
     let (w, h) = decoder.dimensions().ok_or("no image dimensions after decoding")?;
