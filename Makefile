@@ -18,7 +18,7 @@ SEED ?= 0
 ROPE ?= red
 TABLE ?= green
 
-.PHONY: build test lint fmt demo bench collect ingest index shard train nightly release clean help
+.PHONY: build test lint fmt demo bench collect ingest index shard train eval active-experiment nightly release clean help
 
 help:
 	@echo "make demo     collect with the simulator, ingest, check the store, build the index"
@@ -28,6 +28,9 @@ help:
 	@echo "make index    build the nearest-neighbour index of STORE=$(STORE)"
 	@echo "make shard    cut the latest snapshot of STORE=$(STORE) into training shards"
 	@echo "make train    train the inverse model on STORE=$(STORE) into MODEL=$(MODEL)"
+	@echo "make eval     the paper's evaluation of MODEL=$(MODEL) (four methods, knot, report) into OUT=$(GENERATED)/eval"
+	@echo "make active-round  one active round on STORE=$(STORE) from MODEL=$(MODEL) (ROUND=k to rerun or resume one)"
+	@echo "make active-experiment  EXP_N random + EXP_N active against 2*EXP_N random (EXP_N=$(EXP_N)), report in EXP/eval"
 	@echo "make nightly  ingest -> index (incremental) -> shard -> train on whatever is new (cron-safe)"
 	@echo "make bench    print throughput figures beside same-run baselines"
 	@echo "make lint     clippy (warnings are errors) and rustfmt --check"
@@ -63,6 +66,44 @@ shard: release
 # Builds the shards if they are missing; resumes a killed run; `MINUTES=30` bounds a scheduled slot.
 train: release
 	$(BIN) --store $(STORE) train --model-dir $(MODEL) $(if $(MINUTES),--max-minutes $(MINUTES))
+
+# The paper's evaluation: starts the simulator's robot nodes itself, writes the report (HTML, PNG
+# figures, report.json) into OUT (default data/generated/eval; `make eval OUT=<dir>`).
+EVAL_OUT := $(if $(filter command line,$(origin OUT)),$(OUT),$(GENERATED)/eval)
+eval: release
+	$(BIN) --store $(STORE) eval --model-dir $(MODEL) --out $(EVAL_OUT)
+
+# One active-collection round (README, "Active rounds"): starts the simulator's robot node itself,
+# collects toward goal images with the current model, ingests, shards and trains the next model
+# into STORE/_rounds/<k>/. ROUND=k reruns (a no-op when finished) or resumes round k; ACTIONS and
+# TRAIN_MODE (fine-tune, retrain) are passed on only when given on the command line.
+.PHONY: active-round
+active-round: release
+	$(BIN) --store $(STORE) active-round --model-dir $(MODEL) $(if $(ROUND),--round $(ROUND)) \
+		$(if $(filter command line,$(origin ACTIONS)),--actions $(ACTIONS)) $(if $(TRAIN_MODE),--train-mode $(TRAIN_MODE))
+
+# The experiment the paper could not run (issue 8): a model trained on EXP_N random + EXP_N active
+# interactions against one trained on 2·EXP_N random ones (and one on EXP_N random alone), all
+# imitating the same demonstrations from the same starts, in one report under EXP/eval. Each
+# collection is written aside and renamed when complete, so a rerun skips what is done (delete a
+# folder to redo it); ingest, train and the active round resume or do nothing on their own.
+EXP ?= $(GENERATED)/experiment
+EXP_N ?= 1500
+define collect_once
+	@[ -d $(2) ] || { rm -rf $(2).partial && $(BIN) collect --spawn-sim --actions $(1) --seed 0 --out $(2).partial --no-progress && mv $(2).partial $(2); }
+endef
+active-experiment: release
+	$(call collect_once,$(EXP_N),$(EXP)/random-n/raw)
+	$(BIN) --store $(EXP)/random-n/store ingest --no-progress $(EXP)/random-n/raw
+	$(BIN) --store $(EXP)/random-n/store train --model-dir $(EXP)/random-n/model
+	$(BIN) --store $(EXP)/random-n/store active-round --round 1 --model-dir $(EXP)/random-n/model \
+		--actions $(EXP_N) --train-mode retrain --no-progress
+	$(call collect_once,$$(( 2 * $(EXP_N) )),$(EXP)/random-2n/raw)
+	$(BIN) --store $(EXP)/random-2n/store ingest --no-progress $(EXP)/random-2n/raw
+	$(BIN) --store $(EXP)/random-2n/store train --model-dir $(EXP)/random-2n/model
+	$(BIN) --store $(EXP)/random-2n/store eval --model-dir $(EXP)/random-2n/model --methods inverse_model \
+		--extra-model random_n_plus_active_n=$(EXP)/random-n/store/_rounds/1/model \
+		--extra-model random_n=$(EXP)/random-n/model --generalisation-repeats 0 --no-progress --out $(EXP)/eval
 
 # The scheduled chain (README, "Scheduled jobs"): ingest -> index build --incremental -> shard ->
 # train, each a locked job with its own log under [jobs] dir, each a no-op where nothing is new.

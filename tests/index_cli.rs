@@ -2,32 +2,13 @@
 //! a user would have — PNG files of a stored transition's before and after frames.
 
 use std::path::Path;
-use std::process::{Command, Output};
 
 use ropeline_schemas::Table;
 use ropeline_schemas::rows::{FrameRow, TransitionRow};
 use ropeline_store::{ScanOptions, Store};
 
-const BIN: &str = env!("CARGO_BIN_EXE_ropeline");
-
-fn run(args: &[&str]) -> Output {
-    Command::new(BIN)
-        .args(args)
-        .env_remove("ROPELINE_FAILPOINT")
-        .env("ROPELINE_JOBS_DIR", concat!(env!("CARGO_TARGET_TMPDIR"), "/jobs"))
-        .output()
-        .expect("run ropeline")
-}
-
-fn ok(out: Output) -> String {
-    let text = String::from_utf8_lossy(&out.stdout).into_owned();
-    assert!(
-        out.status.success(),
-        "stdout:\n{text}\nstderr:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    text
-}
+mod common;
+use common::{ok, run};
 
 fn collect_and_ingest(store: &Path, raw: &Path, seed: &str) {
     let raw_s = raw.to_str().unwrap();

@@ -1,30 +1,10 @@
 //! End to end: a synthetic store, `ropeline shard` twice (the second run is a no-op), and the set
 //! read back with the shard reader.
 
-use std::process::{Command, Output};
-
 use ropeline_schemas::Split;
 
-const BIN: &str = env!("CARGO_BIN_EXE_ropeline");
-
-fn run(args: &[&str]) -> Output {
-    Command::new(BIN)
-        .args(args)
-        .env_remove("ROPELINE_FAILPOINT")
-        .env("ROPELINE_JOBS_DIR", concat!(env!("CARGO_TARGET_TMPDIR"), "/jobs"))
-        .output()
-        .expect("run ropeline")
-}
-
-fn ok(out: Output) -> String {
-    let text = String::from_utf8_lossy(&out.stdout).into_owned();
-    assert!(
-        out.status.success(),
-        "stdout:\n{text}\nstderr:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    text
-}
+mod common;
+use common::{ok, run};
 
 #[test]
 fn shard_twice_and_the_second_run_is_unchanged() {

@@ -3,28 +3,17 @@
 //! `ropeline predict` on two PNG files.
 
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
-const BIN: &str = env!("CARGO_BIN_EXE_ropeline");
+mod common;
+use common::ok;
 
+/// A checkpoint every step, so a kill always has one to resume from.
 fn ropeline(args: &[&str]) -> Command {
-    let mut c = Command::new(BIN);
-    c.args(args)
-        .env_remove("ROPELINE_FAILPOINT")
-        .env("ROPELINE_JOBS_DIR", concat!(env!("CARGO_TARGET_TMPDIR"), "/jobs"))
-        .env("ROPELINE_TRAIN_CHECKPOINT_EVERY_STEPS", "1");
+    let mut c = common::ropeline(args);
+    c.env("ROPELINE_TRAIN_CHECKPOINT_EVERY_STEPS", "1");
     c
-}
-
-fn ok(out: Output) -> String {
-    let text = String::from_utf8_lossy(&out.stdout).into_owned();
-    assert!(
-        out.status.success(),
-        "stdout:\n{text}\nstderr:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    text
 }
 
 fn write_png(path: &Path, w: u32, h: u32, rgb: &[u8]) {

@@ -1,5 +1,5 @@
-//! The job runner: what makes `ingest`, `index build`, `shard` and `train` safe to run from cron or
-//! a systemd timer.
+//! The job runner: what makes `ingest`, `index build`, `shard`, `train` and `active-round` safe to
+//! run from cron or a systemd timer.
 //!
 //! Around a command's work, [`run`]:
 //! 1. takes an OS advisory lock (`flock`) on `<[jobs] dir>/locks/<job>-<hash of the store root>.lock`,

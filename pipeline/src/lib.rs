@@ -8,6 +8,7 @@ pub mod cmd;
 pub mod config;
 pub mod jobs;
 pub mod progress;
+pub mod simnode;
 pub mod synth;
 
 /// How a command ended, mapped to the process exit status (documented in the README).
@@ -32,6 +33,6 @@ impl Outcome {
 pub const EXIT_ERROR: u8 = 1;
 /// Exit status of a usage error (clap's own).
 pub const EXIT_USAGE: u8 = 2;
-/// Exit status of a scheduled job (`ingest`, `index build`, `shard`, `train`) that did not start
-/// because another run of the same job holds its lock on the same store (see `jobs`).
+/// Exit status of a scheduled job (`ingest`, `index build`, `shard`, `train`, `active-round`) that
+/// did not start because another run of the same job holds its lock on the same store (see `jobs`).
 pub const EXIT_LOCKED: u8 = 4;

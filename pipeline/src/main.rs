@@ -43,6 +43,16 @@ enum Command {
     Train(cmd::train::TrainArgs),
     /// The action a trained model predicts between a current and a goal image.
     Predict(cmd::train::PredictArgs),
+    /// One active-collection round: collect toward goal images with the model, ingest, shard, train.
+    ActiveRound(cmd::active::Args),
+    /// The scripted demonstrator's demonstrations (L, S, W, overhand knot) as image folders.
+    Demo(cmd::eval::DemoArgs),
+    /// Follow one demonstration step by step with one policy on a robot (the simulator by default).
+    Imitate(cmd::eval::ImitateArgs),
+    /// The paper's evaluation: four methods imitate every demonstration; writes the report.
+    Eval(cmd::eval::EvalArgs),
+    /// Redraw the report of a finished `ropeline eval` from its saved numbers and images.
+    Report(cmd::eval::ReportArgs),
 }
 
 fn main() -> ExitCode {
@@ -75,6 +85,13 @@ fn run(cli: Cli) -> anyhow::Result<Outcome> {
         Command::Shard(args) => jobs::run("shard", &config, cli.no_lock, || cmd::shard::run(args, &config)),
         Command::Train(args) => jobs::run("train", &config, cli.no_lock, || cmd::train::run_train(args, &config)),
         Command::Predict(args) => cmd::train::run_predict(args, &config),
+        Command::ActiveRound(args) => {
+            jobs::run("active-round", &config, cli.no_lock, || cmd::active::run(args, &config))
+        }
+        Command::Demo(args) => cmd::eval::run_demo(args),
+        Command::Imitate(args) => cmd::eval::run_imitate(args, &config),
+        Command::Eval(args) => cmd::eval::run_eval(args, &config),
+        Command::Report(args) => cmd::eval::run_report(args),
     }
 }
 

@@ -187,6 +187,11 @@ impl RobotKeys {
     pub fn collector_actions(&self) -> String {
         self.key("collector/actions")
     }
+    /// The simulator's true rope state as JSON, for evaluation only (a real robot has none and
+    /// does not declare it; the robot node answers `unavailable` where its world cannot say).
+    pub fn true_state(&self) -> String {
+        self.key("sim/true_state")
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -901,12 +906,17 @@ pub struct LogMetadata {
     pub software_version: String,
     pub bus_version: u32,
     pub calibration: CameraCalibration,
+    /// The collection round: 0 for random collection, k for active round k. Written as the
+    /// `round` key only when non-zero, so round-0 logs are unchanged (ingest reads absent as 0).
+    #[serde(default)]
+    pub round: u32,
 }
 
 impl LogMetadata {
     /// As MCAP metadata: string keys and values; the calibration is JSON.
     pub fn to_map(&self) -> std::collections::BTreeMap<String, String> {
         let calibration = serde_json::to_string(&self.calibration).unwrap_or_default();
+        let round = (self.round != 0).then(|| ("round", self.round.to_string()));
         [
             ("robot", self.robot.clone()),
             ("rope", self.rope.clone()),
@@ -918,6 +928,7 @@ impl LogMetadata {
             ("calibration", calibration),
         ]
         .into_iter()
+        .chain(round)
         .map(|(k, v)| (k.to_owned(), v))
         .collect()
     }

@@ -1,17 +1,17 @@
 //! `ropeline collect`: record robot interactions into MCAP logs, optionally spawning the
 //! simulator's robot node as a child process.
 
-use std::net::{TcpListener, TcpStream};
 use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use anyhow::{Context, bail};
+use anyhow::Context;
 use ropeline_collect::{CollectConfig, Compression, RandomPolicy, RecorderConfig, ZenohPolicy, collect, collect_with};
 use ropeline_schemas::bus::{DEFAULT_ENDPOINT, DEFAULT_ROBOT};
 use ropeline_vision::{SegmentConfig, TableColour};
+
+use crate::simnode::{self, SimNode, SimNodeSpec};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum PolicyKind {
@@ -89,16 +89,6 @@ pub struct Args {
     pub sim_config: Option<PathBuf>,
 }
 
-/// The spawned robot node; killed and reaped on drop.
-struct SimChild(Child);
-
-impl Drop for SimChild {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
 pub fn run(args: Args) -> anyhow::Result<()> {
     let stop = Arc::new(AtomicBool::new(false));
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
@@ -160,58 +150,18 @@ fn collect_config(args: &Args, connect: Vec<String>) -> anyhow::Result<CollectCo
     Ok(config)
 }
 
-fn free_loopback_port() -> anyhow::Result<u16> {
-    let listener = TcpListener::bind("127.0.0.1:0").context("finding a free loopback port")?;
-    Ok(listener.local_addr()?.port())
-}
-
-fn spawn_sim(args: &Args) -> anyhow::Result<(SimChild, String)> {
-    let port = free_loopback_port()?;
-    let endpoint = format!("tcp/127.0.0.1:{port}");
-    let exe = std::env::current_exe().context("locating the ropeline binary")?;
-    let mut cmd = Command::new(exe);
-    cmd.args([
-        "sim",
-        "serve",
-        "--exit-with-parent",
-        "--listen",
-        &endpoint,
-        "--robot",
-        &args.robot,
-    ])
-    .args(["--seed", &args.sim_seed.unwrap_or(args.seed).to_string()])
-    .args([
-        "--rope",
-        args.rope.as_deref().unwrap_or("red"),
-        "--table",
-        args.table.as_deref().unwrap_or("green"),
-    ])
-    .args(["--width", &args.width.to_string(), "--height", &args.height.to_string()])
-    .args(["--frame-rate-hz", &args.frame_rate_hz.to_string()]);
-    if let Some(path) = &args.sim_config {
-        cmd.arg("--sim-config").arg(path);
-    }
-    // Its own process group: a Ctrl-C to the collector must not kill the robot mid-action.
-    std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
-    let child = cmd
-        .stdin(Stdio::null())
-        .spawn()
-        .context("starting `ropeline sim serve`")?;
-    let mut child = SimChild(child);
-    wait_for_port(&mut child, port)?;
-    Ok((child, endpoint))
-}
-
-fn wait_for_port(child: &mut SimChild, port: u16) -> anyhow::Result<()> {
-    let started = Instant::now();
-    while started.elapsed() < Duration::from_secs(60) {
-        if let Some(status) = child.0.try_wait()? {
-            bail!("`ropeline sim serve` exited early with {status}");
-        }
-        if TcpStream::connect(("127.0.0.1", port)).is_ok() {
-            return Ok(());
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    bail!("`ropeline sim serve` did not listen on port {port} within 60 s")
+fn spawn_sim(args: &Args) -> anyhow::Result<(SimNode, String)> {
+    let spec = SimNodeSpec {
+        robot: args.robot.clone(),
+        seed: args.sim_seed.unwrap_or(args.seed),
+        rope: args.rope.clone().unwrap_or_else(|| "red".into()),
+        table: args.table.clone().unwrap_or_else(|| "green".into()),
+        width: args.width,
+        height: args.height,
+        frame_rate_hz: args.frame_rate_hz,
+        sim_config: args.sim_config.clone(),
+    };
+    let node = simnode::spawn(&spec)?;
+    let endpoint = node.endpoint.clone();
+    Ok((node, endpoint))
 }

@@ -1,6 +1,8 @@
 //! One module per subcommand: argument parsing and wiring only; the work is in the stages.
 
+pub mod active;
 pub mod collect;
+pub mod eval;
 pub mod index;
 pub mod ingest;
 pub mod shard;

@@ -86,6 +86,9 @@ pub struct TrainArgs {
     /// Skip the nearest-neighbour baseline in the card.
     #[arg(long)]
     pub no_baseline: bool,
+    /// Train on this snapshot's shards (default: the latest snapshot).
+    #[arg(long)]
+    pub snapshot: Option<u64>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -115,7 +118,7 @@ pub fn run_train(args: TrainArgs, config: &Config) -> Result<Outcome> {
         input_size: cfg.model.input_size,
         ..crate::cmd::shard::shard_config(config)
     };
-    let set = crate::cmd::shard::ensure_shards(&store, &shard_cfg, &shards_root)?.set;
+    let set = crate::cmd::shard::ensure_shards_at(&store, args.snapshot, &shard_cfg, &shards_root)?.set;
     println!(
         "training `{}` on shard set {} (snapshot {}, {} train / {} val pairs) -> {}",
         cfg.model.name,

@@ -51,6 +51,8 @@ pub struct CollectConfig {
     pub robot_wait: Duration,
     /// Draw a progress bar on stderr.
     pub progress: bool,
+    /// Collection round written into every log's metadata: 0 random collection, k active round k.
+    pub round: u32,
 }
 
 impl CollectConfig {
@@ -67,6 +69,7 @@ impl CollectConfig {
             reply_timeout: Duration::from_secs(60),
             robot_wait: Duration::from_secs(300),
             progress: false,
+            round: 0,
         }
     }
 }
@@ -242,6 +245,7 @@ impl Collector<'_> {
                 size: frame.image.size,
                 rgb: &frame.image.data,
                 mask: &mask,
+                since_reset,
             };
             let (action, source) = match policy.decide(&observation) {
                 Decision::Act { action, source } => (action, source),
@@ -303,6 +307,7 @@ impl Collector<'_> {
             software_version: env!("CARGO_PKG_VERSION").to_owned(),
             bus_version: info.bus_version,
             calibration: info.calibration.clone(),
+            round: self.config.round,
         };
         self.recorder = Some(Recorder::create(self.config.recorder.clone(), metadata)?);
         self.clock.stamp(info.robot_time_ns);

@@ -22,6 +22,8 @@ pub struct Observation<'a> {
     pub rgb: &'a [u8],
     /// The rope's pixels.
     pub mask: &'a RopeMask,
+    /// Actions since the last reset (or the start): 0 means the frame follows a reset, not an action.
+    pub since_reset: u64,
 }
 
 /// A policy's answer.
@@ -91,7 +93,7 @@ impl Policy for RandomPolicy {
     }
 }
 
-/// Runs actions that arrive over Zenoh (e.g. from the active-round job), in arrival order, each
+/// Runs actions that arrive over Zenoh (e.g. from an external planner), in arrival order, each
 /// recorded with the source it came with. Invalid proposals are logged and skipped.
 pub struct ZenohPolicy {
     rx: Receiver<Vec<u8>>,
@@ -174,6 +176,7 @@ mod tests {
             size,
             rgb: &rgb,
             mask: &mask,
+            since_reset: 0,
         };
         let draw = |seed| {
             let mut p = RandomPolicy::new(seed);

@@ -2,28 +2,19 @@
 //! Zenoh: actions, resets, frames around every action, and a valid MCAP file.
 
 use std::collections::{BTreeMap, BTreeSet};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use ropeline_collect::{CollectConfig, RandomPolicy, RecorderConfig, collect, read_log};
-use ropeline_robot::{NodeConfig, RobotNode, ScriptedWorld};
+use ropeline_robot::{LocalNode, NodeConfig, ScriptedWorld};
 use ropeline_schemas::ImageSize;
 use ropeline_schemas::bus::{ActionRequest, ActionResult, JsonMessage, McapTopic, ResetResult};
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-fn serve(endpoint: &str) -> (Arc<AtomicBool>, std::thread::JoinHandle<()>) {
+fn serve() -> LocalNode {
     let world = ScriptedWorld::with_image(ImageSize::new(40, 40)).unwrap();
     let config = NodeConfig {
         robot: "scripted".into(),
-        listen: vec![endpoint.to_owned()],
+        listen: vec![],
         connect: vec![],
         frame_rate_hz: 1.0,
         state_rate_hz: 5.0,
@@ -31,10 +22,7 @@ fn serve(endpoint: &str) -> (Arc<AtomicBool>, std::thread::JoinHandle<()>) {
         table: "green".into(),
         seed: 0,
     };
-    let node = RobotNode::open(world, config).unwrap();
-    let stop = Arc::new(AtomicBool::new(false));
-    let s = Arc::clone(&stop);
-    (stop, std::thread::spawn(move || node.serve(s).unwrap()))
+    LocalNode::serve(world, config).unwrap()
 }
 
 fn run(
@@ -45,8 +33,8 @@ fn run(
     Vec<ropeline_collect::LogContents>,
     tempfile::TempDir,
 ) {
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-    let (stop_node, node) = serve(&endpoint);
+    let node = serve();
+    let endpoint = node.endpoint.clone();
     let out = tempfile::tempdir().unwrap();
     let mut recorder = RecorderConfig::new(out.path(), "scripted");
     recorder.rotate_bytes = Some(2 << 20);
@@ -57,8 +45,7 @@ fn run(
     config.robot_wait = Duration::from_secs(20);
     let stop = AtomicBool::new(false);
     let summary = collect(config, &mut RandomPolicy::new(seed), &stop).unwrap();
-    stop_node.store(true, Ordering::Relaxed);
-    node.join().unwrap();
+    node.stop().unwrap();
     let logs = summary
         .files
         .iter()

@@ -16,16 +16,18 @@
 //! The seed varies the target slightly (which side of the clamp's line the shape lies on, the
 //! L's corner, the waves' amplitude), so two seeds give two different demonstrations of a shape.
 //!
-//! The overhand knot is NOT scripted: a knot needs the free end passed under a strand, which the
-//! straight-toward-target drag cannot plan. [`demonstrate`] returns [`DemoError::NotScripted`].
+//! The overhand knot is not dragged: a knot needs the free end passed under a strand, which the
+//! straight-toward-target drag cannot plan. [`demonstrate`] hands it to
+//! [`demonstrate_knot`](crate::knot_demo::demonstrate_knot), which arranges the rope by hand in a
+//! few keyframes (images and true states, no robot actions).
 
-use std::f64::consts::TAU;
+use std::f64::consts::{PI, TAU};
 use std::fmt;
 use std::path::{Path, PathBuf};
 
 use ropeline_schemas::action::{MAX_LENGTH_M, MIN_LENGTH_M};
 use ropeline_schemas::{Action, ActionError, ImageSize, PixelPoint, TablePoint};
-use ropeline_sim::{RopeState, RopeWorld, SimConfig, SimError};
+use ropeline_sim::{RopeState, RopeWorld, SegmentPose, SimConfig, SimError};
 use serde::{Deserialize, Serialize};
 
 /// The shapes of the paper's demonstrations.
@@ -58,8 +60,8 @@ impl fmt::Display for Shape {
 
 #[derive(Debug, thiserror::Error)]
 pub enum DemoError {
-    #[error("the {0} demonstration is not yet scripted (the straight-drag demonstrator cannot tie a knot)")]
-    NotScripted(Shape),
+    #[error("the overhand knot of seed {0} came undone when the rope settled")]
+    KnotUndone(u64),
     #[error("simulator: {0}")]
     Sim(#[from] SimError),
     #[error("demonstrator built an invalid action: {0}")]
@@ -115,7 +117,8 @@ pub struct Demonstration {
     pub images: Vec<Vec<u8>>,
     /// True rope states, `states[t]` shown in `images[t]` (evaluation only).
     pub states: Vec<RopeState>,
-    /// The demonstrator's actions (evaluation only).
+    /// The demonstrator's actions (evaluation only). Empty for the overhand knot: a person
+    /// arranged that rope by hand (see [`crate::knot_demo`]), so it has images and states only.
     pub actions: Vec<Action>,
     /// Segment centres the demonstrator aimed at, table frame, clamped end first.
     pub target: Vec<TablePoint>,
@@ -144,10 +147,10 @@ pub fn mean_distance(state: &RopeState, target: &[TablePoint]) -> f64 {
 }
 
 /// A small deterministic generator for the seed's variations (SplitMix64).
-struct SplitMix(u64);
+pub(crate) struct SplitMix(pub(crate) u64);
 
 impl SplitMix {
-    fn unit(&mut self) -> f64 {
+    pub(crate) fn unit(&mut self) -> f64 {
         self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
         let mut z = self.0;
         z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
@@ -156,12 +159,117 @@ impl SplitMix {
         (z >> 11) as f64 / (1u64 << 53) as f64
     }
 
-    fn range(&mut self, lo: f64, hi: f64) -> f64 {
+    pub(crate) fn range(&mut self, lo: f64, hi: f64) -> f64 {
         lo + (hi - lo) * self.unit()
     }
 }
 
-/// The target's segment centres for `shape` on the world of `config`, varied by `seed`.
+/// Sinusoids per table axis in [`perturb_state`]'s noise: few, so it bends the rope gently.
+const PERTURB_WAVES: usize = 3;
+
+/// A start state as a person resetting the rope by hand would leave it: `state` with each segment
+/// displaced in the table plane by smooth seeded noise (a few low-frequency sinusoids along the
+/// rope, zero at the clamped segment 0), at most `amplitude_m` from where it was (the largest
+/// displacement is tuned to within 1 % under it where the rope can move that far), heights kept.
+/// Consecutive segments keep their distances, so the simulator accepts the result whenever it
+/// accepts `state`. Deterministic for a seed; `state` itself for an amplitude of 0 (or one that is
+/// negative or not finite).
+pub fn perturb_state(state: &RopeState, seed: u64, amplitude_m: f64) -> RopeState {
+    let n = state.segments.len();
+    if !(amplitude_m > 0.0 && amplitude_m.is_finite()) || n < 2 {
+        return state.clone();
+    }
+    let noise = smooth_noise(n, seed);
+    let peak = noise.iter().map(|d| d[0].hypot(d[1])).fold(0.0, f64::max);
+    if peak <= 0.0 {
+        return state.clone();
+    }
+    // Re-spacing cannot stretch the rope, so it drops most of the noise along the rope and shifts
+    // the rest: tune the gain until the largest displacement is just within the amplitude. The
+    // cap keeps a rope that cannot move sideways from being folded up by a huge gain.
+    let first_gain = amplitude_m / peak;
+    let mut gain = first_gain;
+    let (mut best, mut best_worst) = (state.clone(), 0.0);
+    for _ in 0..30 {
+        let out = respaced(state, &noise, gain);
+        let worst = max_displacement(state, &out);
+        if worst <= amplitude_m && worst > best_worst {
+            (best, best_worst) = (out, worst);
+        }
+        if worst.is_nan() || worst <= 0.0 || (amplitude_m - worst).abs() <= 0.01 * amplitude_m {
+            break;
+        }
+        gain = (gain * 0.995 * amplitude_m / worst).min(4.0 * first_gain);
+    }
+    best
+}
+
+/// Per segment, the raw table-plane noise: for each axis, sinusoids `a · (sin(ω s + φ) − sin φ)`
+/// of the rope's fraction `s`, which vanish at the clamp and have at most 1.5 periods along the rope.
+fn smooth_noise(n: usize, seed: u64) -> Vec<[f64; 2]> {
+    let mut rng = SplitMix(seed ^ 0x9E12_7B0B_5EED_0001);
+    let waves: Vec<[(f64, f64, f64); 2]> = (0..PERTURB_WAVES)
+        .map(|_| [0, 1].map(|_| (rng.range(-1.0, 1.0), rng.range(0.5 * PI, 3.0 * PI), rng.range(0.0, TAU))))
+        .collect();
+    (0..n)
+        .map(|i| {
+            let s = i as f64 / (n - 1) as f64;
+            [0, 1].map(|axis| {
+                waves
+                    .iter()
+                    .map(|w| {
+                        let (a, omega, phi) = w[axis];
+                        a * ((omega * s + phi).sin() - phi.sin())
+                    })
+                    .sum()
+            })
+        })
+        .collect()
+}
+
+/// `state` displaced by `gain · noise`, then walked from the clamp so each segment keeps its
+/// original distance (and height difference) to the one before it: the simulator rejects ropes
+/// whose joints are pulled apart. Orientations are dropped for the simulator to re-derive.
+fn respaced(state: &RopeState, noise: &[[f64; 2]], gain: f64) -> RopeState {
+    let orig = &state.segments;
+    let mut segments: Vec<SegmentPose> = Vec::with_capacity(orig.len());
+    segments.push(orig[0]);
+    for i in 1..orig.len() {
+        let prev = &segments[i - 1];
+        let want = [orig[i].x + gain * noise[i][0], orig[i].y + gain * noise[i][1]];
+        let dz = orig[i].z - orig[i - 1].z;
+        let reach = (orig[i].distance(&orig[i - 1]).powi(2) - dz * dz).max(0.0).sqrt();
+        let (mut dx, mut dy) = (want[0] - prev.x, want[1] - prev.y);
+        let len = dx.hypot(dy);
+        if len.is_nan() || len <= 1e-12 {
+            // Nowhere to aim: keep the original direction.
+            (dx, dy) = (orig[i].x - orig[i - 1].x, orig[i].y - orig[i - 1].y);
+        }
+        let len = dx.hypot(dy).max(1e-12);
+        segments.push(SegmentPose {
+            x: prev.x + reach * dx / len,
+            y: prev.y + reach * dy / len,
+            z: prev.z + dz,
+            orientation: None,
+        });
+    }
+    RopeState {
+        segments,
+        ..state.clone()
+    }
+}
+
+/// The largest table-plane distance between a segment of `a` and the same segment of `b`.
+fn max_displacement(a: &RopeState, b: &RopeState) -> f64 {
+    a.segments
+        .iter()
+        .zip(&b.segments)
+        .map(|(p, q)| p.table_point().distance(q.table_point()))
+        .fold(0.0, f64::max)
+}
+
+/// The target's segment centres for `shape` on the world of `config`, varied by `seed`. Empty for
+/// the overhand knot, which is tied by hand rather than dragged toward a target.
 pub fn target_shape(shape: Shape, seed: u64, config: &SimConfig) -> Result<Vec<TablePoint>, DemoError> {
     let rope = &config.rope;
     let length = rope.length_m;
@@ -175,7 +283,8 @@ pub fn target_shape(shape: Shape, seed: u64, config: &SimConfig) -> Result<Vec<T
         }
         Shape::S => wave(length, 0.10, 1.0, rng.range(0.08, 0.10), false),
         Shape::W => wave(length, 0.05, 2.0, rng.range(0.05, 0.06), true),
-        Shape::OverhandKnot => return Err(DemoError::NotScripted(shape)),
+        // Tied by hand, not dragged into a target shape: see `knot_demo`.
+        Shape::OverhandKnot => return Ok(Vec::new()),
     };
     let uv: Vec<(f64, f64)> = uv.into_iter().map(|(u, v)| (u, side * v)).collect();
     let clamp = &config.table.clamp;
@@ -268,7 +377,11 @@ fn farthest_first(state: &RopeState, target: &[TablePoint]) -> Vec<usize> {
 }
 
 /// Plays the human: a demonstration of `shape` from a straight rope, varied by `seed`.
+/// The overhand knot is arranged by hand instead (see [`crate::knot_demo`]): no actions.
 pub fn demonstrate(shape: Shape, seed: u64, cfg: &DemoConfig) -> Result<Demonstration, DemoError> {
+    if shape == Shape::OverhandKnot {
+        return crate::knot_demo::demonstrate_knot(seed, cfg);
+    }
     let mut sim = cfg.sim.clone();
     sim.rope.initial_bend_std_rad = 0.0;
     let target = target_shape(shape, seed, &sim)?;
@@ -401,22 +514,8 @@ pub fn load_image_folder(dir: &Path) -> Result<Vec<(ImageSize, Vec<u8>)>, DemoEr
         .collect()
 }
 
-fn encode_png(size: ImageSize, rgb: &[u8]) -> Result<Vec<u8>, String> {
-    let want = size.pixel_count() as usize * 3;
-    if rgb.len() != want {
-        return Err(format!(
-            "image has {} bytes, a {size} rgb8 image needs {want}",
-            rgb.len()
-        ));
-    }
-    let mut out = Vec::new();
-    let mut enc = png::Encoder::new(&mut out, size.width, size.height);
-    enc.set_color(png::ColorType::Rgb);
-    enc.set_depth(png::BitDepth::Eight);
-    let mut writer = enc.write_header().map_err(|e| e.to_string())?;
-    writer.write_image_data(rgb).map_err(|e| e.to_string())?;
-    writer.finish().map_err(|e| e.to_string())?;
-    Ok(out)
+pub(crate) fn encode_png(size: ImageSize, rgb: &[u8]) -> Result<Vec<u8>, String> {
+    ropeline_shard::encode_png(size.width, size.height, rgb)
 }
 
 /// An image decoder of `ropeline_shard`: bytes to `(width, height, rgb8)`, or why not.
@@ -460,10 +559,16 @@ mod tests {
     }
 
     #[test]
-    fn the_knot_is_not_faked() {
-        let err = demonstrate(Shape::OverhandKnot, 1, &cfg()).unwrap_err();
-        assert!(matches!(err, DemoError::NotScripted(Shape::OverhandKnot)));
-        assert!(err.to_string().contains("not yet scripted"));
+    fn the_knot_is_tied_by_hand_without_actions() {
+        let demo = demonstrate(Shape::OverhandKnot, 1, &cfg()).unwrap();
+        assert_eq!(demo.id, "sim-overhand_knot-1");
+        assert!(demo.actions.is_empty());
+        assert_eq!(demo.states.len(), demo.images.len());
+        assert!(
+            target_shape(Shape::OverhandKnot, 1, &SimConfig::default())
+                .unwrap()
+                .is_empty()
+        );
     }
 
     #[test]

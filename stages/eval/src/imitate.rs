@@ -14,12 +14,14 @@
 //! carries the true [`ropeline_sim::RopeState`] as JSON, and a real robot refuses it (a person
 //! arranges the rope there and the client resets without a state).
 
+use std::path::PathBuf;
 use std::sync::mpsc::{Receiver, RecvTimeoutError};
 use std::time::{Duration, Instant};
 
+use ropeline_collect::{Recorder, RecorderConfig};
 use ropeline_schemas::bus::{
-    ActionRequest, ActionResult, BusError, CameraImage, CaptureResult, FrameHeader, JsonMessage, PixelEncoding,
-    ResetRequest, ResetResult, RobotInfo, RobotKeys, zenoh_config_json5,
+    ActionRequest, ActionResult, BusError, CameraImage, CaptureResult, FrameHeader, JsonMessage, LogMetadata,
+    McapTopic, PixelEncoding, ResetRequest, ResetResult, RobotInfo, RobotKeys, zenoh_config_json5,
 };
 use ropeline_schemas::policy::{Observation, Policy, PolicyError};
 use ropeline_schemas::tables::Source;
@@ -61,16 +63,23 @@ pub enum ImitateError {
     },
     #[error("vision: {0}")]
     Vision(String),
+    #[error("recording the run: {0}")]
+    Record(String),
+}
+
+fn record_err(e: impl std::fmt::Display) -> ImitateError {
+    ImitateError::Record(e.to_string())
 }
 
 fn zenoh_err(e: impl std::fmt::Display) -> ImitateError {
     ImitateError::Zenoh(e.to_string())
 }
 
-/// A received RGB frame.
+/// A received RGB frame, with its bus encoding for the run's log.
 struct Frame {
     id: u64,
     image: CameraImage,
+    cdr: Vec<u8>,
 }
 
 /// A Zenoh client of one robot node.
@@ -84,6 +93,7 @@ pub struct RobotClient {
     info: Option<RobotInfo>,
     next_action_id: u64,
     next_reset_id: u64,
+    recorder: Option<Recorder>,
 }
 
 impl RobotClient {
@@ -103,10 +113,12 @@ impl RobotClient {
                 else {
                     return;
                 };
-                if let Ok(image) = CameraImage::from_cdr(&sample.payload().to_bytes()) {
+                let cdr = sample.payload().to_bytes().into_owned();
+                if let Ok(image) = CameraImage::from_cdr(&cdr) {
                     let _ = tx.send(Frame {
                         id: header.frame_id,
                         image,
+                        cdr,
                     });
                 }
             })
@@ -121,7 +133,60 @@ impl RobotClient {
             info: None,
             next_action_id: 0,
             next_reset_id: 0,
+            recorder: None,
         })
+    }
+
+    /// Records every later reset, action and frame of this client into MCAP files made by
+    /// `config` (the collector's format and topics), so each evaluation run can be replayed in
+    /// Foxglove or re-read. `collector_seed` in the metadata carries `run_seed`.
+    pub fn record_to(&mut self, config: RecorderConfig, run_seed: u64) -> Result<(), ImitateError> {
+        let info = self.info()?;
+        let metadata = LogMetadata {
+            robot: info.robot.clone(),
+            rope: info.rope.clone(),
+            table: info.table.clone(),
+            robot_seed: info.seed,
+            collector_seed: run_seed,
+            software_version: env!("CARGO_PKG_VERSION").to_owned(),
+            bus_version: info.bus_version,
+            calibration: info.calibration.clone(),
+            // Evaluation runs are no collection round; ingest reads an absent round as 0.
+            round: 0,
+        };
+        self.recorder = Some(Recorder::create(config, metadata).map_err(record_err)?);
+        Ok(())
+    }
+
+    /// Closes the log started by [`Self::record_to`] and returns its files (none if not recording).
+    pub fn finish_recording(&mut self) -> Result<Vec<PathBuf>, ImitateError> {
+        match self.recorder.take() {
+            Some(r) => r.finish().map_err(record_err),
+            None => Ok(Vec::new()),
+        }
+    }
+
+    fn record(&mut self, topic: McapTopic, stamp_ns: i64, data: &[u8]) -> Result<(), ImitateError> {
+        self.record_seq(topic, None, stamp_ns, data)
+    }
+
+    /// Frames carry their frame id as the MCAP sequence, as the collector writes them.
+    fn record_frame(&mut self, f: &Frame) -> Result<(), ImitateError> {
+        self.record_seq(McapTopic::Rgb, Some(f.id as u32), f.image.stamp_ns, &f.cdr)
+    }
+
+    fn record_seq(
+        &mut self,
+        topic: McapTopic,
+        seq: Option<u32>,
+        stamp_ns: i64,
+        data: &[u8],
+    ) -> Result<(), ImitateError> {
+        let Some(recorder) = self.recorder.as_mut() else {
+            return Ok(());
+        };
+        let t = u64::try_from(stamp_ns).unwrap_or(0);
+        recorder.write(topic, seq, t, t, data).map_err(record_err)
     }
 
     /// The robot's `info` (asked once, waiting for the robot to come up).
@@ -157,7 +222,10 @@ impl RobotClient {
         };
         self.next_reset_id += 1;
         let result: ResetResult = self.query(&self.keys.reset(), Some(request.to_json()))?;
-        let image = self.frame(result.frame_after)?;
+        // Logged in the order the robot produced them, as the collector logs: request, frames, result.
+        self.record(McapTopic::ResetRequest, result.started_at_ns, &request.to_json())?;
+        let image = self.frame(result.frame_after, Some(result.frame_before))?;
+        self.record(McapTopic::ResetResult, result.settled_at_ns, &result.to_json())?;
         Ok((result, image))
     }
 
@@ -167,20 +235,33 @@ impl RobotClient {
         let request = ActionRequest::from_action(self.next_action_id, action, source);
         self.next_action_id += 1;
         let result: ActionResult = self.query(&self.keys.execute(), Some(request.to_json()))?;
+        self.record(McapTopic::ActionRequest, result.started_at_ns, &request.to_json())?;
         if !result.ok {
+            self.record(McapTopic::ActionResult, result.settled_at_ns, &result.to_json())?;
             return Err(ImitateError::ActionFailed {
                 action_id: result.action_id,
                 message: result.error.unwrap_or_default(),
             });
         }
-        let image = self.frame(result.frame_after)?;
+        let image = self.frame(result.frame_after, Some(result.frame_before))?;
+        self.record(McapTopic::ActionResult, result.settled_at_ns, &result.to_json())?;
         Ok((result, image))
     }
 
     /// Asks the robot to publish a frame now and returns it.
     pub fn capture(&mut self) -> Result<CameraImage, ImitateError> {
         let c: CaptureResult = self.query(&self.keys.capture(), None)?;
-        self.wait_frame(c.frame_id)
+        self.wait_frame(c.frame_id, None)
+    }
+
+    /// The simulator's true rope state (evaluation only: knot detection). A real robot refuses.
+    pub fn true_state(&mut self) -> Result<ropeline_sim::RopeState, ImitateError> {
+        let key = self.keys.true_state();
+        let bytes = self.query_bytes(&key, None)?;
+        serde_json::from_slice(&bytes).map_err(|e| ImitateError::BadReply {
+            key,
+            message: format!("not a simulator rope state: {e}"),
+        })
     }
 
     pub fn close(self) -> Result<(), ImitateError> {
@@ -188,20 +269,26 @@ impl RobotClient {
     }
 
     /// The frame `id`, or, if it was missed, a freshly captured one (the world has not moved).
-    fn frame(&mut self, id: u64) -> Result<CameraImage, ImitateError> {
-        match self.wait_frame(id) {
+    /// `before` (a reset's or action's frame before) is recorded on the way, so a log of the run
+    /// holds each transition's two frames, as ingest needs.
+    fn frame(&mut self, id: u64, before: Option<u64>) -> Result<CameraImage, ImitateError> {
+        match self.wait_frame(id, before) {
             Ok(image) => Ok(image),
             Err(ImitateError::NoFrame { .. }) => self.capture(),
             Err(e) => Err(e),
         }
     }
 
-    fn wait_frame(&mut self, id: u64) -> Result<CameraImage, ImitateError> {
+    fn wait_frame(&mut self, id: u64, before: Option<u64>) -> Result<CameraImage, ImitateError> {
         let deadline = Instant::now() + self.timeout.min(Duration::from_secs(10));
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
             match self.frames.recv_timeout(left) {
-                Ok(f) if f.id == id && f.image.encoding == PixelEncoding::Rgb8 => return Ok(f.image),
+                Ok(f) if f.id == id && f.image.encoding == PixelEncoding::Rgb8 => {
+                    self.record_frame(&f)?;
+                    return Ok(f.image);
+                }
+                Ok(f) if Some(f.id) == before && f.image.encoding == PixelEncoding::Rgb8 => self.record_frame(&f)?,
                 Ok(f) if f.id > id => break,
                 Ok(_) => {}
                 Err(RecvTimeoutError::Timeout | RecvTimeoutError::Disconnected) => break,
@@ -216,6 +303,14 @@ impl RobotClient {
     /// Sends a query and decodes its first reply, retrying while no queryable answers yet (the
     /// session is still connecting). A repeated `execute` is safe: the node caches results by id.
     fn query<T: JsonMessage>(&self, key: &str, payload: Option<Vec<u8>>) -> Result<T, ImitateError> {
+        let bytes = self.query_bytes(key, payload)?;
+        T::from_json(&bytes).map_err(|e| ImitateError::BadReply {
+            key: key.to_owned(),
+            message: e.to_string(),
+        })
+    }
+
+    fn query_bytes(&self, key: &str, payload: Option<Vec<u8>>) -> Result<Vec<u8>, ImitateError> {
         let started = Instant::now();
         loop {
             let mut get = self.session.get(key).timeout(self.timeout);
@@ -225,10 +320,7 @@ impl RobotClient {
             let replies = get.wait().map_err(zenoh_err)?;
             if let Ok(reply) = replies.recv() {
                 return match reply.result() {
-                    Ok(sample) => T::from_json(&sample.payload().to_bytes()).map_err(|e| ImitateError::BadReply {
-                        key: key.to_owned(),
-                        message: e.to_string(),
-                    }),
+                    Ok(sample) => Ok(sample.payload().to_bytes().into_owned()),
                     Err(err) => {
                         let bytes = err.payload().to_bytes();
                         let error = BusError::from_json(&bytes).unwrap_or_else(|_| BusError {
@@ -253,6 +345,19 @@ impl RobotClient {
     }
 }
 
+/// Which demonstration image the policy is shown at each step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GoalMode {
+    /// Imitation: step `t` aims at the demonstration's next image `I'_t+1` (the paper's method).
+    #[default]
+    EachStep,
+    /// No imitation: every step aims at the demonstration's last image, for the same number of
+    /// steps (the paper's "without imitation" comparison). Distances are still measured against
+    /// each step's demonstration image.
+    FinalOnly,
+}
+
 /// How the loop runs and measures.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ImitateConfig {
@@ -263,6 +368,9 @@ pub struct ImitateConfig {
     pub tps_rpm: TpsRpmConfig,
     /// Steps to run (default: one per demonstration image after the first).
     pub steps: Option<usize>,
+    pub goal: GoalMode,
+    /// Ask the robot for its true rope state at the end (simulator only; for knot detection).
+    pub final_true_state: bool,
 }
 
 impl Default for ImitateConfig {
@@ -272,6 +380,8 @@ impl Default for ImitateConfig {
             points: DEFAULT_POINT_COUNT,
             tps_rpm: TpsRpmConfig::default(),
             steps: None,
+            goal: GoalMode::EachStep,
+            final_true_state: false,
         }
     }
 }
@@ -287,6 +397,8 @@ pub struct ImitationRun {
     pub images: Vec<Vec<u8>>,
     /// TPS-RPM rope distance, pixels, between `images[t + 1]` and demonstration image `t + 1`.
     pub distances_px: Vec<f64>,
+    /// The true rope state at the end, when [`ImitateConfig::final_true_state`] asked for it.
+    pub final_state: Option<ropeline_sim::RopeState>,
 }
 
 /// The TPS-RPM rope distance (pixels) between the ropes of two `rgb8` images.
@@ -343,11 +455,16 @@ pub fn imitate(
         snapped: Vec::with_capacity(steps),
         images: vec![current.data.clone()],
         distances_px: Vec::with_capacity(steps),
+        final_state: None,
     };
     for t in 0..steps {
         let (goal_size, goal_rgb) = &demo_images[t + 1];
+        let (shown_size, shown_rgb) = match cfg.goal {
+            GoalMode::EachStep => &demo_images[t + 1],
+            GoalMode::FinalOnly => &demo_images[demo_images.len() - 1],
+        };
         let obs = Observation::new(current.size, &current.data).map_err(|e| policy_err(t, e))?;
-        let goal = Observation::new(*goal_size, goal_rgb).map_err(|e| policy_err(t, e))?;
+        let goal = Observation::new(*shown_size, shown_rgb).map_err(|e| policy_err(t, e))?;
         let proposed = policy.act(&obs, &goal).map_err(|e| policy_err(t, e))?;
         let mask =
             segment(&current.data, current.size, &segment_config).map_err(|e| ImitateError::Vision(e.to_string()))?;
@@ -367,6 +484,9 @@ pub fn imitate(
         run.distances_px.push(d);
         run.images.push(after.data.clone());
         current = after;
+    }
+    if cfg.final_true_state {
+        run.final_state = Some(robot.true_state()?);
     }
     Ok(run)
 }

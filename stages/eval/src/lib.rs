@@ -1,27 +1,26 @@
-//! The paper's evaluation (issue 7): imitating a human's demonstration step by step with each of the
-//! four methods, the paper's metrics (TPS-RPM distance per step, knot-tying success) and its report.
+//! The paper's evaluation (Sections V–VI): a demonstration (a sequence of rope images) is imitated
+//! step by step on a robot by each of the four methods, measured the paper's way (TPS-RPM distance
+//! to the demonstration after each step; knot-tying success) and shown as the paper's figures.
 //!
-//! Today this crate holds only the first piece of that: [`knot`], a knot detector that reads the
-//! simulator's true 3D rope state and decides whether an overhand knot (a trefoil) is tied in it,
-//! for the paper's knot-tying success rate (Fig. 6). It works on the rope's geometry alone: the
-//! crossings of its projection onto the table with their over/under and signs, closed "at infinity
-//! above", reduced with Reidemeister I and II moves, and decided with an exact knot invariant (the
-//! knot determinant).
+//! - [`demo`]: the scripted demonstrator that plays the human in the simulator ("L", "S", "W" from
+//!   a straight rope, planned on the true state; [`knot_demo`]: an overhand knot arranged by hand
+//!   through keyframe states, images and states but no actions), demonstration folders, and the
+//!   seeded start perturbation of repeats. True states and actions are for evaluation only.
+//! - [`imitate`]: the loop. A [`RobotClient`] talks to a robot node over Zenoh (reset, optionally
+//!   to a true state; execute; the frame after; the simulator's true state; MCAP recording of
+//!   everything it sends and sees); [`imitate()`] asks a [`Policy`](ropeline_schemas::policy::Policy)
+//!   for each step's action toward the next demonstration image (or only the last one:
+//!   [`GoalMode::FinalOnly`]), snaps the pick onto the rope ([`snap`]), executes and measures.
+//! - [`evaluate`]: the protocol — runs planned over demonstrations × methods × repeats, spread
+//!   over several robot nodes, summarised into [`results`] (mean/std per step, knot success).
+//! - [`knot`]: whether the true 3D rope state holds an overhand knot (projected crossings with
+//!   over/under, closed above, Reidemeister I/II, the knot determinant).
+//! - [`report`]: the figures (plotters, an embedded font), `report.json` and a self-contained HTML
+//!   page; [`saved`]: the report's images kept on disk so it can be redrawn.
 //!
-//! Beside it: [`snap`], the paper's rule that a pick missing the rope moves to the nearest rope
-//! pixel, and [`demo`], a scripted demonstrator that plays the human in the simulator (the shapes
-//! "L", "S" and "W" from a straight rope, as images, with the true states and actions kept for
-//! evaluation only), and reading a user's folder of demonstration images.
-//!
-//! And [`imitate`]: the imitation loop's core. A [`RobotClient`] talks to a robot node over Zenoh;
-//! [`imitate()`] resets it (in the simulator, to the demonstration's first true state), then for each
-//! step asks a [`Policy`](ropeline_schemas::policy::Policy) for the action from the current image
-//! toward the demonstration's next one, snaps its pick, executes it and records the TPS-RPM rope
-//! distance to the demonstration; [`ReplayPolicy`] replays recorded actions (a test stub).
-//!
-//! This crate does NOT yet have the `ropeline imitate` command, record runs (MCAP, the store's
-//! evaluation runs), run the paper's four methods or repeats, ingest demonstrations into the store
-//! (MCAP or source `demo`), script a knot demonstration, or write the report; and the knot detector does not look at
+//! This crate does NOT load models, indices or stores: the caller (the `ropeline eval` command)
+//! builds the policies and hands them in as [`Method`](evaluate::Method)s, and starts the robot
+//! nodes. It does not ingest demonstrations into the store, and the knot detector does not look at
 //! images (it needs the true state, which only the simulator has) nor tell knots apart beyond what
 //! the determinant can (see [`knot`]).
 //!
@@ -37,11 +36,16 @@
 //! ```
 
 pub mod demo;
+pub mod evaluate;
 pub mod imitate;
 pub mod knot;
+pub mod knot_demo;
+pub mod report;
+pub mod results;
+pub mod saved;
 pub mod snap;
 
 pub use demo::{DemoConfig, DemoError, Demonstration, Shape, demonstrate, load_image_folder, save_demo_folder};
-pub use imitate::{ImitateConfig, ImitateError, ImitationRun, ReplayPolicy, RobotClient, imitate};
+pub use imitate::{GoalMode, ImitateConfig, ImitateError, ImitationRun, ReplayPolicy, RobotClient, imitate};
 pub use knot::{KnotReport, analyse, analyse_polyline, has_overhand_knot};
 pub use snap::{Snapped, snap_pick};

@@ -2,51 +2,24 @@
 //! demonstrator's own actions from the demonstration's first state reproduces the demonstration,
 //! and a pick off the rope is snapped onto it.
 
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::thread::JoinHandle;
-
 use ropeline_eval::demo::{DemoConfig, Demonstration, Shape, demonstrate};
 use ropeline_eval::imitate::{ImitateConfig, ImitateError, ReplayPolicy, RobotClient, image_rope_distance, imitate};
-use ropeline_robot::{NodeConfig, RobotNode};
+use ropeline_robot::{LocalNode, NodeConfig};
+use ropeline_schemas::bus::McapTopic;
 use ropeline_schemas::policy::{Observation, Policy, PolicyError};
 use ropeline_schemas::{Action, ImageSize, PixelPoint};
 use ropeline_sim::RopeWorld;
 use ropeline_vision::{RopeColour, SegmentConfig, TableColour, segment};
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-struct Node {
-    stop: Arc<AtomicBool>,
-    thread: Option<JoinHandle<()>>,
-    endpoint: String,
-}
-
-impl Drop for Node {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            t.join().unwrap();
-        }
-    }
-}
-
 /// A robot node serving a simulator like the demonstrator's (another seed: the start state comes
 /// over the bus, not from the seed).
-fn start_sim_node(cfg: &DemoConfig) -> Node {
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+fn start_sim_node(cfg: &DemoConfig) -> LocalNode {
     let mut sim = cfg.sim.clone();
     sim.rope.initial_bend_std_rad = 0.0;
     let world = RopeWorld::new(sim, 99).unwrap();
     let config = NodeConfig {
         robot: "imitate".into(),
-        listen: vec![endpoint.clone()],
+        listen: vec![],
         connect: vec![],
         frame_rate_hz: 0.0,
         state_rate_hz: 0.0,
@@ -54,15 +27,7 @@ fn start_sim_node(cfg: &DemoConfig) -> Node {
         table: "green".into(),
         seed: 99,
     };
-    let node = RobotNode::open(world, config).unwrap();
-    let stop = Arc::new(AtomicBool::new(false));
-    let s = Arc::clone(&stop);
-    let thread = std::thread::spawn(move || node.serve(s).unwrap());
-    Node {
-        stop,
-        thread: Some(thread),
-        endpoint,
-    }
+    LocalNode::serve(world, config).unwrap()
 }
 
 fn demo_images(demo: &Demonstration) -> Vec<(ImageSize, Vec<u8>)> {
@@ -80,17 +45,39 @@ fn replaying_the_demonstrators_actions_reproduces_the_demonstration() {
     assert!(demo.actions.len() >= 2, "{} actions", demo.actions.len());
     let node = start_sim_node(&cfg);
     let mut robot = RobotClient::open(std::slice::from_ref(&node.endpoint), "imitate").unwrap();
+    let logs = tempfile::tempdir().unwrap();
+    robot
+        .record_to(ropeline_collect::RecorderConfig::new(logs.path(), "replay"), 7)
+        .unwrap();
     let start = serde_json::to_value(&demo.states[0]).unwrap();
     let policy = ReplayPolicy::new(demo.actions.clone());
-    let run = imitate(
-        &mut robot,
-        &demo_images(&demo),
-        Some(&start),
-        &policy,
-        &ImitateConfig::default(),
-    )
-    .unwrap();
+    let cfg = ImitateConfig {
+        final_true_state: true,
+        ..ImitateConfig::default()
+    };
+    let run = imitate(&mut robot, &demo_images(&demo), Some(&start), &policy, &cfg).unwrap();
+    let files = robot.finish_recording().unwrap();
     robot.close().unwrap();
+
+    // The robot's true final state is the demonstration's (the same physics from the same start).
+    let last = run.final_state.as_ref().expect("the simulator reports its true state");
+    let worst = last
+        .segments
+        .iter()
+        .zip(&demo.states[demo.actions.len()].segments)
+        .map(|(a, b)| a.table_point().distance(b.table_point()))
+        .fold(0.0, f64::max);
+    assert!(worst < 0.002, "true states differ by {worst} m");
+    // The run is in its MCAP log: the start reset, every action, and the frame after each.
+    assert_eq!(files.len(), 1);
+    let log = ropeline_collect::read_log(&std::fs::read(&files[0]).unwrap()).unwrap();
+    let count = |t: McapTopic| log.messages.iter().filter(|m| m.topic == Some(t)).count();
+    assert_eq!(count(McapTopic::ResetRequest), 1);
+    assert_eq!(count(McapTopic::ActionRequest), demo.actions.len());
+    assert_eq!(count(McapTopic::ActionResult), demo.actions.len());
+    // Each reset and action's frames before and after, as ingest needs them.
+    assert_eq!(count(McapTopic::Rgb), 2 * (demo.actions.len() + 1));
+    assert_eq!(log.metadata.unwrap()["collector_seed"], "7");
 
     let steps = demo.actions.len();
     assert_eq!(run.actions.len(), steps);

@@ -108,6 +108,7 @@ pub fn write_synthetic_log(path: &Path, spec: &SynthSpec) -> Result<SynthSummary
         software_version: "synth".into(),
         bus_version: 1,
         calibration,
+        round: 0,
     };
     writer.write_metadata(&mcap::records::Metadata {
         name: MCAP_METADATA_NAME.into(),

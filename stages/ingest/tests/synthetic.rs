@@ -270,6 +270,7 @@ fn a_log_without_the_topics_ingest_needs_is_reported() {
         software_version: "t".into(),
         bus_version: 1,
         calibration: cal,
+        round: 0,
     };
     w.write_metadata(&mcap::records::Metadata {
         name: "ropeline".into(),

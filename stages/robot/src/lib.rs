@@ -10,11 +10,13 @@
 //! It does not choose actions, record logs or segment images (that is the collector), and knows
 //! nothing of the simulator's internals beyond `ropeline_sim`'s public API.
 
+pub mod local;
 pub mod node;
 pub mod schedule;
 pub mod scripted;
 pub mod world;
 
+pub use local::{LocalNode, free_loopback_port};
 pub use node::{NodeConfig, RobotError, RobotNode};
 pub use scripted::ScriptedWorld;
 pub use world::{ActionDone, ResetDone, SetStateError, World, WorldFailure, WorldFrame};

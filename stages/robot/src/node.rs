@@ -28,6 +28,8 @@ pub enum RobotError {
     Config(String),
     #[error("Zenoh failed ({0}); check the endpoints (e.g. tcp/127.0.0.1:7447) and that the port is free")]
     Zenoh(String),
+    #[error("the robot node's serving thread panicked; its log above says where")]
+    Panicked,
 }
 
 fn zenoh_err(e: impl std::fmt::Display) -> RobotError {
@@ -73,6 +75,7 @@ enum Endpoint {
     Reset,
     Capture,
     Info,
+    TrueState,
 }
 
 /// A rendered frame, cached until the world changes, and its CDR encodings.
@@ -124,6 +127,7 @@ impl<W: World> RobotNode<W> {
             (Endpoint::Reset, keys.reset()),
             (Endpoint::Capture, keys.capture()),
             (Endpoint::Info, keys.info()),
+            (Endpoint::TrueState, keys.true_state()),
         ] {
             let tx = tx.clone();
             let q = session
@@ -176,6 +180,7 @@ impl<W: World> RobotNode<W> {
             Endpoint::Reset => self.on_reset(&payload),
             Endpoint::Capture => Ok(self.on_capture().to_json()),
             Endpoint::Info => Ok(self.info().to_json()),
+            Endpoint::TrueState => self.on_true_state(),
         };
         let sent = match reply {
             Ok(bytes) => query.reply(query.key_expr().clone(), bytes).wait(),
@@ -348,6 +353,14 @@ impl<W: World> RobotNode<W> {
             frame_id: self.publish_frame(now),
             stamp_ns: now,
         }
+    }
+
+    fn on_true_state(&self) -> Result<Vec<u8>, BusError> {
+        let state = self.world.true_state().ok_or_else(|| BusError {
+            kind: "unavailable".into(),
+            message: "this robot has no true rope state (only the simulator has one)".into(),
+        })?;
+        serde_json::to_vec(&state).map_err(|e| bus_error("internal", e))
     }
 
     fn info(&self) -> RobotInfo {

@@ -64,6 +64,11 @@ pub trait World: Send {
     }
     fn render(&mut self) -> WorldFrame;
     fn gripper(&self) -> GripperPose;
+    /// The true rope state as JSON (the simulator's `RopeState`), for evaluation that needs what
+    /// no camera shows (knot detection). Only a simulator knows it; by default `None`.
+    fn true_state(&self) -> Option<serde_json::Value> {
+        None
+    }
 }
 
 #[cfg(feature = "sim")]
@@ -119,6 +124,10 @@ impl World for ropeline_sim::RopeWorld {
             rgb: f.rgb,
             depth_m: f.depth_m,
         }
+    }
+
+    fn true_state(&self) -> Option<serde_json::Value> {
+        serde_json::to_value(ropeline_sim::RopeWorld::rope_state(self)).ok()
     }
 
     fn gripper(&self) -> GripperPose {

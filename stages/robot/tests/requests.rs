@@ -1,12 +1,9 @@
 //! The node over real loopback Zenoh, with a scripted world: bad requests get error replies that
 //! say what is wrong, and the node then serves good ones with frames before and after.
 
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::thread::JoinHandle;
 use std::time::Duration;
 
-use ropeline_robot::{NodeConfig, RobotNode, ScriptedWorld};
+use ropeline_robot::{LocalNode, NodeConfig, ScriptedWorld};
 use ropeline_schemas::ImageSize;
 use ropeline_schemas::bus::{
     ActionResult, BusError, CameraImage, EventKind, FrameHeader, JsonMessage, ResetRequest, ResetResult, RobotEvent,
@@ -16,35 +13,11 @@ use zenoh::Wait;
 
 const SECOND: i64 = 1_000_000_000;
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-struct Node {
-    stop: Arc<AtomicBool>,
-    thread: Option<JoinHandle<()>>,
-    endpoint: String,
-}
-
-impl Drop for Node {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            t.join().unwrap();
-        }
-    }
-}
-
-fn start_node() -> Node {
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+fn start_node() -> LocalNode {
     let world = ScriptedWorld::with_image(ImageSize::new(64, 48)).unwrap();
     let config = NodeConfig {
         robot: "test".into(),
-        listen: vec![endpoint.clone()],
+        listen: vec![],
         connect: vec![],
         frame_rate_hz: 1.0,
         state_rate_hz: 2.0,
@@ -52,15 +25,7 @@ fn start_node() -> Node {
         table: "green".into(),
         seed: 1,
     };
-    let node = RobotNode::open(world, config).unwrap();
-    let stop = Arc::new(AtomicBool::new(false));
-    let s = Arc::clone(&stop);
-    let thread = std::thread::spawn(move || node.serve(s).unwrap());
-    Node {
-        stop,
-        thread: Some(thread),
-        endpoint,
-    }
+    LocalNode::serve(world, config).unwrap()
 }
 
 fn client(endpoint: &str) -> zenoh::Session {

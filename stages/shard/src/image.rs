@@ -41,6 +41,26 @@ pub fn decode_frame(encoding: &str, width: u32, height: u32, bytes: &[u8]) -> Re
     Ok(rgb)
 }
 
+/// Encodes a `width × height` `rgb8` image as PNG bytes, or says why not (a buffer of the wrong
+/// length, say). The one PNG encoder of the workspace, beside the decoder.
+pub fn encode_png(width: u32, height: u32, rgb: &[u8]) -> std::result::Result<Vec<u8>, String> {
+    let want = width as usize * height as usize * 3;
+    if rgb.len() != want {
+        return Err(format!(
+            "image has {} bytes, a {width}×{height} rgb8 image needs {want}",
+            rgb.len()
+        ));
+    }
+    let mut out = Vec::new();
+    let mut encoder = png::Encoder::new(&mut out, width, height);
+    encoder.set_color(png::ColorType::Rgb);
+    encoder.set_depth(png::BitDepth::Eight);
+    let mut writer = encoder.write_header().map_err(|e| e.to_string())?;
+    writer.write_image_data(rgb).map_err(|e| e.to_string())?;
+    writer.finish().map_err(|e| e.to_string())?;
+    Ok(out)
+}
+
 /// Decodes PNG bytes of any colour type to `rgb8`: `(width, height, pixels)`, or why not.
 pub fn decode_png(bytes: &[u8]) -> std::result::Result<(u32, u32, Vec<u8>), String> {
     let mut decoder = png::Decoder::new(std::io::Cursor::new(bytes));

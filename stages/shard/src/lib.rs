@@ -30,5 +30,5 @@ pub use format::{
     FORMAT_VERSION, FilterCounts, MAGIC, MANIFEST_FILE, Sample, ShardFileEntry, ShardHeader, ShardManifest,
     SkippedTransition, SplitIndex, image_bytes, record_bytes, shard_file_name,
 };
-pub use image::{RESIZE_METHOD, decode_frame, decode_jpeg, decode_png, resize_rgb};
+pub use image::{RESIZE_METHOD, decode_frame, decode_jpeg, decode_png, encode_png, resize_rgb};
 pub use set::{ReadOptions, ShardReader, ShardSet};

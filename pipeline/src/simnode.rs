@@ -1,0 +1,106 @@
+//! Starting the simulator's robot node (`ropeline sim serve`) as a child process on a free
+//! loopback port, for the commands that drive a robot themselves when none is configured
+//! (`collect --spawn-sim`, `eval`, `imitate`, `active-round`).
+
+use std::net::{TcpListener, TcpStream};
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+
+/// What the spawned node simulates.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimNodeSpec {
+    pub robot: String,
+    pub seed: u64,
+    pub rope: String,
+    pub table: String,
+    pub width: u32,
+    pub height: u32,
+    pub frame_rate_hz: f64,
+    /// A `SimConfig` JSON file.
+    pub sim_config: Option<PathBuf>,
+}
+
+impl SimNodeSpec {
+    /// The default world (240×240, red rope on the green table) for `robot`.
+    pub fn new(robot: &str, seed: u64) -> Self {
+        Self {
+            robot: robot.to_owned(),
+            seed,
+            rope: "red".into(),
+            table: "green".into(),
+            width: 240,
+            height: 240,
+            frame_rate_hz: 1.0,
+            sim_config: None,
+        }
+    }
+}
+
+/// A running robot node; killed and reaped on drop.
+pub struct SimNode {
+    child: Child,
+    /// Where it listens, e.g. `tcp/127.0.0.1:40123`.
+    pub endpoint: String,
+}
+
+impl Drop for SimNode {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn free_loopback_port() -> Result<u16> {
+    let listener = TcpListener::bind("127.0.0.1:0").context("finding a free loopback port")?;
+    Ok(listener.local_addr()?.port())
+}
+
+/// Starts `ropeline sim serve` (this same binary) and waits until it listens.
+pub fn spawn(spec: &SimNodeSpec) -> Result<SimNode> {
+    let port = free_loopback_port()?;
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let exe = std::env::current_exe().context("locating the ropeline binary")?;
+    let mut cmd = Command::new(exe);
+    cmd.args([
+        "sim",
+        "serve",
+        "--exit-with-parent",
+        "--listen",
+        &endpoint,
+        "--robot",
+        &spec.robot,
+    ])
+    .args(["--seed", &spec.seed.to_string()])
+    .args(["--rope", &spec.rope, "--table", &spec.table])
+    .args(["--width", &spec.width.to_string(), "--height", &spec.height.to_string()])
+    .args(["--frame-rate-hz", &spec.frame_rate_hz.to_string()]);
+    if let Some(path) = &spec.sim_config {
+        cmd.arg("--sim-config").arg(path);
+    }
+    // Its own process group: a Ctrl-C to the parent must not kill the robot mid-action.
+    std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
+    let child = cmd
+        .stdin(Stdio::null())
+        .spawn()
+        .context("starting `ropeline sim serve`")?;
+    let mut node = SimNode { child, endpoint };
+    wait_for_port(&mut node, port)?;
+    Ok(node)
+}
+
+fn wait_for_port(node: &mut SimNode, port: u16) -> Result<()> {
+    let started = Instant::now();
+    while started.elapsed() < Duration::from_secs(60) {
+        if let Some(status) = node.child.try_wait()? {
+            bail!("`ropeline sim serve` exited early with {status}");
+        }
+        if TcpStream::connect(("127.0.0.1", port)).is_ok() {
+            return Ok(());
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    bail!("`ropeline sim serve` did not listen on port {port} within 60 s")
+}

@@ -1,0 +1,41 @@
+//! What the end-to-end tests share: running the `ropeline` binary the way a user does, with the
+//! test's own jobs folder and no failpoint left over from the environment.
+
+#![allow(dead_code)] // each test binary uses its own part
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+pub const BIN: &str = env!("CARGO_BIN_EXE_ropeline");
+
+/// `ropeline <args>`, its job locks and logs under the test target's temporary folder.
+pub fn ropeline(args: &[&str]) -> Command {
+    let mut c = Command::new(BIN);
+    c.args(args)
+        .env_remove("ROPELINE_FAILPOINT")
+        .env("ROPELINE_JOBS_DIR", concat!(env!("CARGO_TARGET_TMPDIR"), "/jobs"));
+    c
+}
+
+/// Runs `ropeline <args>` to the end.
+pub fn run(args: &[&str]) -> Output {
+    ropeline(args).output().expect("run ropeline")
+}
+
+/// The stdout of a run that must have succeeded; otherwise fails with its status and both streams.
+pub fn ok(out: Output) -> String {
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "status {:?}\nstdout:\n{text}\nstderr:\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    text
+}
+
+/// A JSON file's contents.
+pub fn json(path: &Path) -> serde_json::Value {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    serde_json::from_slice(&bytes).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}

@@ -1,0 +1,232 @@
+//! End to end as a user runs it: a tiny model trained on a synthetic store, then `ropeline eval`
+//! at the smallest sizes (every method, one shape, a few knot trials), which starts its own robot
+//! nodes and writes the report; `ropeline demo` and `ropeline imitate` on a saved demonstration.
+
+use std::path::Path;
+
+mod common;
+use common::{json, ok, ropeline};
+
+fn tiny_model(dir: &Path) -> (String, String) {
+    let store = dir.join("store");
+    let s = store.to_str().unwrap().to_owned();
+    ok(ropeline(&["--store", &s, "store", "init"]).output().unwrap());
+    let synth = [
+        "--store",
+        &s,
+        "store",
+        "synth",
+        "--episodes",
+        "40",
+        "--steps",
+        "2",
+        "--width",
+        "48",
+        "--height",
+        "40",
+        "--seed",
+        "2",
+    ];
+    ok(ropeline(&synth).output().unwrap());
+    let model = dir.join("model");
+    let m = model.to_str().unwrap().to_owned();
+    let train = [
+        "--store",
+        &s,
+        "train",
+        "--model-dir",
+        &m,
+        "--max-epochs",
+        "1",
+        "--batch-size",
+        "8",
+    ];
+    ok(ropeline(&train).output().unwrap());
+    (s, m)
+}
+
+/// Transitions with source `demo` in the store's latest snapshot.
+fn demo_transitions(store: &Path) -> usize {
+    use ropeline_schemas::Table;
+    use ropeline_schemas::rows::TransitionRow;
+    use ropeline_store::{ScanOptions, Store};
+    let store = Store::open(store.to_str().unwrap()).unwrap();
+    let snap = store.latest_snapshot().unwrap();
+    let mut n = 0;
+    for b in snap.read_table(Table::Transitions, &ScanOptions::default()).unwrap() {
+        n += TransitionRow::from_batch(&b)
+            .unwrap()
+            .iter()
+            .filter(|t| t.source == "demo")
+            .count();
+    }
+    n
+}
+
+#[test]
+fn eval_runs_every_method_and_writes_the_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let (store, model) = tiny_model(dir.path());
+    let out = dir.path().join("eval");
+    let args = [
+        "--store",
+        &store,
+        "eval",
+        "--model-dir",
+        &model,
+        "--out",
+        out.to_str().unwrap(),
+        "--shapes",
+        "L",
+        "--repeats",
+        "2",
+        "--demos-per-shape",
+        "1",
+        "--knot-trials",
+        "2",
+        "--generalisation-repeats",
+        "0",
+        "--workers",
+        "2",
+        "--tsne-images",
+        "12",
+        "--no-progress",
+    ];
+    let text = ok(ropeline(&args).output().unwrap());
+    assert!(text.contains("final-step TPS-RPM distance"), "{text}");
+
+    let report = json(&out.join("report.json"));
+    let results = &report["results"];
+    let methods: Vec<&str> = results["methods"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| m.as_str().unwrap())
+        .collect();
+    assert_eq!(
+        methods,
+        ["inverse_model", "no_imitation", "nearest_neighbour", "tps_rpm"]
+    );
+    let shapes: Vec<&str> = results["shapes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["shape"].as_str().unwrap())
+        .collect();
+    assert_eq!(shapes, ["L", "overhand_knot"]);
+    for curve in results["shapes"][0]["curves"].as_array().unwrap() {
+        let runs = curve["runs"].as_array().unwrap();
+        assert_eq!(runs.len(), 2, "two repeats of the one L demonstration: {curve}");
+        let steps = curve["steps"].as_array().unwrap();
+        assert!(!steps.is_empty());
+        // Each step's mean is the mean of the runs' distances at that step.
+        let d0: Vec<f64> = runs.iter().map(|r| r["distances_px"][0].as_f64().unwrap()).collect();
+        let mean = d0.iter().sum::<f64>() / d0.len() as f64;
+        assert!((steps[0]["mean_px"].as_f64().unwrap() - mean).abs() < 1e-9);
+    }
+    let knot = results["knot"].as_array().unwrap();
+    assert_eq!(knot.len(), 4);
+    assert!(knot.iter().all(|k| k["trials"] == 2));
+
+    for name in [
+        "report.html",
+        "fig4_distance_vs_step.png",
+        "fig5_L.png",
+        "fig6_knot_table.png",
+        "fig2_tsne.png",
+    ] {
+        let len = std::fs::metadata(out.join(name)).map(|m| m.len()).unwrap_or(0);
+        assert!(len > 1000, "{name} is missing or tiny ({len} bytes)");
+    }
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(html.contains("data:image/png;base64,"));
+    // Every run was recorded: one MCAP log per robot node.
+    let logs = std::fs::read_dir(out.join("runs/red-green")).unwrap().count();
+    assert_eq!(logs, 2);
+    // `ropeline report` redraws the same report from what the evaluation saved.
+    let again = dir.path().join("again");
+    ok(
+        ropeline(&["report", out.to_str().unwrap(), "--out", again.to_str().unwrap()])
+            .output()
+            .unwrap(),
+    );
+    assert_eq!(json(&again.join("report.json")), report);
+    assert!(again.join("fig5_L.png").is_file() && again.join("fig2_tsne.png").is_file());
+    // And the evaluation is kept beside the store's data.
+    assert_eq!(
+        std::fs::read_dir(Path::new(&store).join("_evaluations"))
+            .unwrap()
+            .count(),
+        1
+    );
+}
+
+#[test]
+fn imitate_follows_a_saved_demonstration_and_records_the_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let (store, model) = tiny_model(dir.path());
+    let demos = dir.path().join("demos");
+    let text = ok(ropeline(&[
+        "demo",
+        "--shapes",
+        "L",
+        "--count",
+        "1",
+        "--mcap",
+        "--out",
+        demos.to_str().unwrap(),
+    ])
+    .output()
+    .unwrap());
+    assert!(text.contains("sim-L-1: recorded"), "{text}");
+    let demo = demos.join("sim-L-1");
+    let out = dir.path().join("imitate");
+    let args = [
+        "--store",
+        &store,
+        "imitate",
+        "--demo",
+        demo.to_str().unwrap(),
+        "--policy",
+        "tps_rpm",
+        "--model-dir",
+        &model,
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    let text = ok(ropeline(&args).output().unwrap());
+    assert!(text.contains("step 1: distance"), "{text}");
+    let run = json(&out.join("sim-L-1-tps_rpm/run.json"));
+    let steps = std::fs::read_dir(&demo)
+        .unwrap()
+        .filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "png"))
+        .count();
+    assert_eq!(run["distances_px"].as_array().unwrap().len(), steps - 1);
+    assert_eq!(run["mcap"].as_array().unwrap().len(), 1);
+
+    // The same demonstration as MCAP: imitated from its recorded start, and ingested as source `demo`.
+    let mcap = demos.join("sim-L-1.mcap");
+    let mut args = args;
+    args[4] = mcap.to_str().unwrap();
+    ok(ropeline(&args).output().unwrap());
+    let from_mcap = json(&out.join("sim-L-1-tps_rpm/run.json"));
+    assert_eq!(from_mcap["distances_px"].as_array().unwrap().len(), steps - 1);
+    let before = demo_transitions(Path::new(&store));
+    ok(
+        ropeline(&["--store", &store, "ingest", "--no-progress", mcap.to_str().unwrap()])
+            .output()
+            .unwrap(),
+    );
+    let added = demo_transitions(Path::new(&store)) - before;
+    assert_eq!(added, steps - 1, "one demo transition per demonstrated action");
+
+    let bad = ropeline(&["--store", &store, "imitate", "--demo", "sim-Q-1", "--model-dir", &model])
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(
+        String::from_utf8_lossy(&bad.stderr).contains("unknown shape"),
+        "{}",
+        String::from_utf8_lossy(&bad.stderr)
+    );
+}
