@@ -18,7 +18,9 @@ use serde::{Deserialize, Serialize};
 use crate::demo::{Demonstration, Shape, perturb_state};
 use crate::imitate::{GoalMode, ImitateConfig, ImitateError, ImitationRun, RobotClient, imitate};
 use crate::knot::has_overhand_knot;
-use crate::results::{DrawnAction, ExecutionStrip, KnotResult, MethodCurve, RunRecord, ShapeResult, StepStat};
+use crate::results::{
+    DrawnAction, ExecutionStrip, KnotResult, MethodCurve, RunFailure, RunRecord, ShapeResult, StepStat,
+};
 
 /// One of the compared methods: a policy and what it is shown.
 pub struct Method<'a> {
@@ -193,9 +195,12 @@ fn curve(
     shape: Shape,
     m: usize,
 ) -> MethodCurve {
-    let runs: Vec<RunRecord> = outcomes
+    let mine: Vec<&RunOutcome> = outcomes
         .iter()
         .filter(|o| o.spec.method == m && demos[o.spec.demo].shape == shape)
+        .collect();
+    let runs: Vec<RunRecord> = mine
+        .iter()
         .filter_map(|o| {
             let run = o.result.as_ref().ok()?;
             Some(RunRecord {
@@ -207,10 +212,22 @@ fn curve(
             })
         })
         .collect();
+    let failed = mine
+        .iter()
+        .filter_map(|o| {
+            let error = o.result.as_ref().err()?;
+            Some(RunFailure {
+                demo: demos[o.spec.demo].id.clone(),
+                repeat: o.spec.repeat,
+                error: error.clone(),
+            })
+        })
+        .collect();
     MethodCurve {
         method: methods[m].name.clone(),
         steps: step_stats(&runs),
         runs,
+        failed,
     }
 }
 
@@ -339,6 +356,48 @@ mod tests {
         // Methods share their starts: the seed depends on the demonstration and repeat only.
         assert_eq!(start_seed(&demos[0], 1), start_seed(&demos[0], 1));
         assert_ne!(start_seed(&demos[0], 1), start_seed(&demos[0], 2));
+    }
+
+    #[test]
+    fn a_failed_run_is_reported_with_its_error_not_dropped() {
+        let demos = [demo(Shape::L, 1)];
+        let policy = crate::imitate::ReplayPolicy::new(Vec::new());
+        let methods = [Method {
+            name: "replay".into(),
+            policy: &policy,
+            goal: GoalMode::EachStep,
+        }];
+        let ok = ImitationRun {
+            actions: Vec::new(),
+            snapped: vec![false],
+            images: Vec::new(),
+            distances_px: vec![3.0],
+            final_state: None,
+        };
+        let spec = |repeat| RunSpec {
+            demo: 0,
+            method: 0,
+            repeat,
+        };
+        let outcomes = [
+            RunOutcome {
+                spec: spec(0),
+                result: Ok(ok),
+            },
+            RunOutcome {
+                spec: spec(1),
+                result: Err("robot gone".into()),
+            },
+        ];
+        let shapes = summarise(&demos, &methods, &outcomes);
+        let curve = &shapes[0].curves[0];
+        assert_eq!(curve.runs.len(), 1);
+        assert_eq!(curve.steps[0].n, 1);
+        assert_eq!(curve.failed.len(), 1);
+        assert_eq!(
+            (curve.failed[0].repeat, curve.failed[0].error.as_str()),
+            (1, "robot gone")
+        );
     }
 
     #[test]

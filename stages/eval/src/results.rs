@@ -69,6 +69,17 @@ pub struct MethodCurve {
     /// `steps[t]` summarises the distance after step `t + 1` over every run that reached it.
     pub steps: Vec<StepStat>,
     pub runs: Vec<RunRecord>,
+    /// Runs that failed (a robot or policy error), left out of `steps` and `runs`, with why.
+    #[serde(default)]
+    pub failed: Vec<RunFailure>,
+}
+
+/// A run that did not finish.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunFailure {
+    pub demo: String,
+    pub repeat: usize,
+    pub error: String,
 }
 
 /// Mean and (population) standard deviation of the distance after one step.

@@ -44,6 +44,7 @@ fn curve(method: &str, base: f64) -> MethodCurve {
         method: method.into(),
         steps,
         runs,
+        failed: Vec::new(),
     }
 }
 
