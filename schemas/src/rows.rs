@@ -399,17 +399,33 @@ fn points_array(rows: &[FrameRow]) -> Result<ArrayRef, ArrowError> {
     Ok(Arc::new(ListArray::try_new(item, offsets, Arc::new(values), None)?))
 }
 
+/// Why a batch has no usable column of a name.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ColumnError {
+    #[error("column {0} is missing")]
+    Missing(String),
+    #[error("column {column} is {found}, not the expected type")]
+    WrongType { column: String, found: DataType },
+}
+
+/// A batch's column `name` as the array type `T` (e.g. `StringArray`, `UInt32Array`), or an
+/// error naming the column. Every stage reading the store's tables reads columns through this.
+pub fn column<'a, T: Array + 'static>(batch: &'a RecordBatch, name: &str) -> Result<&'a T, ColumnError> {
+    let c = batch
+        .column_by_name(name)
+        .ok_or_else(|| ColumnError::Missing(name.to_owned()))?;
+    c.as_any().downcast_ref::<T>().ok_or_else(|| ColumnError::WrongType {
+        column: name.to_owned(),
+        found: c.data_type().clone(),
+    })
+}
+
 /// Typed access to a batch's columns by name, with errors that name the column.
 struct Columns<'a>(&'a RecordBatch);
 
 impl Columns<'_> {
     fn get<T: Array + 'static>(&self, name: &str) -> Result<&T, ArrowError> {
-        self.0
-            .column_by_name(name)
-            .ok_or_else(|| ArrowError::SchemaError(format!("column {name} is missing")))?
-            .as_any()
-            .downcast_ref::<T>()
-            .ok_or_else(|| ArrowError::SchemaError(format!("column {name} has an unexpected type")))
+        column(self.0, name).map_err(|e| ArrowError::SchemaError(e.to_string()))
     }
     fn str(&self, n: &str) -> Result<&StringArray, ArrowError> {
         self.get(n)
@@ -437,6 +453,19 @@ impl Columns<'_> {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+
+    #[test]
+    fn a_missing_or_mistyped_column_is_named() {
+        let batch =
+            RecordBatch::try_from_iter([("round", Arc::new(UInt32Array::from(vec![1u32])) as ArrayRef)]).unwrap();
+        assert_eq!(column::<UInt32Array>(&batch, "round").unwrap().value(0), 1);
+        assert_eq!(
+            column::<UInt32Array>(&batch, "split").unwrap_err(),
+            ColumnError::Missing("split".into())
+        );
+        let e = column::<StringArray>(&batch, "round").unwrap_err();
+        assert_eq!(e.to_string(), "column round is UInt32, not the expected type");
+    }
 
     pub fn episode(i: u32) -> EpisodeRow {
         EpisodeRow {

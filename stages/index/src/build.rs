@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use arrow::array::{Array, AsArray, RecordBatch};
 use arrow::datatypes::{Float32Type, Float64Type, UInt32Type};
 use ropeline_schemas::tables::THUMBNAIL_BYTES;
-use ropeline_schemas::{Source, Split, Table};
+use ropeline_schemas::{Source, Split, Table, rows};
 use ropeline_store::{ScanOptions, Snapshot, StoreError};
 use serde::{Deserialize, Serialize};
 
@@ -106,18 +106,14 @@ fn bad(column: &'static str, reason: &str) -> IndexError {
 }
 
 fn strings<'b>(b: &'b RecordBatch, column: &'static str) -> Result<&'b arrow::array::StringArray> {
-    b.column_by_name(column)
-        .and_then(|c| c.as_string_opt::<i32>())
-        .ok_or_else(|| bad(column, "missing or not utf8"))
+    rows::column(b, column).map_err(|e| bad(column, &e.to_string()))
 }
 
 fn prim<'b, T: arrow::datatypes::ArrowPrimitiveType>(
     b: &'b RecordBatch,
     column: &'static str,
 ) -> Result<&'b arrow::array::PrimitiveArray<T>> {
-    b.column_by_name(column)
-        .and_then(|c| c.as_primitive_opt::<T>())
-        .ok_or_else(|| bad(column, "missing or wrong type"))
+    rows::column(b, column).map_err(|e| bad(column, &e.to_string()))
 }
 
 const TRANSITION_COLUMNS: [&str; 12] = [

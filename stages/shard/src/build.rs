@@ -22,7 +22,7 @@ use arrow::datatypes::{UInt8Type, UInt16Type, UInt32Type};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
-use ropeline_schemas::{DiscreteAction, ImageSize, LengthBin, PickClass, Source, Split, Table, ThetaBin};
+use ropeline_schemas::{DiscreteAction, ImageSize, LengthBin, PickClass, Source, Split, Table, ThetaBin, rows};
 use ropeline_store::{FileEntry, ScanOptions, Snapshot};
 use serde::{Deserialize, Serialize};
 
@@ -345,24 +345,18 @@ fn bad(column: &'static str, reason: impl Into<String>) -> ShardError {
 }
 
 fn strings<'b>(b: &'b RecordBatch, column: &'static str) -> Result<&'b arrow::array::StringArray> {
-    b.column_by_name(column)
-        .and_then(|c| c.as_string_opt::<i32>())
-        .ok_or_else(|| bad(column, "missing or not utf8"))
+    rows::column(b, column).map_err(|e| bad(column, e.to_string()))
 }
 
 fn prim<'b, T: arrow::datatypes::ArrowPrimitiveType>(
     b: &'b RecordBatch,
     column: &'static str,
 ) -> Result<&'b arrow::array::PrimitiveArray<T>> {
-    b.column_by_name(column)
-        .and_then(|c| c.as_primitive_opt::<T>())
-        .ok_or_else(|| bad(column, "missing or wrong type"))
+    rows::column(b, column).map_err(|e| bad(column, e.to_string()))
 }
 
 fn bools<'b>(b: &'b RecordBatch, column: &'static str) -> Result<&'b arrow::array::BooleanArray> {
-    b.column_by_name(column)
-        .and_then(|c| c.as_boolean_opt())
-        .ok_or_else(|| bad(column, "missing or not boolean"))
+    rows::column(b, column).map_err(|e| bad(column, e.to_string()))
 }
 
 const FLAGS: [&str; 4] = [
