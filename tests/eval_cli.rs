@@ -152,13 +152,18 @@ fn eval_runs_every_method_and_writes_the_report() {
     );
     assert_eq!(json(&again.join("report.json")), report);
     assert!(again.join("fig5_L.png").is_file() && again.join("fig2_tsne.png").is_file());
-    // And the evaluation is kept beside the store's data.
-    assert_eq!(
-        std::fs::read_dir(Path::new(&store).join("_evaluations"))
-            .unwrap()
-            .count(),
-        1
-    );
+    // A rerun into the same folder replaces the runs' logs and measures the same numbers (the
+    // starts are seeded, the physics and the policies deterministic).
+    ok(ropeline(&args).output().unwrap());
+    assert_eq!(std::fs::read_dir(out.join("runs/red-green")).unwrap().count(), 2);
+    let rerun = json(&out.join("report.json"));
+    assert_eq!(rerun["results"]["shapes"], report["results"]["shapes"]);
+    assert_eq!(rerun["results"]["knot"], report["results"]["knot"]);
+    // And each evaluation is kept beside the store's data.
+    let kept = std::fs::read_dir(Path::new(&store).join("_evaluations"))
+        .unwrap()
+        .count();
+    assert_eq!(kept, 2);
 }
 
 #[test]

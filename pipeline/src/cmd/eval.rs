@@ -333,6 +333,14 @@ struct WorldPlan<'a> {
 
 fn evaluate_world(args: &EvalArgs, config: &Config, model_dir: &Path, plan: &WorldPlan<'_>) -> Result<WorldRun> {
     let condition = format!("{}-{}", plan.rope, plan.table);
+    // A rerun replaces this condition's demonstrations and logs, so none of the last run's remain
+    // beside a report they no longer belong to.
+    for sub in ["demos", "runs"] {
+        let dir = args.out.join(sub).join(&condition);
+        if dir.exists() {
+            std::fs::remove_dir_all(&dir).with_context(|| format!("clearing {}", dir.display()))?;
+        }
+    }
     let sim = sim_config(plan.rope, plan.table)?;
     let demos = make_demos(plan.shapes, args.demos_per_shape as u64, &sim)?;
     for demo in &demos {
@@ -621,8 +629,8 @@ fn record_in_store(config: &Config, results: &EvalResults) -> Result<()> {
     }
     let dir = root.join("_evaluations");
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    let stamp = time::OffsetDateTime::now_utc().unix_timestamp();
-    let path = dir.join(format!("eval-{stamp}.json"));
+    let stamp = time::OffsetDateTime::now_utc().unix_timestamp_nanos();
+    let path = dir.join(format!("eval-{stamp}-{}.json", std::process::id()));
     std::fs::write(&path, serde_json::to_vec_pretty(results)?).with_context(|| format!("writing {}", path.display()))
 }
 
