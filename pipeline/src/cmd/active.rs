@@ -35,6 +35,7 @@ use ropeline_train::{Accuracy, AccuracyCounter, InverseModel};
 use serde::{Deserialize, Serialize};
 
 use crate::Outcome;
+use crate::cmd::train::TrainKnobs;
 use crate::config::Config;
 use crate::simnode::{self, SimNodeSpec};
 
@@ -105,15 +106,8 @@ pub struct Args {
     pub height: u32,
     #[arg(long, value_enum, default_value = "fine-tune")]
     pub train_mode: TrainMode,
-    /// Stream preset for --train-mode retrain (default `[train] model`; fine-tune keeps the parent's).
-    #[arg(long)]
-    pub model: Option<String>,
-    #[arg(long)]
-    pub learning_rate: Option<f64>,
-    #[arg(long)]
-    pub batch_size: Option<usize>,
-    #[arg(long)]
-    pub max_epochs: Option<u32>,
+    #[command(flatten)]
+    pub knobs: TrainKnobs,
     /// Skip the nearest-neighbour baseline in the new model's card.
     #[arg(long)]
     pub no_baseline: bool,
@@ -148,10 +142,8 @@ enum GoalsFrom {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 struct TrainOptions {
     mode: TrainMode,
-    model: Option<String>,
-    learning_rate: Option<f64>,
-    batch_size: Option<usize>,
-    max_epochs: Option<u32>,
+    #[serde(flatten)]
+    knobs: TrainKnobs,
     no_baseline: bool,
 }
 
@@ -207,10 +199,7 @@ impl RoundOptions {
             goals,
             train: TrainOptions {
                 mode: args.train_mode,
-                model: args.model.clone(),
-                learning_rate: args.learning_rate,
-                batch_size: args.batch_size,
-                max_epochs: args.max_epochs,
+                knobs: args.knobs.clone(),
                 no_baseline: args.no_baseline,
             },
         })
@@ -681,7 +670,7 @@ fn model_preset(state: &RoundState, config: &Config) -> Result<String> {
             let parent = InverseModel::load(Path::new(&state.plan.parent_model_dir))?;
             parent.card().model.name.clone()
         }
-        TrainMode::Retrain => t.model.clone().unwrap_or_else(|| config.train.model.clone()),
+        TrainMode::Retrain => t.knobs.model.clone().unwrap_or_else(|| config.train.model.clone()),
     })
 }
 
@@ -725,10 +714,10 @@ fn train_step(state: &RoundState, dir: &Path, config: &Config, ingested: &Ingest
     };
     let args = crate::cmd::train::TrainArgs {
         model_dir: Some(model_dir.clone()),
-        model: Some(model_preset(state, config)?),
-        learning_rate: t.learning_rate,
-        batch_size: t.batch_size,
-        max_epochs: t.max_epochs,
+        knobs: TrainKnobs {
+            model: Some(model_preset(state, config)?),
+            ..t.knobs.clone()
+        },
         patience: None,
         seed: None,
         max_minutes: None,

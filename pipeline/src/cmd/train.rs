@@ -55,12 +55,11 @@ impl Default for TrainSection {
     }
 }
 
-#[derive(Debug, clap::Args)]
-pub struct TrainArgs {
-    /// Model directory (default `[train] model_dir`).
-    #[arg(long)]
-    pub model_dir: Option<PathBuf>,
-    /// Stream preset, `cpu` or `paper`.
+/// The training knobs a command may override (unset: `[train]`'s value), shared by `train` and
+/// `active-round`.
+#[derive(Debug, Clone, Default, PartialEq, clap::Args, serde::Serialize, serde::Deserialize)]
+pub struct TrainKnobs {
+    /// Stream preset, `cpu` or `paper` (`active-round --train-mode fine-tune` keeps the parent's).
     #[arg(long)]
     pub model: Option<String>,
     #[arg(long)]
@@ -69,6 +68,15 @@ pub struct TrainArgs {
     pub batch_size: Option<usize>,
     #[arg(long)]
     pub max_epochs: Option<u32>,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct TrainArgs {
+    /// Model directory (default `[train] model_dir`).
+    #[arg(long)]
+    pub model_dir: Option<PathBuf>,
+    #[command(flatten)]
+    pub knobs: TrainKnobs,
     #[arg(long)]
     pub patience: Option<u32>,
     #[arg(long)]
@@ -196,14 +204,14 @@ pub fn run_train(args: TrainArgs, config: &Config) -> Result<Outcome> {
 }
 
 fn train_config(args: &TrainArgs, section: &TrainSection) -> Result<TrainConfig> {
-    let preset = args.model.as_deref().unwrap_or(&section.model);
+    let preset = args.knobs.model.as_deref().unwrap_or(&section.model);
     let model =
         ModelConfig::preset(preset).with_context(|| format!("unknown model preset `{preset}`; use cpu or paper"))?;
     Ok(TrainConfig {
         model,
-        learning_rate: args.learning_rate.unwrap_or(section.learning_rate),
-        batch_size: args.batch_size.unwrap_or(section.batch_size),
-        max_epochs: args.max_epochs.unwrap_or(section.max_epochs),
+        learning_rate: args.knobs.learning_rate.unwrap_or(section.learning_rate),
+        batch_size: args.knobs.batch_size.unwrap_or(section.batch_size),
+        max_epochs: args.knobs.max_epochs.unwrap_or(section.max_epochs),
         patience: args.patience.unwrap_or(section.patience),
         seed: args.seed.unwrap_or(section.seed),
         checkpoint_every_steps: section.checkpoint_every_steps,
