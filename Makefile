@@ -138,6 +138,7 @@ bench:
 	$(CARGO) bench -p ropeline-index
 	$(CARGO) bench -p ropeline-vision
 	$(CARGO) bench -p ropeline-train
+	$(CARGO) bench -p ropeline-eval
 
 clean:
 	rm -rf $(GENERATED)
