@@ -5,29 +5,12 @@
 use std::path::Path;
 
 mod common;
-use common::{json, ok, ropeline};
+use common::{json, ok, ropeline, synthetic_store};
 
 fn tiny_model(dir: &Path) -> (String, String) {
     let store = dir.join("store");
     let s = store.to_str().unwrap().to_owned();
-    ok(ropeline(&["--store", &s, "store", "init"]).output().unwrap());
-    let synth = [
-        "--store",
-        &s,
-        "store",
-        "synth",
-        "--episodes",
-        "40",
-        "--steps",
-        "2",
-        "--width",
-        "48",
-        "--height",
-        "40",
-        "--seed",
-        "2",
-    ];
-    ok(ropeline(&synth).output().unwrap());
+    synthetic_store(&store);
     let model = dir.join("model");
     let m = model.to_str().unwrap().to_owned();
     let train = [

@@ -7,7 +7,7 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 mod common;
-use common::ok;
+use common::{ok, synthetic_store};
 
 /// A checkpoint every step, so a kill always has one to resume from.
 fn ropeline(args: &[&str]) -> Command {
@@ -29,26 +29,7 @@ fn train_writes_a_card_resumes_after_sigkill_and_predicts() {
     let dir = tempfile::tempdir().unwrap();
     let store = dir.path().join("store");
     let s = store.to_str().unwrap();
-    ok(ropeline(&["--store", s, "store", "init"]).output().unwrap());
-    // 40 episodes: the split hash puts some of them (deterministically, for this seed) in validation.
-    ok(ropeline(&[
-        "--store",
-        s,
-        "store",
-        "synth",
-        "--episodes",
-        "40",
-        "--steps",
-        "2",
-        "--width",
-        "48",
-        "--height",
-        "40",
-        "--seed",
-        "2",
-    ])
-    .output()
-    .unwrap());
+    synthetic_store(&store);
 
     let train = |model: &Path| {
         ropeline(&[

@@ -39,3 +39,27 @@ pub fn json(path: &Path) -> serde_json::Value {
     let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     serde_json::from_slice(&bytes).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
+
+/// A new store at `store` with 40 synthetic episodes of 2 steps at 48×40: for seed 2 the split
+/// hash puts some of them in validation, so a model can be trained and validated on it in seconds.
+pub fn synthetic_store(store: &Path) {
+    let s = store.to_str().expect("a UTF-8 path");
+    ok(ropeline(&["--store", s, "store", "init"]).output().unwrap());
+    let synth = [
+        "--store",
+        s,
+        "store",
+        "synth",
+        "--episodes",
+        "40",
+        "--steps",
+        "2",
+        "--width",
+        "48",
+        "--height",
+        "40",
+        "--seed",
+        "2",
+    ];
+    ok(ropeline(&synth).output().unwrap());
+}
