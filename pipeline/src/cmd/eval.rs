@@ -25,7 +25,6 @@ use ropeline_shard::{ReadOptions, ShardSet};
 use ropeline_sim::{RopePreset, SimConfig, TablePreset};
 use ropeline_store::{SnapshotId, Store};
 use ropeline_train::InverseModel;
-use ropeline_vision::SegmentConfig;
 
 use crate::Outcome;
 use crate::config::Config;
@@ -212,48 +211,48 @@ fn record_demo(demo: &Demonstration, endpoint: &str, out: &Path) -> Result<PathB
     Ok(path)
 }
 
-/// Loaded policies; `methods()` borrows them in the requested order.
-struct Policies {
+/// The learned policies and the nearest-neighbour index, loaded once for every world evaluated.
+struct Learned {
     model: InverseModel,
-    nearest: NearestNeighbourPolicy,
-    tps: TpsRpmPolicy,
+    /// Built only when a requested method needs it (it reads the whole snapshot's thumbnails).
+    nearest: Option<NearestNeighbourPolicy>,
     extra: Vec<(String, InverseModel)>,
 }
 
-impl Policies {
-    fn load(config: &Config, model_dir: &Path, segment: SegmentConfig, calibration: CameraCalibration) -> Result<Self> {
-        let model =
-            InverseModel::load(model_dir).with_context(|| format!("loading the model in {}", model_dir.display()))?;
-        let index = nearest_index(config, model.card().shards.snapshot)?;
-        Ok(Self {
-            model,
-            nearest: NearestNeighbourPolicy {
-                index,
+impl Learned {
+    fn load(config: &Config, model_dir: &Path, extra: &[(String, PathBuf)], methods: &[String]) -> Result<Self> {
+        let load = |what: &str, dir: &Path| {
+            InverseModel::load(dir).with_context(|| format!("loading {what} in {}", dir.display()))
+        };
+        let model = load("the model", model_dir)?;
+        let nearest = if methods.iter().any(|m| m == "nearest_neighbour") {
+            Some(NearestNeighbourPolicy {
+                index: nearest_index(config, model.card().shards.snapshot)?,
                 filter: Filter {
                     split: Some(Split::Train),
                     ..Filter::default()
                 },
-            },
-            tps: TpsRpmPolicy::new(segment, calibration),
-            extra: Vec::new(),
-        })
+            })
+        } else {
+            None
+        };
+        let extra = extra
+            .iter()
+            .map(|(name, dir)| Ok((name.clone(), load(&format!("the model {name}"), dir)?)))
+            .collect::<Result<_>>()?;
+        Ok(Self { model, nearest, extra })
     }
 
-    fn with_extra(mut self, models: &[(String, PathBuf)]) -> Result<Self> {
-        for (name, dir) in models {
-            let model =
-                InverseModel::load(dir).with_context(|| format!("loading the model {name} in {}", dir.display()))?;
-            self.extra.push((name.clone(), model));
-        }
-        Ok(self)
-    }
-
-    fn method(&self, name: &str) -> Result<Method<'_>> {
+    /// Method `name`; `tps` is the world's TPS-RPM baseline (its segmentation depends on the world).
+    fn method<'a>(&'a self, name: &str, tps: &'a TpsRpmPolicy) -> Result<Method<'a>> {
         let (policy, goal): (&(dyn Policy + Sync), GoalMode) = match name {
             "inverse_model" => (&self.model, GoalMode::EachStep),
             "no_imitation" => (&self.model, GoalMode::FinalOnly),
-            "nearest_neighbour" => (&self.nearest, GoalMode::EachStep),
-            "tps_rpm" => (&self.tps, GoalMode::EachStep),
+            "nearest_neighbour" => match &self.nearest {
+                Some(nearest) => (nearest, GoalMode::EachStep),
+                None => bail!("the nearest-neighbour index was not loaded (a bug: it is loaded when asked for)"),
+            },
+            "tps_rpm" => (tps, GoalMode::EachStep),
             other => match self.extra.iter().find(|(n, _)| n == other) {
                 Some((_, model)) => (model, GoalMode::EachStep),
                 None => bail!("unknown method {other:?}; use one of {}", METHODS.join(", ")),
@@ -331,7 +330,7 @@ struct WorldPlan<'a> {
     cfg: EvalConfig,
 }
 
-fn evaluate_world(args: &EvalArgs, config: &Config, model_dir: &Path, plan: &WorldPlan<'_>) -> Result<WorldRun> {
+fn evaluate_world(args: &EvalArgs, learned: &Learned, plan: &WorldPlan<'_>) -> Result<WorldRun> {
     let condition = format!("{}-{}", plan.rope, plan.table);
     // A rerun replaces this condition's demonstrations and logs, so none of the last run's remain
     // beside a report they no longer belong to.
@@ -353,11 +352,10 @@ fn evaluate_world(args: &EvalArgs, config: &Config, model_dir: &Path, plan: &Wor
     let mut robots = start_robots(plan.rope, plan.table, workers, &args.out.join("runs").join(&condition))?;
     let info = robots.clients[0].info()?;
     let segment = robots.clients[0].segment_config()?;
-    let policies =
-        Policies::load(config, model_dir, segment, info.calibration.clone())?.with_extra(&args.extra_models)?;
+    let tps = TpsRpmPolicy::new(segment, info.calibration.clone());
     let methods = method_names(args)
         .iter()
-        .map(|m| policies.method(m))
+        .map(|m| learned.method(m, &tps))
         .collect::<Result<Vec<_>>>()?;
     let specs = evaluate::plan_runs(&demos, methods.len(), &plan.cfg);
     let bar = progress_bar(specs.len(), args.no_progress, &condition);
@@ -420,10 +418,10 @@ pub fn run_eval(args: EvalArgs, config: &Config) -> Result<Outcome> {
         start_perturbation_m: args.perturb_mm / 1000.0,
         ..EvalConfig::default()
     };
+    let learned = Learned::load(config, &model_dir, &args.extra_models, &args.methods)?;
     let main = evaluate_world(
         &args,
-        config,
-        &model_dir,
+        &learned,
         &WorldPlan {
             rope: "red",
             table: "green",
@@ -437,8 +435,7 @@ pub fn run_eval(args: EvalArgs, config: &Config) -> Result<Outcome> {
         for (rope, table) in GENERALISATION {
             let world = evaluate_world(
                 &args,
-                config,
-                &model_dir,
+                &learned,
                 &WorldPlan {
                     rope,
                     table,
@@ -458,11 +455,10 @@ pub fn run_eval(args: EvalArgs, config: &Config) -> Result<Outcome> {
             });
         }
     }
-    let model =
-        InverseModel::load(&model_dir).with_context(|| format!("loading the model in {}", model_dir.display()))?;
+    let model = &learned.model;
     let results = EvalResults {
         settings: EvalSettings {
-            model: model_identity(&model_dir, &model),
+            model: model_identity(&model_dir, model),
             snapshot: Some(model.card().shards.snapshot),
             rope: "red".into(),
             table: "green".into(),
@@ -479,8 +475,8 @@ pub fn run_eval(args: EvalArgs, config: &Config) -> Result<Outcome> {
     };
     let images = ReportImages {
         strips: strips(&main, &args.methods),
-        heatmaps: heatmaps(&model, &main.demos, &main.calibration)?,
-        features: validation_features(&model, args.tsne_images)?,
+        heatmaps: heatmaps(model, &main.demos, &main.calibration)?,
+        features: validation_features(model, args.tsne_images)?,
     };
     saved::save(&args.out.join(REPORT_INPUT), &images)?;
     let files = render(&results, &images, &args.out)?;
@@ -671,8 +667,9 @@ pub fn run_imitate(args: ImitateArgs, config: &Config) -> Result<Outcome> {
     robot.record_to(RecorderConfig::new(&run_dir, "imitate"), 0)?;
     let info = robot.info()?;
     let segment = robot.segment_config()?;
-    let policies = Policies::load(config, &model_dir, segment, info.calibration.clone())?;
-    let method = policies.method(&args.policy)?;
+    let learned = Learned::load(config, &model_dir, &[], std::slice::from_ref(&args.policy))?;
+    let tps = TpsRpmPolicy::new(segment, info.calibration.clone());
+    let method = learned.method(&args.policy, &tps)?;
     let cfg = ropeline_eval::ImitateConfig {
         goal: method.goal,
         ..Default::default()
@@ -682,7 +679,7 @@ pub fn run_imitate(args: ImitateArgs, config: &Config) -> Result<Outcome> {
     let record = serde_json::json!({
         "demo": id,
         "policy": args.policy,
-        "model": model_identity(&model_dir, &policies.model),
+        "model": model_identity(&model_dir, &learned.model),
         "actions": run.actions,
         "snapped": run.snapped,
         "distances_px": run.distances_px,
