@@ -3,6 +3,7 @@
 //! identically preprocessed images in both.
 
 use ropeline_schemas::ImageSize;
+use ropeline_vision::area_weights;
 
 use crate::error::{Result, ShardError};
 
@@ -116,8 +117,8 @@ pub fn resize_rgb(rgb: &[u8], size: ImageSize, out_side: u32) -> Vec<u8> {
     if w == n && h == n {
         return rgb.to_vec();
     }
-    let cols = weights(w, n);
-    let rows = weights(h, n);
+    let cols = area_weights(w, n);
+    let rows = area_weights(h, n);
     // Horizontal pass: h rows of n pixels, not yet normalised (each weight set sums to w / n).
     let mut tmp = vec![0.0f64; h * n * 3];
     for y in 0..h {
@@ -146,26 +147,6 @@ pub fn resize_rgb(rgb: &[u8], size: ImageSize, out_side: u32) -> Vec<u8> {
         }
     }
     out
-}
-
-/// For each of `n` output cells, the source indices it covers and the covered length of each (in
-/// source pixels; the lengths of one cell sum to `src / n`).
-fn weights(src: usize, n: usize) -> Vec<Vec<(usize, f64)>> {
-    let scale = src as f64 / n as f64;
-    (0..n)
-        .map(|o| {
-            let (a, b) = (o as f64 * scale, (o + 1) as f64 * scale);
-            let first = a.floor() as usize;
-            let last = (b.ceil() as usize).min(src);
-            (first..last)
-                .filter_map(|i| {
-                    let lo = a.max(i as f64);
-                    let hi = b.min((i + 1) as f64);
-                    (hi > lo).then_some((i, hi - lo))
-                })
-                .collect()
-        })
-        .collect()
 }
 
 #[cfg(test)]

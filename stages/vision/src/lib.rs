@@ -18,4 +18,4 @@ pub use segment::{
     ColourRule, Range, RopeColour, RopeMask, SegmentConfig, TableColour, VisionError, reset_threshold_pixels, segment,
     segment_with_depth,
 };
-pub use thumbnail::thumbnail;
+pub use thumbnail::{area_weights, thumbnail};

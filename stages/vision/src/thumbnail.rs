@@ -18,8 +18,8 @@ pub fn thumbnail(rgb: &[u8], size: ImageSize) -> Result<Vec<u8>, VisionError> {
             want,
         });
     }
-    let cols = weights(size.width as usize, THUMBNAIL_SIDE);
-    let rows = weights(size.height as usize, THUMBNAIL_SIDE);
+    let cols = area_weights(size.width as usize, THUMBNAIL_SIDE);
+    let rows = area_weights(size.height as usize, THUMBNAIL_SIDE);
     let w = size.width as usize;
     let mut out = Vec::with_capacity(THUMBNAIL_BYTES);
     for row in &rows {
@@ -42,8 +42,10 @@ pub fn thumbnail(rgb: &[u8], size: ImageSize) -> Result<Vec<u8>, VisionError> {
     Ok(out)
 }
 
-/// For each of `n` output cells, the source indices it covers and the covered fraction of each.
-fn weights(src: usize, n: usize) -> Vec<Vec<(usize, f64)>> {
+/// Area-averaging weights along one axis: for each of `n` output cells, the source indices it
+/// covers and the covered length of each, in source pixels (one cell's lengths sum to `src / n`).
+/// The thumbnail and the training shards' resize (`ropeline_shard::resize_rgb`) both sample with it.
+pub fn area_weights(src: usize, n: usize) -> Vec<Vec<(usize, f64)>> {
     let scale = src as f64 / n as f64;
     (0..n)
         .map(|o| {
