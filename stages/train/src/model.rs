@@ -31,6 +31,24 @@ pub struct ConvSpec {
     pub max_pool: bool,
 }
 
+impl ConvSpec {
+    /// A convolution with no pool after it.
+    pub const fn new(channels: usize, kernel: usize, stride: usize, padding: usize) -> Self {
+        Self {
+            channels,
+            kernel,
+            stride,
+            padding,
+            max_pool: false,
+        }
+    }
+
+    /// The same convolution followed by AlexNet's 3×3, stride-2 max-pool.
+    pub const fn pooled(self) -> Self {
+        Self { max_pool: true, ..self }
+    }
+}
+
 /// The shape of the network: input side, the stream's convolutions and the feature sizes.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ModelConfig {
@@ -48,13 +66,7 @@ pub struct ModelConfig {
 impl ModelConfig {
     /// The default sized for a 2-core CPU: 64×64 input and four strided convolutions.
     pub fn cpu() -> Self {
-        let c = |channels, kernel, stride, padding| ConvSpec {
-            channels,
-            kernel,
-            stride,
-            padding,
-            max_pool: false,
-        };
+        let c = ConvSpec::new;
         Self {
             name: "cpu".into(),
             input_size: 64,
@@ -66,23 +78,17 @@ impl ModelConfig {
 
     /// The paper's AlexNet-like stream, C96-C256-C384-C384-C256-C200, on 227×227 images.
     pub fn paper() -> Self {
-        let c = |channels, kernel, stride, padding, max_pool| ConvSpec {
-            channels,
-            kernel,
-            stride,
-            padding,
-            max_pool,
-        };
+        let c = ConvSpec::new;
         Self {
             name: "paper".into(),
             input_size: 227,
             convs: vec![
-                c(96, 11, 4, 0, true),
-                c(256, 5, 1, 2, true),
-                c(384, 3, 1, 1, false),
-                c(384, 3, 1, 1, false),
-                c(256, 3, 1, 1, true),
-                c(200, 3, 1, 1, false),
+                c(96, 11, 4, 0).pooled(),
+                c(256, 5, 1, 2).pooled(),
+                c(384, 3, 1, 1),
+                c(384, 3, 1, 1),
+                c(256, 3, 1, 1).pooled(),
+                c(200, 3, 1, 1),
             ],
             feature_dim: 200,
             hidden_dim: 200,

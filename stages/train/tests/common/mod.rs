@@ -25,13 +25,7 @@ const PX_PER_M: f64 = 250.0;
 
 /// A network small enough to train in seconds on 32×32 inputs.
 pub fn tiny_model() -> ModelConfig {
-    let c = |channels, kernel, stride, padding| ConvSpec {
-        channels,
-        kernel,
-        stride,
-        padding,
-        max_pool: false,
-    };
+    let c = ConvSpec::new;
     ModelConfig {
         name: "tiny".into(),
         input_size: 32,
