@@ -73,7 +73,7 @@ EVAL_OUT := $(if $(filter command line,$(origin OUT)),$(OUT),$(GENERATED)/eval)
 eval: release
 	$(BIN) --store $(STORE) eval --model-dir $(MODEL) --out $(EVAL_OUT)
 
-# One active-collection round (README, "Active rounds"): starts the simulator's robot node itself,
+# One active-collection round (docs/active-rounds.md): starts the simulator's robot node itself,
 # collects toward goal images with the current model, ingests, shards and trains the next model
 # into STORE/_rounds/<k>/. ROUND=k reruns (a no-op when finished) or resumes round k; ACTIONS and
 # TRAIN_MODE (fine-tune, retrain) are passed on only when given on the command line.
@@ -105,23 +105,15 @@ active-experiment: release
 		--extra-model random_n_plus_active_n=$(EXP)/random-n/store/_rounds/1/model \
 		--extra-model random_n=$(EXP)/random-n/model --generalisation-repeats 0 --no-progress --out $(EXP)/eval
 
-# The scheduled chain (README, "Scheduled jobs"): ingest -> index build --incremental -> shard ->
-# train, each a locked job with its own log under [jobs] dir, each a no-op where nothing is new.
-# A step's failure stops the chain with that step's exit status, except ingest's exit 3 (damaged
-# input, everything recoverable committed): the rest still runs on what was committed, and the
-# chain then fails with 3 so the damage is not missed. A step that finds its job already running
-# (exit 4) stops the chain with 4. (make itself exits 2 on any failure; its "Error N" line and the
-# job logs under [jobs] dir/logs give the step's own status.) It runs the release binary and does
-# not build it (`make release` once, and after updates), so a scheduled run never compiles.
+# The scheduled chain (docs/scheduled-jobs.md): `ropeline nightly` runs ingest -> index build
+# --incremental -> shard -> train, each a locked job with its own log under [jobs] dir, each a
+# no-op where nothing is new. Ingest's exit 3 (damaged input, everything recoverable committed)
+# does not stop the chain, which then exits 3; a step that finds its job already running stops it
+# with 4. It runs the release binary and does not build it (`make release` once, and after
+# updates), so a scheduled run never compiles.
 nightly:
 	@test -x $(BIN) || { echo "nightly: $(BIN) is missing; run 'make release' first" >&2; exit 1; }
-	@ingest=0; $(BIN) --store $(STORE) ingest --no-progress $(RAW) || ingest=$$?; \
-	if [ $$ingest -ne 0 ] && [ $$ingest -ne 3 ]; then echo "nightly: ingest exited $$ingest; stopping" >&2; exit $$ingest; fi; \
-	$(BIN) --store $(STORE) index build --incremental || exit $$?; \
-	$(BIN) --store $(STORE) shard || exit $$?; \
-	$(BIN) --store $(STORE) train --model-dir $(MODEL) $(if $(MINUTES),--max-minutes $(MINUTES)) || exit $$?; \
-	if [ $$ingest -eq 3 ]; then echo "nightly: done, but ingest found damaged input (exit 3; see its log)" >&2; fi; \
-	exit $$ingest
+	$(BIN) --store $(STORE) nightly $(RAW) --model-dir $(MODEL) $(if $(MINUTES),--max-minutes $(MINUTES))
 
 demo: release
 	$(BIN) collect --spawn-sim --actions $(ACTIONS) --seed $(SEED) --rope $(ROPE) --table $(TABLE) --out $(RAW)

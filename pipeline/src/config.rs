@@ -7,6 +7,8 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
+use ropeline_train::TrainConfig;
+use ropeline_train::model::ModelConfig;
 use serde::{Deserialize, Serialize};
 
 /// The whole configuration. Sections not listed here are rejected, so a typo is an error.
@@ -18,8 +20,7 @@ pub struct Config {
     /// `[ingest]`: see `ropeline_ingest::IngestConfig`.
     pub ingest: ropeline_ingest::IngestConfig,
     pub shard: ShardSection,
-    /// `[train]`: see `crate::cmd::train::TrainSection`.
-    pub train: crate::cmd::train::TrainSection,
+    pub train: TrainSection,
 }
 
 /// `[shard]`: how `ropeline shard` (and `ropeline train`) cut a snapshot into training shards.
@@ -54,6 +55,91 @@ impl ShardSection {
             seed: self.seed,
             ..ropeline_shard::ShardConfig::default()
         }
+    }
+}
+
+/// `[train]`: the inverse model and how it is trained.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainSection {
+    /// Where `ropeline train` writes the model, its card and its checkpoints.
+    pub model_dir: String,
+    /// Stream preset: `cpu` (64×64 input, sized for a small CPU) or `paper` (AlexNet-like, 227×227).
+    pub model: String,
+    pub learning_rate: f64,
+    pub batch_size: usize,
+    pub max_epochs: u32,
+    /// Early stopping: epochs without a lower validation loss before training stops.
+    pub patience: u32,
+    pub seed: u64,
+    pub checkpoint_every_steps: u64,
+    /// Steps the streams stay frozen when they start from `--init-weights` (the paper: 5000).
+    pub freeze_stream_steps: u64,
+}
+
+impl Default for TrainSection {
+    fn default() -> Self {
+        let t = TrainConfig::default();
+        Self {
+            model_dir: "data/generated/model".into(),
+            model: t.model.name.clone(),
+            learning_rate: t.learning_rate,
+            batch_size: t.batch_size,
+            max_epochs: t.max_epochs,
+            patience: t.patience,
+            seed: t.seed,
+            checkpoint_every_steps: t.checkpoint_every_steps,
+            freeze_stream_steps: 5000,
+        }
+    }
+}
+
+/// The training knobs a command may override (unset: `[train]`'s value), shared by `train` and
+/// `active-round`.
+#[derive(Debug, Clone, Default, PartialEq, clap::Args, Serialize, Deserialize)]
+pub struct TrainKnobs {
+    /// Stream preset, `cpu` or `paper` (`active-round --train-mode fine-tune` keeps the parent's).
+    #[arg(long)]
+    pub model: Option<String>,
+    #[arg(long)]
+    pub learning_rate: Option<f64>,
+    #[arg(long)]
+    pub batch_size: Option<usize>,
+    #[arg(long)]
+    pub max_epochs: Option<u32>,
+}
+
+/// Everything a training run may override beyond the knobs.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct TrainOverrides {
+    pub knobs: TrainKnobs,
+    pub patience: Option<u32>,
+    pub seed: Option<u64>,
+    /// Start the streams from these weights, frozen for `freeze_stream_steps` steps.
+    pub init_weights: Option<PathBuf>,
+}
+
+impl TrainSection {
+    /// The training configuration of this section with `o` applied.
+    pub fn train_config(&self, o: &TrainOverrides) -> Result<TrainConfig> {
+        let preset = o.knobs.model.as_deref().unwrap_or(&self.model);
+        let model = ModelConfig::preset(preset)
+            .with_context(|| format!("unknown model preset `{preset}`; use cpu or paper"))?;
+        Ok(TrainConfig {
+            model,
+            learning_rate: o.knobs.learning_rate.unwrap_or(self.learning_rate),
+            batch_size: o.knobs.batch_size.unwrap_or(self.batch_size),
+            max_epochs: o.knobs.max_epochs.unwrap_or(self.max_epochs),
+            patience: o.patience.unwrap_or(self.patience),
+            seed: o.seed.unwrap_or(self.seed),
+            checkpoint_every_steps: self.checkpoint_every_steps,
+            freeze_stream_steps: if o.init_weights.is_some() {
+                self.freeze_stream_steps
+            } else {
+                0
+            },
+            init_weights: o.init_weights.clone(),
+        })
     }
 }
 
@@ -148,7 +234,9 @@ fn apply_env(table: &mut toml::Table, vars: impl Iterator<Item = (String, String
         let Some(rest) = name.strip_prefix(ENV_PREFIX) else {
             continue;
         };
-        if rest == "CONFIG" || rest == "LOG" || rest == "FAILPOINT" {
+        // Not configuration: the config file, the log filter, test failpoints, and the binary
+        // that serves the simulator (`simnode::ropeline_binary`).
+        if rest == "CONFIG" || rest == "LOG" || rest == "FAILPOINT" || rest == "BIN" {
             continue;
         }
         let Some((section, key)) = rest.split_once('_') else {

@@ -3,7 +3,8 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use ropeline::config::Config;
-use ropeline::{EXIT_ERROR, EXIT_LOCKED, Outcome, cmd, jobs};
+use ropeline::jobs::{self, JobContext, JobReport, RunOptions};
+use ropeline::{EXIT_ERROR, EXIT_LOCKED, Outcome, cmd};
 
 /// ropeline: the data system for learning rope manipulation from a robot's own experience.
 #[derive(Debug, Parser)]
@@ -18,7 +19,7 @@ struct Cli {
     /// Log filter, e.g. `info`, `debug`, `ropeline_store=trace`.
     #[arg(long, global = true, env = "ROPELINE_LOG", default_value = "warn,zenoh=error")]
     log: String,
-    /// Run a scheduled job (ingest, index build, shard, train) without its lock (see README).
+    /// Run a scheduled job (ingest, index build, shard, train, active-round, nightly) without its lock (see docs/scheduled-jobs.md).
     #[arg(long, global = true)]
     no_lock: bool,
     #[command(subcommand)]
@@ -45,6 +46,8 @@ enum Command {
     Predict(cmd::train::PredictArgs),
     /// One active-collection round: collect toward goal images with the model, ingest, shard, train.
     ActiveRound(cmd::active::Args),
+    /// The scheduled chain: ingest -> index build (incremental) -> shard -> train, each a locked job.
+    Nightly(cmd::nightly::Args),
     /// The scripted demonstrator's demonstrations (L, S, W, overhand knot) as image folders.
     Demo(cmd::eval::DemoArgs),
     /// Follow one demonstration step by step with one policy on a robot (the simulator by default).
@@ -73,26 +76,68 @@ fn run(cli: Cli) -> anyhow::Result<Outcome> {
     if let Some(root) = cli.store {
         config.store.root = root;
     }
+    let options = RunOptions { lock: !cli.no_lock };
+    let config = &config;
+    let shown = JobContext::detached();
     match cli.command {
-        Command::Store(args) => cmd::store::run(args, &config),
+        Command::Store(args) => cmd::store::run(args, config),
         Command::Sim(args) => cmd::sim::run(args).map(|()| Outcome::Success),
-        Command::Collect(args) => cmd::collect::run(args).map(|()| Outcome::Success),
-        Command::Ingest(args) => jobs::run("ingest", &config, cli.no_lock, || cmd::ingest::run(args, &config)),
-        Command::Index(args) if matches!(args.command, cmd::index::IndexCommand::Build { .. }) => {
-            jobs::run("index-build", &config, cli.no_lock, || cmd::index::run(args, &config))
+        Command::Collect(args) => {
+            let summary = jobs::collect::run(&cmd::collect::job(&args)?)?;
+            for line in jobs::collect::lines(&summary) {
+                shown.say(line);
+            }
+            Ok(Outcome::Success)
         }
-        Command::Index(args) => cmd::index::run(args, &config),
-        Command::Shard(args) => jobs::run("shard", &config, cli.no_lock, || cmd::shard::run(args, &config)),
-        Command::Train(args) => jobs::run("train", &config, cli.no_lock, || cmd::train::run_train(args, &config)),
-        Command::Predict(args) => cmd::train::run_predict(args, &config),
+        Command::Ingest(args) => scheduled("ingest", config, options, |c| jobs::ingest::run(&args.job(), config, c)),
+        Command::Index(args) => match args.command {
+            cmd::index::IndexCommand::Build { incremental } => {
+                let job = args.build_job(incremental);
+                scheduled("index-build", config, options, |c| jobs::index::run(&job, config, c))
+            }
+            cmd::index::IndexCommand::Query { .. } => cmd::index::query(&args, config),
+        },
+        Command::Shard(args) => {
+            let job = args.job(config)?;
+            scheduled("shard", config, options, |c| jobs::shard::run(&job, config, c))
+        }
+        Command::Train(args) => {
+            let job = args.job(config)?;
+            scheduled("train", config, options, |c| jobs::train::run(&job, config, c))
+        }
+        Command::Predict(args) => cmd::train::predict(args, config),
         Command::ActiveRound(args) => {
-            jobs::run("active-round", &config, cli.no_lock, || cmd::active::run(args, &config))
+            let job = cmd::active::job(&args, config)?;
+            scheduled("active-round", config, options, |c| jobs::active::run(&job, config, c))
         }
-        Command::Demo(args) => cmd::eval::run_demo(args),
-        Command::Imitate(args) => cmd::eval::run_imitate(args, &config),
-        Command::Eval(args) => cmd::eval::run_eval(args, &config),
-        Command::Report(args) => cmd::eval::run_report(args),
+        Command::Nightly(args) => {
+            let job = args.job(config, options);
+            scheduled("nightly", config, options, |c| jobs::nightly::run(&job, config, c))
+        }
+        Command::Demo(args) => jobs::demo::run(&args.job()?, &shown).map(|r| r.outcome()),
+        Command::Imitate(args) => jobs::imitate::run(&args.job(config), config, &shown).map(|r| r.outcome()),
+        Command::Eval(args) => jobs::eval::run(&args.job(config)?, config, &shown).map(|r| r.outcome()),
+        Command::Report(args) => {
+            let out = args.out.clone().unwrap_or_else(|| args.eval_dir.clone());
+            let files = jobs::eval::redraw(&args.eval_dir, &out)?;
+            shown.say(format!(
+                "report: {} ({} figures)",
+                files.html.display(),
+                files.figures.len()
+            ));
+            Ok(Outcome::Success)
+        }
     }
+}
+
+/// Runs a scheduled job under its lock, with its log and summary line.
+fn scheduled<R: JobReport>(
+    name: &str,
+    config: &Config,
+    options: RunOptions,
+    work: impl FnOnce(&JobContext) -> anyhow::Result<R>,
+) -> anyhow::Result<Outcome> {
+    jobs::run(name, config, options, work).map(|run| run.report.outcome())
 }
 
 /// The error and its causes on one line, outermost first, without repeats.

@@ -58,12 +58,11 @@ fn free_loopback_port() -> Result<u16> {
     Ok(listener.local_addr()?.port())
 }
 
-/// Starts `ropeline sim serve` (this same binary) and waits until it listens.
+/// Starts `ropeline sim serve` (see [`ropeline_binary`]) and waits until it listens.
 pub fn spawn(spec: &SimNodeSpec) -> Result<SimNode> {
     let port = free_loopback_port()?;
     let endpoint = format!("tcp/127.0.0.1:{port}");
-    let exe = std::env::current_exe().context("locating the ropeline binary")?;
-    let mut cmd = Command::new(exe);
+    let mut cmd = Command::new(ropeline_binary()?);
     cmd.args([
         "sim",
         "serve",
@@ -89,6 +88,15 @@ pub fn spawn(spec: &SimNodeSpec) -> Result<SimNode> {
     let mut node = SimNode { child, endpoint };
     wait_for_port(&mut node, port)?;
     Ok(node)
+}
+
+/// The `ropeline` binary that serves the simulator: `$ROPELINE_BIN` when set (a library caller,
+/// such as a test, whose own executable is not `ropeline`), else this process's executable.
+pub fn ropeline_binary() -> Result<PathBuf> {
+    match std::env::var_os("ROPELINE_BIN") {
+        Some(path) => Ok(PathBuf::from(path)),
+        None => std::env::current_exe().context("locating the ropeline binary (set ROPELINE_BIN to it)"),
+    }
 }
 
 fn wait_for_port(node: &mut SimNode, port: u16) -> Result<()> {

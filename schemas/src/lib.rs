@@ -11,6 +11,7 @@ pub mod calibration;
 pub mod geometry;
 pub mod policy;
 pub mod rows;
+pub mod seeded;
 pub mod tables;
 
 pub use action::{Action, ActionError, ActionGrid, DiscreteAction, LengthBin, PickClass, ThetaBin};

@@ -1,25 +1,14 @@
-//! `ropeline collect`: record robot interactions into MCAP logs, optionally spawning the
-//! simulator's robot node as a child process.
+//! `ropeline collect`: flags into a [`CollectJob`] (`crate::jobs::collect`).
 
 use std::path::PathBuf;
-use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
-use anyhow::Context;
-use ropeline_collect::{CollectConfig, Compression, RandomPolicy, RecorderConfig, ZenohPolicy, collect, collect_with};
+use ropeline_collect::{CollectConfig, Compression, RecorderConfig};
 use ropeline_schemas::bus::{DEFAULT_ENDPOINT, DEFAULT_ROBOT};
 use ropeline_vision::{SegmentConfig, TableColour};
 
-use crate::simnode::{self, SimNode, SimNodeSpec};
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum PolicyKind {
-    /// The paper's self-supervised random policy.
-    Random,
-    /// Actions arriving on `ropeline/v1/<robot>/collector/actions`.
-    Zenoh,
-}
+use crate::jobs::collect::{CollectJob, PolicyKind, RobotTarget};
+use crate::simnode::SimNodeSpec;
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct Args {
@@ -89,41 +78,19 @@ pub struct Args {
     pub sim_config: Option<PathBuf>,
 }
 
-pub fn run(args: Args) -> anyhow::Result<()> {
-    let stop = Arc::new(AtomicBool::new(false));
-    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(signal, Arc::clone(&stop)).context("installing signal handlers")?;
-    }
-    let (_child, connect) = if args.spawn_sim {
-        spawn_sim(&args).map(|(c, e)| (Some(c), vec![e]))?
+/// The job the flags describe.
+pub fn job(args: &Args) -> anyhow::Result<CollectJob> {
+    let robot = if args.spawn_sim {
+        RobotTarget::Spawn(sim_spec(args))
     } else {
-        (None, args.connect.clone())
+        RobotTarget::Connect(args.connect.clone())
     };
-    let config = collect_config(&args, connect)?;
-    let summary = match args.policy {
-        PolicyKind::Random => collect(config, &mut RandomPolicy::new(args.seed), &stop)?,
-        PolicyKind::Zenoh => collect_with(
-            config,
-            |session, keys| {
-                ZenohPolicy::subscribe(session, keys.collector_actions())
-                    .map_err(|e| ropeline_collect::CollectError::Config(format!("subscribing to actions: {e}")))
-            },
-            &stop,
-        )?,
-    };
-    println!(
-        "collected {} actions ({} failed, {} dropped), {} resets, {:.3} robot hours{}",
-        summary.actions,
-        summary.failed_actions,
-        summary.dropped_actions,
-        summary.resets,
-        summary.robot_time_ns as f64 / 3.6e12,
-        if summary.stopped { ", stopped by signal" } else { "" }
-    );
-    for f in &summary.files {
-        println!("wrote {}", f.display());
-    }
-    Ok(())
+    Ok(CollectJob {
+        config: collect_config(args, Vec::new())?,
+        robot,
+        policy: args.policy,
+        seed: args.seed,
+    })
 }
 
 fn collect_config(args: &Args, connect: Vec<String>) -> anyhow::Result<CollectConfig> {
@@ -150,8 +117,8 @@ fn collect_config(args: &Args, connect: Vec<String>) -> anyhow::Result<CollectCo
     Ok(config)
 }
 
-fn spawn_sim(args: &Args) -> anyhow::Result<(SimNode, String)> {
-    let spec = SimNodeSpec {
+fn sim_spec(args: &Args) -> SimNodeSpec {
+    SimNodeSpec {
         robot: args.robot.clone(),
         seed: args.sim_seed.unwrap_or(args.seed),
         rope: args.rope.clone().unwrap_or_else(|| "red".into()),
@@ -160,8 +127,5 @@ fn spawn_sim(args: &Args) -> anyhow::Result<(SimNode, String)> {
         height: args.height,
         frame_rate_hz: args.frame_rate_hz,
         sim_config: args.sim_config.clone(),
-    };
-    let node = simnode::spawn(&spec)?;
-    let endpoint = node.endpoint.clone();
-    Ok((node, endpoint))
+    }
 }

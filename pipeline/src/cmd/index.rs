@@ -1,14 +1,17 @@
-//! `ropeline index build [--incremental]` and `ropeline index query --current A.png --goal B.png`.
+//! `ropeline index build [--incremental]` (flags into an [`IndexBuildJob`], `crate::jobs::index`)
+//! and `ropeline index query --current A.png --goal B.png`.
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use ropeline_index::{Filter, KnnIndex, build, build_incremental, load_for};
+use ropeline_index::{Filter, load_for};
 use ropeline_schemas::{Source, Split};
 use ropeline_store::Store;
 
 use crate::Outcome;
 use crate::config::Config;
+use crate::jobs::index::IndexBuildJob;
+use crate::jobs::open_store;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -46,71 +49,44 @@ pub enum IndexCommand {
     },
 }
 
-pub fn run(args: Args, config: &Config) -> Result<Outcome> {
+/// `index query` (the build is the job `crate::jobs::index`).
+pub fn query(args: &Args, config: &Config) -> Result<Outcome> {
+    let IndexCommand::Query {
+        current,
+        goal,
+        k,
+        split,
+        round,
+        source,
+    } = &args.command
+    else {
+        bail!("`index query` was asked for without its arguments (a bug)");
+    };
     let root = config.store.root.as_str();
-    let store = Store::open(root).with_context(|| format!("opening the store at {root}"))?;
-    let dir = index_dir(args.index_dir, root)?;
-    match args.command {
-        IndexCommand::Build { incremental } => build_cmd(&store, &dir, incremental),
-        IndexCommand::Query {
-            current,
-            goal,
-            k,
-            split,
-            round,
-            source,
-        } => {
-            let filter = Filter {
-                split: split
-                    .map(|s| Split::parse(&s).context("--split must be train or val"))
-                    .transpose()?,
-                round,
-                source: source
-                    .map(|s| Source::parse(&s).context("--source must be random, active or demo"))
-                    .transpose()?,
-            };
-            query_cmd(&store, &dir, &current, &goal, k, &filter)
-        }
-    }
+    let store = open_store(root)?;
+    let dir = args.build_job(false).dir(root)?;
+    let filter = Filter {
+        split: split
+            .as_deref()
+            .map(|s| Split::parse(s).context("--split must be train or val"))
+            .transpose()?,
+        round: *round,
+        source: source
+            .as_deref()
+            .map(|s| Source::parse(s).context("--source must be random, active or demo"))
+            .transpose()?,
+    };
+    query_cmd(&store, &dir, current, goal, *k, &filter)
 }
 
-fn index_dir(explicit: Option<PathBuf>, root: &str) -> Result<PathBuf> {
-    if let Some(d) = explicit {
-        return Ok(d);
-    }
-    let local = root.strip_prefix("file://").unwrap_or(root);
-    if local.contains("://") {
-        bail!("the store root {root} is not a local directory; pass --index-dir for the index files");
-    }
-    Ok(Path::new(local).join("_indexes"))
-}
-
-fn build_cmd(store: &Store, dir: &Path, incremental: bool) -> Result<Outcome> {
-    let snap = store.latest_snapshot()?;
-    let previous = if incremental {
-        ropeline_index::build::latest_in(dir)
-    } else {
-        None
-    };
-    let start = std::time::Instant::now();
-    let (index, reused) = match previous {
-        Some((_, path)) => {
-            let prev = KnnIndex::load(&path)?;
-            let n = prev.len();
-            (build_incremental(&snap, Some(prev))?, n)
+impl Args {
+    /// The index-build job at this command's `--index-dir`.
+    pub fn build_job(&self, incremental: bool) -> IndexBuildJob {
+        IndexBuildJob {
+            index_dir: self.index_dir.clone(),
+            incremental,
         }
-        None => (build(&snap)?, 0),
-    };
-    let path = index.save(dir)?;
-    println!(
-        "indexed {} transitions of snapshot {} ({} reused) in {:.1} s -> {}",
-        index.len(),
-        snap.id(),
-        reused.min(index.len()),
-        start.elapsed().as_secs_f64(),
-        path.display()
-    );
-    Ok(Outcome::Success)
+    }
 }
 
 fn query_cmd(store: &Store, dir: &Path, current: &Path, goal: &Path, k: usize, filter: &Filter) -> Result<Outcome> {

@@ -1,16 +1,14 @@
 //! `ropeline shard [--input-size N] [--samples-per-shard N] [--seed N] [--sources random,active]
-//! [--exclude-flagged] [--shard-dir DIR] [--snapshot N]`: the training and validation shards of a
-//! snapshot for the inverse model. Also the helpers `ropeline train` builds its shards with.
+//! [--exclude-flagged] [--shard-dir DIR] [--snapshot N]`: flags into a [`ShardJob`]
+//! (`crate::jobs::shard`).
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use anyhow::{Context, Result, bail};
-use ropeline_schemas::{Source, Split};
-use ropeline_shard::{BuildOutcome, ShardConfig};
-use ropeline_store::{SnapshotId, Store};
+use anyhow::{Context, Result};
+use ropeline_schemas::Source;
 
-use crate::Outcome;
 use crate::config::Config;
+use crate::jobs::shard::ShardJob;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -37,61 +35,26 @@ pub struct Args {
     pub snapshot: Option<u64>,
 }
 
-pub fn run(args: Args, config: &Config) -> Result<Outcome> {
-    let root = config.store.root.as_str();
-    let store = Store::open(root).with_context(|| format!("opening the store at {root}"))?;
-    let dir = shards_root(root, args.shard_dir.clone())?;
-    let mut cfg = shard_config(config);
-    if let Some(n) = args.input_size {
-        cfg.input_size = n;
+impl Args {
+    pub fn job(&self, config: &Config) -> Result<ShardJob> {
+        let mut cfg = config.shard.shard_config();
+        if let Some(n) = self.input_size {
+            cfg.input_size = n;
+        }
+        if let Some(n) = self.samples_per_shard {
+            cfg.samples_per_shard = n;
+        }
+        if let Some(s) = self.seed {
+            cfg.seed = s;
+        }
+        cfg.sources = parse_sources(&self.sources)?;
+        cfg.exclude_flagged = self.exclude_flagged;
+        Ok(ShardJob {
+            config: cfg,
+            shard_dir: self.shard_dir.clone(),
+            snapshot: self.snapshot,
+        })
     }
-    if let Some(n) = args.samples_per_shard {
-        cfg.samples_per_shard = n;
-    }
-    if let Some(s) = args.seed {
-        cfg.seed = s;
-    }
-    cfg.sources = parse_sources(&args.sources)?;
-    cfg.exclude_flagged = args.exclude_flagged;
-    let start = std::time::Instant::now();
-    let out = ensure_shards_at(&store, args.snapshot, &cfg, &dir)?;
-    let set = &out.set;
-    let m = set.manifest();
-    println!(
-        "shard set {} of snapshot {}: {}",
-        set.id(),
-        m.snapshot,
-        set.dir().display()
-    );
-    for split in [Split::Train, Split::Val] {
-        println!(
-            "  {:<5} {} samples in {} shards of up to {} ({}x{} px)",
-            split.as_str(),
-            set.samples(split),
-            m.split(split).shards.len(),
-            m.samples_per_shard,
-            m.input_size,
-            m.input_size
-        );
-    }
-    println!(
-        "  skipped {} transitions (missing or undecodable frames); filtered out {} of other sources, {} flagged",
-        m.skipped.len(),
-        m.filtered.other_source,
-        m.filtered.flagged
-    );
-    for s in m.skipped.iter().take(5) {
-        println!("    {}: {}", s.transition_id, s.reason);
-    }
-    if m.skipped.len() > 5 {
-        println!("    ... and {} more (see manifest.json)", m.skipped.len() - 5);
-    }
-    if out.created {
-        println!("created in {:.1} s", start.elapsed().as_secs_f64());
-    } else {
-        println!("unchanged: an identical set already exists");
-    }
-    Ok(Outcome::Success)
 }
 
 fn parse_sources(names: &[String]) -> Result<Vec<Source>> {
@@ -101,49 +64,4 @@ fn parse_sources(names: &[String]) -> Result<Vec<Source>> {
         .filter(|s| !s.is_empty())
         .map(|s| Source::parse(s).with_context(|| format!("--sources: {s:?} is not random, active or demo")))
         .collect()
-}
-
-/// The shard configuration of `[shard]` (other keys at their defaults), before any flags.
-pub fn shard_config(config: &Config) -> ShardConfig {
-    config.shard.shard_config()
-}
-
-/// Where shard sets live: `explicit` if given, else `<store root>/_shards` for a local store.
-pub fn shards_root(store_root: &str, explicit: Option<PathBuf>) -> Result<PathBuf> {
-    if let Some(d) = explicit {
-        return Ok(d);
-    }
-    let local = store_root.strip_prefix("file://").unwrap_or(store_root);
-    if local.contains("://") {
-        bail!("the store root {store_root} is not a local directory; pass --shard-dir for the shard files");
-    }
-    Ok(Path::new(local).join("_shards"))
-}
-
-/// The shard set of the store's latest snapshot with `cfg` under `shards_root`, built unless an
-/// identical one exists (then `created` is false).
-pub fn ensure_shards(store: &Store, cfg: &ShardConfig, shards_root: &Path) -> Result<BuildOutcome> {
-    ensure_shards_at(store, None, cfg, shards_root)
-}
-
-/// [`ensure_shards`] of snapshot `snapshot` (the latest when `None`).
-pub fn ensure_shards_at(
-    store: &Store,
-    snapshot: Option<u64>,
-    cfg: &ShardConfig,
-    shards_root: &Path,
-) -> Result<BuildOutcome> {
-    let snap = match snapshot {
-        Some(n) => store
-            .snapshot(SnapshotId(n))
-            .with_context(|| format!("opening snapshot {n} of {}", store.root()))?,
-        None => store.latest_snapshot()?,
-    };
-    ropeline_shard::build(&snap, cfg, shards_root).with_context(|| {
-        format!(
-            "building the shards of snapshot {} under {}",
-            snap.id(),
-            shards_root.display()
-        )
-    })
 }

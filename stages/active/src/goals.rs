@@ -10,13 +10,12 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use ropeline_schemas::ImageSize;
 use ropeline_sim::{RopeWorld, SimConfig};
+use ropeline_vision::{ImageFileError, encode_png};
 use serde::{Deserialize, Serialize};
 
 use crate::shapes::{self, ShapeKind};
 use crate::{ActiveError, Result};
 
-/// Where goal buffers live under a store root.
-pub const GOAL_BUFFERS_DIR: &str = "_goal_buffers";
 /// The manifest's file name in a buffer's directory.
 pub const MANIFEST_FILE: &str = "manifest.json";
 /// Draws per goal before giving up on arranging it.
@@ -108,7 +107,7 @@ impl GoalBuffer {
 
     /// Every `.png`, `.jpg` or `.jpeg` file of `dir` (not its subfolders), in file-name order.
     pub fn from_folder(dir: &Path) -> Result<Self> {
-        let files = image_files(dir)?;
+        let files = ropeline_vision::image_files(dir).map_err(image_err)?;
         let mut size = None;
         let mut images = Vec::with_capacity(files.len());
         let mut labels = Vec::with_capacity(files.len());
@@ -148,9 +147,9 @@ impl GoalBuffer {
         for (i, rgb) in self.images.iter().enumerate() {
             let name = format!("goal-{i:03}.png");
             let path = tmp.join(&name);
-            let bytes = encode_png(self.image_size, rgb).map_err(|reason| ActiveError::Image {
+            let bytes = encode_png(self.image_size, rgb).map_err(|e| ActiveError::Image {
                 path: path.clone(),
-                reason,
+                reason: e.to_string(),
             })?;
             std::fs::write(&path, bytes).map_err(io(&path))?;
             names.push(name);
@@ -304,49 +303,19 @@ fn content_id(size: ImageSize, images: &[Vec<u8>]) -> String {
     h.finalize().to_hex()[..32].to_string()
 }
 
-fn image_files(dir: &Path) -> Result<Vec<PathBuf>> {
-    let mut files = Vec::new();
-    for entry in std::fs::read_dir(dir).map_err(io(dir))? {
-        let path = entry.map_err(io(dir))?.path();
-        if path.is_file() && image_extension(&path).is_some() {
-            files.push(path);
-        }
-    }
-    files.sort_by(|a, b| a.file_name().cmp(&b.file_name()));
-    Ok(files)
-}
-
-#[derive(Clone, Copy)]
-enum Format {
-    Png,
-    Jpeg,
-}
-
-fn image_extension(path: &Path) -> Option<Format> {
-    let ext = path.extension()?.to_str()?.to_ascii_lowercase();
-    match ext.as_str() {
-        "png" => Some(Format::Png),
-        "jpg" | "jpeg" => Some(Format::Jpeg),
-        _ => None,
-    }
-}
-
-/// Decodes a PNG or JPEG file to `rgb8`; errors name the file.
+/// Decodes a PNG or JPEG file to `rgb8` with the vision crate's codecs; errors name the file.
 fn decode_image(path: &Path) -> Result<(ImageSize, Vec<u8>)> {
-    let bytes = std::fs::read(path).map_err(io(path))?;
-    let decoded = match image_extension(path) {
-        Some(Format::Jpeg) => ropeline_shard::decode_jpeg(&bytes),
-        _ => ropeline_shard::decode_png(&bytes),
-    };
-    let (w, h, rgb) = decoded.map_err(|reason| ActiveError::Image {
-        path: path.to_path_buf(),
-        reason,
-    })?;
-    Ok((ImageSize::new(w, h), rgb))
+    ropeline_vision::read_image(path).map_err(image_err)
 }
 
-fn encode_png(size: ImageSize, rgb: &[u8]) -> std::result::Result<Vec<u8>, String> {
-    ropeline_shard::encode_png(size.width, size.height, rgb)
+fn image_err(e: ImageFileError) -> ActiveError {
+    match e {
+        ImageFileError::Io { path, source } => ActiveError::Io { path, source },
+        ImageFileError::Decode { path, source } => ActiveError::Image {
+            path,
+            reason: source.to_string(),
+        },
+    }
 }
 
 fn file_name(path: &Path) -> String {

@@ -8,7 +8,7 @@
 //!   crossing), lets it settle and renders it, as a person would arrange a real rope;
 //!   [`GoalBuffer::from_folder`] takes a user's folder of PNG/JPEG photos. Buffers are saved as
 //!   PNGs plus `manifest.json` under `<store>/_goal_buffers/<id>/`.
-//! - [`GoalDirectedPolicy`]: a collector [`Policy`](ropeline_collect::Policy) around any
+//! - [`GoalDirectedPolicy`]: a collector [`Controller`](ropeline_collect::Controller) around any
 //!   [`ropeline_schemas::policy::Policy`] (the inverse model): goals are sampled with a seed, actions
 //!   are recorded with source `active`, a failed prediction falls back to a random action (counted),
 //!   and per goal it tracks how close the rope got ([`thumbnail_distance`]).
@@ -20,7 +20,7 @@ pub mod goals;
 pub mod policy;
 pub mod shapes;
 
-pub use goals::{GOAL_BUFFERS_DIR, GoalBuffer, GoalManifest, GoalSource};
+pub use goals::{GoalBuffer, GoalManifest, GoalSource};
 pub use policy::{GoalDirectedPolicy, GoalProgress, PolicyStats, thumbnail_distance};
 pub use shapes::ShapeKind;
 

@@ -1,4 +1,4 @@
-//! The goal-directed collector policy: sample a goal, ask the inverse model for the action toward
+//! The goal-directed collector controller: sample a goal, ask the inverse model for the action toward
 //! it, and keep score of how close the rope gets.
 //!
 //! Distance to a goal is [`thumbnail_distance`]: the mean absolute difference of the two images'
@@ -8,8 +8,8 @@
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use ropeline_collect::{Decision, Observation, Policy, RandomPolicy};
-use ropeline_schemas::policy::{Observation as ModelObservation, Policy as ModelPolicy};
+use ropeline_collect::{Controller, Decision, FrameView, RandomPolicy};
+use ropeline_schemas::policy::{Observation, Policy};
 use ropeline_schemas::{ImageSize, Source};
 use ropeline_vision::thumbnail;
 use serde::{Deserialize, Serialize};
@@ -75,8 +75,8 @@ struct Pursuit {
     before: Option<f64>,
 }
 
-/// A collector [`Policy`] that drives the rope toward goals sampled from a [`GoalBuffer`], with
-/// the actions of a [`ModelPolicy`] (the inverse model). Deterministic for a seed and model.
+/// A collector [`Controller`] that drives the rope toward goals sampled from a [`GoalBuffer`],
+/// with the actions of a [`Policy`] (the inverse model). Deterministic for a seed and model.
 pub struct GoalDirectedPolicy<M> {
     model: M,
     goals: GoalBuffer,
@@ -89,7 +89,7 @@ pub struct GoalDirectedPolicy<M> {
     stats: PolicyStats,
 }
 
-impl<M: ModelPolicy> GoalDirectedPolicy<M> {
+impl<M: Policy> GoalDirectedPolicy<M> {
     /// Pursues each sampled goal for `actions_per_goal` actions (at least 1; the paper samples a
     /// goal per action) or until a reset, whichever comes first.
     pub fn new(model: M, goals: GoalBuffer, seed: u64, actions_per_goal: u32) -> Self {
@@ -126,15 +126,15 @@ impl<M: ModelPolicy> GoalDirectedPolicy<M> {
     }
 
     /// Scores the last action on the frame it produced, unless a reset came in between.
-    fn score_last(&mut self, observation: &Observation<'_>) {
+    fn score_last(&mut self, view: &FrameView<'_>) {
         let Some(p) = self.pursuit.as_mut() else { return };
         let (goal, before) = (p.goal, p.before.take());
-        if observation.since_reset == 0 {
+        if view.since_reset == 0 {
             // The rope was reset: the frame says nothing about the action; pick a new goal.
             self.pursuit = None;
             return;
         }
-        let (Some(before), Some(after)) = (before, self.distance(observation, goal)) else {
+        let (Some(before), Some(after)) = (before, self.distance(view, goal)) else {
             return;
         };
         let t = &mut self.tallies[goal];
@@ -144,8 +144,8 @@ impl<M: ModelPolicy> GoalDirectedPolicy<M> {
         t.best = Some(t.best.map_or(after, |b| b.min(after)));
     }
 
-    fn distance(&self, observation: &Observation<'_>, goal: usize) -> Option<f64> {
-        let now = thumbnail(observation.rgb, observation.size).ok()?;
+    fn distance(&self, view: &FrameView<'_>, goal: usize) -> Option<f64> {
+        let now = thumbnail(view.rgb, view.size).ok()?;
         let g = self.thumbs.get(goal).filter(|t| !t.is_empty())?;
         Some(thumb_distance(&now, g))
     }
@@ -169,25 +169,25 @@ impl<M: ModelPolicy> GoalDirectedPolicy<M> {
         }
     }
 
-    fn predict(&self, observation: &Observation<'_>, goal: usize) -> Result<ropeline_schemas::Action, String> {
-        let current = ModelObservation::new(observation.size, observation.rgb).map_err(|e| e.to_string())?;
+    fn predict(&self, view: &FrameView<'_>, goal: usize) -> Result<ropeline_schemas::Action, String> {
+        let current = Observation::new(view.size, view.rgb).map_err(|e| e.to_string())?;
         let image = &self.goals.images()[goal];
-        let target = ModelObservation::new(self.goals.image_size(), image).map_err(|e| e.to_string())?;
+        let target = Observation::new(self.goals.image_size(), image).map_err(|e| e.to_string())?;
         self.model.act(&current, &target).map_err(|e| e.to_string())
     }
 }
 
-impl<M: ModelPolicy> Policy for GoalDirectedPolicy<M> {
-    fn decide(&mut self, observation: &Observation<'_>) -> Decision {
-        self.score_last(observation);
+impl<M: Policy> Controller for GoalDirectedPolicy<M> {
+    fn decide(&mut self, view: &FrameView<'_>) -> Decision {
+        self.score_last(view);
         let goal = self.goal();
-        let before = self.distance(observation, goal);
+        let before = self.distance(view, goal);
         if let Some(p) = self.pursuit.as_mut() {
             p.before = before;
         }
         self.tallies[goal].actions += 1;
         self.stats.actions += 1;
-        match self.predict(observation, goal) {
+        match self.predict(view, goal) {
             Ok(action) => {
                 self.stats.predicted += 1;
                 Decision::Act {
@@ -202,7 +202,7 @@ impl<M: ModelPolicy> Policy for GoalDirectedPolicy<M> {
                      (recorded with source random)",
                     self.model.name()
                 );
-                self.fallback.decide(observation)
+                self.fallback.decide(view)
             }
         }
     }
@@ -233,11 +233,11 @@ mod tests {
         fail: bool,
     }
 
-    impl ModelPolicy for Fixed {
+    impl Policy for Fixed {
         fn name(&self) -> &str {
             "fixed"
         }
-        fn act(&self, current: &ModelObservation<'_>, _goal: &ModelObservation<'_>) -> Result<Action, PolicyError> {
+        fn act(&self, current: &Observation<'_>, _goal: &Observation<'_>) -> Result<Action, PolicyError> {
             if self.fail {
                 return Err(PolicyError::NoAction("told to fail".into()));
             }
@@ -269,7 +269,7 @@ mod tests {
         let mut p = GoalDirectedPolicy::new(Fixed { fail }, goals, 9, 2);
         let decisions = (0..6)
             .map(|k| {
-                p.decide(&Observation {
+                p.decide(&FrameView {
                     frame_id: k,
                     size,
                     rgb: &rgb,

@@ -7,19 +7,19 @@ use std::time::{Duration, Instant};
 
 use indicatif::{ProgressBar, ProgressStyle};
 use ropeline_schemas::bus::{
-    ActionRequest, ActionResult, CameraImage, CaptureResult, CollectorEvent, EventKind, JsonMessage, LogMetadata,
-    McapTopic, ResetRequest, ResetResult, RobotEvent, RobotInfo, RobotKeys, RobotState,
+    ActionRequest, ActionResult, CameraImage, CollectorEvent, EventKind, JsonMessage, LogMetadata, McapTopic,
+    ResetRequest, RobotEvent, RobotInfo, RobotKeys, RobotState,
 };
-use ropeline_vision::{RopeColour, SegmentConfig, TableColour, reset_threshold_pixels, segment};
+use ropeline_vision::{SegmentConfig, reset_threshold_pixels, segment};
 
-use crate::link::{BusSample, Incoming, LinkError, RobotLink, decode_reply};
-use crate::policy::{Decision, Observation, Policy};
+use crate::client::{BusSample, ClientError, Pending, RobotClient, open_session, segment_config_for};
+use crate::policy::{Controller, Decision, FrameView};
 use crate::recorder::{RecordError, Recorder, RecorderConfig};
 
 #[derive(Debug, thiserror::Error)]
 pub enum CollectError {
     #[error(transparent)]
-    Link(#[from] LinkError),
+    Robot(#[from] ClientError),
     #[error(transparent)]
     Record(#[from] RecordError),
     #[error("robot {robot} did not answer for {waited:?}; start it (ropeline sim serve) or raise --robot-wait-s")]
@@ -130,20 +130,21 @@ enum Executed {
     Dropped,
 }
 
-enum Pumped {
-    Reply(Result<Vec<u8>, Vec<u8>>),
-    NoReply,
-    Timeout,
-}
-
-struct Collector<'a> {
-    config: CollectConfig,
-    link: RobotLink,
-    robot: Option<RobotInfo>,
+/// The run's log: what is recorded, stamped on the log clock, and what was seen on the way. Kept
+/// apart from the robot client so samples can be handed to it while the client waits.
+#[derive(Default)]
+struct Log {
     recorder: Option<Recorder>,
     recording: bool,
     clock: LogClock,
     seen: Seen,
+}
+
+struct Collector<'a> {
+    config: CollectConfig,
+    client: RobotClient,
+    robot: Option<RobotInfo>,
+    log: Log,
     summary: CollectSummary,
     stop: &'a AtomicBool,
 }
@@ -152,45 +153,40 @@ struct Collector<'a> {
 /// the current action and closes the file properly).
 pub fn collect(
     config: CollectConfig,
-    policy: &mut dyn Policy,
+    controller: &mut dyn Controller,
     stop: &AtomicBool,
 ) -> Result<CollectSummary, CollectError> {
-    let keys = RobotKeys::new(&config.robot).map_err(|e| CollectError::Config(e.to_string()))?;
-    let link = RobotLink::open(&config.connect, keys)?;
+    RobotKeys::new(&config.robot).map_err(|e| CollectError::Config(e.to_string()))?;
+    let client = RobotClient::open_streaming(&config.connect, &config.robot)?;
     let mut c = Collector {
         config,
-        link,
+        client,
         robot: None,
-        recorder: None,
-        recording: false,
-        clock: LogClock::default(),
-        seen: Seen::default(),
+        log: Log::default(),
         summary: CollectSummary::default(),
         stop,
     };
-    let result = c.run(policy);
-    let files = match c.recorder.take() {
+    let result = c.run(controller);
+    let files = match c.log.recorder.take() {
         Some(r) => r.finish()?,
         None => Vec::new(),
     };
     c.summary.files = files;
-    c.summary.robot_time_ns = c.clock.span();
-    let _ = c.link.close();
+    c.summary.robot_time_ns = c.log.clock.span();
+    let _ = c.client.close();
     result.map(|()| c.summary)
 }
 
 /// Subscribe a [`crate::ZenohPolicy`] on the collector's own session is not possible before it
 /// opens, so [`collect_with`] hands the policy constructor the session.
-pub fn collect_with<P: Policy>(
+pub fn collect_with<P: Controller>(
     config: CollectConfig,
     make_policy: impl FnOnce(&zenoh::Session, &RobotKeys) -> Result<P, CollectError>,
     stop: &AtomicBool,
 ) -> Result<CollectSummary, CollectError> {
-    // A separate session for the policy keeps the robot link's incoming queue for robot data only.
+    // A separate session for the policy keeps the robot client's incoming queue for robot data only.
     let keys = RobotKeys::new(&config.robot).map_err(|e| CollectError::Config(e.to_string()))?;
-    let zc = zenoh::Config::from_json5(&ropeline_schemas::bus::zenoh_config_json5(&[], &config.connect))
-        .map_err(|e| LinkError::Zenoh(e.to_string()))?;
-    let session = zenoh::Wait::wait(zenoh::open(zc)).map_err(|e| LinkError::Zenoh(e.to_string()))?;
+    let session = open_session(&config.connect)?;
     let mut policy = make_policy(&session, &keys)?;
     let out = collect(config, &mut policy, stop);
     drop(policy);
@@ -199,7 +195,7 @@ pub fn collect_with<P: Policy>(
 }
 
 impl Collector<'_> {
-    fn run(&mut self, policy: &mut dyn Policy) -> Result<(), CollectError> {
+    fn run(&mut self, controller: &mut dyn Controller) -> Result<(), CollectError> {
         let Some(info) = self.wait_for_robot()? else {
             self.summary.stopped = true;
             return Ok(());
@@ -240,14 +236,14 @@ impl Collector<'_> {
                 since_reset = 0;
                 continue;
             }
-            let observation = Observation {
+            let view = FrameView {
                 frame_id: frame.id,
                 size: frame.image.size,
                 rgb: &frame.image.data,
                 mask: &mask,
                 since_reset,
             };
-            let (action, source) = match policy.decide(&observation) {
+            let (action, source) = match controller.decide(&view) {
                 Decision::Act { action, source } => (action, source),
                 Decision::Wait => {
                     self.drain_for(Duration::from_millis(1))?;
@@ -257,14 +253,16 @@ impl Collector<'_> {
             };
             let request = ActionRequest::from_action(next_action_id, &action, source);
             next_action_id += 1;
-            let t = self.clock.last;
-            self.record(McapTopic::ActionRequest, None, t, t, &request.to_json())?;
+            let t = self.log.clock.last;
+            self.log
+                .record(McapTopic::ActionRequest, None, t, t, &request.to_json())?;
             match self.execute(&request)? {
                 Some(Executed::Done(result)) => {
                     self.summary.actions += 1;
                     self.summary.failed_actions += u64::from(!result.ok);
                     since_reset += 1;
-                    frame = self.frame_after(result.frame_after, |s| s.finished_action == Some(result.action_id))?;
+                    let id = result.action_id;
+                    frame = self.frame_after(result.frame_after, move |s| s.finished_action == Some(id))?;
                 }
                 Some(Executed::Dropped) => {
                     self.summary.dropped_actions += 1;
@@ -275,7 +273,7 @@ impl Collector<'_> {
                     break;
                 }
             }
-            self.rotate_if_due()?;
+            self.log.rotate_if_due()?;
             self.update_progress(&progress, started);
         }
         progress.finish_and_clear();
@@ -283,18 +281,7 @@ impl Collector<'_> {
     }
 
     fn segment_config(&self, info: &RobotInfo) -> SegmentConfig {
-        if let Some(s) = self.config.segment {
-            return s;
-        }
-        let rope = info.rope.parse().unwrap_or_else(|e| {
-            tracing::warn!("{e}; segmenting as a red rope");
-            RopeColour::Red
-        });
-        let table = info.table.parse().unwrap_or_else(|e| {
-            tracing::warn!("{e}; segmenting on a green table");
-            TableColour::Green
-        });
-        SegmentConfig::for_presets(rope, table)
+        self.config.segment.unwrap_or_else(|| segment_config_for(info))
     }
 
     fn start_recording(&mut self, info: &RobotInfo) -> Result<(), CollectError> {
@@ -309,23 +296,22 @@ impl Collector<'_> {
             calibration: info.calibration.clone(),
             round: self.config.round,
         };
-        self.recorder = Some(Recorder::create(self.config.recorder.clone(), metadata)?);
-        self.clock.stamp(info.robot_time_ns);
-        self.recording = true;
+        self.log.recorder = Some(Recorder::create(self.config.recorder.clone(), metadata)?);
+        self.log.clock.stamp(info.robot_time_ns);
+        self.log.recording = true;
         Ok(())
     }
 
     /// Polls `info` until the robot answers; `None` if stopped while waiting.
     fn wait_for_robot(&mut self) -> Result<Option<RobotInfo>, CollectError> {
         let started = Instant::now();
-        let key = self.link.keys().info();
         let mut warned = false;
         let mut last_open = Instant::now();
         loop {
             if self.stop.load(Ordering::Relaxed) {
                 return Ok(None);
             }
-            match self.query::<RobotInfo>(&key, None, Duration::from_secs(2)) {
+            match self.query(|c| c.send_info(Duration::from_secs(2)))? {
                 Ok(info) => {
                     self.note_robot(&info)?;
                     return Ok(Some(info));
@@ -339,7 +325,7 @@ impl Collector<'_> {
                     // Zenoh does not retry a connection that failed before it was ever up, so a
                     // robot that starts after the collector needs a fresh session.
                     if last_open.elapsed() > Duration::from_secs(2) {
-                        self.reopen_link()?;
+                        self.reopen_client()?;
                         last_open = Instant::now();
                     }
                 }
@@ -354,11 +340,10 @@ impl Collector<'_> {
     }
 
     /// Replaces the Zenoh session; samples still queued on the old one are recorded first.
-    fn reopen_link(&mut self) -> Result<(), CollectError> {
+    fn reopen_client(&mut self) -> Result<(), CollectError> {
         self.drain_for(Duration::from_millis(1))?;
-        let keys = self.link.keys().clone();
-        let fresh = RobotLink::open(&self.config.connect, keys)?;
-        let old = std::mem::replace(&mut self.link, fresh);
+        let fresh = RobotClient::open_streaming(&self.config.connect, &self.config.robot)?;
+        let old = std::mem::replace(&mut self.client, fresh);
         let _ = old.close();
         Ok(())
     }
@@ -367,7 +352,7 @@ impl Collector<'_> {
     fn note_robot(&mut self, info: &RobotInfo) -> Result<(), CollectError> {
         let restarted = self.robot.as_ref().is_some_and(|old| old.session != info.session);
         if restarted {
-            self.clock.robot_restarted(info.robot_time_ns);
+            self.log.clock.robot_restarted(info.robot_time_ns);
             self.collector_event(
                 "robot_restarted",
                 format!("robot {} restarted (new session)", info.robot),
@@ -378,8 +363,8 @@ impl Collector<'_> {
     }
 
     fn capture(&mut self) -> Result<Frame, CollectError> {
-        let key = self.link.keys().capture();
-        let result: CaptureResult = self.query(&key, None, self.config.reply_timeout)?;
+        let timeout = self.config.reply_timeout;
+        let result = self.query(|c| c.send_capture(timeout))??;
         self.frame_after(result.frame_id, |_| true)
     }
 
@@ -390,6 +375,7 @@ impl Collector<'_> {
             s.rgb.as_ref().is_some_and(|(f, _)| *f == id) && s.depth_id == Some(id) && finished(s)
         })?;
         let rgb = self
+            .log
             .seen
             .rgb
             .as_ref()
@@ -408,20 +394,21 @@ impl Collector<'_> {
     }
 
     fn execute(&mut self, request: &ActionRequest) -> Result<Option<Executed>, CollectError> {
-        let key = self.link.keys().execute();
+        let timeout = self.config.reply_timeout;
         loop {
-            match self.query::<ActionResult>(&key, Some(request.to_json()), self.config.reply_timeout) {
+            match self.query(|c| c.send_execute(request, timeout))? {
                 Ok(result) => {
-                    let t = self.clock.stamp(result.settled_at_ns);
-                    self.record(McapTopic::ActionResult, None, t, t, &result.to_json())?;
+                    let t = self.log.clock.stamp(result.settled_at_ns);
+                    self.log
+                        .record(McapTopic::ActionResult, None, t, t, &result.to_json())?;
                     return Ok(Some(Executed::Done(result)));
                 }
-                Err(LinkError::Refused { error, .. }) => {
+                Err(ClientError::Refused { error, .. }) => {
                     let message = format!("robot refused action {}: {}", request.action_id, error.message);
                     self.action_event("action_dropped", Some(request.action_id), message)?;
                     return Ok(Some(Executed::Dropped));
                 }
-                Err(e @ LinkError::BadReply { .. }) => return Err(e.into()),
+                Err(e @ ClientError::BadReply { .. }) => return Err(e.into()),
                 Err(e) => {
                     self.collector_event("robot_silent", e.to_string())?;
                     let session = self.robot.as_ref().map(|r| r.session);
@@ -445,19 +432,20 @@ impl Collector<'_> {
     }
 
     fn reset(&mut self, request: ResetRequest) -> Result<Frame, CollectError> {
-        let key = self.link.keys().reset();
-        let t = self.clock.last;
-        self.record(McapTopic::ResetRequest, None, t, t, &request.to_json())?;
+        let timeout = self.config.reply_timeout;
+        let t = self.log.clock.last;
+        self.log
+            .record(McapTopic::ResetRequest, None, t, t, &request.to_json())?;
         loop {
-            match self.query::<ResetResult>(&key, Some(request.to_json()), self.config.reply_timeout) {
+            match self.query(|c| c.send_reset(&request, timeout))? {
                 Ok(result) => {
-                    let t = self.clock.stamp(result.settled_at_ns);
-                    self.record(McapTopic::ResetResult, None, t, t, &result.to_json())?;
+                    let t = self.log.clock.stamp(result.settled_at_ns);
+                    self.log.record(McapTopic::ResetResult, None, t, t, &result.to_json())?;
                     self.summary.resets += 1;
                     let id = request.reset_id;
                     return self.frame_after(result.frame_after, move |s| s.finished_reset == Some(id));
                 }
-                Err(e @ (LinkError::BadReply { .. } | LinkError::Refused { .. })) => return Err(e.into()),
+                Err(e @ (ClientError::BadReply { .. } | ClientError::Refused { .. })) => return Err(e.into()),
                 Err(e) => {
                     self.collector_event("robot_silent", e.to_string())?;
                     if self.wait_for_robot()?.is_none() {
@@ -468,69 +456,69 @@ impl Collector<'_> {
         }
     }
 
-    /// One query; samples arriving meanwhile are recorded.
+    /// One query, sent by `send`; samples arriving meanwhile are recorded. The outer error is a
+    /// failure to record (fatal), the inner one how the query failed (the robot may be silent).
     fn query<T: JsonMessage>(
         &mut self,
-        key: &str,
-        payload: Option<Vec<u8>>,
-        timeout: Duration,
-    ) -> Result<T, LinkError> {
-        let id = self.link.send_query(key, payload, timeout)?;
-        let deadline = Instant::now() + timeout + Duration::from_secs(1);
-        match self
-            .pump(deadline, Some(id))
-            .map_err(|e| LinkError::Zenoh(e.to_string()))?
-        {
-            Pumped::Reply(reply) => decode_reply(key, reply),
-            Pumped::NoReply => Err(LinkError::NoRobot { key: key.to_owned() }),
-            Pumped::Timeout => Err(LinkError::Timeout {
-                key: key.to_owned(),
-                timeout,
-            }),
-        }
-    }
-
-    /// Handles incoming samples until the reply to `query` (if any) or the deadline.
-    fn pump(&mut self, deadline: Instant, query: Option<u64>) -> Result<Pumped, RecordError> {
-        loop {
-            let Some(left) = deadline.checked_duration_since(Instant::now()) else {
-                return Ok(Pumped::Timeout);
-            };
-            let incoming = match self.link.incoming().recv_timeout(left) {
-                Ok(i) => i,
-                Err(_) => return Ok(Pumped::Timeout),
-            };
-            match incoming {
-                Incoming::Sample(s) => self.on_sample(s)?,
-                Incoming::Reply { query_id, reply } if Some(query_id) == query => return Ok(Pumped::Reply(reply)),
-                Incoming::QueryDone { query_id } if Some(query_id) == query => return Ok(Pumped::NoReply),
-                Incoming::Ignored { key, why } => tracing::debug!(%key, "ignored sample: {why}"),
-                Incoming::Reply { .. } | Incoming::QueryDone { .. } => {}
-            }
-        }
+        send: impl FnOnce(&mut RobotClient) -> Result<Pending<T>, ClientError>,
+    ) -> Result<Result<T, ClientError>, RecordError> {
+        let pending = match send(&mut self.client) {
+            Ok(p) => p,
+            Err(e) => return Ok(Err(e)),
+        };
+        self.client.await_reply(pending, |s| self.log.on_sample(s))
     }
 
     fn drain_for(&mut self, d: Duration) -> Result<(), CollectError> {
-        self.pump(Instant::now() + d, None)?;
+        self.client
+            .handle_samples_until(Instant::now() + d, |s| self.log.on_sample(s).map(|()| false))?;
         Ok(())
     }
 
     /// Handles samples until `cond` holds or `timeout` passes; whether it holds.
     fn wait_until(&mut self, timeout: Duration, cond: impl Fn(&Seen) -> bool) -> Result<bool, CollectError> {
-        let deadline = Instant::now() + timeout;
-        while !cond(&self.seen) {
-            let Some(left) = deadline.checked_duration_since(Instant::now()) else {
-                return Ok(false);
-            };
-            match self.link.incoming().recv_timeout(left) {
-                Ok(Incoming::Sample(s)) => self.on_sample(s)?,
-                Ok(_) => {}
-                Err(_) => return Ok(false),
-            }
+        if cond(&self.log.seen) {
+            return Ok(true);
         }
-        Ok(true)
+        let log = &mut self.log;
+        let held = self.client.handle_samples_until(Instant::now() + timeout, |s| {
+            log.on_sample(s)?;
+            Ok::<bool, RecordError>(cond(&log.seen))
+        })?;
+        Ok(held)
     }
 
+    fn collector_event(&mut self, kind: &str, message: String) -> Result<(), RecordError> {
+        self.log.event(kind, None, message)
+    }
+
+    fn action_event(&mut self, kind: &str, action_id: Option<u64>, message: String) -> Result<(), RecordError> {
+        self.log.event(kind, action_id, message)
+    }
+
+    fn progress_bar(&self) -> ProgressBar {
+        if !self.config.progress {
+            return ProgressBar::hidden();
+        }
+        let bar = ProgressBar::new(self.config.actions);
+        if let Ok(style) = ProgressStyle::with_template("{bar:30} {pos}/{len} actions {msg} [{elapsed}]") {
+            bar.set_style(style);
+        }
+        bar
+    }
+
+    fn update_progress(&self, bar: &ProgressBar, started: Instant) {
+        bar.set_position(self.summary.actions);
+        let hours = self.log.clock.span() as f64 / 3.6e12;
+        let rate = self.summary.actions as f64 / started.elapsed().as_secs_f64().max(1e-9);
+        bar.set_message(format!(
+            "| {} resets | {hours:.2} robot h | {rate:.1} actions/s",
+            self.summary.resets
+        ));
+    }
+}
+
+impl Log {
     fn on_sample(&mut self, s: BusSample) -> Result<(), RecordError> {
         if !self.recording {
             return Ok(());
@@ -585,11 +573,8 @@ impl Collector<'_> {
         }
     }
 
-    fn collector_event(&mut self, kind: &str, message: String) -> Result<(), RecordError> {
-        self.action_event(kind, None, message)
-    }
-
-    fn action_event(&mut self, kind: &str, action_id: Option<u64>, message: String) -> Result<(), RecordError> {
+    /// Records a collector event (and logs it as a warning).
+    fn event(&mut self, kind: &str, action_id: Option<u64>, message: String) -> Result<(), RecordError> {
         tracing::warn!(kind, "{message}");
         let t = self.clock.last;
         let ev = CollectorEvent {
@@ -606,27 +591,6 @@ impl Collector<'_> {
             r.rotate_if_due(self.clock.last)?;
         }
         Ok(())
-    }
-
-    fn progress_bar(&self) -> ProgressBar {
-        if !self.config.progress {
-            return ProgressBar::hidden();
-        }
-        let bar = ProgressBar::new(self.config.actions);
-        if let Ok(style) = ProgressStyle::with_template("{bar:30} {pos}/{len} actions {msg} [{elapsed}]") {
-            bar.set_style(style);
-        }
-        bar
-    }
-
-    fn update_progress(&self, bar: &ProgressBar, started: Instant) {
-        bar.set_position(self.summary.actions);
-        let hours = self.clock.span() as f64 / 3.6e12;
-        let rate = self.summary.actions as f64 / started.elapsed().as_secs_f64().max(1e-9);
-        bar.set_message(format!(
-            "| {} resets | {hours:.2} robot h | {rate:.1} actions/s",
-            self.summary.resets
-        ));
     }
 }
 

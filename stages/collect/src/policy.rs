@@ -1,4 +1,6 @@
-//! Policies: what to do next, given the current camera frame.
+//! The collector's controllers: what to do next, given the current camera frame. (The
+//! goal-conditioned `ropeline_schemas::policy::Policy` of the models is another thing: a
+//! [`Controller`] may ask one, as active collection's goal-directed controller does.)
 
 use std::f64::consts::TAU;
 use std::time::Duration;
@@ -13,8 +15,8 @@ use ropeline_vision::RopeMask;
 use zenoh::Wait;
 use zenoh::pubsub::Subscriber;
 
-/// The current frame as a policy sees it.
-pub struct Observation<'a> {
+/// The current frame as a controller sees it.
+pub struct FrameView<'a> {
     /// Frame id of the image.
     pub frame_id: u64,
     pub size: ImageSize,
@@ -26,7 +28,7 @@ pub struct Observation<'a> {
     pub since_reset: u64,
 }
 
-/// A policy's answer.
+/// A controller's answer.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Decision {
     Act {
@@ -35,13 +37,14 @@ pub enum Decision {
     },
     /// Nothing to do yet (e.g. no proposal arrived); ask again.
     Wait,
-    /// The policy is done.
+    /// The controller is done.
     Stop,
 }
 
-/// Chooses actions. The collector asks it once per action, with the frame just after the last one.
-pub trait Policy {
-    fn decide(&mut self, observation: &Observation<'_>) -> Decision;
+/// Chooses the collector's actions. The collector asks it once per action, with the frame just
+/// after the last one.
+pub trait Controller {
+    fn decide(&mut self, view: &FrameView<'_>) -> Decision;
 }
 
 /// The paper's self-supervised policy: a pick uniformly among the rope's pixels (anywhere in the
@@ -57,16 +60,16 @@ impl RandomPolicy {
         }
     }
 
-    fn pick(&mut self, observation: &Observation<'_>) -> PixelPoint {
-        let count = observation.mask.count();
+    fn pick(&mut self, view: &FrameView<'_>) -> PixelPoint {
+        let count = view.mask.count();
         let (x, y) = if count == 0 {
             (
-                self.rng.random_range(0..observation.size.width),
-                self.rng.random_range(0..observation.size.height),
+                self.rng.random_range(0..view.size.width),
+                self.rng.random_range(0..view.size.height),
             )
         } else {
             let k = self.rng.random_range(0..count);
-            observation.mask.pixels().nth(k).unwrap_or((0, 0))
+            view.mask.pixels().nth(k).unwrap_or((0, 0))
         };
         // Uniform within the chosen pixel.
         let (dx, dy): (f64, f64) = (self.rng.random_range(0.0..1.0), self.rng.random_range(0.0..1.0));
@@ -74,12 +77,12 @@ impl RandomPolicy {
     }
 }
 
-impl Policy for RandomPolicy {
-    fn decide(&mut self, observation: &Observation<'_>) -> Decision {
-        let pick = self.pick(observation);
+impl Controller for RandomPolicy {
+    fn decide(&mut self, view: &FrameView<'_>) -> Decision {
+        let pick = self.pick(view);
         let theta = self.rng.random_range(0.0..TAU);
         let length = self.rng.random_range(MIN_LENGTH_M..=MAX_LENGTH_M);
-        match Action::new(observation.size, pick, theta, length) {
+        match Action::new(view.size, pick, theta, length) {
             Ok(action) => Decision::Act {
                 action,
                 source: Source::Random,
@@ -126,12 +129,12 @@ impl ZenohPolicy {
     }
 }
 
-impl Policy for ZenohPolicy {
-    fn decide(&mut self, observation: &Observation<'_>) -> Decision {
+impl Controller for ZenohPolicy {
+    fn decide(&mut self, view: &FrameView<'_>) -> Decision {
         let Ok(bytes) = self.rx.recv_timeout(self.poll) else {
             return Decision::Wait;
         };
-        match decode_proposal(&bytes, observation.size) {
+        match decode_proposal(&bytes, view.size) {
             Ok((action, source)) => Decision::Act { action, source },
             Err(message) => {
                 self.skipped += 1;
@@ -171,7 +174,7 @@ mod tests {
     #[test]
     fn random_picks_land_on_rope_pixels_and_are_seeded() {
         let (size, rgb, mask) = observation_parts();
-        let obs = Observation {
+        let view = FrameView {
             frame_id: 0,
             size,
             rgb: &rgb,
@@ -180,7 +183,7 @@ mod tests {
         };
         let draw = |seed| {
             let mut p = RandomPolicy::new(seed);
-            (0..50).map(|_| p.decide(&obs)).collect::<Vec<_>>()
+            (0..50).map(|_| p.decide(&view)).collect::<Vec<_>>()
         };
         let a = draw(7);
         assert_eq!(a, draw(7));

@@ -14,13 +14,8 @@ fn serve() -> LocalNode {
     let world = ScriptedWorld::with_image(ImageSize::new(40, 40)).unwrap();
     let config = NodeConfig {
         robot: "scripted".into(),
-        listen: vec![],
-        connect: vec![],
-        frame_rate_hz: 1.0,
         state_rate_hz: 5.0,
-        rope: "red".into(),
-        table: "green".into(),
-        seed: 0,
+        ..NodeConfig::default()
     };
     LocalNode::serve(world, config).unwrap()
 }

@@ -7,8 +7,10 @@
 
 use std::time::Instant;
 
-use ropeline_eval::demo::{DemoConfig, Shape, demonstrate};
-use ropeline_eval::imitate::{ImitateConfig, ReplayPolicy, RobotClient, imitate};
+use ropeline_collect::RobotClient;
+use ropeline_eval::demo::{DemoConfig, Shape};
+use ropeline_eval::demonstrate;
+use ropeline_eval::imitate::{ImitateConfig, ReplayPolicy, imitate};
 use ropeline_robot::{LocalNode, NodeConfig};
 use ropeline_sim::RopeWorld;
 
@@ -35,13 +37,10 @@ fn main() {
 
     let config = NodeConfig {
         robot: "bench".into(),
-        listen: vec![],
-        connect: vec![],
         frame_rate_hz: 0.0,
         state_rate_hz: 0.0,
-        rope: "red".into(),
-        table: "green".into(),
         seed: 1,
+        ..NodeConfig::default()
     };
     let node = LocalNode::serve(RopeWorld::new(sim, 1).expect("a world"), config).expect("a local node");
     let mut robot = RobotClient::open(std::slice::from_ref(&node.endpoint), "bench").expect("a client");

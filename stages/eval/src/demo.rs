@@ -26,8 +26,10 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 
 use ropeline_schemas::action::{MAX_LENGTH_M, MIN_LENGTH_M};
+use ropeline_schemas::seeded::SplitMix64;
 use ropeline_schemas::{Action, ActionError, ImageSize, PixelPoint, TablePoint};
 use ropeline_sim::{RopeState, RopeWorld, SegmentPose, SimConfig, SimError};
+use ropeline_vision::{ImageFileError, encode_png};
 use serde::{Deserialize, Serialize};
 
 /// The shapes of the paper's demonstrations.
@@ -146,24 +148,6 @@ pub fn mean_distance(state: &RopeState, target: &[TablePoint]) -> f64 {
     sum / n as f64
 }
 
-/// A small deterministic generator for the seed's variations (SplitMix64).
-pub(crate) struct SplitMix(pub(crate) u64);
-
-impl SplitMix {
-    pub(crate) fn unit(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^= z >> 31;
-        (z >> 11) as f64 / (1u64 << 53) as f64
-    }
-
-    pub(crate) fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.unit()
-    }
-}
-
 /// Sinusoids per table axis in [`perturb_state`]'s noise: few, so it bends the rope gently.
 const PERTURB_WAVES: usize = 3;
 
@@ -207,7 +191,7 @@ pub fn perturb_state(state: &RopeState, seed: u64, amplitude_m: f64) -> RopeStat
 /// Per segment, the raw table-plane noise: for each axis, sinusoids `a · (sin(ω s + φ) − sin φ)`
 /// of the rope's fraction `s`, which vanish at the clamp and have at most 1.5 periods along the rope.
 fn smooth_noise(n: usize, seed: u64) -> Vec<[f64; 2]> {
-    let mut rng = SplitMix(seed ^ 0x9E12_7B0B_5EED_0001);
+    let mut rng = SplitMix64::new(seed ^ 0x9E12_7B0B_5EED_0001);
     let waves: Vec<[(f64, f64, f64); 2]> = (0..PERTURB_WAVES)
         .map(|_| [0, 1].map(|_| (rng.range(-1.0, 1.0), rng.range(0.5 * PI, 3.0 * PI), rng.range(0.0, TAU))))
         .collect();
@@ -273,7 +257,7 @@ fn max_displacement(a: &RopeState, b: &RopeState) -> f64 {
 pub fn target_shape(shape: Shape, seed: u64, config: &SimConfig) -> Result<Vec<TablePoint>, DemoError> {
     let rope = &config.rope;
     let length = rope.length_m;
-    let mut rng = SplitMix(seed ^ 0x0000_005E_ED0F_DE30);
+    let mut rng = SplitMix64::new(seed ^ 0x0000_005E_ED0F_DE30);
     let side = if rng.unit() < 0.5 { 1.0 } else { -1.0 };
     // The shape in the clamp's frame: u along the clamp's direction, v to its left.
     let uv: Vec<(f64, f64)> = match shape {
@@ -376,12 +360,9 @@ fn farthest_first(state: &RopeState, target: &[TablePoint]) -> Vec<usize> {
     order.into_iter().map(|(i, _)| i).collect()
 }
 
-/// Plays the human: a demonstration of `shape` from a straight rope, varied by `seed`.
-/// The overhand knot is arranged by hand instead (see [`crate::knot_demo`]): no actions.
-pub fn demonstrate(shape: Shape, seed: u64, cfg: &DemoConfig) -> Result<Demonstration, DemoError> {
-    if shape == Shape::OverhandKnot {
-        return crate::knot_demo::demonstrate_knot(seed, cfg);
-    }
+/// Plays the human for a drawn shape (L, S, W): a demonstration from a straight rope, varied by
+/// `seed`. [`crate::demonstrate`] chooses between this and the knot.
+pub fn demonstrate_shape(shape: Shape, seed: u64, cfg: &DemoConfig) -> Result<Demonstration, DemoError> {
     let mut sim = cfg.sim.clone();
     sim.rope.initial_bend_std_rad = 0.0;
     let target = target_shape(shape, seed, &sim)?;
@@ -458,9 +439,9 @@ pub fn save_demo_folder(demo: &Demonstration, dir: &Path) -> Result<(), DemoErro
     for (t, rgb) in demo.images.iter().enumerate() {
         let name = format!("step-{t:03}.png");
         let path = dir.join(&name);
-        let bytes = encode_png(demo.image_size, rgb).map_err(|reason| DemoError::Image {
+        let bytes = encode_png(demo.image_size, rgb).map_err(|e| DemoError::Image {
             path: path.clone(),
-            reason,
+            reason: e.to_string(),
         })?;
         std::fs::write(&path, bytes).map_err(io_err(&path))?;
         names.push(name);
@@ -483,52 +464,20 @@ pub fn save_demo_folder(demo: &Demonstration, dir: &Path) -> Result<(), DemoErro
 /// Reads a user's demonstration: every `.png`, `.jpg` or `.jpeg` file of `dir` (not its
 /// subfolders), in file-name order, decoded to `rgb8`. Other files (like `demo.json`) are ignored.
 pub fn load_image_folder(dir: &Path) -> Result<Vec<(ImageSize, Vec<u8>)>, DemoError> {
-    let mut files: Vec<PathBuf> = Vec::new();
-    for entry in std::fs::read_dir(dir).map_err(io_err(dir))? {
-        let path = entry.map_err(io_err(dir))?.path();
-        let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
-        if path.is_file() && matches!(ext.as_deref(), Some("png" | "jpg" | "jpeg")) {
-            files.push(path);
-        }
-    }
-    files.sort_by(|a, b| a.file_name().cmp(&b.file_name()));
-    files
-        .iter()
-        .map(|path| {
-            let bytes = std::fs::read(path).map_err(io_err(path))?;
-            let ext = path
-                .extension()
-                .and_then(|e| e.to_str())
-                .unwrap_or("")
-                .to_ascii_lowercase();
-            let decoded = if ext == "png" {
-                decode_with(ropeline_shard::decode_png, &bytes)
-            } else {
-                decode_with(ropeline_shard::decode_jpeg, &bytes)
-            };
-            decoded.map_err(|reason| DemoError::Image {
-                path: path.clone(),
-                reason,
-            })
-        })
-        .collect()
-}
-
-pub(crate) fn encode_png(size: ImageSize, rgb: &[u8]) -> Result<Vec<u8>, String> {
-    ropeline_shard::encode_png(size.width, size.height, rgb)
-}
-
-/// An image decoder of `ropeline_shard`: bytes to `(width, height, rgb8)`, or why not.
-type Decoder = fn(&[u8]) -> Result<(u32, u32, Vec<u8>), String>;
-
-/// PNG or JPEG bytes to `rgb8` with the shards' decoders, so every stage reads images alike.
-fn decode_with(decode: Decoder, bytes: &[u8]) -> Result<(ImageSize, Vec<u8>), String> {
-    decode(bytes).map(|(w, h, rgb)| (ImageSize::new(w, h), rgb))
+    let images = ropeline_vision::read_image_folder(dir).map_err(|e| match e {
+        ImageFileError::Io { path, source } => DemoError::Io { path, source },
+        ImageFileError::Decode { path, source } => DemoError::Image {
+            path,
+            reason: source.to_string(),
+        },
+    })?;
+    Ok(images.into_iter().map(|image| (image.size, image.rgb)).collect())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::demonstrate::demonstrate;
 
     fn cfg() -> DemoConfig {
         DemoConfig::default()

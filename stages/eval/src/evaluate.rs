@@ -11,12 +11,13 @@
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
+use ropeline_collect::RobotClient;
 use ropeline_schemas::policy::Policy;
 use ropeline_schemas::{Action, CameraCalibration, PixelPoint, TablePoint};
 use serde::{Deserialize, Serialize};
 
 use crate::demo::{Demonstration, Shape, perturb_state};
-use crate::imitate::{GoalMode, ImitateConfig, ImitateError, ImitationRun, RobotClient, imitate};
+use crate::imitate::{GoalMode, ImitateConfig, ImitateError, ImitationRun, imitate};
 use crate::knot::has_overhand_knot;
 use crate::results::{
     DrawnAction, ExecutionStrip, KnotResult, MethodCurve, RunFailure, RunRecord, ShapeResult, StepStat,
@@ -155,7 +156,7 @@ fn run_one(
     let demo = &demos[spec.demo];
     let method = &methods[spec.method];
     let start = perturb_state(&demo.states[0], start_seed(demo, spec.repeat), cfg.start_perturbation_m);
-    let start = serde_json::to_value(&start).map_err(|e| ImitateError::Record(format!("start state: {e}")))?;
+    let start = serde_json::to_value(&start).map_err(|e| ImitateError::StartState(e.to_string()))?;
     let images: Vec<_> = demo.images.iter().map(|rgb| (demo.image_size, rgb.clone())).collect();
     let mut imitate_cfg = cfg.imitate.clone();
     imitate_cfg.goal = method.goal;

@@ -23,9 +23,10 @@
 use std::f64::consts::{PI, TAU};
 
 use ropeline_schemas::TablePoint;
+use ropeline_schemas::seeded::SplitMix64;
 use ropeline_sim::{RopeState, RopeWorld, SegmentPose, SimConfig};
 
-use crate::demo::{DemoConfig, DemoError, Demonstration, Shape, SplitMix};
+use crate::demo::{DemoConfig, DemoError, Demonstration, Shape};
 use crate::knot::has_overhand_knot;
 
 /// Points of the dense trefoil curve before resampling: fine enough that chords are arcs.
@@ -201,7 +202,7 @@ struct Variation {
 
 impl Variation {
     fn of_seed(seed: u64) -> Self {
-        let mut rng = SplitMix(seed ^ 0x0000_C0FF_EE0F_4A07);
+        let mut rng = SplitMix64::new(seed ^ 0x0000_C0FF_EE0F_4A07);
         let mirror = rng.unit() < 0.5;
         let turn_rad = rng.range(-0.12, 0.12);
         let fractions = STEPS.iter().map(|&(lo, hi)| rng.range(lo, hi)).collect();

@@ -6,9 +6,10 @@
 //!   a straight rope, planned on the true state; [`knot_demo`]: an overhand knot arranged by hand
 //!   through keyframe states, images and states but no actions), demonstration folders, and the
 //!   seeded start perturbation of repeats. True states and actions are for evaluation only.
-//! - [`imitate`]: the loop. A [`RobotClient`] talks to a robot node over Zenoh (reset, optionally
-//!   to a true state; execute; the frame after; the simulator's true state; MCAP recording of
-//!   everything it sends and sees); [`imitate()`] asks a [`Policy`](ropeline_schemas::policy::Policy)
+//! - [`imitate`]: the loop. A [`RobotClient`](ropeline_collect::RobotClient) (the collector's
+//!   client of the robot bus) talks to a robot node over Zenoh (reset, optionally to a true state;
+//!   execute; the frame after; the simulator's true state; MCAP recording of everything it sends
+//!   and sees); [`imitate()`] asks a [`Policy`](ropeline_schemas::policy::Policy)
 //!   for each step's action toward the next demonstration image (or only the last one:
 //!   [`GoalMode::FinalOnly`]), snaps the pick onto the rope ([`snap`]), executes and measures.
 //! - [`evaluate`]: the protocol — runs planned over demonstrations × methods × repeats, spread
@@ -36,6 +37,7 @@
 //! ```
 
 pub mod demo;
+pub mod demonstrate;
 pub mod evaluate;
 pub mod imitate;
 pub mod knot;
@@ -45,7 +47,8 @@ pub mod results;
 pub mod saved;
 pub mod snap;
 
-pub use demo::{DemoConfig, DemoError, Demonstration, Shape, demonstrate, load_image_folder, save_demo_folder};
-pub use imitate::{GoalMode, ImitateConfig, ImitateError, ImitationRun, ReplayPolicy, RobotClient, imitate};
+pub use demo::{DemoConfig, DemoError, Demonstration, Shape, load_image_folder, save_demo_folder};
+pub use demonstrate::demonstrate;
+pub use imitate::{GoalMode, ImitateConfig, ImitateError, ImitationRun, ReplayPolicy, imitate};
 pub use knot::{KnotReport, analyse, analyse_polyline, has_overhand_knot};
 pub use snap::{Snapped, snap_pick};

@@ -8,9 +8,9 @@
 use std::path::{Path, PathBuf};
 
 use ropeline_schemas::ImageSize;
+use ropeline_vision::{decode_png, encode_png};
 use serde::{Deserialize, Serialize};
 
-use crate::demo::encode_png;
 use crate::results::{DrawnAction, ExecutionStrip, FeatureSample, PickHeatmap};
 
 #[derive(Debug, thiserror::Error)]
@@ -75,9 +75,9 @@ fn write_png(path: &Path, size: ImageSize, rgb: &[u8]) -> Result<(), SavedError>
 
 fn read_png(path: &Path, size: ImageSize) -> Result<Vec<u8>, SavedError> {
     let bytes = std::fs::read(path).map_err(io(path))?;
-    let (w, h, rgb) = ropeline_shard::decode_png(&bytes).map_err(|e| bad(path, e))?;
-    if ImageSize::new(w, h) != size {
-        return Err(bad(path, format!("image is {w}×{h}, the record says {size}")));
+    let (got, rgb) = decode_png(&bytes).map_err(|e| bad(path, e))?;
+    if got != size {
+        return Err(bad(path, format!("image is {got}, the record says {size}")));
     }
     Ok(rgb)
 }

@@ -2,8 +2,10 @@
 //! demonstrator's own actions from the demonstration's first state reproduces the demonstration,
 //! and a pick off the rope is snapped onto it.
 
-use ropeline_eval::demo::{DemoConfig, Demonstration, Shape, demonstrate};
-use ropeline_eval::imitate::{ImitateConfig, ImitateError, ReplayPolicy, RobotClient, image_rope_distance, imitate};
+use ropeline_collect::{ClientError, RobotClient};
+use ropeline_eval::demo::{DemoConfig, Demonstration, Shape};
+use ropeline_eval::demonstrate;
+use ropeline_eval::imitate::{ImitateConfig, ReplayPolicy, image_rope_distance, imitate};
 use ropeline_robot::{LocalNode, NodeConfig};
 use ropeline_schemas::bus::McapTopic;
 use ropeline_schemas::policy::{Observation, Policy, PolicyError};
@@ -19,13 +21,10 @@ fn start_sim_node(cfg: &DemoConfig) -> LocalNode {
     let world = RopeWorld::new(sim, 99).unwrap();
     let config = NodeConfig {
         robot: "imitate".into(),
-        listen: vec![],
-        connect: vec![],
         frame_rate_hz: 0.0,
         state_rate_hz: 0.0,
-        rope: "red".into(),
-        table: "green".into(),
         seed: 99,
+        ..NodeConfig::default()
     };
     LocalNode::serve(world, config).unwrap()
 }
@@ -172,7 +171,7 @@ fn the_simulator_refuses_a_rope_state_it_cannot_read() {
         .reset(Some(&serde_json::json!({"segments": "none"})), "test")
         .unwrap_err();
     match err {
-        ImitateError::Refused { error, .. } => {
+        ClientError::Refused { error, .. } => {
             assert_eq!(error.kind, "invalid", "{error:?}");
             assert!(error.message.contains("RopeState"), "{error:?}");
         }

@@ -12,7 +12,7 @@ use arrow::array::{Array, AsArray, RecordBatch};
 use arrow::datatypes::{Float32Type, Float64Type, UInt32Type};
 use ropeline_schemas::tables::THUMBNAIL_BYTES;
 use ropeline_schemas::{Source, Split, Table, rows};
-use ropeline_store::{ScanOptions, Snapshot, StoreError};
+use ropeline_store::{ScanOptions, Snapshot, StoreError, fsutil};
 use serde::{Deserialize, Serialize};
 
 use crate::knn::{Entry, KnnIndex, PAIR_BYTES};
@@ -25,6 +25,8 @@ pub enum IndexError {
     Store(#[from] StoreError),
     #[error("index file {path}: {source}")]
     Io { path: PathBuf, source: std::io::Error },
+    #[error(transparent)]
+    Write(#[from] fsutil::AtomicWriteError),
     #[error("index file {path} is not a ropeline kNN index ({reason}); delete it and run `ropeline index build`")]
     BadFile { path: PathBuf, reason: String },
     #[error(
@@ -219,7 +221,7 @@ struct Header {
 }
 
 impl KnnIndex {
-    /// Writes the index to `index_path(dir, snapshot)` (through a temporary file and a rename).
+    /// Writes the index to `index_path(dir, snapshot)`, atomically ([`fsutil::write_atomic_with`]).
     pub fn save(&self, dir: &Path) -> Result<PathBuf> {
         let path = index_path(dir, self.snapshot);
         let io = |source| IndexError::Io {
@@ -232,14 +234,12 @@ impl KnnIndex {
             entries: self.entries.clone(),
         };
         let json = serde_json::to_vec(&header).map_err(|e| io(std::io::Error::other(e)))?;
-        let tmp = path.with_extension("bin.tmp");
-        let mut f = std::fs::File::create(&tmp).map_err(io)?;
-        f.write_all(MAGIC).map_err(io)?;
-        f.write_all(&(json.len() as u64).to_le_bytes()).map_err(io)?;
-        f.write_all(&json).map_err(io)?;
-        f.write_all(&self.data).map_err(io)?;
-        f.sync_all().map_err(io)?;
-        std::fs::rename(&tmp, &path).map_err(io)?;
+        fsutil::write_atomic_with(&path, |f| {
+            f.write_all(MAGIC)?;
+            f.write_all(&(json.len() as u64).to_le_bytes())?;
+            f.write_all(&json)?;
+            f.write_all(&self.data)
+        })?;
         Ok(path)
     }
 

@@ -8,8 +8,9 @@ use std::time::Duration;
 
 use ropeline_schemas::ImageSize;
 use ropeline_schemas::bus::{
-    ActionRequest, ActionResult, BUS_VERSION, BusError, CameraImage, CaptureResult, EventKind, FrameHeader,
-    JsonMessage, ResetRequest, ResetResult, RobotEvent, RobotInfo, RobotKeys, RobotState, zenoh_config_json5,
+    ActionRequest, ActionResult, BUS_VERSION, BusError, CameraImage, CaptureResult, DEFAULT_ENDPOINT, DEFAULT_ROBOT,
+    EventKind, FrameHeader, JsonMessage, ResetRequest, ResetResult, RobotEvent, RobotInfo, RobotKeys, RobotState,
+    zenoh_config_json5,
 };
 use zenoh::Wait;
 use zenoh::pubsub::Publisher;
@@ -53,6 +54,24 @@ pub struct NodeConfig {
     pub rope: String,
     pub table: String,
     pub seed: u64,
+}
+
+/// The defaults of `ropeline sim serve`: robot `sim0` on `tcp/127.0.0.1:7447` (loopback only),
+/// one camera frame and ten state messages per second of robot time, the red rope on the green
+/// table, seed 0. Tests and embedded nodes override the name, rates and seed they care about.
+impl Default for NodeConfig {
+    fn default() -> Self {
+        Self {
+            robot: DEFAULT_ROBOT.to_owned(),
+            listen: vec![DEFAULT_ENDPOINT.to_owned()],
+            connect: Vec::new(),
+            frame_rate_hz: 1.0,
+            state_rate_hz: 10.0,
+            rope: "red".into(),
+            table: "green".into(),
+            seed: 0,
+        }
+    }
 }
 
 impl NodeConfig {

@@ -17,13 +17,9 @@ fn start_node() -> LocalNode {
     let world = ScriptedWorld::with_image(ImageSize::new(64, 48)).unwrap();
     let config = NodeConfig {
         robot: "test".into(),
-        listen: vec![],
-        connect: vec![],
-        frame_rate_hz: 1.0,
         state_rate_hz: 2.0,
-        rope: "red".into(),
-        table: "green".into(),
         seed: 1,
+        ..NodeConfig::default()
     };
     LocalNode::serve(world, config).unwrap()
 }

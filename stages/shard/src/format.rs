@@ -11,7 +11,7 @@ use std::path::Path;
 use ropeline_schemas::{DiscreteAction, LengthBin, PickClass, Split, ThetaBin};
 use serde::{Deserialize, Serialize};
 
-use crate::ShardConfig;
+use crate::config::ShardConfig;
 use crate::error::{Result, ShardError};
 
 /// The version of the shard file and manifest format; part of every set id.
@@ -64,7 +64,7 @@ pub struct ShardManifest {
     pub config: ShardConfig,
     pub input_size: u32,
     pub samples_per_shard: u32,
-    /// The resampling to `input_size` ([`crate::RESIZE_METHOD`]).
+    /// The resampling to `input_size` ([`ropeline_vision::RESIZE_METHOD`]).
     pub resize: String,
     pub train: SplitIndex,
     pub val: SplitIndex,

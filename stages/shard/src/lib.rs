@@ -3,12 +3,13 @@
 //! From a pinned store snapshot, [`build`] makes the training and validation sets of
 //! (before image, after image, action labels) samples: transitions filtered by source (and,
 //! optionally, quality flags), split by the store's `split` column (decided at ingest by hashing
-//! the episode), frames decoded ([`decode_frame`]) and resized to the model's input size by area
-//! averaging ([`resize_rgb`]), shuffled deterministically by seed, and written as shard files of a
-//! fixed number of samples with a manifest, under `<shards_root>/<set id>/`. The set id hashes the
-//! format version, the snapshot and the config, so a model names exactly what it was trained on,
-//! and re-sharding an unchanged snapshot with the same config is a no-op. Building never holds the
-//! data set in memory: frames are streamed from the store and spilled to a temporary file.
+//! the episode), frames decoded ([`ropeline_vision::decode_frame`]) and resized to the model's
+//! input size by area averaging ([`ropeline_vision::resize_rgb`]), shuffled deterministically by
+//! seed, and written as shard files of a fixed number of samples with a manifest, under
+//! `<shards_root>/<set id>/`. The set id hashes the format version, the snapshot and the config,
+//! so a model names exactly what it was trained on, and re-sharding an unchanged snapshot with
+//! the same config is a no-op. Building never holds the data set in memory: frames are streamed
+//! from the store and spilled to a temporary file.
 //!
 //! A [`ShardReader`] serves shard `j` to rank `j % world_size`, optionally permuting shards and
 //! samples per epoch, and streams with bounded prefetch from a background thread.
@@ -19,16 +20,16 @@
 //! sets, and does not read object-store URLs for the shard files: sets live on a local directory.
 
 mod build;
+mod config;
 mod error;
 mod format;
-mod image;
 mod set;
 
-pub use build::{BuildOutcome, ShardConfig, build, set_id};
+pub use build::{BuildOutcome, build, set_id};
+pub use config::ShardConfig;
 pub use error::{Result, ShardError};
 pub use format::{
     FORMAT_VERSION, FilterCounts, MAGIC, MANIFEST_FILE, Sample, ShardFileEntry, ShardHeader, ShardManifest,
     SkippedTransition, SplitIndex, image_bytes, record_bytes, shard_file_name,
 };
-pub use image::{RESIZE_METHOD, decode_frame, decode_jpeg, decode_png, encode_png, resize_rgb};
 pub use set::{ReadOptions, ShardReader, ShardSet};

@@ -7,8 +7,9 @@ use std::path::Path;
 use ropeline_schemas::rows::{FrameRow, TransitionRow};
 use ropeline_schemas::tables::THUMBNAIL_BYTES;
 use ropeline_schemas::{DiscreteAction, ImageSize, LengthBin, PickClass, Source, Split, Table, ThetaBin};
-use ropeline_shard::{ReadOptions, Sample, ShardConfig, ShardError, ShardSet, build, resize_rgb};
+use ropeline_shard::{ReadOptions, Sample, ShardConfig, ShardError, ShardSet, build};
 use ropeline_store::Store;
+use ropeline_vision::resize_rgb;
 
 const W: u32 = 12;
 const H: u32 = 8;

@@ -2,7 +2,7 @@
 
 use ropeline_schemas::Table;
 
-use crate::manifest::SnapshotId;
+use crate::snapshot_id::SnapshotId;
 
 pub type Result<T, E = StoreError> = std::result::Result<T, E>;
 
@@ -16,6 +16,12 @@ pub enum StoreError {
     AlreadyAStore { root: String, latest: SnapshotId },
     #[error("store root {root} is not usable: {reason}")]
     BadRoot { root: String, reason: String },
+    #[error("the store root {root} is not a local directory; pass {flag} for {what}")]
+    SideFolderNotLocal {
+        root: String,
+        what: &'static str,
+        flag: String,
+    },
     #[error(
         "snapshot manifest {path} is corrupt ({reason}); run `ropeline store check` and restore the file from a backup, or move it aside to fall back to the previous snapshot"
     )]

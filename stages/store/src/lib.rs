@@ -17,13 +17,17 @@
 mod check;
 pub mod error;
 pub mod fetch;
+pub mod fsutil;
+pub mod layout;
 pub mod manifest;
 pub mod parquet_io;
 mod root;
+mod snapshot_id;
 mod store;
 
 pub use check::{CheckReport, Problem, ProblemKind};
 pub use error::{Result, StoreError};
+pub use layout::{SideFolder, StoreLayout};
 pub use manifest::{FileEntry, Manifest, PendingMove, SnapshotId};
 pub use parquet_io::{ScanOptions, WriteOptions};
 pub use store::{Snapshot, Store, Transaction};

@@ -276,6 +276,22 @@ impl Store {
         Ok(removed)
     }
 
+    /// Writes a small record into a side folder through the object store (a local store gets a
+    /// file under `<root>/<folder>/`, a URL store an object under the same key), created whole or
+    /// not at all. Returns the record's key relative to the root. An existing record of the same
+    /// name is an error: records are named uniquely by their writer.
+    pub fn put_side_object(&self, folder: crate::layout::SideFolder, name: &str, bytes: Vec<u8>) -> Result<String> {
+        let rel = format!("{}/{name}", folder.name());
+        let opts = PutOptions {
+            mode: PutMode::Create,
+            ..Default::default()
+        };
+        self.rt
+            .block_on(self.os.put_opts(&self.path(&rel), PutPayload::from(bytes), opts))
+            .map_err(|e| self.os_err(e))?;
+        Ok(rel)
+    }
+
     /// Relative paths of every object under `dir` (for checks and tests).
     pub fn list_objects(&self, dir: &str) -> Result<Vec<String>> {
         let base = self.path(dir);

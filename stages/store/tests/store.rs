@@ -395,3 +395,19 @@ fn memory_urls_work_like_directories() {
     assert_eq!(ids(&again, SnapshotId(1)).len(), 3);
     assert!(again.check(SnapshotId(1)).unwrap().is_ok());
 }
+
+#[test]
+fn side_records_are_kept_in_local_and_url_stores_alike_and_never_overwritten() {
+    let (_dir, root, local) = new_store();
+    let memory = Store::init("memory://side-records").unwrap();
+    for store in [&local, &memory] {
+        let key = store
+            .put_side_object(ropeline_store::SideFolder::Evaluations, "eval-1.json", b"{}".to_vec())
+            .unwrap();
+        assert_eq!(key, "_evaluations/eval-1.json");
+        assert_eq!(store.list_objects("_evaluations").unwrap(), vec![key.clone()]);
+        let again = store.put_side_object(ropeline_store::SideFolder::Evaluations, "eval-1.json", b"[]".to_vec());
+        assert!(again.is_err(), "a second record of the same name replaced the first");
+    }
+    assert_eq!(fs::read(root.join("_evaluations/eval-1.json")).unwrap(), b"{}");
+}

@@ -6,10 +6,9 @@ use std::collections::BTreeMap;
 use ropeline_shard::ShardSet;
 use serde::{Deserialize, Serialize};
 
-use crate::checkpoint::TrainState;
+use crate::config::{StopReason, TrainConfig};
 use crate::metrics::Accuracy;
 use crate::model::ModelConfig;
-use crate::train::{StopReason, TrainConfig};
 
 /// Version of the card's layout.
 pub const CARD_VERSION: u32 = 1;
@@ -122,25 +121,6 @@ pub struct Card {
 
 /// The name of the weights file in a model directory.
 pub const WEIGHTS_FILE: &str = "model.safetensors";
-
-impl Card {
-    pub fn from_state(state: &TrainState) -> Self {
-        Self {
-            card_version: CARD_VERSION,
-            code_version: code_version(),
-            model: state.config.model.clone(),
-            train: state.config.clone(),
-            shards: state.shards.clone(),
-            parent_model: None,
-            epochs: state.history.clone(),
-            best: state.best.clone(),
-            global_step: state.global_step,
-            stop: state.finished,
-            baselines: BTreeMap::new(),
-            weights_file: WEIGHTS_FILE.into(),
-        }
-    }
-}
 
 /// `ropeline-train <version> (<git commit>)`.
 pub fn code_version() -> String {

@@ -12,17 +12,19 @@
 //! Adam's state is keyed by burn's parameter ids, which safetensors does not carry; burnpack does,
 //! hence the two formats.
 
+use std::collections::BTreeMap;
 use std::fs;
 use std::path::{Path, PathBuf};
 
 use burn::optim::{AdamConfig, ModuleOptimizer};
 use burn::store::{BurnpackStore, ModuleSnapshot, SafetensorsStore};
 use burn::tensor::Device;
+use ropeline_store::fsutil;
 use serde::{Deserialize, Serialize};
 
-use crate::card::{Card, EpochRecord, LossMeans, ShardLineage, WEIGHTS_FILE};
+use crate::card::{CARD_VERSION, Card, EpochRecord, LossMeans, ShardLineage, WEIGHTS_FILE, code_version};
+use crate::config::{StopReason, TrainConfig};
 use crate::model::InverseNet;
-use crate::train::{StopReason, TrainConfig};
 use crate::{Result, TrainError};
 
 /// Everything a resumed run needs besides the tensors.
@@ -64,6 +66,27 @@ impl TrainState {
     }
 }
 
+/// The card of a training state. It is written here, beside [`TrainState`], so that the card
+/// module stays below the checkpoint: the checkpoint reads and writes cards, never the reverse.
+impl Card {
+    pub fn from_state(state: &TrainState) -> Self {
+        Self {
+            card_version: CARD_VERSION,
+            code_version: code_version(),
+            model: state.config.model.clone(),
+            train: state.config.clone(),
+            shards: state.shards.clone(),
+            parent_model: None,
+            epochs: state.history.clone(),
+            best: state.best.clone(),
+            global_step: state.global_step,
+            stop: state.finished,
+            baselines: BTreeMap::new(),
+            weights_file: WEIGHTS_FILE.into(),
+        }
+    }
+}
+
 pub struct ModelDir {
     path: PathBuf,
 }
@@ -80,13 +103,6 @@ fn bad(path: &Path, reason: impl std::fmt::Display) -> TrainError {
         path: path.to_path_buf(),
         reason: reason.to_string(),
     }
-}
-
-/// Writes `bytes` to `path` through a temporary file and a rename.
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension("tmp");
-    fs::write(&tmp, bytes).map_err(|e| io(&tmp, e))?;
-    fs::rename(&tmp, path).map_err(|e| io(path, e))
 }
 
 impl ModelDir {
@@ -178,7 +194,7 @@ impl ModelDir {
         let mut state = state.clone();
         state.step_dir = name.clone();
         let json = serde_json::to_vec_pretty(&state).map_err(|e| bad(&self.state_path(), e))?;
-        write_atomic(&self.state_path(), &json)?;
+        fsutil::write_atomic(&self.state_path(), &json)?;
         if let Some(prev) = previous.filter(|p| !p.is_empty() && *p != name) {
             // The old step is no longer referenced; failing to delete it only wastes space.
             let _ = fs::remove_dir_all(self.path.join("checkpoint").join(prev));
@@ -211,20 +227,23 @@ impl ModelDir {
     pub fn save_card(&self, card: &Card) -> Result<()> {
         let p = self.path.join("card.json");
         let json = serde_json::to_vec_pretty(card).map_err(|e| bad(&p, e))?;
-        write_atomic(&p, &json)
+        Ok(fsutil::write_atomic(&p, &json)?)
     }
 }
 
 pub fn save_safetensors(net: &InverseNet, path: &Path) -> Result<()> {
-    let tmp = path.with_extension("safetensors.tmp");
+    let tmp = fsutil::temp_path(path);
     // One metadata key only: burn's defaults live in a HashMap whose order changes from run to run,
     // and the same weights should make the same bytes.
     let mut store = SafetensorsStore::from_file(&tmp)
         .overwrite(true)
         .clear_metadata()
-        .metadata("producer", crate::card::code_version());
-    net.save_into(&mut store).map_err(|e| bad(&tmp, e))?;
-    fs::rename(&tmp, path).map_err(|e| io(path, e))
+        .metadata("producer", code_version());
+    if let Err(e) = net.save_into(&mut store) {
+        let _ = fs::remove_file(&tmp);
+        return Err(bad(&tmp, e));
+    }
+    Ok(fsutil::publish(&tmp, path)?)
 }
 
 /// Loads a whole model from safetensors; every tensor must be present and fit.

@@ -8,7 +8,7 @@ use burn::tensor::{Device, Tensor};
 use ropeline_schemas::action::{LENGTH_BINS, PICK_CLASSES, THETA_BINS};
 use ropeline_schemas::policy::{Observation, Policy, PolicyError};
 use ropeline_schemas::{Action, ActionGrid, DiscreteAction};
-use ropeline_shard::resize_rgb;
+use ropeline_vision::resize_rgb;
 
 use crate::card::Card;
 use crate::checkpoint::{ModelDir, load_safetensors};

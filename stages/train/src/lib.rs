@@ -8,6 +8,7 @@
 
 pub mod card;
 pub mod checkpoint;
+pub mod config;
 pub mod inference;
 pub mod input;
 pub mod metrics;
@@ -17,10 +18,11 @@ pub mod train;
 use std::path::PathBuf;
 
 pub use card::{Card, EpochRecord, HeadLosses};
+pub use config::{StopReason, TrainConfig};
 pub use inference::{InverseModel, Prediction};
 pub use metrics::{Accuracy, AccuracyCounter};
 pub use model::{InverseNet, ModelConfig};
-pub use train::{Progress, RunLimits, StopReason, TrainConfig, TrainOutcome, train};
+pub use train::{Progress, RunLimits, TrainOutcome, train};
 
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {
@@ -32,6 +34,9 @@ pub enum TrainError {
     Config(String),
     #[error(transparent)]
     Shard(#[from] ropeline_shard::ShardError),
+    /// A card, checkpoint state or weights file could not be replaced.
+    #[error(transparent)]
+    Write(#[from] ropeline_store::fsutil::AtomicWriteError),
 }
 
 pub type Result<T> = std::result::Result<T, TrainError>;

@@ -5,7 +5,7 @@
 //! is a function of (seed, epoch), and the checkpoint records how far into its epoch the run got, so
 //! a resumed run replays exactly the batches an uninterrupted one would have seen.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Instant;
 
 use burn::module::Module;
@@ -15,52 +15,16 @@ use burn::tensor::{Device, Tensor};
 use ropeline_schemas::action::{PICK_CLASSES, THETA_BINS};
 use ropeline_schemas::{DiscreteAction, LengthBin, PickClass, Split, ThetaBin};
 use ropeline_shard::{ReadOptions, Sample, ShardSet};
-use serde::{Deserialize, Serialize};
 
-use crate::card::{Card, EpochRecord, HeadLosses, ShardLineage};
+use crate::card::{Card, EpochRecord, HeadLosses, LossMeans, ShardLineage};
 use crate::checkpoint::{self, ModelDir, TrainState};
 use crate::input::{images_to_tensor, labels_to_tensor, to_rows};
 use crate::metrics::{Accuracy, AccuracyCounter};
-use crate::model::{InverseNet, ModelConfig};
+use crate::model::InverseNet;
 use crate::{Result, TrainError};
 
-/// Everything that decides what a training run computes.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct TrainConfig {
-    pub model: ModelConfig,
-    /// Adam's learning rate. The paper used 1e-4 from ImageNet weights; from scratch on the demo
-    /// data, 1e-4 sat at the label prior for 13 epochs while 1e-3 learned (measured, see README).
-    pub learning_rate: f64,
-    pub batch_size: usize,
-    /// Upper bound on epochs; early stopping usually ends sooner.
-    pub max_epochs: u32,
-    /// Stop after this many epochs without a lower validation loss.
-    pub patience: u32,
-    pub seed: u64,
-    /// Write a resumable checkpoint every this many steps (and at every epoch end).
-    pub checkpoint_every_steps: u64,
-    /// Weights (safetensors, our parameter names) to start the streams from, as the paper started
-    /// from ImageNet AlexNet; none by default, since none can be fetched here.
-    pub init_weights: Option<PathBuf>,
-    /// Keep the streams frozen for this many steps (the paper: 5,000 with pre-trained weights).
-    pub freeze_stream_steps: u64,
-}
-
-impl Default for TrainConfig {
-    fn default() -> Self {
-        Self {
-            model: ModelConfig::cpu(),
-            learning_rate: 1e-3,
-            batch_size: 32,
-            max_epochs: 30,
-            patience: 4,
-            seed: 0,
-            checkpoint_every_steps: 100,
-            init_weights: None,
-            freeze_stream_steps: 0,
-        }
-    }
-}
+/// The run's configuration, kept reachable where it used to be defined (`ropeline_train::train::TrainConfig`).
+pub use crate::config::{StopReason, TrainConfig};
 
 /// Limits of one invocation, which a resumed run does not inherit.
 #[derive(Debug, Clone, Copy, Default)]
@@ -85,20 +49,6 @@ pub struct Progress {
     pub samples_per_s: f64,
     /// Seconds to the end of this epoch at the current rate.
     pub epoch_eta_s: f64,
-}
-
-/// Why training stopped.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum StopReason {
-    MaxEpochs,
-    EarlyStopping,
-    /// `--max-minutes` ran out; rerunning continues from the checkpoint.
-    TimeLimit,
-    /// [`RunLimits::abort_after_steps`]: stopped as if killed.
-    Aborted,
-    /// The model directory already holds a finished run of this configuration.
-    AlreadyFinished,
 }
 
 #[derive(Debug, Clone)]
@@ -345,7 +295,7 @@ pub fn validate_epoch(
     let side = cfg.model.input_size as usize;
     let loss_fn = CrossEntropyLossConfig::new().init(device);
     let mut batches = Batches::new(set.reader(Split::Val, &ReadOptions::default())?, cfg.batch_size.max(64));
-    let mut losses = crate::card::LossMeans::default();
+    let mut losses = LossMeans::default();
     let mut acc = AccuracyCounter::default();
     while let Some(batch) = batches.next_batch()? {
         let (b, a, pick, theta, length) = batch.tensors(side, device);

@@ -44,7 +44,7 @@ pub fn thumbnail(rgb: &[u8], size: ImageSize) -> Result<Vec<u8>, VisionError> {
 
 /// Area-averaging weights along one axis: for each of `n` output cells, the source indices it
 /// covers and the covered length of each, in source pixels (one cell's lengths sum to `src / n`).
-/// The thumbnail and the training shards' resize (`ropeline_shard::resize_rgb`) both sample with it.
+/// The thumbnail and the training shards' resize ([`crate::resize_rgb`]) both sample with it.
 pub fn area_weights(src: usize, n: usize) -> Vec<Vec<(usize, f64)>> {
     let scale = src as f64 / n as f64;
     (0..n)

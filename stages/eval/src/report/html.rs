@@ -7,7 +7,7 @@ use base64::Engine;
 use base64::engine::general_purpose::STANDARD;
 
 use super::plots::success_rate;
-use super::{Rendered, ReportJson};
+use super::records::{Rendered, ReportJson};
 use crate::results::{EvalSettings, KnotResult, MethodCurve, ShapeResult};
 
 const STYLE: &str = "body{font-family:sans-serif;margin:2em auto;max-width:1200px;color:#222}\

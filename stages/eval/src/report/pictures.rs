@@ -9,8 +9,9 @@ use plotters::style::text_anchor::{HPos, Pos, VPos};
 use ropeline_schemas::action::PICK_GRID;
 use ropeline_schemas::{ImageSize, PixelPoint};
 
-use super::figures::{Area, DrawResult, bold, font, render_png};
-use super::{HeatmapRecord, ReportError, StripRecord};
+use super::canvas::{Area, DrawResult, bold, font, render_png};
+use super::error::ReportError;
+use super::records::{HeatmapRecord, StripRecord};
 use crate::results::{DrawnAction, ExecutionStrip, PickHeatmap};
 
 const TITLE_H: u32 = 40;

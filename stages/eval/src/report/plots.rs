@@ -6,8 +6,9 @@ use plotters::element::BitMapElement;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
-use super::figures::{Area, DrawResult, bold, font, method_color, render_png};
-use super::{ReportError, TsnePoint};
+use super::canvas::{Area, DrawResult, bold, font, method_color, render_png};
+use super::error::ReportError;
+use super::records::TsnePoint;
 use crate::results::{FeatureSample, KnotResult, MethodCurve, ShapeResult};
 
 const PANEL: (u32, u32) = (400, 320);

@@ -2,10 +2,11 @@ use std::path::Path;
 
 use base64::Engine;
 use plotters::prelude::*;
+use ropeline_schemas::seeded::SplitMix64;
 use ropeline_schemas::{ImageSize, PixelPoint};
 
-use super::figures::{self, font, render_png};
-use super::tsne::SplitMix64;
+use super::canvas::{self, font, render_png};
+use super::figures;
 use super::*;
 use crate::results::*;
 
@@ -119,7 +120,7 @@ fn heatmap() -> PickHeatmap {
 
 /// `per_cluster` samples around each of two far-apart centres in 8-D, labelled by cluster.
 fn clusters(per_cluster: usize, seed: u64) -> (Vec<Vec<f32>>, Vec<usize>) {
-    let mut rng = SplitMix64(seed);
+    let mut rng = SplitMix64::new(seed);
     let mut points = Vec::new();
     let mut labels = Vec::new();
     for cluster in 0..2 {
@@ -152,9 +153,9 @@ fn features() -> Vec<FeatureSample> {
 fn decode(path: &Path) -> (u32, u32) {
     let bytes = std::fs::read(path).unwrap();
     assert!(!bytes.is_empty(), "{} is empty", path.display());
-    let (w, h, rgb) = ropeline_shard::decode_png(&bytes).unwrap();
-    assert_eq!(rgb.len(), (w * h * 3) as usize);
-    (w, h)
+    let (size, rgb) = ropeline_vision::decode_png(&bytes).unwrap();
+    assert_eq!(rgb.len(), (size.width * size.height * 3) as usize);
+    (size.width, size.height)
 }
 
 fn full_report(dir: &Path) -> ReportFiles {
@@ -330,7 +331,7 @@ fn odd_input_is_drawn_around_not_an_error() {
 
 #[test]
 fn text_is_rendered_with_the_embedded_font() {
-    assert!(figures::register_font(), "DejaVu Sans must load");
+    assert!(canvas::register_font(), "DejaVu Sans must load");
     let path = Path::new("text.png");
     let blank = render_png(path, (120, 40), |_| Ok(())).unwrap();
     let titled = render_png(path, (120, 40), |root| {
@@ -339,7 +340,7 @@ fn text_is_rendered_with_the_embedded_font() {
     })
     .unwrap();
     assert_ne!(blank, titled, "the text drew no pixels");
-    let (_, _, rgb) = ropeline_shard::decode_png(&titled).unwrap();
+    let (_, rgb) = ropeline_vision::decode_png(&titled).unwrap();
     let inked = rgb.chunks(3).filter(|p| p[0] < 128).count();
     assert!(inked > 20, "only {inked} dark pixels for a 20 px title");
 }

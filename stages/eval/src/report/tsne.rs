@@ -5,6 +5,8 @@
 //! binary search for the perplexity, symmetrised; a small random start; early exaggeration; gradient
 //! descent with momentum and per-coordinate gains under the Student-t kernel.
 
+use ropeline_schemas::seeded::SplitMix64;
+
 /// Iterations (at most) with exaggerated affinities, which lets clusters form before they settle.
 const EXAGGERATION_ITERATIONS: usize = 250;
 const EXAGGERATION: f64 = 12.0;
@@ -143,7 +145,7 @@ fn entropy(row: &[f64]) -> f64 {
 
 /// A small Gaussian cloud (σ = 1e-4 as in the paper's reference code), from the seed.
 fn initial_embedding(n: usize, seed: u64) -> Vec<[f64; 2]> {
-    let mut rng = SplitMix64(seed);
+    let mut rng = SplitMix64::new(seed);
     (0..n).map(|_| [1e-4 * rng.gaussian(), 1e-4 * rng.gaussian()]).collect()
 }
 
@@ -215,29 +217,4 @@ fn center(y: &mut [[f64; 2]]) {
         p[0] -= mean[0];
         p[1] -= mean[1];
     });
-}
-
-/// A tiny, fully specified PRNG (SplitMix64), so the embedding for a seed never changes with a
-/// `rand` release.
-pub(crate) struct SplitMix64(pub u64);
-
-impl SplitMix64 {
-    pub(crate) fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in (0, 1].
-    fn uniform(&mut self) -> f64 {
-        ((self.next_u64() >> 11) as f64 + 1.0) / (1u64 << 53) as f64
-    }
-
-    /// Standard normal (Box–Muller).
-    pub(crate) fn gaussian(&mut self) -> f64 {
-        let (u, v) = (self.uniform(), self.uniform());
-        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
-    }
 }

@@ -1,15 +1,15 @@
-//! The job runner: what makes `ingest`, `index build`, `shard`, `train` and `active-round` safe to
-//! run from cron or a systemd timer.
+//! The job runner: what makes every job safe to run from cron or a systemd timer, and alike.
 //!
-//! Around a command's work, [`run`]:
+//! Around a job's work, [`run`]:
 //! 1. takes an OS advisory lock (`flock`) on `<[jobs] dir>/locks/<job>-<hash of the store root>.lock`,
-//!    so two runs of one job on one store never overlap. A second run exits at once with
-//!    [`EXIT_LOCKED`](crate::EXIT_LOCKED) and a message naming the lock file and the holder's pid
-//!    and start time (written into the lock file by the holder). The kernel drops the lock when
+//!    so two runs of one job on one store never overlap. A second run fails at once with
+//!    [`Locked`] (exit [`EXIT_LOCKED`](crate::EXIT_LOCKED)), naming the lock file and the holder's
+//!    pid and start time (written into the lock file by the holder). The kernel drops the lock when
 //!    the holder's process ends, however it ends, so a `kill -9` never leaves a stale lock; the file
 //!    itself stays and means nothing on its own.
 //! 2. writes a log file per run, `<[jobs] dir>/logs/<job>-<UTC timestamp>-<pid>.log`: a start line,
-//!    everything the command printed on stdout, the error chain if it failed, and the summary.
+//!    every line the job said through its [`JobContext`], the error chain if it failed, and the
+//!    summary. A job run inside another (the nightly chain's steps) says its lines into both logs.
 //! 3. ends with a one-line summary on stdout (and in the log):
 //!    `job ingest: ok in 12.3 s (exit 0), log <path>`.
 //!
@@ -21,8 +21,9 @@
 use std::fmt;
 use std::fs::{File, OpenOptions};
 use std::io::{Read, Seek, SeekFrom, Write};
-use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
+use std::os::fd::AsRawFd;
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
@@ -60,27 +61,100 @@ impl fmt::Display for Locked {
 
 impl std::error::Error for Locked {}
 
-/// Runs `work` as the scheduled job `job` on `config`'s store: under the job's lock (unless
-/// `no_lock`), with a log file and a final one-line summary. Returns what `work` returned, or
-/// [`Locked`] when another run holds the lock.
-pub fn run(job: &str, config: &Config, no_lock: bool, work: impl FnOnce() -> Result<Outcome>) -> Result<Outcome> {
+/// What every job's typed result tells the runner: how the job ended.
+pub trait JobReport {
+    fn outcome(&self) -> Outcome;
+}
+
+/// How a job is run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RunOptions {
+    /// Take the job's lock (`--no-lock` turns it off).
+    pub lock: bool,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        Self { lock: true }
+    }
+}
+
+/// A finished job: its typed result, its wall time and its log.
+#[derive(Debug)]
+pub struct JobRun<R> {
+    pub report: R,
+    pub wall: Duration,
+    pub log: PathBuf,
+}
+
+type SharedLog = Arc<Mutex<File>>;
+
+/// What a running job talks through: its lines go to stdout and into its log (and the logs of
+/// the jobs it runs inside).
+#[derive(Clone, Default)]
+pub struct JobContext {
+    logs: Vec<SharedLog>,
+}
+
+impl JobContext {
+    /// A context with no log: lines go to stdout only (a job run outside the runner).
+    pub fn detached() -> Self {
+        Self::default()
+    }
+
+    /// Says one line: on stdout and in every log of this run.
+    pub fn say(&self, line: impl fmt::Display) {
+        let line = line.to_string();
+        println!("{line}");
+        self.log_only(&line);
+    }
+
+    fn log_only(&self, line: &str) {
+        for log in &self.logs {
+            if let Ok(mut f) = log.lock() {
+                let _ = writeln!(f, "{line}");
+            }
+        }
+    }
+}
+
+/// Runs `work` as the job `job` on `config`'s store: under the job's lock (unless `options.lock`
+/// is false), with a log file and a final one-line summary.
+pub fn run<R: JobReport>(
+    job: &str,
+    config: &Config,
+    options: RunOptions,
+    work: impl FnOnce(&JobContext) -> Result<R>,
+) -> Result<JobRun<R>> {
+    run_within(&JobContext::detached(), job, config, options, work)
+}
+
+/// [`run`] as a step of the job whose context is `parent`: the step's lines and summary also go
+/// into the parent's log.
+pub fn run_within<R: JobReport>(
+    parent: &JobContext,
+    job: &str,
+    config: &Config,
+    options: RunOptions,
+    work: impl FnOnce(&JobContext) -> Result<R>,
+) -> Result<JobRun<R>> {
     let started = Instant::now();
     let (started_utc, started_stamp) = utc_stamps();
     let dir = PathBuf::from(&config.jobs.dir);
     let root = &config.store.root;
-    let _lock = if no_lock {
-        None
-    } else {
+    let _lock = if options.lock {
         match JobLock::acquire(&dir, job, root, &started_utc)? {
             Ok(lock) => Some(lock),
             Err(locked) => {
-                println!(
+                parent.say(format!(
                     "job {job}: not started, already running (exit {EXIT_LOCKED}), lock {}",
                     locked.lock_file.display()
-                );
+                ));
                 return Err(locked.into());
             }
         }
+    } else {
+        None
     };
     hold_lock_failpoint();
 
@@ -93,39 +167,46 @@ pub fn run(job: &str, config: &Config, no_lock: bool, work: impl FnOnce() -> Res
         log,
         "job {job}: started {started_utc}, pid {}, store {root}, lock {}\ncommand: {}",
         std::process::id(),
-        if no_lock { "none (--no-lock)" } else { "held" },
+        if options.lock { "held" } else { "none (--no-lock)" },
         argv.join(" ")
     );
+    let own: SharedLog = Arc::new(Mutex::new(log));
+    let mut ctx = parent.clone();
+    ctx.logs.push(Arc::clone(&own));
 
-    let result = {
-        let tee = log.try_clone().ok().and_then(StdoutTee::start);
-        let r = work();
-        drop(tee);
-        r
-    };
+    let result = work(&ctx);
 
     let code = match &result {
-        Ok(outcome) => outcome.exit_code(),
+        Ok(r) => r.outcome().exit_code(),
+        // A step of this job found its own job running (the nightly chain's steps).
+        Err(e) if e.downcast_ref::<Locked>().is_some() => EXIT_LOCKED,
         Err(_) => EXIT_ERROR,
     };
     let word = match &result {
-        Ok(Outcome::Success) => "ok",
-        Ok(Outcome::ProblemsFound) => "problems found",
+        Ok(r) if r.outcome() == Outcome::Success => "ok",
+        Ok(_) => "problems found",
+        Err(e) if e.downcast_ref::<Locked>().is_some() => "stopped, a step's job is already running",
         Err(_) => "failed",
     };
-    if let Err(e) = &result {
-        let _ = writeln!(log, "error: {e:#}");
+    if let (Err(e), Ok(mut f)) = (&result, own.lock()) {
+        let _ = writeln!(f, "error: {e:#}");
     }
+    let wall = started.elapsed();
     let summary = format!(
         "job {job}: {word} in {:.1} s (exit {code}), log {}",
-        started.elapsed().as_secs_f64(),
+        wall.as_secs_f64(),
         log_path.display()
     );
-    let _ = writeln!(log, "{summary}");
-    let _ = writeln!(log, "job {job}: ended {}", utc_stamps().0);
-    println!("{summary}");
+    ctx.say(&summary);
+    if let Ok(mut f) = own.lock() {
+        let _ = writeln!(f, "job {job}: ended {}", utc_stamps().0);
+    }
     let _ = std::io::stdout().flush();
-    result
+    result.map(|report| JobRun {
+        report,
+        wall,
+        log: log_path,
+    })
 }
 
 /// A held job lock; released (by the kernel) when dropped or when the process dies.
@@ -236,69 +317,6 @@ fn hold_lock_failpoint() {
     };
     eprintln!("ropeline: failpoint {HOLD_LOCK_FAILPOINT} reached, holding the lock {ms} ms");
     std::thread::sleep(Duration::from_millis(ms));
-}
-
-/// Copies what the process writes on stdout into the log file too, while it lives: stdout is
-/// pointed at a pipe whose reader thread writes to both the real stdout and the log.
-struct StdoutTee {
-    saved: OwnedFd,
-    reader: Option<std::thread::JoinHandle<()>>,
-}
-
-impl StdoutTee {
-    fn start(mut log: File) -> Option<StdoutTee> {
-        let _ = std::io::stdout().flush();
-        let mut fds = [0; 2];
-        // SAFETY: plain POSIX calls on descriptors we create; each is owned right away, so every
-        // failure path closes them.
-        unsafe {
-            let saved = libc::fcntl(1, libc::F_DUPFD_CLOEXEC, 3);
-            if saved < 0 {
-                return None;
-            }
-            let saved = OwnedFd::from_raw_fd(saved);
-            let mut out = File::from(saved.try_clone().ok()?);
-            if libc::pipe2(fds.as_mut_ptr(), libc::O_CLOEXEC) != 0 {
-                return None;
-            }
-            let mut pipe = File::from_raw_fd(fds[0]);
-            let write_end = OwnedFd::from_raw_fd(fds[1]);
-            if libc::dup2(write_end.as_raw_fd(), 1) < 0 {
-                return None;
-            }
-            drop(write_end);
-            let reader = std::thread::spawn(move || {
-                let mut buf = [0u8; 8192];
-                loop {
-                    match pipe.read(&mut buf) {
-                        Ok(0) => break,
-                        Ok(n) => {
-                            let _ = out.write_all(&buf[..n]);
-                            let _ = log.write_all(&buf[..n]);
-                        }
-                        Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-                        Err(_) => break,
-                    }
-                }
-            });
-            Some(StdoutTee {
-                saved,
-                reader: Some(reader),
-            })
-        }
-    }
-}
-
-impl Drop for StdoutTee {
-    fn drop(&mut self) {
-        let _ = std::io::stdout().flush();
-        // Put the real stdout back; that closes the pipe's last write end, so the reader ends.
-        // SAFETY: dup2 onto fd 1 from a descriptor we own.
-        unsafe { libc::dup2(self.saved.as_raw_fd(), 1) };
-        if let Some(r) = self.reader.take() {
-            let _ = r.join();
-        }
-    }
 }
 
 #[cfg(test)]

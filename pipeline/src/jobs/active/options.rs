@@ -1,0 +1,66 @@
+//! The options that decide what an active round computes; a resumed round must be given the same.
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::TrainKnobs;
+
+/// How the next model is trained from the parent.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum TrainMode {
+    /// Start from the parent's weights (all of them, streams not frozen).
+    FineTune,
+    /// Train from scratch on all the data up to this round.
+    Retrain,
+}
+
+/// What the robot is.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Target {
+    /// The simulator's robot node, started on loopback for the round.
+    Simulator {
+        rope: String,
+        table: String,
+        width: u32,
+        height: u32,
+    },
+    /// A robot already on the bus.
+    Robot { connect: Vec<String> },
+}
+
+/// Where the goals come from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum GoalsFrom {
+    Simulator { count: usize, seed: u64 },
+    Folder { path: String },
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainOptions {
+    pub mode: TrainMode,
+    #[serde(flatten)]
+    pub knobs: TrainKnobs,
+    pub no_baseline: bool,
+}
+
+/// The options that decide what a round computes; a resumed round must be given the same.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RoundOptions {
+    pub seed: u64,
+    pub actions: u64,
+    pub reset_every: u64,
+    pub actions_per_goal: u32,
+    pub robot: String,
+    pub target: Target,
+    pub goals: GoalsFrom,
+    pub train: TrainOptions,
+}
+
+impl RoundOptions {
+    /// The seed of round `k`'s collector and simulator.
+    pub fn round_seed(&self, k: u32) -> u64 {
+        self.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(u64::from(k))
+    }
+}

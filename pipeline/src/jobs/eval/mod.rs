@@ -1,0 +1,235 @@
+//! The eval job: the paper's whole evaluation — every method imitates every demonstration from the
+//! same seeded starts, on the main world and the generalisation worlds — and its report. The
+//! protocol is `ropeline_eval::evaluate`, the report `ropeline_eval::report`; this job loads the
+//! policies, starts the robots and keeps the record.
+
+pub mod figures;
+mod world;
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use ropeline_eval::Shape;
+use ropeline_eval::evaluate::EvalConfig;
+use ropeline_eval::report::{ReportFiles, ReportInput, write_report};
+use ropeline_eval::results::{EvalResults, EvalSettings, GeneralisationResult};
+use ropeline_eval::saved::{self, ReportImages};
+use ropeline_store::{SideFolder, Store};
+
+use crate::Outcome;
+use crate::config::Config;
+use crate::jobs::policies::Learned;
+use crate::jobs::{JobContext, JobReport};
+use world::{WorldPlan, evaluate_world};
+
+/// The paper's generalisation conditions: the same model on another rope or table.
+const GENERALISATION: [(&str, &str); 3] = [("white_jute", "green"), ("black_cotton", "green"), ("red", "white")];
+
+/// Where `ropeline eval` keeps the report's images, for `ropeline report`.
+const REPORT_INPUT: &str = "report-input";
+
+/// One evaluation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EvalJob {
+    /// Where the report, the demonstrations and the runs' MCAP logs go.
+    pub out: PathBuf,
+    pub model_dir: PathBuf,
+    /// Repeats of each demonstration per method (the paper: 10).
+    pub repeats: usize,
+    /// Demonstrations per shape, seeds 1..=N (the paper: 2).
+    pub demos_per_shape: usize,
+    /// Knot-tying trials per method (the paper: 50); 0 skips the knot.
+    pub knot_trials: usize,
+    pub shapes: Vec<Shape>,
+    /// Methods compared, from [`METHODS`](crate::jobs::policies::METHODS).
+    pub methods: Vec<String>,
+    /// Other inverse models compared as methods of their own, with imitation.
+    pub extra_models: Vec<(String, PathBuf)>,
+    /// Robot nodes (and worker threads) run side by side (default: the machine's cores).
+    pub workers: Option<usize>,
+    /// Largest start-state displacement between repeats, millimetres.
+    pub perturb_mm: f64,
+    /// Repeats per demonstration on each generalisation condition (0 skips them).
+    pub generalisation_repeats: usize,
+    /// Validation images embedded in the t-SNE figure.
+    pub tsne_images: usize,
+    pub progress: bool,
+}
+
+impl EvalJob {
+    /// The requested methods, then the extra models.
+    fn method_names(&self) -> Vec<String> {
+        let mut names = self.methods.clone();
+        names.extend(self.extra_models.iter().map(|(n, _)| n.clone()));
+        names
+    }
+}
+
+/// The evaluation's numbers and the report written from them.
+#[derive(Debug)]
+pub struct Evaluated {
+    pub results: EvalResults,
+    pub files: ReportFiles,
+    /// The record's key in the store (`_evaluations/<name>.json`).
+    pub record: String,
+}
+
+impl JobReport for Evaluated {
+    fn outcome(&self) -> Outcome {
+        Outcome::Success
+    }
+}
+
+pub fn run(job: &EvalJob, config: &Config, ctx: &JobContext) -> Result<Evaluated> {
+    let started = Instant::now();
+    let mut shapes = job.shapes.clone();
+    if job.knot_trials > 0 && !shapes.contains(&Shape::OverhandKnot) {
+        shapes.push(Shape::OverhandKnot);
+    }
+    let cfg = EvalConfig {
+        repeats: job.repeats,
+        knot_trials: job.knot_trials,
+        start_perturbation_m: job.perturb_mm / 1000.0,
+        ..EvalConfig::default()
+    };
+    let learned = Learned::load(config, &job.model_dir, &job.extra_models, &job.methods)?;
+    let methods = job.method_names();
+    let main = evaluate_world(
+        &methods,
+        &learned,
+        &WorldPlan {
+            rope: "red",
+            table: "green",
+            shapes: &shapes,
+            cfg: cfg.clone(),
+            out: &job.out,
+            demos_per_shape: job.demos_per_shape,
+            workers: job.workers,
+            progress: job.progress,
+        },
+    )?;
+    let mut generalisation = Vec::new();
+    if job.generalisation_repeats > 0 {
+        let shape_only: Vec<Shape> = shapes.iter().copied().filter(|&s| s != Shape::OverhandKnot).collect();
+        for (rope, table) in GENERALISATION {
+            let world = evaluate_world(
+                &methods,
+                &learned,
+                &WorldPlan {
+                    rope,
+                    table,
+                    shapes: &shape_only,
+                    cfg: EvalConfig {
+                        repeats: job.generalisation_repeats,
+                        knot_trials: 0,
+                        ..cfg.clone()
+                    },
+                    out: &job.out,
+                    demos_per_shape: job.demos_per_shape,
+                    workers: job.workers,
+                    progress: job.progress,
+                },
+            )?;
+            generalisation.push(GeneralisationResult {
+                condition: format!("{rope} rope on {table} table"),
+                rope: rope.to_owned(),
+                table: table.to_owned(),
+                shapes: world.shapes,
+            });
+        }
+    }
+    let model = &learned.model;
+    let results = EvalResults {
+        settings: EvalSettings {
+            model: figures::model_identity(&job.model_dir, model),
+            snapshot: Some(model.card().shards.snapshot),
+            rope: "red".into(),
+            table: "green".into(),
+            repeats: job.repeats,
+            demos_per_shape: job.demos_per_shape,
+            points: cfg.imitate.points,
+            code_version: model.card().code_version.clone(),
+            wall_s: started.elapsed().as_secs_f64(),
+        },
+        methods,
+        shapes: main.shapes.clone(),
+        knot: main.knot.clone(),
+        generalisation,
+    };
+    let images = ReportImages {
+        strips: figures::strips(&main, &job.methods),
+        heatmaps: figures::heatmaps(model, &main.demos, &main.calibration)?,
+        features: figures::validation_features(model, job.tsne_images)?,
+    };
+    saved::save(&job.out.join(REPORT_INPUT), &images)?;
+    let files = render(&results, &images, &job.out)?;
+    let record = record_in_store(config, &results)?;
+    for line in summary_lines(&results) {
+        ctx.say(line);
+    }
+    ctx.say(format!(
+        "report: {} ({} figures), numbers in {}",
+        files.html.display(),
+        files.figures.len(),
+        files.json.display()
+    ));
+    Ok(Evaluated { results, files, record })
+}
+
+fn render(results: &EvalResults, images: &ReportImages, out: &Path) -> Result<ReportFiles> {
+    let input = ReportInput {
+        results,
+        strips: &images.strips,
+        heatmaps: &images.heatmaps,
+        features: &images.features,
+        tsne_seed: 0,
+    };
+    write_report(&input, out).with_context(|| format!("writing the report into {}", out.display()))
+}
+
+/// Redraws the report of a finished evaluation in `eval_dir` from its `report.json` and saved
+/// images, into `out`.
+pub fn redraw(eval_dir: &Path, out: &Path) -> Result<ReportFiles> {
+    let path = eval_dir.join("report.json");
+    let bytes = std::fs::read(&path)
+        .with_context(|| format!("reading {}; run `ropeline eval` (or `make eval`) first", path.display()))?;
+    let report: serde_json::Value =
+        serde_json::from_slice(&bytes).with_context(|| format!("parsing {}", path.display()))?;
+    let results: EvalResults = serde_json::from_value(report["results"].clone())
+        .with_context(|| format!("{} holds no evaluation results", path.display()))?;
+    let images = saved::load(&eval_dir.join(REPORT_INPUT))?;
+    render(&results, &images, out)
+}
+
+/// Each evaluation is kept beside the data it measured, `<store>/_evaluations/<time>.json`, for a
+/// local store and a URL store alike.
+fn record_in_store(config: &Config, results: &EvalResults) -> Result<String> {
+    let root = config.store.root.as_str();
+    let store =
+        Store::open(root).with_context(|| format!("opening the store at {root} to keep the evaluation record"))?;
+    let stamp = time::OffsetDateTime::now_utc().unix_timestamp_nanos();
+    let name = format!("eval-{stamp}-{}.json", std::process::id());
+    store
+        .put_side_object(SideFolder::Evaluations, &name, serde_json::to_vec_pretty(results)?)
+        .with_context(|| format!("keeping the evaluation record {name} in the store at {root}"))
+}
+
+fn summary_lines(results: &EvalResults) -> Vec<String> {
+    let mut out = vec!["final-step TPS-RPM distance to the demonstration, px (mean ± std over runs):".to_owned()];
+    for shape in &results.shapes {
+        let cells: Vec<String> = shape
+            .curves
+            .iter()
+            .map(|c| match c.steps.last() {
+                Some(s) => format!("{} {:.1} ± {:.1}", c.method, s.mean_px, s.std_px),
+                None => format!("{} -", c.method),
+            })
+            .collect();
+        out.push(format!("  {:<14} {}", shape.shape, cells.join("   ")));
+    }
+    for k in &results.knot {
+        out.push(format!("  knot: {} {}/{}", k.method, k.successes, k.trials));
+    }
+    out
+}

@@ -1,0 +1,105 @@
+//! The ingest job: raw MCAP logs (local files, folders or object-store URLs) into the episode store.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use ropeline_ingest::{IngestOptions, Progress, RunReport, ingest};
+use ropeline_store::Store;
+
+use crate::Outcome;
+use crate::config::Config;
+use crate::jobs::{JobContext, JobReport};
+use crate::progress;
+
+/// What to ingest.
+#[derive(Debug, Clone, PartialEq)]
+pub struct IngestJob {
+    /// Log files, folders searched recursively for `*.mcap`, or object-store URLs.
+    pub inputs: Vec<String>,
+    /// Re-ingest sources already in the store, replacing their rows.
+    pub force: bool,
+    /// Where to write the machine-readable JSON report.
+    pub report: Option<PathBuf>,
+    pub progress: bool,
+}
+
+/// The ingest run's report; damage is [`Outcome::ProblemsFound`] (exit 3).
+#[derive(Debug)]
+pub struct IngestOutput {
+    pub report: RunReport,
+    /// The store's latest snapshot after the run.
+    pub snapshot: u64,
+}
+
+impl JobReport for IngestOutput {
+    fn outcome(&self) -> Outcome {
+        if self.report.any_damage() {
+            Outcome::ProblemsFound
+        } else {
+            Outcome::Success
+        }
+    }
+}
+
+/// Ingests `job.inputs` into `config`'s store (created if missing).
+pub fn run(job: &IngestJob, config: &Config, ctx: &JobContext) -> Result<IngestOutput> {
+    let root = &config.store.root;
+    let store = Store::open_or_init(root)
+        .with_context(|| format!("opening store {root}"))?
+        .with_write_options(config.store.write_options());
+    let opts = IngestOptions {
+        config: config.ingest.clone(),
+        force: job.force,
+        commit_retries: config.store.commit_retries,
+    };
+    // Remote logs are copied to a local spool first: ingest streams local files.
+    let spool = tempfile::tempdir().context("creating a spool directory for remote logs")?;
+    let inputs = local_inputs(&job.inputs, spool.path())?;
+    let counters = Progress::default();
+    let report = progress::ingest_bar(&counters, job.progress, || ingest(&store, &inputs, &opts, &counters))?;
+    if let Some(path) = &job.report {
+        std::fs::write(path, report.to_json()).with_context(|| format!("writing the report to {}", path.display()))?;
+    }
+    print_problems(&report);
+    ctx.say(report.human_summary());
+    Ok(IngestOutput {
+        snapshot: store.latest_snapshot()?.id().0,
+        report,
+    })
+}
+
+fn local_inputs(inputs: &[String], spool: &Path) -> Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    for (i, input) in inputs.iter().enumerate() {
+        if input.contains("://") {
+            let dir = spool.join(i.to_string());
+            out.extend(
+                ropeline_store::fetch::local_inputs(input, ".mcap", &dir)
+                    .with_context(|| format!("fetching the logs at {input}"))?,
+            );
+        } else {
+            out.push(PathBuf::from(input));
+        }
+    }
+    Ok(out)
+}
+
+/// Each file's problems on stderr, where a person watching the run sees them.
+fn print_problems(report: &RunReport) {
+    for f in &report.files {
+        for d in &f.damage {
+            eprintln!("{}: offset {}: {:?}: {}", f.path, d.offset, d.kind, d.message);
+        }
+        let listed = f.damage.len() as u64;
+        if f.damage_total() > listed {
+            eprintln!(
+                "{}: ... and {} more problems (see --report)",
+                f.path,
+                f.damage_total() - listed
+            );
+        }
+        if let Some(note) = &f.note {
+            eprintln!("{}: {:?}: {note}", f.path, f.status);
+        }
+    }
+}

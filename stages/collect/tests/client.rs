@@ -1,0 +1,135 @@
+//! The robot client asked request by request, against a robot node serving a scripted world over
+//! loopback Zenoh: each request returns the frame the robot published after it, a recorded run
+//! reads back as a collector log, and refusals and a silent endpoint are clear errors.
+
+use std::time::{Duration, Instant};
+
+use ropeline_collect::{ClientError, RecorderConfig, RobotClient, read_log};
+use ropeline_robot::{LocalNode, NodeConfig, ScriptedWorld, free_loopback_port};
+use ropeline_schemas::bus::{ActionResult, JsonMessage, McapTopic};
+use ropeline_schemas::{Action, ImageSize, PixelPoint, Source};
+
+const SIZE: ImageSize = ImageSize::new(40, 40);
+
+/// One periodic frame per second of robot time: an action (30 s) publishes 29 frames between its
+/// before and after frames, which the client must skip.
+fn serve() -> LocalNode {
+    let world = ScriptedWorld::with_image(SIZE).unwrap();
+    let config = NodeConfig {
+        robot: "scripted".into(),
+        ..NodeConfig::default()
+    };
+    LocalNode::serve(world, config).unwrap()
+}
+
+/// The row of the scripted world's red rope in an `rgb8` image.
+fn rope_row(rgb: &[u8]) -> Option<usize> {
+    rgb.chunks(3)
+        .position(|p| p[0] > 150 && p[1] < 100)
+        .map(|i| i / SIZE.width as usize)
+}
+
+#[test]
+fn requests_return_the_frame_after_and_the_run_is_recorded() {
+    let node = serve();
+    let mut client = RobotClient::open(std::slice::from_ref(&node.endpoint), "scripted").unwrap();
+    let info = client.info().unwrap();
+    assert_eq!(info.robot, "scripted");
+    assert_eq!(info.calibration.image, SIZE);
+    let logs = tempfile::tempdir().unwrap();
+    client.record_to(RecorderConfig::new(logs.path(), "client"), 5).unwrap();
+
+    let (reset, after_reset) = client.reset(None, "test").unwrap();
+    assert_eq!(after_reset.size, SIZE);
+    let action = Action::new(SIZE, PixelPoint::new(10.5, 20.5), 1.0, 0.05).unwrap();
+    let (result, after_action) = client.execute(&action, Source::Random).unwrap();
+    assert!(result.ok, "{result:?}");
+    assert_eq!(
+        result.frame_after - result.frame_before,
+        30,
+        "29 periodic frames in between"
+    );
+    // The scripted rope moves down by 1 + 5 rows per 5 cm action.
+    let (row0, row1) = (
+        rope_row(&after_reset.data).unwrap(),
+        rope_row(&after_action.data).unwrap(),
+    );
+    assert_eq!(row1, (row0 + 6) % SIZE.height as usize);
+    // The world has not moved since: a captured frame shows the same rope.
+    let captured = client.capture().unwrap();
+    assert_eq!(captured.data, after_action.data);
+
+    let files = client.finish_recording().unwrap();
+    client.close().unwrap();
+    assert_eq!(files.len(), 1);
+    let log = read_log(&std::fs::read(&files[0]).unwrap()).unwrap();
+    let count = |t: McapTopic| log.messages.iter().filter(|m| m.topic == Some(t)).count();
+    assert_eq!(count(McapTopic::ResetRequest), 1);
+    assert_eq!(count(McapTopic::ResetResult), 1);
+    assert_eq!(count(McapTopic::ActionRequest), 1);
+    // The frames before and after the reset and the action, and the captured one; no periodic ones.
+    let frames: Vec<u64> = log
+        .messages
+        .iter()
+        .filter(|m| m.topic == Some(McapTopic::Rgb))
+        .map(|m| u64::from(m.sequence))
+        .collect();
+    let logged = log
+        .messages
+        .iter()
+        .find(|m| m.topic == Some(McapTopic::ActionResult))
+        .map(|m| ActionResult::from_json(&m.data).unwrap())
+        .unwrap();
+    assert_eq!(logged, result);
+    assert_eq!(frames.len(), 5, "{frames:?}");
+    for id in [
+        reset.frame_before,
+        reset.frame_after,
+        result.frame_before,
+        result.frame_after,
+    ] {
+        assert!(frames.contains(&id), "frame {id} not in {frames:?}");
+    }
+    assert_eq!(log.metadata.unwrap()["collector_seed"], "5");
+}
+
+#[test]
+fn refusals_and_a_silent_endpoint_are_clear_errors() {
+    let node = serve();
+    let mut client = RobotClient::open(std::slice::from_ref(&node.endpoint), "scripted").unwrap();
+    // The scripted world cannot be placed in a state, nor report one.
+    match client.reset(Some(&serde_json::json!({"segments": []})), "test") {
+        Err(ClientError::Refused { key, error }) => {
+            assert!(key.ends_with("/reset"), "{key}");
+            assert_eq!(error.kind, "unavailable", "{error:?}");
+        }
+        other => panic!("expected a refusal, got {other:?}"),
+    }
+    match client.true_state::<serde_json::Value>() {
+        Err(ClientError::Refused { error, .. }) => assert_eq!(error.kind, "unavailable"),
+        other => panic!("expected a refusal, got {other:?}"),
+    }
+    // The node keeps serving after refusing.
+    assert_eq!(client.reset(None, "test").unwrap().1.size, SIZE);
+    client.close().unwrap();
+
+    let nobody = format!("tcp/127.0.0.1:{}", free_loopback_port().unwrap());
+    let mut lonely = RobotClient::open(&[nobody], "scripted").unwrap();
+    lonely.timeout = Duration::from_millis(300);
+    let started = Instant::now();
+    let err = lonely.info().unwrap_err();
+    assert!(
+        matches!(err, ClientError::NoRobot { .. } | ClientError::Timeout { .. }),
+        "{err}"
+    );
+    assert!(err.to_string().contains("scripted/info"), "{err}");
+    assert!(
+        started.elapsed() < Duration::from_secs(5),
+        "gave up after {:?}",
+        started.elapsed()
+    );
+    assert!(matches!(
+        RobotClient::open(&[], "not a key chunk"),
+        Err(ClientError::BadRobotName(_))
+    ));
+}
