@@ -13,31 +13,45 @@ pub const DEFAULT_POINT_COUNT: usize = 64;
 
 /// Samples `count` points of `mask` as `[x0, y0, x1, y1, ...]`, pixel centres in image pixels.
 pub fn sample_points(mask: &RopeMask, count: usize) -> Vec<f32> {
-    let pixels: Vec<(f32, f32)> = mask.pixels().map(|(x, y)| (x as f32 + 0.5, y as f32 + 0.5)).collect();
+    let pixels: Vec<[f64; 2]> = mask
+        .pixels()
+        .map(|(x, y)| [f64::from(x) + 0.5, f64::from(y) + 0.5])
+        .collect();
     if pixels.is_empty() || count == 0 {
         return Vec::new();
     }
     let chosen = if pixels.len() <= count {
         cycle(pixels.len(), count)
     } else {
-        farthest_points(&pixels, count)
+        farthest_point_order(&pixels, count)
     };
-    chosen.into_iter().flat_map(|i| [pixels[i].0, pixels[i].1]).collect()
+    // Pixel centres are below 2^24, so they are exact in f32.
+    chosen
+        .into_iter()
+        .flat_map(|i| [pixels[i][0] as f32, pixels[i][1] as f32])
+        .collect()
 }
 
 fn cycle(available: usize, count: usize) -> Vec<usize> {
     (0..count).map(|i| i % available).collect()
 }
 
-fn farthest_points(pixels: &[(f32, f32)], count: usize) -> Vec<usize> {
-    let mut nearest = vec![f32::INFINITY; pixels.len()];
+/// Farthest-point sampling: the indices of `min(count, points.len())` points in the order taken,
+/// starting at index 0 and then always the point farthest from every point taken so far (ties go
+/// to the earliest index). Applied to a set that is itself a farthest-point sample (as
+/// [`sample_points`] returns), it gives back that set's first `count` points, so a registration
+/// that resamples its input (see [`crate::tps_rpm::TpsRpmConfig::max_points`]) sees the same
+/// points as one given `count` points in the first place.
+pub fn farthest_point_order(points: &[[f64; 2]], count: usize) -> Vec<usize> {
+    let count = count.min(points.len());
+    let mut nearest = vec![f64::INFINITY; points.len()];
     let mut chosen = Vec::with_capacity(count);
     let mut next = 0usize;
     for _ in 0..count {
         chosen.push(next);
-        let (cx, cy) = pixels[next];
-        let mut best = (0usize, -1.0f32);
-        for (i, (&(x, y), d)) in pixels.iter().zip(nearest.iter_mut()).enumerate() {
+        let [cx, cy] = points[next];
+        let mut best = (0usize, -1.0f64);
+        for (i, (&[x, y], d)) in points.iter().zip(nearest.iter_mut()).enumerate() {
             let dist = (x - cx) * (x - cx) + (y - cy) * (y - cy);
             if dist < *d {
                 *d = dist;
@@ -81,6 +95,17 @@ mod tests {
         let gaps: Vec<f32> = xs.windows(2).map(|w| w[1] - w[0]).collect();
         assert!(gaps.iter().all(|&g| (5.0..=16.0).contains(&g)), "{gaps:?}");
         assert_eq!(sample_points(&mask, 10), pts, "deterministic");
+    }
+
+    #[test]
+    fn farthest_point_order_of_a_sample_is_its_prefix() {
+        let size = ImageSize::new(60, 40);
+        let mask = mask_of(size, |x, y| (x + 2 * y) % 7 < 3);
+        let flat = sample_points(&mask, 40);
+        let pts: Vec<[f64; 2]> = flat.chunks(2).map(|p| [f64::from(p[0]), f64::from(p[1])]).collect();
+        assert_eq!(farthest_point_order(&pts, 12), (0..12).collect::<Vec<_>>());
+        assert_eq!(farthest_point_order(&pts, 100).len(), 40);
+        assert!(farthest_point_order(&[], 3).is_empty());
     }
 
     #[test]

@@ -6,19 +6,26 @@
 //!
 //! 1. Both sets are normalised by a common centroid and scale (the RMS radius of their union), so
 //!    every parameter below is in units of the rope's own size and does not depend on the image.
+//!    Sets larger than [`TpsRpmConfig::max_points`] are registered through a farthest-point
+//!    subsample of each (see [`crate::points::farthest_point_order`]); the final matching and the
+//!    deformations are still computed for every point.
 //! 2. At temperature `T` (from `t_init` down to `t_final`, multiplied by `anneal_rate` each step),
 //!    `iters_per_t` times: `m_ij = exp(-|b_j − f(a_i)|² / 2T)`, the outlier column and row hold
-//!    `exp(-δ² / 2T)` with `δ = outlier_distance`; `sinkhorn_iters` alternating row and column
-//!    normalisations (the outlier row and column are not normalised themselves); then each `a_i`
+//!    `exp(-δ² / 2T)` with `δ = outlier_distance`; alternating row and column normalisations
+//!    (Sinkhorn; the outlier row and column are not normalised themselves) until the column scales
+//!    change by less than `sinkhorn_tolerance` (at most `sinkhorn_iters`), starting from the
+//!    previous soft-assign's scales (`sinkhorn_warm_start`); then each `a_i`
 //!    gets the target `y_i = (Σ_j m_ij b_j + m_i,out · f(a_i)) / (Σ_j m_ij + m_i,out)`: the mass a
-//!    point sends to the outlier column votes for "stay where you are".
+//!    point sends to the outlier column votes for "stay where you are". This step runs in f32,
+//!    vectorised (see `soft_assign`).
 //! 3. The TPS `f(x) = [1 x] d + Σ_i c_i U(|x − a_i|)`, `U(r) = r² log r`, is refit to the targets
 //!    with bending weight `λ₁ = bending · N · T / t_init` and affine weight
-//!    `λ₂ = affine · N · T / t_init` (both floored, see [`TpsRpmConfig`]), through the QR
-//!    decomposition of `P = [1 a]` and the null space `Q₂` of `Pᵀ` (Chui's formulation): the
-//!    symmetric matrix `Q₂ᵀ K Q₂` is eigen-decomposed once per registration, so each solve is
-//!    `γ = V (Λ + λ₁)⁻¹ Vᵀ Q₂ᵀ y`, `c = Q₂ γ`, and `d` solves the 3×3 ridge system
-//!    `(RᵀR + λ₂ I)(d − I) = Rᵀ Q₁ᵀ (y − K c) − RᵀR`. No raw inverse of the bordered TPS system.
+//!    `λ₂ = affine · N · T / t_init` (both floored, see [`TpsRpmConfig`]), in f64, through the QR
+//!    decomposition of `P = [1 a]` and the null space `Q₂` of `Pᵀ` (Chui's formulation): the kernel
+//!    matrix and `Q₂ᵀ K Q₂` are built once per registration, `Q₂ᵀ K Q₂ + λ₁ I` is Cholesky-factored
+//!    (with `faer`) once per temperature, and each fit is two triangular solves and a few
+//!    matrix–vector products. No raw inverse of the bordered TPS system, and no allocation inside
+//!    the annealing loop.
 //!
 //! The bidirectional variant ([`TpsRpmConfig::bidirectional`]) also fits the inverse warp `g`
 //! (from `b` to `a`) and uses the mean of `|b_j − f(a_i)|²` and `|a_i − g(b_j)|²` in the
@@ -30,10 +37,19 @@
 //! matching is done in both directions and the two means averaged, so the distance is symmetric.
 //!
 //! This module does not segment images or sample point sets (see [`crate::segment`] and
-//! [`crate::points`]) and has no randomness: the same inputs give the same result.
+//! [`crate::points`]) and has no randomness: the same inputs give the same result on the same
+//! machine (the vectorised paths are chosen by the CPU, and may round differently on another).
 
-use nalgebra::{DMatrix, Matrix3, SymmetricEigen};
+mod soft_assign;
+mod tps_fit;
+
+pub use tps_fit::tps_kernel;
+
 use ropeline_schemas::PixelPoint;
+
+use crate::points::farthest_point_order;
+use soft_assign::{Sides, SinkhornPlan, SoftAssign};
+use tps_fit::TpsFit;
 
 /// Errors of registration; all are about the input.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -55,20 +71,90 @@ pub enum TpsRpmError {
 
 pub type Result<T> = std::result::Result<T, TpsRpmError>;
 
+/// The default schedule's first temperature (normalised units²): every point sees every other.
+pub const T_INIT: f64 = 0.5;
+/// The default schedule's last temperature: σ ≈ 2% of the rope's radius.
+pub const T_FINAL: f64 = 0.0005;
+/// Temperatures of the default schedule, geometric from [`T_INIT`] to [`T_FINAL`].
+///
+/// The schedule ([`TEMPERATURES`], [`ITERS_PER_T`], [`SINKHORN_ITERS`], [`SINKHORN_TOLERANCE`],
+/// [`SINKHORN_WARM_START`]) was chosen by measurement (issue 15; the `schedule_study` test in
+/// `tests/tps_rpm.rs`): 54 rope pairs as the evaluation sees them (simulator images of random-action
+/// walks on three rope/table presets and of L, S and W shapes against a near miss, the straight
+/// rope and one random action; segmented and sampled at 64 points as `image_rope_distance` does),
+/// the rope distance of each candidate against a very long schedule (400 temperatures × 5 fits ×
+/// Sinkhorn to a 1e-5 tolerance, which 200 × 5 agrees with to 0.04% on average, 1.9% at worst;
+/// its f32 fast path agrees with the plain f64 equations to 0.000%). Relative disagreement per
+/// pair (pairs under 0.5 px left out), the bias of the mean distance, Sinkhorn iterations and
+/// milliseconds per registration (dev-profile test build, one thread, on a loaded 2-core machine):
+///
+/// | temperatures × fits × Sinkhorn (tolerance, start) | max | p90 | mean | bias | Sinkhorn its | ms |
+/// | --- | --- | --- | --- | --- | --- | --- |
+/// | 66 × 3 × 20 (fixed, cold): the previous default | 35.3% | 19.0% | 6.39% | −1.67% | 3960 | 17.2 |
+/// | 20 × 1 × 10 (fixed, cold): the usual numpy schedule | 34.5% | 23.1% | 9.59% | −5.92% | 200 | 1.8 |
+/// | 20 × 2 × 20 (fixed, cold) | 35.3% | 19.5% | 7.07% | −3.13% | 800 | 3.4 |
+/// | 100 × 5 × 50 (fixed, cold) | 32.4% | 9.1% | 2.70% | −0.83% | 24963 | 59.7 |
+/// | 200 × 5 × 1000 (1e-5, cold) | 1.90% | 0.00% | 0.036% | +0.05% | 462890 | 769 |
+/// | 100 × 5 × 1000 (1e-4, warm) | 2.33% | 0.09% | 0.130% | +0.07% | 35118 | 88.3 |
+/// | 50 × 3 × 1000 (1e-4, warm) | 2.33% | 0.22% | 0.130% | +0.05% | 24185 | 50.8 |
+/// | 20 × 2 × 1000 (1e-3, warm) | 4.33% | 0.99% | 0.365% | −0.06% | 3961 | 10.7 |
+/// | 20 × 1 × 1000 (1e-2, warm) | 15.0% | 1.46% | 0.865% | −0.31% | 1099 | 4.4 |
+/// | 30 × 1 × 1000 (1e-2, warm) | 4.74% | 1.07% | 0.435% | −0.09% | 934 | 6.2 |
+/// | 10 × 2 × 1000 (1e-2, warm) | 15.7% | 1.85% | 0.882% | −0.37% | 1184 | 4.1 |
+/// | 12 × 3 × 1000 (1e-2, warm) | 5.05% | 1.26% | 0.380% | −0.06% | 920 | 3.6 |
+/// | **15 × 2 × 1000 (1e-2, warm): the default** | 4.75% | 1.26% | 0.381% | −0.10% | 942 | 3.6 |
+/// | 20 × 2 × 1000 (1e-2, warm) | 4.42% | 1.36% | 0.416% | −0.05% | 846 | 4.1 |
+/// | 20 × 2 × 50 (1e-2, warm) | 11.5% | 4.53% | 1.30% | +0.45% | 729 | 3.8 |
+/// | 20 × 2 × 1000 (3e-2, warm) | 12.9% | 1.58% | 0.862% | −0.24% | 454 | 3.3 |
+///
+/// What buys agreement is Sinkhorn converging, not more temperatures: every fixed-count schedule,
+/// the previous default included, is 3-10% off on average and up to 35% on single pairs, because
+/// at low temperatures Sinkhorn needs hundreds of iterations. Warm starts (the column scales
+/// carried from one soft-assign to the next) and stopping at a tolerance get there in ~30
+/// iterations per soft-assign. No schedule cheaper than the very long one itself keeps every
+/// single pair within 1% (200 × 5 reaches 1.9%: a 1.2 px pair one match apart), so the criterion
+/// is the mean relative disagreement and the bias of the mean distance within 1%, with the 90th
+/// percentile under 1.5%; of those, 15 × 2 and 12 × 3 are the cheapest (tied within the timing
+/// noise), and 15 × 2 is taken.
+pub const TEMPERATURES: usize = 15;
+/// Soft-assign / TPS-fit alternations per temperature of the default schedule.
+pub const ITERS_PER_T: usize = 2;
+/// Most Sinkhorn iterations per soft-assign of the default schedule (a cap: the tolerance stops
+/// them after about 30 on average).
+pub const SINKHORN_ITERS: usize = 1000;
+/// Sinkhorn's early-stopping tolerance of the default schedule.
+pub const SINKHORN_TOLERANCE: f64 = 1e-2;
+/// Whether the default schedule warm-starts Sinkhorn.
+pub const SINKHORN_WARM_START: bool = true;
+/// Points of each set the registration works on by default: all of them. Subsampling larger sets
+/// (see [`TpsRpmConfig::max_points`]) was measured not to keep the rope distance: on the
+/// evaluation's pairs sampled at 100 and 200 points, registering a 64-point farthest-point
+/// subsample of each moved the distance by 34-37% on average (the `subsampling_study` test), far
+/// outside the 1% the schedule study allows, so it is off unless asked for.
+pub const MAX_POINTS: usize = usize::MAX;
+
 /// TPS-RPM parameters, all in normalised units (the union of both point sets centred on its
 /// centroid and scaled to RMS radius 1), so they do not depend on the image size.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TpsRpmConfig {
-    /// Initial temperature (a variance, normalised units²). Default 0.5: every point sees every other.
+    /// Initial temperature (a variance, normalised units²). Default [`T_INIT`].
     pub t_init: f64,
-    /// Final temperature. Default 0.0005 (σ ≈ 2% of the rope's radius).
+    /// Final temperature. Default [`T_FINAL`].
     pub t_final: f64,
-    /// Geometric annealing factor per step, in (0, 1). Default 0.9 (66 steps).
+    /// Geometric annealing factor per step, in (0, 1). Default: [`TEMPERATURES`] steps from
+    /// `t_init` to `t_final` (see [`TpsRpmConfig::anneal_rate_for`]).
     pub anneal_rate: f64,
-    /// Soft-assign / TPS-fit alternations per temperature. Default 3.
+    /// Soft-assign / TPS-fit alternations per temperature. Default [`ITERS_PER_T`].
     pub iters_per_t: usize,
-    /// Sinkhorn row/column normalisations per soft-assign. Default 20.
+    /// Most Sinkhorn row/column normalisations per soft-assign. Default [`SINKHORN_ITERS`].
     pub sinkhorn_iters: usize,
+    /// A soft-assign's Sinkhorn stops early once no column scale changes by more than this
+    /// fraction in an iteration; 0 always runs `sinkhorn_iters`. Default [`SINKHORN_TOLERANCE`].
+    pub sinkhorn_tolerance: f64,
+    /// Each soft-assign's Sinkhorn starts from the previous one's column scales, carried to the
+    /// new temperature as dual potentials (`v^(T_old / T_new)`), instead of from 1. Default
+    /// [`SINKHORN_WARM_START`].
+    pub sinkhorn_warm_start: bool,
     /// Bending weight per point at `t_init`; annealed linearly with `T`. Default 1.0.
     pub bending: f64,
     /// Affine weight per point at `t_init` (pulls `d` toward the identity); annealed with `T`. Default 0.01.
@@ -80,26 +166,52 @@ pub struct TpsRpmConfig {
     pub outlier_distance: f64,
     /// Fit the forward and inverse warps together. Default false.
     pub bidirectional: bool,
+    /// Largest number of points of each set the annealing works on (a farthest-point subsample
+    /// of a larger set; the final matching still covers every point). Default [`MAX_POINTS`].
+    pub max_points: usize,
 }
 
 impl Default for TpsRpmConfig {
     fn default() -> Self {
         Self {
-            t_init: 0.5,
-            t_final: 0.0005,
-            anneal_rate: 0.9,
-            iters_per_t: 3,
-            sinkhorn_iters: 20,
+            t_init: T_INIT,
+            t_final: T_FINAL,
+            anneal_rate: Self::anneal_rate_for(T_INIT, T_FINAL, TEMPERATURES),
+            iters_per_t: ITERS_PER_T,
+            sinkhorn_iters: SINKHORN_ITERS,
+            sinkhorn_tolerance: SINKHORN_TOLERANCE,
+            sinkhorn_warm_start: SINKHORN_WARM_START,
             bending: 1.0,
             affine: 0.01,
             min_regularisation: 1e-6,
             outlier_distance: 0.3,
             bidirectional: false,
+            max_points: MAX_POINTS,
         }
     }
 }
 
 impl TpsRpmConfig {
+    /// The annealing factor that takes `steps` temperatures from `t_init` down to `t_final`
+    /// (both included, up to rounding: [`TpsRpmConfig::temperatures`] allows for it).
+    pub fn anneal_rate_for(t_init: f64, t_final: f64, steps: usize) -> f64 {
+        if steps < 2 {
+            return 0.5;
+        }
+        (t_final / t_init).powf(1.0 / (steps - 1) as f64)
+    }
+
+    /// This configuration with `temperatures` steps from `t_init` to `t_final`, `iters_per_t`
+    /// fits per temperature and `sinkhorn_iters` Sinkhorn iterations.
+    pub fn with_schedule(&self, temperatures: usize, iters_per_t: usize, sinkhorn_iters: usize) -> Self {
+        Self {
+            anneal_rate: Self::anneal_rate_for(self.t_init, self.t_final, temperatures),
+            iters_per_t,
+            sinkhorn_iters,
+            ..self.clone()
+        }
+    }
+
     fn validate(&self) -> Result<()> {
         let pos = |v: f64| v.is_finite() && v > 0.0;
         if !(pos(self.t_init) && pos(self.t_final) && self.t_final <= self.t_init) {
@@ -116,6 +228,12 @@ impl TpsRpmConfig {
                 "regularisation >= 0, min_regularisation and outlier_distance > 0",
             ));
         }
+        if !(self.sinkhorn_tolerance >= 0.0 && self.sinkhorn_tolerance.is_finite()) {
+            return Err(TpsRpmError::BadConfig("sinkhorn_tolerance must be finite and >= 0"));
+        }
+        if self.max_points == 0 {
+            return Err(TpsRpmError::BadConfig("max_points must be >= 1"));
+        }
         Ok(())
     }
 
@@ -123,7 +241,7 @@ impl TpsRpmConfig {
     pub fn temperatures(&self) -> Vec<f64> {
         let mut out = Vec::new();
         let mut t = self.t_init;
-        while t >= self.t_final * (1.0 - 1e-12) {
+        while t >= self.t_final * (1.0 - 1e-9) {
             out.push(t);
             t *= self.anneal_rate;
         }
@@ -165,11 +283,6 @@ impl Normalisation {
     }
 }
 
-/// The TPS kernel `U(r) = r² log r`, written with `r²` (`U = ½ r² log r²`), 0 at `r = 0`.
-pub fn tps_kernel(r2: f64) -> f64 {
-    if r2 > 1e-300 { 0.5 * r2 * r2.ln() } else { 0.0 }
-}
-
 /// A thin-plate-spline warp from pixels to pixels.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Warp {
@@ -182,6 +295,15 @@ pub struct Warp {
 }
 
 impl Warp {
+    fn of(fit: &TpsFit, norm: Normalisation) -> Self {
+        Self {
+            norm,
+            controls: fit.controls().to_vec(),
+            c: fit.coefficients(),
+            d: fit.affine(),
+        }
+    }
+
     fn eval_norm(&self, p: [f64; 2]) -> [f64; 2] {
         let mut out = [
             self.d[0][0] + p[0] * self.d[1][0] + p[1] * self.d[2][0],
@@ -225,8 +347,14 @@ pub struct Registration {
     pub forward: Warp,
     /// The inverse warp from `b` toward `a` (bidirectional variant only).
     pub inverse: Option<Warp>,
-    /// Final soft correspondence, N rows × K columns (row-major), outlier row/column dropped.
+    /// Final soft correspondence between the points the annealing worked on (rows: the points of
+    /// `a` listed in `soft_rows`, columns: those of `b` in `soft_cols`; every point when the sets
+    /// are at most [`TpsRpmConfig::max_points`]), row-major, outlier row/column dropped.
     pub soft: Vec<f64>,
+    /// Indices into `a` of the rows of `soft`.
+    pub soft_rows: Vec<usize>,
+    /// Indices into `b` of the columns of `soft`.
+    pub soft_cols: Vec<usize>,
     /// For each `a_i`, the index of the `b_j` nearest to `f(a_i)`.
     pub matches: Vec<usize>,
     /// For each `b_j`, the index of the `a_i` nearest to `g(b_j)` (bidirectional variant only).
@@ -235,6 +363,9 @@ pub struct Registration {
     pub warped: Vec<PixelPoint>,
     /// `|a_i − b_matches[i]|` in ORIGINAL pixels: the deformation of each point of `a`.
     pub deformation: Vec<f64>,
+    /// Sinkhorn iterations run over the whole schedule (fewer than the most the schedule allows
+    /// when [`TpsRpmConfig::sinkhorn_tolerance`] stopped some early).
+    pub sinkhorn_iterations: usize,
 }
 
 impl Registration {
@@ -259,190 +390,8 @@ fn check(which: &'static str, pts: &[PixelPoint]) -> Result<()> {
     }
 }
 
-/// The precomputed, per-point-set part of a TPS fit: QR of `P = [1 x]` and the eigen-decomposition
-/// of `Q₂ᵀ K Q₂`.
-struct TpsSolver {
-    controls: Vec<[f64; 2]>,
-    k: DMatrix<f64>,
-    q1: DMatrix<f64>,
-    q2: DMatrix<f64>,
-    r: Matrix3<f64>,
-    eig_vecs: DMatrix<f64>,
-    eig_vals: Vec<f64>,
-}
-
-impl TpsSolver {
-    fn new(controls: Vec<[f64; 2]>) -> Self {
-        let n = controls.len();
-        let k = DMatrix::from_fn(n, n, |i, j| {
-            tps_kernel((controls[i][0] - controls[j][0]).powi(2) + (controls[i][1] - controls[j][1]).powi(2))
-        });
-        let p = DMatrix::from_fn(n, 3, |i, j| if j == 0 { 1.0 } else { controls[i][j - 1] });
-        let qr = p.qr();
-        let mut qt = DMatrix::<f64>::identity(n, n);
-        qr.q_tr_mul(&mut qt);
-        let q = qt.transpose();
-        let cols = n.min(3);
-        let q1 = q.columns(0, cols).into_owned();
-        let q2 = q.columns(cols, n - cols).into_owned();
-        let r_thin = qr.r();
-        let r = Matrix3::from_fn(|i, j| {
-            if i < r_thin.nrows() && j < r_thin.ncols() {
-                r_thin[(i, j)]
-            } else {
-                0.0
-            }
-        });
-        let inner = q2.transpose() * &k * &q2;
-        let inner = (&inner + inner.transpose()) * 0.5;
-        let (eig_vals, eig_vecs) = if inner.nrows() == 0 {
-            (Vec::new(), DMatrix::zeros(0, 0))
-        } else {
-            let eig = SymmetricEigen::new(inner);
-            (eig.eigenvalues.iter().copied().collect(), eig.eigenvectors)
-        };
-        Self {
-            controls,
-            k,
-            q1,
-            q2,
-            r,
-            eig_vals,
-            eig_vecs,
-        }
-    }
-
-    /// Fits the TPS to targets `y` (N×2) with bending weight `l1` and affine weight `l2`.
-    fn fit(&self, y: &[[f64; 2]], l1: f64, l2: f64, norm: Normalisation) -> Warp {
-        let n = self.controls.len();
-        let yh = DMatrix::from_fn(n, 3, |i, j| if j == 0 { 1.0 } else { y[i][j - 1] });
-        let c = if self.q2.ncols() > 0 {
-            let proj = self.eig_vecs.tr_mul(&self.q2.tr_mul(&yh));
-            let scaled = DMatrix::from_fn(proj.nrows(), 3, |i, j| {
-                let den = self.eig_vals[i] + l1;
-                if den > 1e-14 { proj[(i, j)] / den } else { 0.0 }
-            });
-            &self.q2 * (&self.eig_vecs * scaled)
-        } else {
-            DMatrix::zeros(n, 3)
-        };
-        let resid = &yh - &self.k * &c;
-        let q1r = self.q1.transpose() * resid;
-        let rhs_full = DMatrix::from_fn(3, 3, |i, j| if i < q1r.nrows() { q1r[(i, j)] } else { 0.0 });
-        let rhs = Matrix3::from_fn(|i, j| rhs_full[(i, j)]);
-        let rtr = self.r.transpose() * self.r;
-        let lhs = rtr + Matrix3::identity() * l2;
-        let a = lhs
-            .cholesky()
-            .map(|ch| ch.solve(&(self.r.transpose() * rhs - rtr)))
-            .unwrap_or_else(Matrix3::zeros);
-        let d = a + Matrix3::identity();
-        Warp {
-            norm,
-            controls: self.controls.clone(),
-            c: (0..n).map(|i| [c[(i, 1)], c[(i, 2)]]).collect(),
-            d: [[d[(0, 1)], d[(0, 2)]], [d[(1, 1)], d[(1, 2)]], [d[(2, 1)], d[(2, 2)]]],
-        }
-    }
-
-    /// The warp at its own control points, `P d + K c`, through the precomputed kernel matrix.
-    fn warp_controls(&self, w: &Warp) -> Vec<[f64; 2]> {
-        let n = self.controls.len();
-        (0..n)
-            .map(|i| {
-                let p = self.controls[i];
-                let mut out = [
-                    w.d[0][0] + p[0] * w.d[1][0] + p[1] * w.d[2][0],
-                    w.d[0][1] + p[0] * w.d[1][1] + p[1] * w.d[2][1],
-                ];
-                for (j, c) in w.c.iter().enumerate() {
-                    // K is symmetric and column-major: walk column i.
-                    let u = self.k[(j, i)];
-                    out[0] += u * c[0];
-                    out[1] += u * c[1];
-                }
-                out
-            })
-            .collect()
-    }
-
-    fn identity(&self, norm: Normalisation) -> Warp {
-        Warp {
-            norm,
-            controls: self.controls.clone(),
-            c: vec![[0.0; 2]; self.controls.len()],
-            d: [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]],
-        }
-    }
-}
-
 fn sq(p: [f64; 2], q: [f64; 2]) -> f64 {
     (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)
-}
-
-/// The soft-assign matrix, (N+1)×(K+1) row-major, after Sinkhorn normalisation.
-fn soft_assign(cost: &[f64], n: usize, k: usize, t: f64, cfg: &TpsRpmConfig) -> Vec<f64> {
-    let w = k + 1;
-    let outlier = (-cfg.outlier_distance.powi(2) / (2.0 * t)).exp();
-    let mut m = vec![0.0; (n + 1) * w];
-    for i in 0..n {
-        for j in 0..k {
-            m[i * w + j] = (-cost[i * k + j] / (2.0 * t)).exp();
-        }
-        m[i * w + k] = outlier;
-    }
-    for j in 0..k {
-        m[n * w + j] = outlier;
-    }
-    sinkhorn(&mut m, n, k, cfg.sinkhorn_iters);
-    m
-}
-
-fn sinkhorn(m: &mut [f64], n: usize, k: usize, iters: usize) {
-    let w = k + 1;
-    let mut col = vec![0.0; k];
-    let inv = |s: f64| if s > 0.0 { 1.0 / s } else { 1.0 };
-    for _ in 0..iters {
-        for row in m.chunks_exact_mut(w).take(n) {
-            let r = inv(row.iter().sum());
-            row.iter_mut().for_each(|v| *v *= r);
-        }
-        col.iter_mut().for_each(|c| *c = 0.0);
-        for row in m.chunks_exact(w) {
-            for (c, v) in col.iter_mut().zip(row) {
-                *c += v;
-            }
-        }
-        col.iter_mut().for_each(|c| *c = inv(*c));
-        for row in m.chunks_exact_mut(w) {
-            for (v, c) in row.iter_mut().zip(&col) {
-                *v *= c;
-            }
-        }
-    }
-}
-
-/// Targets for each source point: the soft-assigned mean of the other set, with the outlier mass
-/// voting for the point's current warped position.
-fn targets(m: &[f64], n: usize, k: usize, other: &[[f64; 2]], warped: &[[f64; 2]]) -> Vec<[f64; 2]> {
-    let w = k + 1;
-    (0..n)
-        .map(|i| {
-            let row = &m[i * w..(i + 1) * w];
-            let mut acc = [row[k] * warped[i][0], row[k] * warped[i][1]];
-            let mut mass = row[k];
-            for (mj, y) in row[..k].iter().zip(other) {
-                acc[0] += mj * y[0];
-                acc[1] += mj * y[1];
-                mass += mj;
-            }
-            if mass > 1e-300 {
-                [acc[0] / mass, acc[1] / mass]
-            } else {
-                warped[i]
-            }
-        })
-        .collect()
 }
 
 fn nearest(p: [f64; 2], set: &[[f64; 2]]) -> usize {
@@ -456,92 +405,152 @@ fn nearest(p: [f64; 2], set: &[[f64; 2]]) -> usize {
     best.0
 }
 
+/// One side of a registration: every point (normalised) and the subsample the annealing uses.
+struct Side {
+    all: Vec<[f64; 2]>,
+    /// Indices into `all` of the annealing's points; `0..all.len()` when nothing was dropped.
+    used: Vec<usize>,
+}
+
+impl Side {
+    fn new(points: &[PixelPoint], norm: Normalisation, max_points: usize) -> Self {
+        let all: Vec<[f64; 2]> = points.iter().map(|&p| norm.forward(p)).collect();
+        let used = if all.len() <= max_points {
+            (0..all.len()).collect()
+        } else {
+            farthest_point_order(&all, max_points)
+        };
+        Self { all, used }
+    }
+
+    fn used_points(&self) -> Vec<[f64; 2]> {
+        self.used.iter().map(|&i| self.all[i]).collect()
+    }
+
+    fn is_whole(&self) -> bool {
+        self.used.len() == self.all.len()
+    }
+}
+
+/// The annealing's state: one TPS fit per warped side, the soft-assign buffers, the targets.
+struct Annealing {
+    forward: TpsFit,
+    inverse: Option<TpsFit>,
+    soft: SoftAssign,
+    b: Vec<[f64; 2]>,
+    targets_a: Vec<[f64; 2]>,
+    targets_b: Vec<[f64; 2]>,
+}
+
+impl Annealing {
+    fn new(a: &Side, b: &Side, bidirectional: bool) -> Self {
+        let (n, k) = (a.used.len(), b.used.len());
+        Self {
+            forward: TpsFit::new(a.used_points()),
+            inverse: bidirectional.then(|| TpsFit::new(b.used_points())),
+            soft: SoftAssign::new(n, k, bidirectional),
+            b: b.used_points(),
+            targets_a: vec![[0.0; 2]; n],
+            targets_b: if bidirectional { vec![[0.0; 2]; k] } else { Vec::new() },
+        }
+    }
+
+    /// Runs the whole schedule.
+    fn run(&mut self, cfg: &TpsRpmConfig) {
+        let (n, k) = (self.forward.len() as f64, self.b.len() as f64);
+        let delta2 = cfg.outlier_distance * cfg.outlier_distance;
+        let plan = SinkhornPlan {
+            max_iters: cfg.sinkhorn_iters,
+            tolerance: cfg.sinkhorn_tolerance as f32,
+            warm_start: cfg.sinkhorn_warm_start,
+        };
+        for t in cfg.temperatures() {
+            let l1 = (cfg.bending * t / cfg.t_init).max(cfg.min_regularisation) * n;
+            let l2 = (cfg.affine * t / cfg.t_init).max(cfg.min_regularisation) * n;
+            self.forward.set_bending(l1);
+            if let Some(inv) = &mut self.inverse {
+                inv.set_bending(l1 / n * k);
+            }
+            for _ in 0..cfg.iters_per_t {
+                self.step(t, delta2, &plan);
+                self.forward.set_targets(&self.targets_a);
+                self.forward.fit(l2);
+                if let Some(inv) = &mut self.inverse {
+                    inv.set_targets(&self.targets_b);
+                    inv.fit(l2 / n * k);
+                }
+            }
+        }
+    }
+
+    /// One soft-assign at temperature `t` and the targets it gives each side.
+    fn step(&mut self, t: f64, delta2: f64, plan: &SinkhornPlan) {
+        let sides = Sides {
+            warped_a: self.forward.warped(),
+            b: &self.b,
+            inverse: self.inverse.as_ref().map(|g| (self.forward.controls(), g.warped())),
+        };
+        self.soft.assign(&sides, t, delta2, plan);
+        self.soft.row_targets(self.forward.warped(), &mut self.targets_a);
+        if let Some(g) = &self.inverse {
+            self.soft
+                .col_targets(self.forward.controls(), g.warped(), &mut self.targets_b);
+        }
+    }
+}
+
 /// Registers `a` onto `b` with TPS-RPM. See the module docs for the algorithm.
 pub fn register(a: &[PixelPoint], b: &[PixelPoint], cfg: &TpsRpmConfig) -> Result<Registration> {
     check("a", a)?;
     check("b", b)?;
     cfg.validate()?;
     let norm = Normalisation::of(a, b)?;
-    let xa: Vec<[f64; 2]> = a.iter().map(|&p| norm.forward(p)).collect();
-    let xb: Vec<[f64; 2]> = b.iter().map(|&p| norm.forward(p)).collect();
-    let (n, k) = (xa.len(), xb.len());
-    let fwd_solver = TpsSolver::new(xa.clone());
-    let inv_solver = cfg.bidirectional.then(|| TpsSolver::new(xb.clone()));
-    let mut fwd = fwd_solver.identity(norm);
-    let mut inv = inv_solver.as_ref().map(|s| s.identity(norm));
-    let mut m = Vec::new();
-    for t in cfg.temperatures() {
-        let l1 = (cfg.bending * t / cfg.t_init).max(cfg.min_regularisation) * n as f64;
-        let l2 = (cfg.affine * t / cfg.t_init).max(cfg.min_regularisation) * n as f64;
-        for _ in 0..cfg.iters_per_t {
-            let fa = fwd_solver.warp_controls(&fwd);
-            let gb = inv_solver.as_ref().zip(inv.as_ref()).map(|(s, g)| s.warp_controls(g));
-            let cost = pair_costs(&xa, &xb, &fa, gb.as_deref());
-            m = soft_assign(&cost, n, k, t, cfg);
-            fwd = fwd_solver.fit(&targets(&m, n, k, &xb, &fa), l1, l2, norm);
-            if let (Some(solver), Some(gb)) = (&inv_solver, &gb) {
-                let mt = transpose_soft(&m, n, k);
-                let lk1 = l1 / n as f64 * k as f64;
-                let lk2 = l2 / n as f64 * k as f64;
-                inv = Some(solver.fit(&targets(&mt, k, n, &xa, gb), lk1, lk2, norm));
-            }
-        }
-    }
-    Ok(finish(a, b, &xa, &xb, fwd, inv, &m))
+    let side_a = Side::new(a, norm, cfg.max_points);
+    let side_b = Side::new(b, norm, cfg.max_points);
+    let mut annealing = Annealing::new(&side_a, &side_b, cfg.bidirectional);
+    annealing.run(cfg);
+    Ok(finish(a, b, &side_a, &side_b, &annealing, norm))
 }
 
-/// `|b_j − f(a_i)|²`, or its mean with `|a_i − g(b_j)|²` when the inverse warp is fitted.
-fn pair_costs(xa: &[[f64; 2]], xb: &[[f64; 2]], fa: &[[f64; 2]], gb: Option<&[[f64; 2]]>) -> Vec<f64> {
-    let mut cost = Vec::with_capacity(xa.len() * xb.len());
-    for (i, &f) in fa.iter().enumerate() {
-        for (j, &y) in xb.iter().enumerate() {
-            cost.push(match gb {
-                Some(g) => 0.5 * (sq(f, y) + sq(xa[i], g[j])),
-                None => sq(f, y),
-            });
-        }
+/// The warp at every point of `side`: from the fit's own values at its control points when the
+/// side was not subsampled, else by evaluating the warp.
+fn warp_all(side: &Side, fit: &TpsFit, warp: &Warp) -> Vec<[f64; 2]> {
+    if side.is_whole() {
+        fit.warped().to_vec()
+    } else {
+        side.all.iter().map(|&p| warp.eval_norm(p)).collect()
     }
-    cost
-}
-
-/// The (K+1)×(N+1) transpose of an (N+1)×(K+1) soft-assign matrix.
-fn transpose_soft(m: &[f64], n: usize, k: usize) -> Vec<f64> {
-    let (w, wt) = (k + 1, n + 1);
-    let mut out = vec![0.0; (k + 1) * wt];
-    for i in 0..=n {
-        for j in 0..=k {
-            out[j * wt + i] = m[i * w + j];
-        }
-    }
-    out
 }
 
 fn finish(
     a: &[PixelPoint],
     b: &[PixelPoint],
-    xa: &[[f64; 2]],
-    xb: &[[f64; 2]],
-    fwd: Warp,
-    inv: Option<Warp>,
-    m: &[f64],
+    side_a: &Side,
+    side_b: &Side,
+    annealing: &Annealing,
+    norm: Normalisation,
 ) -> Registration {
-    let (n, k) = (xa.len(), xb.len());
-    let fa: Vec<[f64; 2]> = xa.iter().map(|&p| fwd.eval_norm(p)).collect();
-    let matches: Vec<usize> = fa.iter().map(|&p| nearest(p, xb)).collect();
-    let inverse_matches = inv
-        .as_ref()
-        .map(|g| xb.iter().map(|&p| nearest(g.eval_norm(p), xa)).collect());
-    let soft = (0..n)
-        .flat_map(|i| m[i * (k + 1)..i * (k + 1) + k].iter().copied())
-        .collect();
+    let forward = Warp::of(&annealing.forward, norm);
+    let fa = warp_all(side_a, &annealing.forward, &forward);
+    let matches: Vec<usize> = fa.iter().map(|&p| nearest(p, &side_b.all)).collect();
+    let inverse = annealing.inverse.as_ref().map(|g| Warp::of(g, norm));
+    let inverse_matches = annealing.inverse.as_ref().zip(inverse.as_ref()).map(|(fit, warp)| {
+        warp_all(side_b, fit, warp)
+            .into_iter()
+            .map(|p| nearest(p, &side_a.all))
+            .collect()
+    });
     Registration {
-        warped: fa.iter().map(|&p| fwd.norm.back(p)).collect(),
+        warped: fa.iter().map(|&p| norm.back(p)).collect(),
         deformation: matches.iter().enumerate().map(|(i, &j)| a[i].distance(b[j])).collect(),
-        forward: fwd,
-        inverse: inv,
-        soft,
+        forward,
+        inverse,
+        soft: annealing.soft.matrix(),
+        soft_rows: side_a.used.clone(),
+        soft_cols: side_b.used.clone(),
         matches,
         inverse_matches,
+        sinkhorn_iterations: annealing.soft.iterations(),
     }
 }
 
@@ -556,6 +565,12 @@ pub fn rope_distance(a: &[PixelPoint], b: &[PixelPoint], cfg: &TpsRpmConfig) -> 
         None => register(b, a, cfg)?.mean_deformation(),
     };
     Ok(0.5 * (ab.mean_deformation() + back))
+}
+
+/// The instruction set the soft-assign step runs with on this CPU ("avx512f", "avx2" or
+/// "portable"), chosen at run time; for benches and reports.
+pub fn simd_path() -> &'static str {
+    soft_assign::simd_path()
 }
 
 /// Converts a flat `[x0, y0, x1, y1, ...]` point list (the frames table's `points_px`) to points.

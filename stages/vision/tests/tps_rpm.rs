@@ -264,32 +264,46 @@ fn plain_register(a: &[PixelPoint], b: &[PixelPoint], cfg: &TpsRpmConfig) -> (Ve
     let xb: Vec<[f64; 2]> = b.iter().map(|p| [(p.x - cx) / s, (p.y - cy) / s]).collect();
     let (n, k) = (xa.len(), xb.len());
     let mut f = PlainTps::fit(&xa, &xa, 1.0, 1.0);
+    // Sinkhorn's column scales, kept across soft-assigns for the warm start.
+    let mut scales = vec![1.0; k];
+    let mut scales_t: Option<f64> = None;
     let mut t = cfg.t_init;
-    while t >= cfg.t_final * (1.0 - 1e-12) {
+    while t >= cfg.t_final * (1.0 - 1e-9) {
         let l1 = (cfg.bending * t / cfg.t_init).max(cfg.min_regularisation) * n as f64;
         let l2 = (cfg.affine * t / cfg.t_init).max(cfg.min_regularisation) * n as f64;
         for _ in 0..cfg.iters_per_t {
             let fx: Vec<[f64; 2]> = xa.iter().map(|&p| f.eval(p)).collect();
+            match scales_t {
+                Some(old) if cfg.sinkhorn_warm_start => scales.iter_mut().for_each(|v: &mut f64| *v = v.powf(old / t)),
+                _ => scales.iter_mut().for_each(|v| *v = 1.0),
+            }
+            scales_t = Some(t);
             let out = (-cfg.outlier_distance.powi(2) / (2.0 * t)).exp();
             let mut m = vec![vec![0.0; k + 1]; n + 1];
             for i in 0..n {
                 for j in 0..k {
                     let d2 = (fx[i][0] - xb[j][0]).powi(2) + (fx[i][1] - xb[j][1]).powi(2);
-                    m[i][j] = (-d2 / (2.0 * t)).exp();
+                    m[i][j] = (-d2 / (2.0 * t)).exp() * scales[j];
                 }
                 m[i][k] = out;
             }
             for j in 0..k {
-                m[n][j] = out;
+                m[n][j] = out * scales[j];
             }
             for _ in 0..cfg.sinkhorn_iters {
                 for row in m.iter_mut().take(n) {
                     let sum: f64 = row.iter().sum();
                     row.iter_mut().for_each(|v| *v /= sum);
                 }
+                let mut change: f64 = 0.0;
                 for j in 0..k {
                     let sum: f64 = (0..=n).map(|i| m[i][j]).sum();
                     (0..=n).for_each(|i| m[i][j] /= sum);
+                    scales[j] /= sum;
+                    change = change.max((1.0 - sum).abs());
+                }
+                if change <= cfg.sinkhorn_tolerance {
+                    break;
                 }
             }
             let y: Vec<[f64; 2]> = (0..n)
@@ -323,21 +337,45 @@ fn plain_register(a: &[PixelPoint], b: &[PixelPoint], cfg: &TpsRpmConfig) -> (Ve
     )
 }
 
-#[test]
-fn agrees_with_plain_implementation() {
-    let cfg = TpsRpmConfig {
-        anneal_rate: 0.8,
-        ..TpsRpmConfig::default()
+/// The plain rope distance: [`plain_register`] both ways, the mean deformations averaged.
+fn plain_rope_distance(a: &[PixelPoint], b: &[PixelPoint], cfg: &TpsRpmConfig) -> f64 {
+    let one_way = |x: &[PixelPoint], y: &[PixelPoint]| {
+        let (_, matches) = plain_register(x, y, cfg);
+        matches
+            .iter()
+            .enumerate()
+            .map(|(i, &j)| x[i].distance(y[j]))
+            .sum::<f64>()
+            / x.len() as f64
     };
+    0.5 * (one_way(a, b) + one_way(b, a))
+}
+
+/// Fixed pairs: a bent and rotated copy, the reverse, a mirrored shorter rope.
+fn fixed_pairs() -> Vec<(Vec<PixelPoint>, Vec<PixelPoint>)> {
     let a = rope(24);
     let b: Vec<PixelPoint> = a.iter().map(|&p| deform(p)).collect();
     let c: Vec<PixelPoint> = rope(20)
         .iter()
         .map(|p| PixelPoint::new(p.x + 25.0, 500.0 - p.y))
         .collect();
-    for (x, y) in [(&a, &b), (&b, &a), (&a, &c)] {
-        let fast = register(x, y, &cfg).unwrap();
-        let (warped, matches) = plain_register(x, y, &cfg);
+    let d: Vec<PixelPoint> = rope(64).iter().map(|&p| deform(deform(p))).collect();
+    vec![(a.clone(), b.clone()), (b, a.clone()), (a.clone(), c), (rope(64), d)]
+}
+
+#[test]
+fn agrees_with_plain_implementation() {
+    // The fast path (f32 soft-assign, faer Cholesky, QR null space) against the plain f64
+    // equations. From a cold start with fixed Sinkhorn counts the warps agree to well under a
+    // pixel and every match is the same.
+    let cold = TpsRpmConfig {
+        sinkhorn_tolerance: 0.0,
+        sinkhorn_warm_start: false,
+        ..TpsRpmConfig::default().with_schedule(20, 2, 30)
+    };
+    for (x, y) in fixed_pairs() {
+        let fast = register(&x, &y, &cold).unwrap();
+        let (warped, matches) = plain_register(&x, &y, &cold);
         assert_eq!(fast.matches, matches);
         let worst = fast
             .warped
@@ -345,6 +383,509 @@ fn agrees_with_plain_implementation() {
             .zip(&warped)
             .map(|(p, q)| p.distance(*q))
             .fold(0.0, f64::max);
-        assert!(worst < 1e-4, "fast and plain warps differ by {worst} px");
+        assert!(worst < 0.05, "fast and plain warps differ by {worst} px");
+    }
+    // Warm starts carry the column scales as f32 (potentials clamped to e^±80) and the default
+    // stops Sinkhorn at a tolerance, where f32 and f64 may stop an iteration apart: the rope
+    // distances still agree within 1%.
+    let warm = TpsRpmConfig {
+        sinkhorn_warm_start: true,
+        ..cold
+    };
+    for cfg in [warm, TpsRpmConfig::default()] {
+        for (x, y) in fixed_pairs() {
+            let fast = rope_distance(&x, &y, &cfg).unwrap();
+            let plain = plain_rope_distance(&x, &y, &cfg);
+            assert!(
+                (fast - plain).abs() <= 0.01 * plain,
+                "rope distance {fast} vs plain {plain}"
+            );
+        }
+    }
+}
+
+#[test]
+fn subsampling_is_opt_in_and_still_matches_every_point() {
+    // By default every point is registered; with `max_points` the annealing works on a
+    // farthest-point subsample of each set and the matching still covers every point.
+    let a = rope(200);
+    let b: Vec<PixelPoint> = a.iter().map(|&p| deform(p)).collect();
+    let whole = register(&a, &b, &TpsRpmConfig::default()).unwrap();
+    assert_eq!((whole.soft_rows.len(), whole.soft_cols.len()), (200, 200));
+    assert_eq!(whole.soft_rows, (0..200).collect::<Vec<_>>());
+    let cfg = TpsRpmConfig {
+        max_points: 64,
+        ..TpsRpmConfig::default()
+    };
+    let reg = register(&a, &b, &cfg).unwrap();
+    assert_eq!((reg.soft_rows.len(), reg.soft_cols.len()), (64, 64));
+    assert_eq!(reg.soft.len(), 64 * 64);
+    assert_eq!((reg.matches.len(), reg.deformation.len()), (200, 200));
+    assert!(reg.matches.iter().all(|&j| j < 200));
+    // The subsample's points are warped the same way as the rest: through the warp itself.
+    for &i in &reg.soft_rows {
+        assert!(reg.forward.apply(a[i]).distance(reg.warped[i]) < 1e-9);
+    }
+    assert!(rope_distance(&a, &b, &cfg).unwrap().is_finite());
+}
+
+// ---- The evaluation's own rope pairs: simulator images, segmented and sampled as
+// `ropeline_eval::imitate::image_rope_distance` does.
+
+mod sim_pairs {
+    use rand::{RngExt, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+    use ropeline_schemas::{Action, PixelPoint};
+    use ropeline_sim::{RenderedFrame, RopePreset, RopeState, RopeWorld, SegmentPose, SimConfig, TablePreset};
+    use ropeline_vision::tps_rpm::points_from_flat;
+    use ropeline_vision::{DEFAULT_POINT_COUNT, RopeColour, SegmentConfig, TableColour, sample_points, segment};
+
+    /// A named pair of point sets.
+    pub struct Pair {
+        pub name: String,
+        pub a: Vec<PixelPoint>,
+        pub b: Vec<PixelPoint>,
+    }
+
+    fn points(frame: &RenderedFrame, seg: &SegmentConfig, count: usize) -> Vec<PixelPoint> {
+        let mask = segment(&frame.rgb, frame.size, seg).unwrap();
+        points_from_flat(&sample_points(&mask, count))
+    }
+
+    fn random_on_rope_action(frame: &RenderedFrame, rng: &mut ChaCha8Rng) -> Option<Action> {
+        let rope: Vec<usize> = (0..frame.rope_mask.len()).filter(|&i| frame.rope_mask[i]).collect();
+        if rope.is_empty() {
+            return None;
+        }
+        let i = rope[rng.random_range(0..rope.len())];
+        let w = frame.size.width as usize;
+        let pick = PixelPoint::new((i % w) as f64 + 0.5, (i / w) as f64 + 0.5);
+        let theta = rng.random_range(0.0..std::f64::consts::TAU);
+        Action::new(frame.size, pick, theta, rng.random_range(0.02..0.15)).ok()
+    }
+
+    /// Consecutive frames of a walk of random on-rope actions (the collector's data).
+    fn walk(
+        preset: (RopePreset, TablePreset, RopeColour, TableColour),
+        seed: u64,
+        steps: usize,
+        count: usize,
+    ) -> Vec<Pair> {
+        let (rp, tp, rc, tc) = preset;
+        let seg = SegmentConfig::for_presets(rc, tc);
+        let mut world = RopeWorld::new(SimConfig::preset(rp, tp), seed).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed);
+        let mut before = world.render();
+        let mut out = Vec::new();
+        for step in 0..steps {
+            let Some(action) = random_on_rope_action(&before, &mut rng) else {
+                break;
+            };
+            if world.execute(&action).is_err() {
+                before = world.render();
+                continue;
+            }
+            let after = world.render();
+            out.push(Pair {
+                name: format!("walk {rc:?}/{tc:?} seed {seed} step {step}"),
+                a: points(&before, &seg, count),
+                b: points(&after, &seg, count),
+            });
+            before = after;
+        }
+        out
+    }
+
+    /// The rope laid out with one heading per segment from the clamp (radians, clamp frame).
+    fn state_of(config: &SimConfig, headings: &[f64]) -> RopeState {
+        let seg = config.rope.segment_length_m();
+        let clamp = &config.table.clamp;
+        let (mut x, mut y) = (clamp.x_m, clamp.y_m);
+        let segments = headings
+            .iter()
+            .map(|h| {
+                let (c, s) = ((clamp.direction_rad + h).cos(), (clamp.direction_rad + h).sin());
+                let centre = SegmentPose {
+                    x: x + 0.5 * seg * c,
+                    y: y + 0.5 * seg * s,
+                    z: config.rope.radius_m,
+                    orientation: None,
+                };
+                x += seg * c;
+                y += seg * s;
+                centre
+            })
+            .collect();
+        RopeState {
+            segments,
+            radius_m: config.rope.radius_m,
+            segment_length_m: seg,
+        }
+    }
+
+    /// Headings of an L (a right angle at `corner` of the length), an S (one period of a
+    /// heading wave) or a W (two periods), bent to `side` (±1) and scaled by `amount`.
+    fn shape_headings(shape: char, n: usize, side: f64, amount: f64) -> Vec<f64> {
+        (0..n)
+            .map(|i| {
+                let s = i as f64 / n as f64;
+                let h = match shape {
+                    'L' => {
+                        if s < 0.6 {
+                            0.0
+                        } else {
+                            std::f64::consts::FRAC_PI_2
+                        }
+                    }
+                    'S' => 0.9 * (std::f64::consts::TAU * s).sin(),
+                    _ => 0.8 * (2.0 * std::f64::consts::TAU * s).sin(),
+                };
+                if i == 0 { 0.0 } else { side * amount * h }
+            })
+            .collect()
+    }
+
+    /// L, S and W shapes like the demonstrations': each against itself after one random action
+    /// (an imitation step), against the straight rope (no imitation), and against a slightly
+    /// less bent copy (a near miss).
+    fn shapes(count: usize) -> Vec<Pair> {
+        let config = SimConfig::preset(RopePreset::Red, TablePreset::Green);
+        let seg = SegmentConfig::for_presets(RopeColour::Red, TableColour::Green);
+        let n = config.rope.segments;
+        let mut out = Vec::new();
+        for (k, shape) in ['L', 'S', 'W'].into_iter().enumerate() {
+            for side in [1.0, -1.0] {
+                let seed = 40 + k as u64 * 2 + u64::from(side > 0.0);
+                let mut world = RopeWorld::new(config.clone(), seed).unwrap();
+                let mut rng = ChaCha8Rng::seed_from_u64(seed);
+                let render = |world: &mut RopeWorld, headings: &[f64]| {
+                    world.set_rope_state(&state_of(&config, headings)).ok()?;
+                    Some(world.render())
+                };
+                let Some(goal) = render(&mut world, &shape_headings(shape, n, side, 1.0)) else {
+                    continue;
+                };
+                let goal_pts = points(&goal, &seg, count);
+                let name = |what: &str| format!("{shape} side {side} {what}");
+                if let Some(near) = render(&mut world, &shape_headings(shape, n, side, 0.93)) {
+                    out.push(Pair {
+                        name: name("near miss"),
+                        a: points(&near, &seg, count),
+                        b: goal_pts.clone(),
+                    });
+                }
+                if let Some(straight) = render(&mut world, &vec![0.0; n]) {
+                    out.push(Pair {
+                        name: name("vs straight"),
+                        a: points(&straight, &seg, count),
+                        b: goal_pts.clone(),
+                    });
+                }
+                if render(&mut world, &shape_headings(shape, n, side, 1.0)).is_some()
+                    && let Some(action) = random_on_rope_action(&goal, &mut rng)
+                    && world.execute(&action).is_ok()
+                {
+                    out.push(Pair {
+                        name: name("one step"),
+                        a: goal_pts.clone(),
+                        b: points(&world.render(), &seg, count),
+                    });
+                }
+            }
+        }
+        out
+    }
+
+    /// The study's pairs with `count` points per rope: random walks on three presets, and shapes.
+    pub fn evaluation_pairs(walk_steps: usize, count: usize) -> Vec<Pair> {
+        let presets = [
+            (RopePreset::Red, TablePreset::Green, RopeColour::Red, TableColour::Green),
+            (
+                RopePreset::WhiteJute,
+                TablePreset::White,
+                RopeColour::WhiteJute,
+                TableColour::White,
+            ),
+            (
+                RopePreset::BlackCotton,
+                TablePreset::Green,
+                RopeColour::BlackCotton,
+                TableColour::Green,
+            ),
+        ];
+        let mut out: Vec<Pair> = presets
+            .into_iter()
+            .enumerate()
+            .flat_map(|(k, p)| walk(p, 3 + k as u64, walk_steps, count))
+            .collect();
+        out.extend(shapes(count));
+        out.retain(|p| !p.a.is_empty() && !p.b.is_empty());
+        out
+    }
+
+    /// The evaluation's point count.
+    pub const POINTS: usize = DEFAULT_POINT_COUNT;
+}
+
+use sim_pairs::{POINTS, Pair, evaluation_pairs};
+
+/// Rope distances of `pairs` under `cfg` (the fast path), in two threads.
+fn fast_distances(pairs: &[Pair], cfg: &TpsRpmConfig) -> Vec<f64> {
+    parallel_map(pairs, |p| rope_distance(&p.a, &p.b, cfg).unwrap())
+}
+
+fn parallel_map(pairs: &[Pair], f: impl Fn(&Pair) -> f64 + Sync) -> Vec<f64> {
+    let half = pairs.len().div_ceil(2);
+    std::thread::scope(|scope| {
+        let (first, second) = pairs.split_at(half.min(pairs.len()));
+        let other = scope.spawn(|| second.iter().map(&f).collect::<Vec<_>>());
+        let mut out: Vec<f64> = first.iter().map(&f).collect();
+        out.extend(other.join().unwrap());
+        out
+    })
+}
+
+/// Max and mean of `|d − reference| / reference` over the pairs whose reference is above 0.5 px
+/// (identical ropes have distance 0).
+fn disagreement(distances: &[f64], reference: &[f64]) -> (f64, f64) {
+    let rel: Vec<f64> = distances
+        .iter()
+        .zip(reference)
+        .filter(|(_, r)| **r > 0.5)
+        .map(|(d, r)| (d - r).abs() / r)
+        .collect();
+    let max = rel.iter().copied().fold(0.0, f64::max);
+    (max, rel.iter().sum::<f64>() / rel.len().max(1) as f64)
+}
+
+/// The very long schedule the study measures every other against: 400 temperatures over the
+/// same range, 5 fits per temperature, Sinkhorn run to a 1e-5 tolerance (at most 1000).
+fn very_long() -> TpsRpmConfig {
+    TpsRpmConfig {
+        sinkhorn_tolerance: 1e-5,
+        sinkhorn_warm_start: false,
+        ..TpsRpmConfig::default().with_schedule(400, 5, 1000)
+    }
+}
+
+/// A long schedule that agrees with [`very_long`] to 0.13% on average (max 2.3%) at a tenth of its
+/// cost: the reference of the test that runs every time.
+fn long() -> TpsRpmConfig {
+    TpsRpmConfig {
+        sinkhorn_tolerance: 1e-4,
+        ..TpsRpmConfig::default().with_schedule(100, 5, 1000)
+    }
+}
+
+/// Per-pair relative disagreement: max, 90th percentile, mean; and the bias of the mean distance.
+fn agreement(distances: &[f64], reference: &[f64]) -> (f64, f64, f64, f64) {
+    let (max, mean) = disagreement(distances, reference);
+    let mut rel: Vec<f64> = distances
+        .iter()
+        .zip(reference)
+        .filter(|(_, r)| **r > 0.5)
+        .map(|(d, r)| (d - r).abs() / r)
+        .collect();
+    rel.sort_by(f64::total_cmp);
+    let p90 = rel.get(rel.len() * 9 / 10).copied().unwrap_or(0.0);
+    let bias = distances.iter().sum::<f64>() / reference.iter().sum::<f64>() - 1.0;
+    (max, p90, mean, bias)
+}
+
+#[test]
+fn default_schedule_agrees_with_a_long_one_on_simulated_ropes() {
+    let pairs = evaluation_pairs(4, POINTS);
+    assert!(pairs.len() >= 20, "only {} pairs", pairs.len());
+    let reference = fast_distances(&pairs, &long());
+    let distances = fast_distances(&pairs, &TpsRpmConfig::default());
+    for ((p, d), r) in pairs.iter().zip(&distances).zip(&reference) {
+        println!("{:<40} {d:>8.3} px  long {r:>8.3} px", p.name);
+    }
+    let (max, p90, mean, bias) = agreement(&distances, &reference);
+    println!(
+        "default vs long: max {:.2}%, p90 {:.2}%, mean {:.3}%, bias {:+.3}%",
+        100.0 * max,
+        100.0 * p90,
+        100.0 * mean,
+        100.0 * bias
+    );
+    // The schedule study's criterion (module docs of `tps_rpm`): the mean relative disagreement
+    // and the bias of the mean distance within 1%; single pairs measured up to ~5% apart.
+    assert!(mean <= 0.01, "mean disagreement {:.3}%", 100.0 * mean);
+    assert!(bias.abs() <= 0.01, "bias {:.3}%", 100.0 * bias);
+    assert!(max <= 0.10, "max disagreement {:.2}%", 100.0 * max);
+}
+
+/// The schedule study behind the defaults (the table in the docs of `ropeline_vision::tps_rpm`):
+/// candidate schedules' rope distances on the evaluation's pairs against the very long one, with
+/// the Sinkhorn iterations and the time (one thread) per registration.
+#[test]
+#[ignore = "the schedule study takes minutes; run with --ignored --nocapture"]
+fn schedule_study() {
+    let pairs = evaluation_pairs(12, POINTS);
+    println!("{} pairs of {POINTS} points", pairs.len());
+    let reference = fast_distances(&pairs, &very_long());
+    let plain = parallel_map(&pairs[..6.min(pairs.len())], |p| {
+        plain_rope_distance(&p.a, &p.b, &long())
+    });
+    let (max, mean) = disagreement(&fast_distances(&pairs[..plain.len()], &long()), &plain);
+    println!(
+        "long schedule, fast path vs plain f64 ({} pairs): max {:.3}%, mean {:.4}%",
+        plain.len(),
+        100.0 * max,
+        100.0 * mean
+    );
+    println!(
+        "| temperatures × fits × Sinkhorn (tolerance, warm start) | max | p90 | mean | bias | Sinkhorn its/registration | ms/registration |"
+    );
+    println!("| --- | --- | --- | --- | --- | --- | --- |");
+    let plan = |t: usize, f: usize, s: usize, tol: f64, warm: bool| TpsRpmConfig {
+        sinkhorn_tolerance: tol,
+        sinkhorn_warm_start: warm,
+        ..TpsRpmConfig::default().with_schedule(t, f, s)
+    };
+    let schedules = [
+        plan(66, 3, 20, 0.0, false),
+        plan(20, 1, 10, 0.0, false),
+        plan(20, 2, 20, 0.0, false),
+        plan(100, 5, 50, 0.0, false),
+        plan(200, 5, 1000, 1e-5, false),
+        plan(100, 5, 1000, 1e-4, true),
+        plan(50, 3, 1000, 1e-4, true),
+        plan(20, 2, 1000, 1e-3, true),
+        plan(20, 1, 1000, 1e-2, true),
+        plan(30, 1, 1000, 1e-2, true),
+        plan(10, 2, 1000, 1e-2, true),
+        plan(12, 3, 1000, 1e-2, true),
+        plan(15, 2, 1000, 1e-2, true),
+        plan(20, 2, 50, 1e-2, true),
+        plan(20, 2, 1000, 3e-2, true),
+        TpsRpmConfig::default(),
+    ];
+    for cfg in schedules {
+        let start = std::time::Instant::now();
+        let regs: Vec<_> = pairs
+            .iter()
+            .flat_map(|p| [register(&p.a, &p.b, &cfg).unwrap(), register(&p.b, &p.a, &cfg).unwrap()])
+            .collect();
+        let ms = start.elapsed().as_secs_f64() * 1e3 / regs.len() as f64;
+        let distances: Vec<f64> = regs
+            .chunks(2)
+            .map(|r| 0.5 * (r[0].mean_deformation() + r[1].mean_deformation()))
+            .collect();
+        let iterations = regs.iter().map(|r| r.sinkhorn_iterations).sum::<usize>() / regs.len();
+        let (max, p90, mean, bias) = agreement(&distances, &reference);
+        let default = if cfg == TpsRpmConfig::default() {
+            " (default)"
+        } else {
+            ""
+        };
+        println!(
+            "| {} × {} × {} ({}, {}){default} | {:.2}% | {:.2}% | {:.3}% | {:+.2}% | {iterations} | {ms:.2} |",
+            cfg.temperatures().len(),
+            cfg.iters_per_t,
+            cfg.sinkhorn_iters,
+            cfg.sinkhorn_tolerance,
+            if cfg.sinkhorn_warm_start { "warm" } else { "cold" },
+            100.0 * max,
+            100.0 * p90,
+            100.0 * mean,
+            100.0 * bias
+        );
+    }
+}
+
+/// The subsampling study behind [`ropeline_vision::tps_rpm::MAX_POINTS`]: at the bench's point
+/// counts, registering 64 (or 100) points of each set against registering every point, on the
+/// default schedule.
+#[test]
+#[ignore = "the subsampling study takes minutes; run with --ignored --nocapture"]
+fn subsampling_study() {
+    for count in [100, 200, 400] {
+        let pairs = evaluation_pairs(4, count);
+        let whole = TpsRpmConfig {
+            max_points: usize::MAX,
+            ..TpsRpmConfig::default()
+        };
+        let reference = fast_distances(&pairs, &whole);
+        for max_points in [64, 100, 200] {
+            let cfg = TpsRpmConfig {
+                max_points,
+                ..TpsRpmConfig::default()
+            };
+            let (max, p90, mean, bias) = agreement(&fast_distances(&pairs, &cfg), &reference);
+            println!(
+                "{count} points, {} pairs, max_points {max_points}: max {:.2}%, p90 {:.2}%, mean {:.3}%, bias {:+.2}% against every point",
+                pairs.len(),
+                100.0 * max,
+                100.0 * p90,
+                100.0 * mean,
+                100.0 * bias
+            );
+        }
+    }
+}
+
+/// Exploration aid: `SCHEDULES="temps,fits,sinkhorn[,tolerance[,warm]];..."` against
+/// `REFERENCE` (same syntax).
+#[test]
+#[ignore = "exploration; run with --ignored --nocapture and SCHEDULES/REFERENCE set"]
+fn schedule_probe() {
+    let parse = |s: &str| -> TpsRpmConfig {
+        let v: Vec<&str> = s.split(',').map(str::trim).collect();
+        let num = |k: usize| v[k].parse::<usize>().unwrap();
+        TpsRpmConfig {
+            sinkhorn_tolerance: v.get(3).map_or(0.0, |x| x.parse().unwrap()),
+            sinkhorn_warm_start: v.get(4).is_some_and(|x| *x == "warm"),
+            ..TpsRpmConfig::default().with_schedule(num(0), num(1), num(2))
+        }
+    };
+    let steps: usize = std::env::var("WALK").ok().and_then(|s| s.parse().ok()).unwrap_or(12);
+    let count: usize = std::env::var("POINTS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(POINTS);
+    let pairs = evaluation_pairs(steps, count);
+    let reference_name = std::env::var("REFERENCE").unwrap_or("100,5,1000,1e-4,warm".into());
+    let reference = fast_distances(&pairs, &parse(&reference_name));
+    println!("{} pairs of {count} points; reference {reference_name}", pairs.len());
+    for name in std::env::var("SCHEDULES")
+        .unwrap_or_default()
+        .split(';')
+        .filter(|s| !s.is_empty())
+    {
+        let cfg = parse(name);
+        let start = std::time::Instant::now();
+        let d = fast_distances(&pairs, &cfg);
+        let ms = start.elapsed().as_secs_f64() * 1e3 / pairs.len() as f64;
+        let iters: usize = pairs
+            .iter()
+            .map(|p| register(&p.a, &p.b, &cfg).unwrap().sinkhorn_iterations)
+            .sum();
+        let (max, mean) = disagreement(&d, &reference);
+        let mut rel: Vec<f64> = d
+            .iter()
+            .zip(&reference)
+            .filter(|(_, r)| **r > 0.5)
+            .map(|(d, r)| (d - r).abs() / r)
+            .collect();
+        rel.sort_by(f64::total_cmp);
+        let p90 = rel[(rel.len() * 9) / 10];
+        let bias = d.iter().sum::<f64>() / reference.iter().sum::<f64>() - 1.0;
+        println!(
+            "{name}: max {:.2}% p90 {:.2}% mean {:.3}% bias {:+.2}%  {ms:.2} ms per distance (2 threads), {} Sinkhorn iterations per registration",
+            100.0 * max,
+            100.0 * p90,
+            100.0 * mean,
+            100.0 * bias,
+            iters / pairs.len()
+        );
+        if std::env::var("DETAIL").is_ok() {
+            for ((p, d), r) in pairs.iter().zip(&d).zip(&reference) {
+                if (d - r).abs() > 0.02 * r {
+                    println!("    {:<36} {d:>8.3} vs {r:>8.3} px", p.name);
+                }
+            }
+        }
     }
 }

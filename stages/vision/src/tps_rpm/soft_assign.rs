@@ -1,0 +1,429 @@
+//! The soft-assign step of TPS-RPM in f32: the Gibbs matrix of the pair costs, Sinkhorn's
+//! alternating normalisations kept as row and column scaling vectors, and each side's targets.
+//!
+//! The match matrix is `m_ij = u_i g_ij v_j` for the N×K inner block, `u_i o_i` in the outlier
+//! column and `o v_j` in the outlier row (the corner is 0, and neither the outlier row nor the
+//! outlier column is normalised itself). A row normalisation sets `u_i = 1 / (Σ_j g_ij v_j + o_i)`
+//! and a column normalisation `v_j = 1 / (Σ_i u_i g_ij + o)`, exactly what rescaling the rows and
+//! columns of the matrix does, at two passes over `g` per Sinkhorn iteration fused into one and
+//! without ever writing `m`.
+//!
+//! Each row of `g` is shifted by `s_i = min(min_j cost_ij, δ²)`: `g_ij = exp(-(cost_ij − s_i)/2T)`
+//! and `o_i = exp(-(δ² − s_i)/2T)`, so the largest weight of every row is 1 and a row far from
+//! everything keeps its mass in f32 at the lowest temperatures (the row scale `u_i` absorbs the
+//! shift, so the matrix is unchanged). The outlier row's `o = exp(-δ²/2T)` is floored at the
+//! smallest normal f32; it only matters for a column far from every point.
+//!
+//! The loops are written so that the compiler vectorises them (fixed-width accumulators, a
+//! polynomial `exp` made of multiplies, adds and integer bit operations); [`SoftAssign::assign`]
+//! runs them compiled for AVX-512 or AVX2 when the CPU has it (detected at run time, never required
+//! at build time) and for the baseline target otherwise.
+
+/// Lanes of the fixed-width accumulators: two AVX2 vectors or one AVX-512 vector of f32.
+const LANES: usize = 16;
+
+/// Points in normalised units.
+pub(super) type Points<'a> = &'a [[f64; 2]];
+
+/// The points on both sides of one soft-assign, in normalised units.
+pub(super) struct Sides<'a> {
+    /// The warped source points `f(a_i)`, one per row.
+    pub warped_a: &'a [[f64; 2]],
+    /// The target points `b_j`, one per column.
+    pub b: &'a [[f64; 2]],
+    /// Bidirectional only: the source points `a_i` and the inverse-warped targets `g(b_j)`.
+    pub inverse: Option<(Points<'a>, Points<'a>)>,
+}
+
+/// How each soft-assign runs Sinkhorn.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct SinkhornPlan {
+    /// At most this many iterations.
+    pub max_iters: usize,
+    /// Stop once no column scale changes by more than this fraction in an iteration (0: never).
+    pub tolerance: f32,
+    /// Start from the previous soft-assign's column scales (carried to the new temperature as
+    /// potentials, `v^(T_old/T_new)`) instead of from 1.
+    pub warm_start: bool,
+}
+
+/// Buffers of the soft-assign of an N×K problem, allocated once per registration.
+pub(super) struct SoftAssign {
+    rows: usize,
+    cols: usize,
+    /// `g_ij`, rows × cols, row-major.
+    gibbs: Vec<f32>,
+    /// The outlier column's weight `o_i` of each row (in that row's shifted scale).
+    row_outlier: Vec<f32>,
+    /// The outlier row's weight `o`.
+    col_outlier: f32,
+    u: Vec<f32>,
+    v: Vec<f32>,
+    /// The temperature `v` was computed at (None before the first soft-assign).
+    v_temperature: Option<f64>,
+    /// Sinkhorn iterations run so far.
+    iterations: usize,
+    /// Column sums, then the targets' weighted coordinates.
+    col_acc: [Vec<f32>; 3],
+    /// `f(a_i)` (or `a_i`) per row and `b_j` (or `g(b_j)`) per column, x and y apart.
+    row_x: Vec<f32>,
+    row_y: Vec<f32>,
+    col_x: Vec<f32>,
+    col_y: Vec<f32>,
+    /// Bidirectional only: `a_i` per row and `g(b_j)` per column.
+    row2_x: Vec<f32>,
+    row2_y: Vec<f32>,
+    col2_x: Vec<f32>,
+    col2_y: Vec<f32>,
+}
+
+impl SoftAssign {
+    pub(super) fn new(rows: usize, cols: usize, bidirectional: bool) -> Self {
+        let extra = |n: usize| if bidirectional { vec![0.0; n] } else { Vec::new() };
+        Self {
+            rows,
+            cols,
+            gibbs: vec![0.0; rows * cols],
+            row_outlier: vec![0.0; rows],
+            col_outlier: 0.0,
+            u: vec![1.0; rows],
+            v: vec![1.0; cols],
+            v_temperature: None,
+            iterations: 0,
+            col_acc: [vec![0.0; cols], vec![0.0; cols], vec![0.0; cols]],
+            row_x: vec![0.0; rows],
+            row_y: vec![0.0; rows],
+            col_x: vec![0.0; cols],
+            col_y: vec![0.0; cols],
+            row2_x: extra(rows),
+            row2_y: extra(rows),
+            col2_x: extra(cols),
+            col2_y: extra(cols),
+        }
+    }
+
+    /// Builds the Gibbs matrix of the pair costs at temperature `t` (outlier distance² `delta2`)
+    /// and runs Sinkhorn iterations (rows, then columns) as `plan` says.
+    pub(super) fn assign(&mut self, sides: &Sides<'_>, t: f64, delta2: f64, plan: &SinkhornPlan) {
+        self.load(sides);
+        self.start_scales(t, plan.warm_start);
+        let inv2t = 1.0 / (2.0 * t);
+        self.col_outlier = ((-delta2 * inv2t).exp() as f32).max(f32::MIN_POSITIVE);
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU supports AVX-512F, checked just above.
+                unsafe { self.assign_avx512(inv2t, delta2, plan) };
+                return;
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU supports AVX2, checked just above.
+                unsafe { self.assign_avx2(inv2t, delta2, plan) };
+                return;
+            }
+        }
+        self.assign_portable(inv2t, delta2, plan);
+    }
+
+    /// Sinkhorn iterations run so far by this soft-assign's calls.
+    pub(super) fn iterations(&self) -> usize {
+        self.iterations
+    }
+
+    /// The column scales to start from: 1, or the last ones carried to temperature `t`.
+    fn start_scales(&mut self, t: f64, warm_start: bool) {
+        match self.v_temperature {
+            Some(previous) if warm_start => {
+                if previous != t {
+                    let power = (previous / t) as f32;
+                    for v in &mut self.v {
+                        *v = (v.ln() * power).clamp(-80.0, 80.0).exp();
+                    }
+                }
+            }
+            _ => self.v.fill(1.0),
+        }
+        self.v_temperature = Some(t);
+    }
+
+    fn load(&mut self, sides: &Sides<'_>) {
+        split(sides.warped_a, &mut self.row_x, &mut self.row_y);
+        split(sides.b, &mut self.col_x, &mut self.col_y);
+        if let Some((a, gb)) = sides.inverse {
+            split(a, &mut self.row2_x, &mut self.row2_y);
+            split(gb, &mut self.col2_x, &mut self.col2_y);
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    fn assign_avx512(&mut self, inv2t: f64, delta2: f64, plan: &SinkhornPlan) {
+        self.assign_portable(inv2t, delta2, plan);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn assign_avx2(&mut self, inv2t: f64, delta2: f64, plan: &SinkhornPlan) {
+        self.assign_portable(inv2t, delta2, plan);
+    }
+
+    #[inline(always)]
+    fn assign_portable(&mut self, inv2t: f64, delta2: f64, plan: &SinkhornPlan) {
+        for i in 0..self.rows {
+            let shift = self.fill_costs(i).min(delta2 as f32);
+            let row = &mut self.gibbs[i * self.cols..(i + 1) * self.cols];
+            let scale = inv2t as f32;
+            for g in row.iter_mut() {
+                *g = exp_non_positive((shift - *g) * scale);
+            }
+            self.row_outlier[i] = ((f64::from(shift) - delta2) * inv2t).exp() as f32;
+        }
+        for _ in 0..plan.max_iters {
+            self.iterations += 1;
+            if self.sinkhorn_iteration() <= plan.tolerance {
+                break;
+            }
+        }
+    }
+
+    /// Writes row `i`'s pair costs into its row of `gibbs`; returns their minimum.
+    #[inline(always)]
+    fn fill_costs(&mut self, i: usize) -> f32 {
+        let row = &mut self.gibbs[i * self.cols..(i + 1) * self.cols];
+        let (px, py) = (self.row_x[i], self.row_y[i]);
+        for ((c, &qx), &qy) in row.iter_mut().zip(&self.col_x).zip(&self.col_y) {
+            *c = (px - qx) * (px - qx) + (py - qy) * (py - qy);
+        }
+        if !self.row2_x.is_empty() {
+            let (ax, ay) = (self.row2_x[i], self.row2_y[i]);
+            for ((c, &gx), &gy) in row.iter_mut().zip(&self.col2_x).zip(&self.col2_y) {
+                *c = 0.5 * (*c + (ax - gx) * (ax - gx) + (ay - gy) * (ay - gy));
+            }
+        }
+        minimum(row)
+    }
+
+    /// One row normalisation of every row, then one column normalisation of every column, in a
+    /// single pass over `gibbs`; returns the largest relative change of a column scale.
+    #[inline(always)]
+    fn sinkhorn_iteration(&mut self) -> f32 {
+        let [col_sum, _, _] = &mut self.col_acc;
+        col_sum.fill(0.0);
+        for (i, row) in self.gibbs.chunks_exact(self.cols).enumerate() {
+            let u = reciprocal(dot(row, &self.v) + self.row_outlier[i]);
+            self.u[i] = u;
+            axpy(u, row, col_sum);
+        }
+        let mut change = 0.0f32;
+        for (v, &s) in self.v.iter_mut().zip(col_sum.iter()) {
+            let new = reciprocal(s + self.col_outlier);
+            let step = (new - *v).abs() / new;
+            change = if step > change { step } else { change };
+            *v = new;
+        }
+        change
+    }
+
+    /// The target of each row: `(Σ_j m_ij b_j + m_i,out f(a_i)) / (Σ_j m_ij + m_i,out)`, the mass a
+    /// point sends to the outlier column voting for "stay where you are".
+    pub(super) fn row_targets(&mut self, warped_a: &[[f64; 2]], out: &mut [[f64; 2]]) {
+        let [vx, vy, _] = &mut self.col_acc;
+        for (((wx, wy), &v), (&x, &y)) in vx
+            .iter_mut()
+            .zip(vy.iter_mut())
+            .zip(&self.v)
+            .zip(self.col_x.iter().zip(&self.col_y))
+        {
+            *wx = v * x;
+            *wy = v * y;
+        }
+        for (i, row) in self.gibbs.chunks_exact(self.cols).enumerate() {
+            let o = f64::from(self.row_outlier[i]);
+            let mass = f64::from(dot(row, &self.v)) + o;
+            let sx = f64::from(dot(row, vx)) + o * warped_a[i][0];
+            let sy = f64::from(dot(row, vy)) + o * warped_a[i][1];
+            out[i] = if mass > 1e-30 {
+                [sx / mass, sy / mass]
+            } else {
+                warped_a[i]
+            };
+        }
+    }
+
+    /// Bidirectional only: the target of each column, from the transposed matrix, the outlier
+    /// row's mass voting for the column's current inverse-warped position `g(b_j)`.
+    pub(super) fn col_targets(&mut self, a: &[[f64; 2]], warped_b: &[[f64; 2]], out: &mut [[f64; 2]]) {
+        let [mass, sx, sy] = &mut self.col_acc;
+        mass.fill(0.0);
+        sx.fill(0.0);
+        sy.fill(0.0);
+        for (i, row) in self.gibbs.chunks_exact(self.cols).enumerate() {
+            let u = self.u[i];
+            axpy(u, row, mass);
+            axpy(u * a[i][0] as f32, row, sx);
+            axpy(u * a[i][1] as f32, row, sy);
+        }
+        let o = f64::from(self.col_outlier);
+        for (j, target) in out.iter_mut().enumerate() {
+            let total = f64::from(mass[j]) + o;
+            let x = f64::from(sx[j]) + o * warped_b[j][0];
+            let y = f64::from(sy[j]) + o * warped_b[j][1];
+            *target = if total > 1e-30 {
+                [x / total, y / total]
+            } else {
+                warped_b[j]
+            };
+        }
+    }
+
+    /// The inner block of the match matrix, `m_ij = u_i g_ij v_j`, rows × cols, row-major.
+    pub(super) fn matrix(&self) -> Vec<f64> {
+        self.gibbs
+            .chunks_exact(self.cols)
+            .zip(&self.u)
+            .flat_map(|(row, &u)| row.iter().zip(&self.v).map(move |(&g, &v)| f64::from(u * g * v)))
+            .collect()
+    }
+}
+
+/// The instruction set the soft-assign runs with on this CPU: "avx512f", "avx2" or "portable".
+pub(super) fn simd_path() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            return "avx512f";
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            return "avx2";
+        }
+    }
+    "portable"
+}
+
+fn split(points: &[[f64; 2]], x: &mut [f32], y: &mut [f32]) {
+    for ((p, x), y) in points.iter().zip(x.iter_mut()).zip(y.iter_mut()) {
+        *x = p[0] as f32;
+        *y = p[1] as f32;
+    }
+}
+
+/// `1 / s`, or 1 where `s` is not positive (a row or column with no mass stays as it is).
+#[inline(always)]
+fn reciprocal(s: f32) -> f32 {
+    if s > 0.0 { 1.0 / s } else { 1.0 }
+}
+
+#[inline(always)]
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let (a_chunks, a_tail) = a.as_chunks::<LANES>();
+    let (b_chunks, b_tail) = b.as_chunks::<LANES>();
+    let mut acc = [0.0f32; LANES];
+    for (x, y) in a_chunks.iter().zip(b_chunks) {
+        for l in 0..LANES {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    let tail: f32 = a_tail.iter().zip(b_tail).map(|(x, y)| x * y).sum();
+    acc.iter().sum::<f32>() + tail
+}
+
+/// `y += alpha · x`.
+#[inline(always)]
+fn axpy(alpha: f32, x: &[f32], y: &mut [f32]) {
+    for (y, &x) in y.iter_mut().zip(x) {
+        *y += alpha * x;
+    }
+}
+
+#[inline(always)]
+fn minimum(values: &[f32]) -> f32 {
+    let (chunks, tail) = values.as_chunks::<LANES>();
+    let mut acc = [f32::INFINITY; LANES];
+    for chunk in chunks {
+        for l in 0..LANES {
+            acc[l] = if chunk[l] < acc[l] { chunk[l] } else { acc[l] };
+        }
+    }
+    acc.iter()
+        .chain(tail)
+        .fold(f32::INFINITY, |m, &v| if v < m { v } else { m })
+}
+
+/// `exp(x)` for `x ≤ 0` to within 2 ulp (Cephes' `expf` polynomial), 0 below −87 where the result
+/// would no longer be a normal f32. Only multiplies, adds, compares and integer bit operations, so
+/// loops over it vectorise.
+#[inline(always)]
+pub(super) fn exp_non_positive(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    const LN2_HI: f32 = 0.693_359_4;
+    const LN2_LO: f32 = -2.121_944_4e-4;
+    // Adding 1.5·2^23 rounds to an integer, which then sits in the low mantissa bits.
+    const ROUND: f32 = 12_582_912.0;
+    let clamped = if x < -87.0 { -87.0 } else { x };
+    let shifted = clamped * LOG2E + ROUND;
+    let n = shifted - ROUND;
+    let exponent = (shifted.to_bits() as i32).wrapping_sub(ROUND.to_bits() as i32);
+    let r = clamped - n * LN2_HI - n * LN2_LO;
+    let p = ((((1.987_569_1e-4 * r + 1.398_199_9e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r + 1.666_666_5e-1)
+        * r
+        + 0.5;
+    let e_r = p * r * r + r + 1.0;
+    let two_n = f32::from_bits(((exponent + 127) << 23) as u32);
+    if x < -87.0 { 0.0 } else { e_r * two_n }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exp_matches_std_to_a_few_ulp() {
+        let mut worst = 0.0f64;
+        let mut x = -87.0f32;
+        while x <= 0.0 {
+            let got = f64::from(exp_non_positive(x));
+            let want = f64::from(x).exp();
+            worst = worst.max((got - want).abs() / want);
+            x += 0.001_3;
+        }
+        assert!(worst < 3e-7, "relative error {worst}");
+        assert_eq!(exp_non_positive(0.0), 1.0);
+        assert_eq!(exp_non_positive(-90.0), 0.0);
+        assert_eq!(exp_non_positive(f32::NEG_INFINITY), 0.0);
+    }
+
+    #[test]
+    fn sinkhorn_normalises_rows_and_columns() {
+        let a: Vec<[f64; 2]> = (0..37)
+            .map(|i| [f64::from(i) * 0.05, (f64::from(i) * 0.3).sin()])
+            .collect();
+        let b: Vec<[f64; 2]> = (0..29)
+            .map(|j| [f64::from(j) * 0.06 + 0.01, (f64::from(j) * 0.35).sin()])
+            .collect();
+        let mut soft = SoftAssign::new(a.len(), b.len(), false);
+        let sides = Sides {
+            warped_a: &a,
+            b: &b,
+            inverse: None,
+        };
+        let plan = SinkhornPlan {
+            max_iters: 200,
+            tolerance: 0.0,
+            warm_start: false,
+        };
+        soft.assign(&sides, 0.05, 0.09, &plan);
+        let m = soft.matrix();
+        // After the last column step every column (with its outlier-row entry) sums to 1, and
+        // after enough iterations every row (with its outlier-column entry) does too.
+        for j in 0..b.len() {
+            let col: f64 =
+                (0..a.len()).map(|i| m[i * b.len() + j]).sum::<f64>() + f64::from(soft.col_outlier * soft.v[j]);
+            assert!((col - 1.0).abs() < 1e-4, "column {j} sums to {col}");
+        }
+        for i in 0..a.len() {
+            let row: f64 =
+                m[i * b.len()..(i + 1) * b.len()].iter().sum::<f64>() + f64::from(soft.u[i] * soft.row_outlier[i]);
+            assert!((row - 1.0).abs() < 1e-3, "row {i} sums to {row}");
+        }
+    }
+}
