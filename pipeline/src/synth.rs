@@ -187,6 +187,7 @@ fn transition(
         barely_moved: false,
         rope_left_workspace: false,
         frozen_frame: false,
+        slipped: false,
     })
 }
 

@@ -617,11 +617,16 @@ pub struct ActionResult {
     pub frame_after: u64,
     /// Physics steps the action took.
     pub physics_steps: u64,
+    /// Whether the rope slipped out of the gripper before the drop point (pulled taut against
+    /// the clamp), so the rope did not go where the action asked. Logs written before the field
+    /// existed lack it and read as `false`.
+    #[serde(default)]
+    pub slipped: bool,
 }
 
 impl JsonMessage for ActionResult {
     const SCHEMA_NAME: &'static str = "ropeline.ActionResult";
-    const JSON_SCHEMA: &'static str = r#"{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"ropeline.ActionResult","description":"The robot's answer to an accepted ActionRequest.","type":"object","required":["action_id","ok","error","grasped","grasped_segment","settled","started_at_ns","settled_at_ns","frame_before","frame_after","physics_steps"],"additionalProperties":false,"properties":{"action_id":{"type":"integer","description":"The request's id."},"ok":{"type":"boolean","description":"True if the primitive ran; false if the physics failed and the robot reset the world."},"error":{"type":["string","null"],"description":"Why it failed, when ok is false."},"grasped":{"type":"boolean","description":"Whether the gripper closed on the rope."},"grasped_segment":{"type":["integer","null"],"description":"Rope segment grasped, counted from the clamped end."},"settled":{"type":"boolean","description":"Whether the rope came to rest before the settle timeout."},"started_at_ns":{"type":"integer","description":"Robot time the arm started moving, ns."},"settled_at_ns":{"type":"integer","description":"Robot time the rope settled (or the timeout ran out), ns."},"frame_before":{"type":"integer","description":"Frame id (camera sequence number) of the frame just before the action."},"frame_after":{"type":"integer","description":"Frame id of the frame just after the rope settled."},"physics_steps":{"type":"integer","description":"Physics steps the action took."}}}"#;
+    const JSON_SCHEMA: &'static str = r#"{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"ropeline.ActionResult","description":"The robot's answer to an accepted ActionRequest.","type":"object","required":["action_id","ok","error","grasped","grasped_segment","settled","started_at_ns","settled_at_ns","frame_before","frame_after","physics_steps"],"additionalProperties":false,"properties":{"action_id":{"type":"integer","description":"The request's id."},"ok":{"type":"boolean","description":"True if the primitive ran; false if the physics failed and the robot reset the world."},"error":{"type":["string","null"],"description":"Why it failed, when ok is false."},"grasped":{"type":"boolean","description":"Whether the gripper closed on the rope."},"grasped_segment":{"type":["integer","null"],"description":"Rope segment grasped, counted from the clamped end."},"settled":{"type":"boolean","description":"Whether the rope came to rest before the settle timeout."},"started_at_ns":{"type":"integer","description":"Robot time the arm started moving, ns."},"settled_at_ns":{"type":"integer","description":"Robot time the rope settled (or the timeout ran out), ns."},"frame_before":{"type":"integer","description":"Frame id (camera sequence number) of the frame just before the action."},"frame_after":{"type":"integer","description":"Frame id of the frame just after the rope settled."},"physics_steps":{"type":"integer","description":"Physics steps the action took."},"slipped":{"type":"boolean","default":false,"description":"Whether the rope slipped out of the gripper before the drop point; absent (false) in logs written before the field existed."}}}"#;
 }
 
 /// A request to reset the rope: find the free end and pull the rope straight.
@@ -1140,6 +1145,35 @@ mod tests {
         assert_eq!(back, to_state);
         assert_eq!(back.rope_state, Some(state));
         assert!(ResetRequest::from_json(br#"{"reset_id":1,"reason":"x","rope":1}"#).is_err());
+    }
+
+    #[test]
+    fn action_results_carry_slips_and_old_results_without_the_field_still_decode() {
+        // An action result exactly as logs written before `slipped` existed carry it.
+        let old = br#"{"action_id":5,"ok":true,"error":null,"grasped":true,"grasped_segment":12,"settled":true,"started_at_ns":1000,"settled_at_ns":31000,"frame_before":7,"frame_after":9,"physics_steps":170}"#;
+        let decoded = ActionResult::from_json(old).unwrap();
+        assert!(!decoded.slipped);
+        assert_eq!(
+            (decoded.action_id, decoded.grasped_segment, decoded.frame_after),
+            (5, Some(12), 9)
+        );
+
+        let slipped = ActionResult {
+            slipped: true,
+            ..decoded
+        };
+        let json = String::from_utf8(slipped.to_json()).unwrap();
+        assert!(json.contains("\"slipped\":true"), "{json}");
+        assert_eq!(ActionResult::from_json(json.as_bytes()).unwrap(), slipped);
+
+        let schema: serde_json::Value = serde_json::from_str(ActionResult::JSON_SCHEMA).unwrap();
+        assert_eq!(schema["properties"]["slipped"]["type"], "boolean");
+        let required = schema["required"].as_array().unwrap();
+        assert!(
+            !required.iter().any(|r| r == "slipped"),
+            "old logs lack it: {required:?}"
+        );
+        assert!(required.iter().any(|r| r == "physics_steps"));
     }
 
     #[test]

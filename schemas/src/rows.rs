@@ -70,6 +70,8 @@ pub struct TransitionRow {
     pub barely_moved: bool,
     pub rope_left_workspace: bool,
     pub frozen_frame: bool,
+    /// The rope slipped out of the gripper (the robot's `ActionResult.slipped`); a quality flag.
+    pub slipped: bool,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -208,6 +210,7 @@ impl TransitionRow {
             bools(rows.iter().map(|r| r.barely_moved)),
             bools(rows.iter().map(|r| r.rope_left_workspace)),
             bools(rows.iter().map(|r| r.frozen_frame)),
+            bools(rows.iter().map(|r| r.slipped)),
         ];
         RecordBatch::try_new(Table::Transitions.schema(), cols)
     }
@@ -256,6 +259,7 @@ impl TransitionRow {
             c.bool("rope_left_workspace")?,
             c.bool("frozen_frame")?,
         );
+        let slipped = c.added_bool(Table::Transitions, "slipped")?;
         Ok((0..b.num_rows())
             .map(|i| TransitionRow {
                 transition_id: tid.value(i).into(),
@@ -290,6 +294,7 @@ impl TransitionRow {
                 barely_moved: f2.value(i),
                 rope_left_workspace: f3.value(i),
                 frozen_frame: f4.value(i),
+                slipped: slipped.is_some_and(|a| a.value(i)),
             })
             .collect())
     }
@@ -448,6 +453,15 @@ impl Columns<'_> {
     fn bool(&self, n: &str) -> Result<&BooleanArray, ArrowError> {
         self.get(n)
     }
+    /// A boolean column added after `table`'s first schema version: `None` (read as its default,
+    /// `false`) when a batch from an older file lacks it, an error if it has the wrong type.
+    fn added_bool(&self, table: Table, n: &str) -> Result<Option<&BooleanArray>, ArrowError> {
+        debug_assert!(table.added_column(n).is_some(), "{n} is not an added column of {table}");
+        match self.0.column_by_name(n) {
+            None => Ok(None),
+            Some(_) => self.bool(n).map(Some),
+        }
+    }
 }
 
 #[cfg(test)]
@@ -488,6 +502,68 @@ pub(crate) mod tests {
             calibration_json: "{}".into(),
             flagged_transitions: 0,
         }
+    }
+
+    pub fn transition(i: u32) -> TransitionRow {
+        TransitionRow {
+            transition_id: format!("abcd-e00000-t{i:05}"),
+            episode_id: "abcd-e00000".into(),
+            round: 0,
+            step: i,
+            action_id: u64::from(i) + 10,
+            source: "random".into(),
+            split: "train".into(),
+            before_frame_id: format!("abcd-f{}", 2 * i),
+            after_frame_id: format!("abcd-f{}", 2 * i + 1),
+            image_width: 240,
+            image_height: 240,
+            pick_px_x: 10.5,
+            pick_px_y: 20.5,
+            drop_px_x: 30.0,
+            drop_px_y: -4.0,
+            pick_m_x: 0.1,
+            pick_m_y: -0.2,
+            theta_rad: 1.0,
+            length_m: 0.05,
+            pick_class: 42,
+            theta_bin: 5,
+            length_bin: 2,
+            started_at_ns: 1,
+            settled_at_ns: 2,
+            source_file_hash: "ab".repeat(32),
+            request_log_offset: 3,
+            result_log_offset: 4,
+            rope_displacement_px: 2.5,
+            pick_missed_rope: i == 1,
+            barely_moved: false,
+            rope_left_workspace: false,
+            frozen_frame: false,
+            slipped: i == 2,
+        }
+    }
+
+    #[test]
+    fn transitions_round_trip_and_a_batch_without_slipped_reads_as_not_slipped() {
+        let ts: Vec<_> = (0..3).map(transition).collect();
+        let b = TransitionRow::to_batch(&ts).unwrap();
+        assert_eq!(b.schema(), Table::Transitions.schema());
+        assert_eq!(TransitionRow::from_batch(&b).unwrap(), ts);
+
+        // A batch as a schema-version-1 file holds it: no `slipped` column.
+        let mut old = b.clone();
+        old.remove_column(b.schema().index_of("slipped").unwrap());
+        let read = TransitionRow::from_batch(&old).unwrap();
+        assert!(read.iter().all(|t| !t.slipped));
+        assert_eq!(read[1], ts[1]);
+
+        // A `slipped` column of the wrong type is an error, not a silent false.
+        let mut fields: Vec<_> = old.schema().fields().iter().cloned().collect();
+        fields.push(Arc::new(Field::new("slipped", DataType::UInt8, false)));
+        let mut columns = old.columns().to_vec();
+        columns.push(Arc::new(UInt8Array::from(vec![1u8, 0, 1])));
+        let bad = RecordBatch::try_new(Arc::new(arrow::datatypes::Schema::new(fields)), columns).unwrap();
+        let e = TransitionRow::from_batch(&bad).unwrap_err();
+        assert!(e.to_string().contains("slipped"), "{e}");
     }
 
     fn frame(i: u32) -> FrameRow {

@@ -9,6 +9,7 @@
 use std::collections::HashMap;
 use std::sync::Arc;
 
+use arrow::array::{ArrayRef, BooleanArray};
 use arrow::datatypes::{DataType, Field, Schema, SchemaRef};
 use serde::{Deserialize, Serialize};
 
@@ -51,7 +52,8 @@ impl Table {
     pub fn version(self) -> u32 {
         match self {
             Table::Episodes => 1,
-            Table::Transitions => 1,
+            // 2: `slipped` added (files of version 1 lack it; readers fill in `false`).
+            Table::Transitions => 2,
             Table::Frames => 1,
         }
     }
@@ -72,6 +74,35 @@ impl Table {
             Table::Frames => &["image", "depth", "mask", "thumbnail"],
             _ => &[],
         }
+    }
+
+    /// Columns added after this table's first schema version, oldest first. Files written at an
+    /// earlier version lack them; readers fill each in with its default, so old stores read on.
+    pub fn added_columns(self) -> &'static [AddedColumn] {
+        match self {
+            Table::Transitions => &TRANSITIONS_ADDED,
+            Table::Episodes | Table::Frames => &[],
+        }
+    }
+
+    /// The column `name` if it was added after version 1 (see [`added_columns`](Self::added_columns)).
+    pub fn added_column(self, name: &str) -> Option<&'static AddedColumn> {
+        self.added_columns().iter().find(|c| c.name == name)
+    }
+
+    /// The schema of Parquet files written at schema `version`: today's file schema without the
+    /// columns added after it. `store check` compares each file with the schema of its version.
+    pub fn file_schema_at(self, version: u32) -> SchemaRef {
+        let current = self.file_schema();
+        let fields: Vec<Field> = current
+            .fields()
+            .iter()
+            .filter(|f| self.added_column(f.name()).is_none_or(|c| c.since_version <= version))
+            .map(|f| f.as_ref().clone())
+            .collect();
+        let mut metadata = self.metadata();
+        metadata.insert(VERSION_KEY.to_string(), version.to_string());
+        Arc::new(Schema::new_with_metadata(fields, metadata))
     }
 
     /// The full logical schema, partition columns included.
@@ -109,6 +140,54 @@ impl std::fmt::Display for Table {
         f.write_str(self.name())
     }
 }
+
+/// A column a table gained after its first schema version.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct AddedColumn {
+    pub name: &'static str,
+    /// The first schema version whose files carry the column.
+    pub since_version: u32,
+    /// The value rows of older files read as.
+    pub default: ColumnDefault,
+}
+
+/// The value an [`AddedColumn`] takes in rows written before it existed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ColumnDefault {
+    Bool(bool),
+}
+
+impl ColumnDefault {
+    /// The Arrow type of the default (the column's type).
+    pub fn data_type(self) -> DataType {
+        match self {
+            ColumnDefault::Bool(_) => DataType::Boolean,
+        }
+    }
+
+    /// A column of `rows` copies of the default, for a file that lacks the column.
+    pub fn array(self, rows: usize) -> ArrayRef {
+        match self {
+            ColumnDefault::Bool(v) => Arc::new(BooleanArray::from(vec![v; rows])),
+        }
+    }
+}
+
+const TRANSITIONS_ADDED: [AddedColumn; 1] = [AddedColumn {
+    name: "slipped",
+    since_version: 2,
+    default: ColumnDefault::Bool(false),
+}];
+
+/// The data-quality flag columns of `transitions` (boolean, `true` = the transition is suspect).
+/// `episodes.flagged_transitions` counts transitions with any of them set.
+pub const TRANSITION_QUALITY_FLAGS: [&str; 5] = [
+    "pick_missed_rope",
+    "barely_moved",
+    "rope_left_workspace",
+    "frozen_frame",
+    "slipped",
+];
 
 fn col(name: &str, ty: DataType, nullable: bool, doc: &str) -> Field {
     Field::new(name, ty, nullable).with_metadata(HashMap::from([(DOC_KEY.to_string(), doc.to_string())]))
@@ -407,6 +486,12 @@ fn transitions_fields() -> Vec<Field> {
             false,
             "Quality flag: the before and after images are byte-identical, or the frame repeats an earlier one.",
         ),
+        col(
+            "slipped",
+            Boolean,
+            false,
+            "Quality flag: the rope slipped out of the gripper before the drop point (the robot's ActionResult.slipped), so it did not go where the action asked. False in files of schema version 1, written before the column existed.",
+        ),
     ]
 }
 
@@ -590,6 +675,38 @@ mod tests {
                 assert!(s.field_with_name(b).is_ok(), "{t} blob column {b} missing");
             }
             assert_eq!(Table::from_name(t.name()), Some(t));
+        }
+    }
+
+    #[test]
+    fn added_columns_are_absent_from_older_file_schemas_only() {
+        for t in Table::ALL {
+            assert_eq!(t.file_schema_at(t.version()), t.file_schema(), "{t}");
+            for c in t.added_columns() {
+                assert!((2..=t.version()).contains(&c.since_version), "{t}.{}", c.name);
+                let f = t.schema().field_with_name(c.name).unwrap().clone();
+                assert_eq!(f.data_type(), &c.default.data_type(), "{t}.{}", c.name);
+                assert_eq!(c.default.array(3).len(), 3);
+                assert!(t.file_schema_at(c.since_version - 1).field_with_name(c.name).is_err());
+                assert!(t.file_schema_at(c.since_version).field_with_name(c.name).is_ok());
+            }
+        }
+        let v1 = Table::Transitions.file_schema_at(1);
+        assert_eq!(v1.fields().len() + 1, Table::Transitions.file_schema().fields().len());
+        assert_eq!(
+            Table::Transitions.added_column("slipped").map(|c| c.default),
+            Some(ColumnDefault::Bool(false))
+        );
+        assert_eq!(Table::Transitions.added_column("frozen_frame"), None);
+    }
+
+    #[test]
+    fn quality_flags_are_documented_boolean_columns() {
+        let s = Table::Transitions.schema();
+        for flag in TRANSITION_QUALITY_FLAGS {
+            let f = s.field_with_name(flag).unwrap();
+            assert_eq!(f.data_type(), &DataType::Boolean, "{flag}");
+            assert!(f.metadata()[DOC_KEY].starts_with("Quality flag:"), "{flag}");
         }
     }
 

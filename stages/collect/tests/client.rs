@@ -94,6 +94,45 @@ fn requests_return_the_frame_after_and_the_run_is_recorded() {
 }
 
 #[test]
+fn a_slipped_action_is_logged_with_its_slip() {
+    // The scripted world slips picks at x in [52, 53): it needs an image wider than 53 px.
+    let size = ImageSize::new(64, 48);
+    let world = ScriptedWorld::with_image(size).unwrap();
+    let config = NodeConfig {
+        robot: "scripted".into(),
+        frame_rate_hz: 0.0,
+        ..NodeConfig::default()
+    };
+    let node = LocalNode::serve(world, config).unwrap();
+    let mut client = RobotClient::open(std::slice::from_ref(&node.endpoint), "scripted").unwrap();
+    let logs = tempfile::tempdir().unwrap();
+    client.record_to(RecorderConfig::new(logs.path(), "slip"), 1).unwrap();
+    let mut results = Vec::new();
+    for x in [10.5, 52.5] {
+        let action = Action::new(size, PixelPoint::new(x, 20.5), 1.0, 0.05).unwrap();
+        results.push(client.execute(&action, Source::Random).unwrap().0);
+    }
+    assert_eq!(results.iter().map(|r| r.slipped).collect::<Vec<_>>(), [false, true]);
+    let files = client.finish_recording().unwrap();
+    client.close().unwrap();
+    let log = read_log(&std::fs::read(&files[0]).unwrap()).unwrap();
+    let logged: Vec<ActionResult> = log
+        .messages
+        .iter()
+        .filter(|m| m.topic == Some(McapTopic::ActionResult))
+        .map(|m| ActionResult::from_json(&m.data).unwrap())
+        .collect();
+    assert_eq!(logged, results, "the log holds the robot's results unchanged");
+    let raw = log
+        .messages
+        .iter()
+        .filter(|m| m.topic == Some(McapTopic::ActionResult))
+        .map(|m| String::from_utf8(m.data.clone()).unwrap())
+        .collect::<Vec<_>>();
+    assert!(raw[1].contains("\"slipped\":true"), "{}", raw[1]);
+}
+
+#[test]
 fn refusals_and_a_silent_endpoint_are_clear_errors() {
     let node = serve();
     let mut client = RobotClient::open(std::slice::from_ref(&node.endpoint), "scripted").unwrap();

@@ -175,6 +175,7 @@ fn transition(i: usize) -> TransitionRow {
         barely_moved: false,
         rope_left_workspace: false,
         frozen_frame: false,
+        slipped: false,
     }
 }
 

@@ -469,7 +469,8 @@ impl<'c> Cutter<'c> {
         let Some(row) = self.transition_row(&request, request_offset, result, result_offset, b, a) else {
             return;
         };
-        let flagged = row.pick_missed_rope || row.barely_moved || row.rope_left_workspace || row.frozen_frame;
+        let flagged =
+            row.pick_missed_rope || row.barely_moved || row.rope_left_workspace || row.frozen_frame || row.slipped;
         for i in [b, a] {
             let f = &mut self.window[i];
             f.copied_into.get_or_insert(self.episode.index);
@@ -480,6 +481,7 @@ impl<'c> Cutter<'c> {
         ep.source.get_or_insert_with(|| row.source.clone());
         self.report.counts.transitions += 1;
         self.report.counts.flagged_transitions += u64::from(flagged);
+        self.report.counts.slipped_transitions += u64::from(row.slipped);
         self.done_actions.insert(result.action_id);
         self.rows.transitions.push(row);
     }
@@ -565,6 +567,7 @@ impl<'c> Cutter<'c> {
             barely_moved: displacement < self.config.barely_moved_px,
             rope_left_workspace: frames::left_workspace(&pa.mask),
             frozen_frame: frozen,
+            slipped: result.slipped,
         };
         let (bh, bs, ah, as_) = (pb.image_hash, before.seq, pa.image_hash, after.seq);
         self.seen_images.entry(bh).or_insert(bs);

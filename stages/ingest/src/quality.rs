@@ -2,16 +2,12 @@
 
 use arrow::array::{Array, BooleanArray};
 use ropeline_schemas::Table;
+use ropeline_schemas::tables::TRANSITION_QUALITY_FLAGS;
 use ropeline_store::{ScanOptions, Snapshot};
 use serde::Serialize;
 
-/// The flag columns of `transitions`.
-pub const FLAG_COLUMNS: [&str; 4] = [
-    "pick_missed_rope",
-    "barely_moved",
-    "rope_left_workspace",
-    "frozen_frame",
-];
+/// The flag columns of `transitions` (`slipped` reads as unset in files written before it).
+pub const FLAG_COLUMNS: [&str; TRANSITION_QUALITY_FLAGS.len()] = TRANSITION_QUALITY_FLAGS;
 
 /// Counts of flagged transitions.
 #[derive(Debug, Clone, Default, PartialEq, Eq, Serialize)]
@@ -29,7 +25,7 @@ pub fn quality_summary(snapshot: &Snapshot<'_>) -> ropeline_store::Result<Qualit
         columns: Some(FLAG_COLUMNS.iter().map(|c| c.to_string()).collect()),
         batch_size: 0,
     };
-    let mut counts = [0u64; 4];
+    let mut counts = [0u64; FLAG_COLUMNS.len()];
     let mut s = QualitySummary::default();
     for batches in snapshot.scan(Table::Transitions, &opts) {
         for b in batches? {

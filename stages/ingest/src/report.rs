@@ -73,6 +73,9 @@ pub struct FileCounts {
     pub failed_actions: u64,
     /// Transitions with at least one quality flag.
     pub flagged_transitions: u64,
+    /// Transitions whose grasp slipped (the `slipped` flag); absent in reports written before it.
+    #[serde(default)]
+    pub slipped_transitions: u64,
 }
 
 /// The report of one file.
@@ -154,6 +157,9 @@ pub struct Totals {
     pub transitions: u64,
     pub frames_copied: u64,
     pub damage: u64,
+    /// Transitions whose grasp slipped; absent in reports written before it.
+    #[serde(default)]
+    pub slipped_transitions: u64,
 }
 
 impl RunReport {
@@ -171,6 +177,7 @@ impl RunReport {
             t.transitions += f.counts.transitions;
             t.frames_copied += f.counts.frames_copied;
             t.damage += f.damage_total();
+            t.slipped_transitions += f.counts.slipped_transitions;
         }
         self.totals = t;
     }
@@ -188,7 +195,7 @@ impl RunReport {
             None => "store unchanged".into(),
         };
         format!(
-            "ingest: {} files ({} ingested, {} skipped, {} damaged, {} failed), {:.1} MB, {} episodes, {} transitions, {} frames, {} problems; {snap}",
+            "ingest: {} files ({} ingested, {} skipped, {} damaged, {} failed), {:.1} MB, {} episodes, {} transitions ({} slipped), {} frames, {} problems; {snap}",
             self.files.len(),
             t.ingested,
             t.skipped,
@@ -197,6 +204,7 @@ impl RunReport {
             t.bytes as f64 / 1e6,
             t.episodes,
             t.transitions,
+            t.slipped_transitions,
             t.frames_copied,
             t.damage
         )

@@ -303,6 +303,7 @@ fn annotation(r: &FileReport) -> String {
         "frames_copied": r.counts.frames_copied,
         "frames_not_copied": r.counts.frames_not_copied,
         "flagged_transitions": r.counts.flagged_transitions,
+        "slipped_transitions": r.counts.slipped_transitions,
         "damage": r.damage_total(),
     });
     if r.status == FileStatus::Failed {

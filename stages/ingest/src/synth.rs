@@ -37,6 +37,10 @@ pub enum Fault {
     /// The length field of the first record after the `n`-th chunk (a message index) is
     /// overwritten with the given length.
     AfterChunkLength(usize, u64),
+    /// Action `n`'s grasp slipped: its result says `slipped: true` (not damage; a quality flag).
+    Slipped(u64),
+    /// Action `n`'s result is logged as robots did before `slipped` existed, without the field.
+    ResultWithoutSlipped(u64),
 }
 
 /// What to write.
@@ -327,8 +331,14 @@ impl W {
             frame_before: u64::from(fb),
             frame_after: u64::from(fa),
             physics_steps: 100,
+            slipped: spec.faults.contains(&Fault::Slipped(id)),
         };
-        self.raw(McapTopic::ActionResult.name(), settled, &result.to_json())?;
+        let json = if spec.faults.contains(&Fault::ResultWithoutSlipped(id)) {
+            without_slipped(&result)
+        } else {
+            result.to_json()
+        };
+        self.raw(McapTopic::ActionResult.name(), settled, &json)?;
         self.frame(next_y, bad_size)
     }
 
@@ -351,6 +361,15 @@ impl W {
         self.raw(McapTopic::ResetResult.name(), self.t, &res.to_json())?;
         self.frame(y, None)
     }
+}
+
+/// An action result as JSON without its `slipped` field, as logs written before it carry them.
+fn without_slipped(result: &ActionResult) -> Vec<u8> {
+    let mut value = serde_json::to_value(result).unwrap_or_default();
+    if let Some(fields) = value.as_object_mut() {
+        fields.remove("slipped");
+    }
+    serde_json::to_vec(&value).unwrap_or_else(|_| result.to_json())
 }
 
 /// A green table with a 3-pixel red rope across the middle half of row `rope_y`, and a faint

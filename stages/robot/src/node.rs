@@ -262,6 +262,7 @@ impl<W: World> RobotNode<W> {
             frame_before,
             frame_after: frame_before,
             physics_steps: 0,
+            slipped: false,
         };
         match outcome {
             Ok(done) => {
@@ -271,6 +272,7 @@ impl<W: World> RobotNode<W> {
                 result.started_at_ns = done.started_at_ns;
                 result.settled_at_ns = done.settled_at_ns;
                 result.physics_steps = done.physics_steps;
+                result.slipped = done.slipped;
             }
             Err(failure) => {
                 tracing::warn!(action_id = id, "physics unstable: {}", failure.reason);

@@ -1,7 +1,8 @@
 //! A scripted stand-in world for testing clients of the node without the physics: every action
 //! takes 30 s of robot time and every reset 20 s; the image shows a red horizontal "rope" on a
 //! green table whose row moves with each action. A pick whose x lies in [50, 51) px reports
-//! unstable physics (recovered), so clients can test that path.
+//! unstable physics (recovered), and one whose x lies in [52, 53) px reports a grasp that slipped,
+//! so clients can test those paths.
 
 use ropeline_schemas::bus::GripperPose;
 use ropeline_schemas::{Action, CalibrationError, CameraCalibration, ImageSize};
@@ -59,6 +60,7 @@ impl World for ScriptedWorld {
             started_at_ns: started,
             settled_at_ns: self.now,
             physics_steps: 170,
+            slipped: (52.0..53.0).contains(&action.pick().x),
         })
     }
 

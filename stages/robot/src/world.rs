@@ -22,6 +22,8 @@ pub struct ActionDone {
     pub started_at_ns: i64,
     pub settled_at_ns: i64,
     pub physics_steps: u64,
+    /// The rope slipped out of the jaws before the drop point, so it did not go where asked.
+    pub slipped: bool,
 }
 
 /// One finished reset.
@@ -89,6 +91,7 @@ impl World for ropeline_sim::RopeWorld {
             started_at_ns: o.started_at_ns,
             settled_at_ns: o.settled_at_ns,
             physics_steps: u64::from(o.physics_steps),
+            slipped: o.slipped,
         })
     }
 

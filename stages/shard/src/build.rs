@@ -22,6 +22,7 @@ use arrow::datatypes::{UInt8Type, UInt16Type, UInt32Type};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
+use ropeline_schemas::tables::TRANSITION_QUALITY_FLAGS;
 use ropeline_schemas::{DiscreteAction, ImageSize, LengthBin, PickClass, Source, Split, Table, ThetaBin, rows};
 use ropeline_store::{FileEntry, ScanOptions, Snapshot};
 use ropeline_vision::{RESIZE_METHOD, decode_frame, resize_rgb};
@@ -293,12 +294,7 @@ fn bools<'b>(b: &'b RecordBatch, column: &'static str) -> Result<&'b arrow::arra
     rows::column(b, column).map_err(|e| bad(column, e.to_string()))
 }
 
-const FLAGS: [&str; 4] = [
-    "pick_missed_rope",
-    "barely_moved",
-    "rope_left_workspace",
-    "frozen_frame",
-];
+const FLAGS: [&str; TRANSITION_QUALITY_FLAGS.len()] = TRANSITION_QUALITY_FLAGS;
 
 /// The transitions passing the filters (sorted by id), those that cannot be samples, and counts.
 fn read_transitions(

@@ -18,7 +18,8 @@ pub struct ShardConfig {
     /// Transitions of these sources are used.
     pub sources: Vec<Source>,
     /// Drop transitions with any quality flag (pick_missed_rope, barely_moved,
-    /// rope_left_workspace, frozen_frame). Off by default: the paper trained on every interaction.
+    /// rope_left_workspace, frozen_frame, slipped). Off by default: the paper trained on every
+    /// interaction.
     pub exclude_flagged: bool,
 }
 

@@ -95,6 +95,7 @@ fn transition(
         barely_moved: k % 11 == 5,
         rope_left_workspace: false,
         frozen_frame: false,
+        slipped: false,
     }
 }
 
@@ -187,7 +188,7 @@ fn label_of(t: &TransitionRow) -> DiscreteAction {
 }
 
 fn flagged(t: &TransitionRow) -> bool {
-    t.pick_missed_rope || t.barely_moved || t.rope_left_workspace || t.frozen_frame
+    t.pick_missed_rope || t.barely_moved || t.rope_left_workspace || t.frozen_frame || t.slipped
 }
 
 #[test]

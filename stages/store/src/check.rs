@@ -108,7 +108,8 @@ fn check_file(entry: &FileEntry, bytes: Bytes) -> Vec<Problem> {
             return out;
         }
     };
-    if let Err(why) = check_fields(&entry.table.file_schema(), builder.schema()) {
+    // A file is checked against the schema of the version it was written at, not today's.
+    if let Err(why) = check_fields(&entry.table.file_schema_at(entry.schema_version), builder.schema()) {
         out.push(problem(entry, ProblemKind::SchemaMismatch, why));
     }
     let rows = builder.metadata().file_metadata().num_rows() as u64;

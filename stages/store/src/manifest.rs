@@ -126,6 +126,18 @@ impl Manifest {
                 });
             }
         }
+        // A file written by a newer build may hold columns this build would misread.
+        for f in &m.files {
+            if !f.table.readable_versions().contains(&f.schema_version) {
+                let r = f.table.readable_versions();
+                return Err(StoreError::UnknownSchemaVersion {
+                    snapshot: m.id,
+                    table: f.table,
+                    found: f.schema_version,
+                    readable: format!("{}..={}", r.start(), r.end()),
+                });
+            }
+        }
         Ok(m)
     }
 }

@@ -91,12 +91,22 @@ pub struct ScanOptions {
     pub batch_size: usize,
 }
 
-/// Decodes a Parquet file of `table`, re-attaching its partition columns from `partition`.
+/// Where a file sits in its table: its Hive partition values and the schema version it was
+/// written at (from its manifest entry).
+#[derive(Debug, Clone, Copy)]
+pub struct FilePlace<'a> {
+    pub partition: &'a std::collections::BTreeMap<String, String>,
+    pub schema_version: u32,
+}
+
+/// Decodes a Parquet file of `table` into the table's current logical schema: partition columns
+/// come back from the path, and columns added after the file's schema version (which it cannot
+/// hold) are filled with their defaults, so stores written by older ropeline builds read on.
 pub fn decode(
     path: &str,
     table: Table,
     data: Bytes,
-    partition: &std::collections::BTreeMap<String, String>,
+    place: FilePlace<'_>,
     opts: &ScanOptions,
 ) -> Result<Vec<RecordBatch>> {
     let bad = |e: &dyn std::fmt::Display| StoreError::BadParquet {
@@ -122,7 +132,7 @@ pub fn decode(
     let mut out = Vec::new();
     for batch in reader {
         let batch = batch.map_err(|e| bad(&e))?;
-        out.push(with_partition_columns(table, &target, batch, partition)?);
+        out.push(with_missing_columns(table, &target, batch, place)?);
     }
     Ok(out)
 }
@@ -147,11 +157,13 @@ pub fn output_schema(table: Table, opts: &ScanOptions) -> SchemaRef {
     }
 }
 
-fn with_partition_columns(
+/// Completes a decoded batch to `target`: partition columns from the path, columns newer than
+/// the file from their defaults. Any other missing column is a schema mismatch.
+fn with_missing_columns(
     table: Table,
     target: &SchemaRef,
     batch: RecordBatch,
-    partition: &std::collections::BTreeMap<String, String>,
+    place: FilePlace<'_>,
 ) -> Result<RecordBatch> {
     let mut columns: Vec<ArrayRef> = Vec::with_capacity(target.fields().len());
     for field in target.fields() {
@@ -159,13 +171,24 @@ fn with_partition_columns(
             columns.push(col.clone());
             continue;
         }
-        let value = partition.get(field.name()).ok_or_else(|| StoreError::SchemaMismatch {
-            table,
-            reason: format!(
-                "column {} is neither in the file nor in its partition path",
-                field.name()
-            ),
-        })?;
+        let newer = table
+            .added_column(field.name())
+            .filter(|c| c.since_version > place.schema_version);
+        if let Some(added) = newer {
+            columns.push(added.default.array(batch.num_rows()));
+            continue;
+        }
+        let value = place
+            .partition
+            .get(field.name())
+            .ok_or_else(|| StoreError::SchemaMismatch {
+                table,
+                reason: format!(
+                    "column {} is neither in the file (schema version {}) nor in its partition path",
+                    field.name(),
+                    place.schema_version
+                ),
+            })?;
         columns.push(partition_array(
             table,
             field.data_type(),

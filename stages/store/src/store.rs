@@ -373,7 +373,11 @@ impl Snapshot<'_> {
     /// Reads one file as record batches in the table's logical schema (partition columns back).
     pub fn read_file(&self, entry: &FileEntry, opts: &ScanOptions) -> Result<Vec<RecordBatch>> {
         let bytes = self.read_file_bytes(entry)?;
-        parquet_io::decode(&entry.path, entry.table, bytes, &entry.partition, opts)
+        let place = parquet_io::FilePlace {
+            partition: &entry.partition,
+            schema_version: entry.schema_version,
+        };
+        parquet_io::decode(&entry.path, entry.table, bytes, place, opts)
     }
 
     /// Streams a table file by file, so memory holds one file's batches at a time.

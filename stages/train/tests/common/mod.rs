@@ -130,6 +130,7 @@ pub fn synthetic_store(root: &Path, n: usize, seed: u64) -> Store {
             barely_moved: false,
             rope_left_workspace: false,
             frozen_frame: false,
+            slipped: false,
         });
     }
     let mut txn = store.begin("synthetic").unwrap();
