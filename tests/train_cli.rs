@@ -114,3 +114,74 @@ fn train_writes_a_card_resumes_after_sigkill_and_predicts() {
     assert!(!missing.status.success());
     assert!(String::from_utf8_lossy(&missing.stderr).contains("train a model there first"));
 }
+
+/// `--input-size` trains the `cpu` preset at 96 px instead of its 64: the card records the side,
+/// the shards are a separate set built at that side, and `predict` resizes to it.
+#[test]
+fn train_at_another_input_size_builds_its_own_shards_and_predicts() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = dir.path().join("store");
+    let s = store.to_str().unwrap();
+    synthetic_store(&store);
+    let model = dir.path().join("model96");
+    let m = model.to_str().unwrap();
+    let train = |side: &str| {
+        ropeline(&[
+            "--store",
+            s,
+            "train",
+            "--model-dir",
+            m,
+            "--input-size",
+            side,
+            "--max-epochs",
+            "1",
+            "--batch-size",
+            "16",
+            "--no-baseline",
+        ])
+        .output()
+        .unwrap()
+    };
+    ok(train("96"));
+    let card = common::json(&model.join("card.json"));
+    assert_eq!(card["model"]["name"], "cpu", "{card}");
+    assert_eq!(card["model"]["input_size"], 96, "{card}");
+    assert_eq!(card["train"]["model"]["input_size"], 96, "{card}");
+    assert_eq!(card["shards"]["shard_config"]["input_size"], 96, "{card}");
+    let set_96 = card["shards"]["set_id"].as_str().unwrap().to_string();
+    let set = ropeline_shard::ShardSet::open(std::path::Path::new(card["shards"]["dir"].as_str().unwrap())).unwrap();
+    assert_eq!(set.input_size(), 96);
+    assert_eq!(set.id(), set_96);
+
+    // The preset's own size gives another set.
+    let preset = ok(ropeline(&["--store", s, "shard"]).output().unwrap());
+    assert!(preset.contains("(64x64 px)"), "{preset}");
+    assert!(!preset.contains(&set_96), "{preset}");
+
+    // A side the preset's convolutions cannot take is refused before any work, saying why.
+    for bad in ["8", "1000"] {
+        let out = train(bad);
+        assert!(!out.status.success(), "--input-size {bad} was accepted");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("16..=512"), "{err}");
+    }
+
+    let loaded = ropeline_train::InverseModel::load(&model).unwrap();
+    assert_eq!(loaded.input_size(), 96);
+    let (a, b) = (dir.path().join("a.png"), dir.path().join("b.png"));
+    write_png(&a, 48, 40, &vec![90; 48 * 40 * 3]);
+    write_png(&b, 48, 40, &vec![160; 48 * 40 * 3]);
+    let p = ok(ropeline(&[
+        "predict",
+        "--model",
+        m,
+        "--current",
+        a.to_str().unwrap(),
+        "--goal",
+        b.to_str().unwrap(),
+    ])
+    .output()
+    .unwrap());
+    assert!(p.starts_with("pick ("), "{p}");
+}

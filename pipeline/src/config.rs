@@ -66,6 +66,11 @@ pub struct TrainSection {
     pub model_dir: String,
     /// Stream preset: `cpu` (64×64 input, sized for a small CPU) or `paper` (AlexNet-like, 227×227).
     pub model: String,
+    /// Side of the model input, pixels, when not the preset's: the `cpu` preset's 64 px makes the
+    /// rope thinner than a pixel, and this measures what a larger input buys on the same data.
+    /// The shards are built at this size too.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub input_size: Option<u32>,
     pub learning_rate: f64,
     pub batch_size: usize,
     pub max_epochs: u32,
@@ -83,6 +88,7 @@ impl Default for TrainSection {
         Self {
             model_dir: "data/generated/model".into(),
             model: t.model.name.clone(),
+            input_size: None,
             learning_rate: t.learning_rate,
             batch_size: t.batch_size,
             max_epochs: t.max_epochs,
@@ -117,14 +123,23 @@ pub struct TrainOverrides {
     pub seed: Option<u64>,
     /// Start the streams from these weights, frozen for `freeze_stream_steps` steps.
     pub init_weights: Option<PathBuf>,
+    /// The model's input side instead of `[train] input_size` or the preset's.
+    pub input_size: Option<u32>,
 }
+
+/// Input sides a model may be trained at: below 16 px the rope is gone, above 512 px one pair
+/// no longer fits a CPU batch; the frames themselves are 240 px.
+pub const INPUT_SIZE_RANGE: std::ops::RangeInclusive<u32> = 16..=512;
 
 impl TrainSection {
     /// The training configuration of this section with `o` applied.
     pub fn train_config(&self, o: &TrainOverrides) -> Result<TrainConfig> {
         let preset = o.knobs.model.as_deref().unwrap_or(&self.model);
-        let model = ModelConfig::preset(preset)
+        let mut model = ModelConfig::preset(preset)
             .with_context(|| format!("unknown model preset `{preset}`; use cpu or paper"))?;
+        if let Some(side) = o.input_size.or(self.input_size) {
+            model = at_input_size(model, side)?;
+        }
         Ok(TrainConfig {
             model,
             learning_rate: o.knobs.learning_rate.unwrap_or(self.learning_rate),
@@ -141,6 +156,29 @@ impl TrainSection {
             init_weights: o.init_weights.clone(),
         })
     }
+}
+
+/// The preset `model` at input side `side`, checked: in [`INPUT_SIZE_RANGE`] and large enough
+/// that the convolutions leave at least a 1×1 map (the stream's last layer is sized by that map).
+fn at_input_size(model: ModelConfig, side: u32) -> Result<ModelConfig> {
+    if !INPUT_SIZE_RANGE.contains(&side) {
+        bail!(
+            "input size {side} is not in {}..={} pixels; pass --input-size (or set [train] input_size) in that range",
+            INPUT_SIZE_RANGE.start(),
+            INPUT_SIZE_RANGE.end()
+        );
+    }
+    let resized = ModelConfig {
+        input_size: side,
+        ..model
+    };
+    if resized.final_map_side().is_none() {
+        bail!(
+            "the `{}` preset's convolutions shrink a {side}×{side} input to nothing; use a larger --input-size",
+            resized.name
+        );
+    }
+    Ok(resized)
 }
 
 /// `[store]`: where the episode store lives and how its files are written.
@@ -280,6 +318,46 @@ mod tests {
     fn unknown_keys_are_errors() {
         let t: toml::Table = toml::from_str("[store]\nrot = 'a'\n").unwrap();
         assert!(toml::Value::Table(t).try_into::<Config>().is_err());
+    }
+
+    #[test]
+    fn train_input_size_comes_from_the_flag_then_the_file_then_the_preset() {
+        let preset = TrainSection::default()
+            .train_config(&TrainOverrides::default())
+            .unwrap();
+        assert_eq!(preset.model.input_size, ModelConfig::cpu().input_size);
+        let c: Config = toml::from_str("[train]\ninput_size = 96\n").unwrap();
+        let from_file = c.train.train_config(&TrainOverrides::default()).unwrap();
+        assert_eq!(from_file.model.input_size, 96);
+        assert_eq!(from_file.model.convs, ModelConfig::cpu().convs);
+        let flag = TrainOverrides {
+            input_size: Some(128),
+            ..TrainOverrides::default()
+        };
+        assert_eq!(c.train.train_config(&flag).unwrap().model.input_size, 128);
+    }
+
+    #[test]
+    fn train_input_sizes_out_of_range_or_too_small_for_the_preset_are_errors() {
+        let at = |model: &str, side| {
+            let o = TrainOverrides {
+                knobs: TrainKnobs {
+                    model: Some(model.into()),
+                    ..TrainKnobs::default()
+                },
+                input_size: Some(side),
+                ..TrainOverrides::default()
+            };
+            TrainSection::default().train_config(&o)
+        };
+        assert!(at("cpu", 16).is_ok());
+        let small = at("cpu", 8).unwrap_err().to_string();
+        assert!(small.contains("16..=512"), "{small}");
+        assert!(at("cpu", 513).is_err());
+        // The paper's stream (11×11 stride 4 and three pools) needs more than 16 px.
+        let shrunk = at("paper", 32).unwrap_err().to_string();
+        assert!(shrunk.contains("shrink"), "{shrunk}");
+        assert!(at("paper", 227).is_ok());
     }
 
     #[test]

@@ -18,6 +18,10 @@ pub struct TrainArgs {
     pub model_dir: Option<PathBuf>,
     #[command(flatten)]
     pub knobs: TrainKnobs,
+    /// Side of the model input in pixels (16..=512; default `[train] input_size`, else the
+    /// preset's: cpu 64, paper 227). The shards are built at this size.
+    #[arg(long)]
+    pub input_size: Option<u32>,
     #[arg(long)]
     pub patience: Option<u32>,
     #[arg(long)]
@@ -60,6 +64,7 @@ impl TrainArgs {
             patience: self.patience,
             seed: self.seed,
             init_weights: self.init_weights.clone(),
+            input_size: self.input_size,
         };
         Ok(TrainJob {
             model_dir: self
