@@ -76,7 +76,7 @@ fn eval_runs_every_method_and_writes_the_report() {
         "--no-progress",
     ];
     let text = ok(ropeline(&args).output().unwrap());
-    assert!(text.contains("final-step TPS-RPM distance"), "{text}");
+    assert!(text.contains("final distance to the demonstration"), "{text}");
 
     let report = json(&out.join("report.json"));
     let results = &report["results"];
@@ -88,7 +88,15 @@ fn eval_runs_every_method_and_writes_the_report() {
         .collect();
     assert_eq!(
         methods,
-        ["inverse_model", "no_imitation", "nearest_neighbour", "tps_rpm"]
+        [
+            "inverse_model",
+            "no_imitation",
+            "nearest_neighbour",
+            "tps_rpm",
+            "oracle",
+            "replay",
+            "discretised_replay"
+        ]
     );
     let shapes: Vec<&str> = results["shapes"]
         .as_array()
@@ -102,14 +110,32 @@ fn eval_runs_every_method_and_writes_the_report() {
         assert_eq!(runs.len(), 2, "two repeats of the one L demonstration: {curve}");
         let steps = curve["steps"].as_array().unwrap();
         assert!(!steps.is_empty());
+        // The true-state distance, in mm, is measured beside the image distance at every step.
+        for r in runs {
+            let (px, mm) = (
+                r["distances_px"].as_array().unwrap(),
+                r["distances_mm"].as_array().unwrap(),
+            );
+            assert_eq!(px.len(), mm.len(), "{curve}");
+            assert!(mm.iter().all(|d| d.as_f64().is_some_and(|d| d.is_finite() && d >= 0.0)));
+        }
+        let is_ceiling = ["oracle", "replay", "discretised_replay"].contains(&curve["method"].as_str().unwrap());
+        assert_eq!(curve["ceiling"].as_bool(), Some(is_ceiling), "{}", curve["method"]);
         // Each step's mean is the mean of the runs' distances at that step.
         let d0: Vec<f64> = runs.iter().map(|r| r["distances_px"][0].as_f64().unwrap()).collect();
         let mean = d0.iter().sum::<f64>() / d0.len() as f64;
         assert!((steps[0]["mean_px"].as_f64().unwrap() - mean).abs() < 1e-9);
     }
     let knot = results["knot"].as_array().unwrap();
-    assert_eq!(knot.len(), 4);
+    assert_eq!(knot.len(), 7);
     assert!(knot.iter().all(|k| k["trials"] == 2));
+    // The oracle is the knot planner closed loop: it ties the knot from a 5 mm perturbed start.
+    let oracle = knot.iter().find(|k| k["method"] == "oracle").unwrap();
+    assert_eq!(oracle["ceiling"], true);
+    assert!(oracle["successes"].as_u64().unwrap() >= 1, "{oracle}");
+    assert!(text.contains("knot: *oracle"), "{text}");
+    let coupling = &results["coupling"];
+    assert!(coupling["steps"].as_u64().unwrap() >= 2, "{coupling}");
 
     for name in [
         "report.html",

@@ -10,6 +10,8 @@ use crate::jobs::demo::{DemoJob, parse_shape};
 use crate::jobs::eval::EvalJob;
 use crate::jobs::imitate::ImitateJob;
 use crate::jobs::policies::METHODS;
+use ropeline_eval::CEILINGS;
+use ropeline_vision::PickDecoding;
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct EvalArgs {
@@ -22,8 +24,9 @@ pub struct EvalArgs {
     /// Repeats of each demonstration per method (the paper: 10).
     #[arg(long, default_value_t = 10)]
     pub repeats: usize,
-    /// Demonstrations per shape, seeds 1..=N (the paper: 2).
-    #[arg(long, default_value_t = 2)]
+    /// Demonstrations per shape, seeds 1..=N; seeds above 2 are held out and reported apart
+    /// (the paper: 2).
+    #[arg(long, default_value_t = 4)]
     pub demos_per_shape: usize,
     /// Knot-tying trials per method (the paper: 50); 0 skips the knot.
     #[arg(long, default_value_t = 50)]
@@ -38,6 +41,14 @@ pub struct EvalArgs {
         default_value = "inverse_model,no_imitation,nearest_neighbour,tps_rpm"
     )]
     pub methods: Vec<String>,
+    /// Ceilings measured beside the methods (comma-separated, from oracle, replay,
+    /// discretised_replay; `none` for none).
+    #[arg(long, value_delimiter = ',', default_value = "oracle,replay,discretised_replay")]
+    pub ceilings: Vec<String>,
+    /// How the model's pick class becomes a pick: `on_rope` (masked argmax over cells holding
+    /// rope, the rope pixel nearest the cell's centre) or `argmax` (the cell's centre, snapped).
+    #[arg(long, default_value = "on_rope")]
+    pub decode: PickDecoding,
     /// Another inverse model compared as a method of its own, `NAME=DIR` (repeatable): with
     /// imitation, on the same demonstrations and starts (e.g. the active-versus-random experiment).
     #[arg(long = "extra-model", value_parser = parse_extra_model)]
@@ -79,11 +90,14 @@ pub struct ImitateArgs {
     pub connect: Option<String>,
     #[arg(long, default_value = ropeline_schemas::bus::DEFAULT_ROBOT)]
     pub robot: String,
+    /// How the model's pick class becomes a pick: `on_rope` or `argmax` (see `ropeline eval`).
+    #[arg(long, default_value = "on_rope")]
+    pub decode: PickDecoding,
 }
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct DemoArgs {
-    /// Shapes (comma-separated: L, S, W, overhand_knot).
+    /// Shapes (comma-separated: L, S, W, overhand_knot, and the extra hand_arranged_knot).
     #[arg(long, value_delimiter = ',', default_value = "L,S,W,overhand_knot")]
     pub shapes: Vec<String>,
     /// Demonstrations per shape, seeds 1..=N.
@@ -123,6 +137,18 @@ fn parse_extra_model(arg: &str) -> Result<(String, PathBuf), String> {
     }
 }
 
+fn parse_ceilings(names: &[String]) -> Result<Vec<String>> {
+    let names: Vec<String> = names
+        .iter()
+        .map(|n| n.trim().to_owned())
+        .filter(|n| n != "none" && !n.is_empty())
+        .collect();
+    if let Some(bad) = names.iter().find(|n| !CEILINGS.contains(&n.as_str())) {
+        anyhow::bail!("unknown ceiling {bad:?}; use oracle, replay, discretised_replay or none");
+    }
+    Ok(names)
+}
+
 fn model_dir(explicit: &Option<PathBuf>, config: &Config) -> PathBuf {
     explicit
         .clone()
@@ -139,6 +165,8 @@ impl EvalArgs {
             knot_trials: self.knot_trials,
             shapes: self.shapes.iter().map(|s| parse_shape(s)).collect::<Result<_>>()?,
             methods: self.methods.clone(),
+            ceilings: parse_ceilings(&self.ceilings)?,
+            decoding: self.decode,
             extra_models: self.extra_models.clone(),
             workers: self.workers,
             perturb_mm: self.perturb_mm,
@@ -158,6 +186,7 @@ impl ImitateArgs {
             out: self.out.clone(),
             connect: self.connect.clone(),
             robot: self.robot.clone(),
+            decoding: self.decode,
         }
     }
 }

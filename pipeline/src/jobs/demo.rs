@@ -55,19 +55,41 @@ pub fn sim_config(rope: &str, table: &str) -> Result<SimConfig> {
     Ok(SimConfig::preset(r, t))
 }
 
-/// Scripted demonstrations of `shapes`, seeds `1..=count`, in the given world.
+/// Scripted demonstrations of `shapes`, seeds `1..=count`, in the given world, in that order.
+/// Each is planned on its own world, so they are made side by side, one thread per core.
 pub fn make_demos(shapes: &[Shape], count: u64, sim: &SimConfig) -> Result<Vec<Demonstration>> {
     let cfg = DemoConfig {
         sim: sim.clone(),
         ..DemoConfig::default()
     };
-    let mut demos = Vec::new();
-    for &shape in shapes {
-        for seed in 1..=count {
-            demos.push(demonstrate(shape, seed, &cfg).with_context(|| format!("demonstrating {shape} (seed {seed})"))?);
+    let wanted: Vec<(Shape, u64)> = shapes
+        .iter()
+        .flat_map(|&shape| (1..=count).map(move |seed| (shape, seed)))
+        .collect();
+    let threads = std::thread::available_parallelism()
+        .map_or(2, |n| n.get())
+        .min(wanted.len().max(1));
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let mut made: Vec<Option<Result<Demonstration>>> = (0..wanted.len()).map(|_| None).collect();
+    let slots = std::sync::Mutex::new(&mut made);
+    std::thread::scope(|scope| {
+        for _ in 0..threads {
+            scope.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some(&(shape, seed)) = wanted.get(i) else { break };
+                    let demo =
+                        demonstrate(shape, seed, &cfg).with_context(|| format!("demonstrating {shape} (seed {seed})"));
+                    if let Ok(mut slots) = slots.lock() {
+                        slots[i] = Some(demo);
+                    }
+                }
+            });
         }
-    }
-    Ok(demos)
+    });
+    made.into_iter()
+        .map(|d| d.unwrap_or_else(|| Err(anyhow!("a demonstration was never made (its thread stopped)"))))
+        .collect()
 }
 
 pub fn run(job: &DemoJob, ctx: &JobContext) -> Result<DemosWritten> {

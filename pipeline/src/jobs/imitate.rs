@@ -8,7 +8,10 @@ use ropeline_collect::RecorderConfig;
 use ropeline_collect::RobotClient;
 use ropeline_eval::DemoConfig;
 use ropeline_eval::demonstrate;
-use ropeline_index::baselines::TpsRpmPolicy;
+use ropeline_eval::evaluate::MethodActor;
+use ropeline_eval::imitate::Actor;
+use ropeline_sim::SimConfig;
+use ropeline_vision::PickDecoding;
 
 use crate::Outcome;
 use crate::config::Config;
@@ -31,6 +34,8 @@ pub struct ImitateJob {
     /// A robot's Zenoh endpoint; `None` starts the simulator's node on loopback.
     pub connect: Option<String>,
     pub robot: String,
+    /// How the model's pick classes become pick points.
+    pub decoding: PickDecoding,
 }
 
 /// The run's folder and its per-step distances.
@@ -63,13 +68,20 @@ pub fn run(job: &ImitateJob, config: &Config, ctx: &JobContext) -> Result<Imitat
     let info = robot.info()?;
     let segment = robot.segment_config()?;
     let learned = Learned::load(config, &job.model_dir, &[], std::slice::from_ref(&job.policy))?;
-    let tps = TpsRpmPolicy::new(segment, info.calibration.clone());
-    let method = learned.method(&job.policy, &tps)?;
+    let policies = learned.in_world(segment, info.calibration.clone(), &SimConfig::default(), job.decoding);
+    let method = policies.method(&job.policy)?;
+    let MethodActor::Policy(policy) = method.actor else {
+        bail!(
+            "{} is a ceiling of the evaluation (it needs a simulated demonstration's actions or true state); \
+             run it with `ropeline eval`",
+            job.policy
+        );
+    };
     let cfg = ropeline_eval::ImitateConfig {
         goal: method.goal,
         ..Default::default()
     };
-    let run = ropeline_eval::imitate(&mut robot, &images, start.as_ref(), method.policy, &cfg)?;
+    let run = ropeline_eval::imitate(&mut robot, &images, start.as_ref(), Actor::Policy(policy), &cfg)?;
     let files = robot.finish_recording()?;
     let record = serde_json::json!({
         "demo": id,

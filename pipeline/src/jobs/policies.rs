@@ -1,17 +1,22 @@
-//! The evaluation's policies, loaded once: the inverse model (with and without imitation), the
-//! nearest-neighbour baseline over the model's own training pairs, extra models, and TPS-RPM.
+//! The evaluation's policies, loaded once: the inverse model (with and without imitation, its picks
+//! decoded onto the rope or at cell centres), the nearest-neighbour baseline over the model's own
+//! training pairs, extra models, TPS-RPM, and the ceilings (oracle, replay, discretised replay).
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use ropeline_eval::evaluate::Method;
 use ropeline_eval::imitate::GoalMode;
+use ropeline_eval::knot_plan::KnotPlanConfig;
+use ropeline_eval::{CEILINGS, DemoConfig, DiscretisedReplay, Oracle, Replay};
 use ropeline_index::baselines::{NearestNeighbourPolicy, TpsRpmPolicy};
 use ropeline_index::{Filter, KnnIndex};
-use ropeline_schemas::Split;
 use ropeline_schemas::policy::Policy;
+use ropeline_schemas::{CameraCalibration, Split};
+use ropeline_sim::SimConfig;
 use ropeline_store::SnapshotId;
-use ropeline_train::InverseModel;
+use ropeline_train::{DecodedModel, InverseModel};
+use ropeline_vision::{PickDecoding, SegmentConfig};
 
 use crate::config::Config;
 use crate::jobs::open_store;
@@ -51,26 +56,76 @@ impl Learned {
         Ok(Self { model, nearest, extra })
     }
 
-    /// Method `name`; `tps` is the world's TPS-RPM baseline (its segmentation depends on the world).
-    pub fn method<'a>(&'a self, name: &str, tps: &'a TpsRpmPolicy) -> Result<Method<'a>> {
+    /// The policies of one world (its segmentation and calibration), with picks decoded by
+    /// `decoding`, and the ceilings planned in `sim` (the robot's world).
+    pub fn in_world(
+        &self,
+        segment: SegmentConfig,
+        calibration: CameraCalibration,
+        sim: &SimConfig,
+        decoding: PickDecoding,
+    ) -> WorldPolicies<'_> {
+        WorldPolicies {
+            nearest: self.nearest.as_ref(),
+            tps: TpsRpmPolicy::new(segment, calibration),
+            model: DecodedModel::new(&self.model, segment, decoding),
+            extra: self
+                .extra
+                .iter()
+                .map(|(name, model)| (name.clone(), DecodedModel::new(model, segment, decoding)))
+                .collect(),
+            oracle: Oracle {
+                demo: DemoConfig {
+                    sim: sim.clone(),
+                    ..DemoConfig::default()
+                },
+                // Closed loop: no hedging against perturbed copies (that is for open-loop replay).
+                knot: KnotPlanConfig::closed_loop(),
+            },
+            discretised: DiscretisedReplay { decoding },
+        }
+    }
+}
+
+/// Every method and ceiling of one world, ready to hand to the evaluation.
+pub struct WorldPolicies<'a> {
+    nearest: Option<&'a NearestNeighbourPolicy>,
+    tps: TpsRpmPolicy,
+    model: DecodedModel<'a>,
+    extra: Vec<(String, DecodedModel<'a>)>,
+    oracle: Oracle,
+    discretised: DiscretisedReplay,
+}
+
+impl WorldPolicies<'_> {
+    /// Method or ceiling `name`.
+    pub fn method(&self, name: &str) -> Result<Method<'_>> {
         let (policy, goal): (&(dyn Policy + Sync), GoalMode) = match name {
             "inverse_model" => (&self.model, GoalMode::EachStep),
             "no_imitation" => (&self.model, GoalMode::FinalOnly),
-            "nearest_neighbour" => match &self.nearest {
+            "nearest_neighbour" => match self.nearest {
                 Some(nearest) => (nearest, GoalMode::EachStep),
                 None => bail!("the nearest-neighbour index was not loaded (a bug: it is loaded when asked for)"),
             },
-            "tps_rpm" => (tps, GoalMode::EachStep),
+            "tps_rpm" => (&self.tps, GoalMode::EachStep),
+            "oracle" => return Ok(Method::ceiling(&self.oracle)),
+            "replay" => return Ok(Method::ceiling(&Replay)),
+            "discretised_replay" => return Ok(Method::ceiling(&self.discretised)),
             other => match self.extra.iter().find(|(n, _)| n == other) {
                 Some((_, model)) => (model, GoalMode::EachStep),
-                None => bail!("unknown method {other:?}; use one of {}", METHODS.join(", ")),
+                None => bail!(
+                    "unknown method {other:?}; use one of {} (or a ceiling: {})",
+                    METHODS.join(", "),
+                    CEILINGS.join(", ")
+                ),
             },
         };
-        Ok(Method {
-            name: name.to_owned(),
-            policy,
-            goal,
-        })
+        Ok(Method::policy(name, policy, goal))
+    }
+
+    /// The TPS-RPM baseline of this world.
+    pub fn tps_rpm(&self) -> &TpsRpmPolicy {
+        &self.tps
     }
 }
 

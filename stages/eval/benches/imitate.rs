@@ -10,7 +10,7 @@ use std::time::Instant;
 use ropeline_collect::RobotClient;
 use ropeline_eval::demo::{DemoConfig, Shape};
 use ropeline_eval::demonstrate;
-use ropeline_eval::imitate::{ImitateConfig, ReplayPolicy, imitate};
+use ropeline_eval::imitate::{Actor, ImitateConfig, ReplayPolicy, imitate};
 use ropeline_robot::{LocalNode, NodeConfig};
 use ropeline_sim::RopeWorld;
 
@@ -48,7 +48,14 @@ fn main() {
     let t1 = Instant::now();
     for _ in 0..repeats {
         let policy = ReplayPolicy::new(demo.actions.clone());
-        imitate(&mut robot, &images, Some(&start), &policy, &ImitateConfig::default()).expect("a run");
+        imitate(
+            &mut robot,
+            &images,
+            Some(&start),
+            Actor::Policy(&policy),
+            &ImitateConfig::default(),
+        )
+        .expect("a run");
     }
     let looped = steps as f64 / t1.elapsed().as_secs_f64();
     println!(

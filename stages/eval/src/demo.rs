@@ -4,28 +4,28 @@
 //! The demonstrator knows the simulator's true rope state. It lays out the target shape ("L", "S"
 //! or "W") as a polyline with the rope's length, leaving the clamp along the clamp's direction, and
 //! samples it at the rope's segment centres: segment `i`'s target is the point at arc length
-//! `(i + ½) · segment length` along it. From a straight rope it then repeats: find the segment
-//! farthest from its target (the clamped segment 0 cannot move), pick it at its centre's pixel and
-//! drag it straight toward its target (θ its direction, length clamped to the action space's
-//! 1–15 cm). With `lookahead > 0` it instead tries the `lookahead` farthest segments on a scratch
-//! copy of the world and executes the one that brings the whole rope closest to the target. It
-//! stops after `max_steps` actions or when the mean segment distance to the target is below
-//! `tolerance_m`. Every state is rendered; the images are the demonstration, the true states and
-//! actions are kept for evaluation only.
+//! `(i + ½) · segment length` along it. From a straight rope it then repeats a one-step lookahead
+//! ([`plan_shape_step`]): every action of a regular candidate grid (picks along the rope, twelve
+//! directions, three lengths) is tried on an exact copy of the world, and the one whose outcome lies
+//! closest to the target is executed. It stops after `max_steps` actions, when the mean segment
+//! distance to the target is below `tolerance_m`, or when nothing gains. Every state is rendered; the
+//! images are the demonstration, the true states and actions are kept for evaluation only.
+//!
+//! The demonstrator chooses by outcome, so it does not share the TPS-RPM baseline's rule (drag the
+//! most deformed point to its match); the evaluation reports how often their picks still agree.
 //!
 //! The seed varies the target slightly (which side of the clamp's line the shape lies on, the
 //! L's corner, the waves' amplitude), so two seeds give two different demonstrations of a shape.
+//! Seeds above [`TUNING_SEEDS`] are held out.
 //!
-//! The overhand knot is not dragged: a knot needs the free end passed under a strand, which the
-//! straight-toward-target drag cannot plan. [`demonstrate`] hands it to
-//! [`demonstrate_knot`](crate::knot_demo::demonstrate_knot), which arranges the rope by hand in a
-//! few keyframes (images and true states, no robot actions).
+//! The knots are not laid along a target: [`demonstrate`](crate::demonstrate) ties the overhand
+//! knot with the knot planner ([`crate::knot_plan`]) and arranges the hand-arranged extra in
+//! keyframes ([`crate::knot_demo`]).
 
 use std::f64::consts::{PI, TAU};
 use std::fmt;
 use std::path::{Path, PathBuf};
 
-use ropeline_schemas::action::{MAX_LENGTH_M, MIN_LENGTH_M};
 use ropeline_schemas::seeded::SplitMix64;
 use ropeline_schemas::{Action, ActionError, ImageSize, PixelPoint, TablePoint};
 use ropeline_sim::{RopeState, RopeWorld, SegmentPose, SimConfig, SimError};
@@ -38,11 +38,21 @@ pub enum Shape {
     L,
     S,
     W,
+    /// The knot task: an overhand knot tied with the robot's own actions.
     OverhandKnot,
+    /// An extra, never the knot task: an overhand knot arranged by hand in keyframe states, which
+    /// no sequence of the robot's actions is known to reach (images and states, no actions).
+    HandArrangedKnot,
 }
 
 impl Shape {
-    pub const ALL: [Shape; 4] = [Shape::L, Shape::S, Shape::W, Shape::OverhandKnot];
+    pub const ALL: [Shape; 5] = [
+        Shape::L,
+        Shape::S,
+        Shape::W,
+        Shape::OverhandKnot,
+        Shape::HandArrangedKnot,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -50,7 +60,13 @@ impl Shape {
             Self::S => "S",
             Self::W => "W",
             Self::OverhandKnot => "overhand_knot",
+            Self::HandArrangedKnot => "hand_arranged_knot",
         }
+    }
+
+    /// Whether success is a knot in the final true state (rather than only a distance).
+    pub fn is_knot(self) -> bool {
+        matches!(self, Self::OverhandKnot | Self::HandArrangedKnot)
     }
 }
 
@@ -64,6 +80,12 @@ impl fmt::Display for Shape {
 pub enum DemoError {
     #[error("the overhand knot of seed {0} came undone when the rope settled")]
     KnotUndone(u64),
+    #[error(
+        "the knot planner did not tie an overhand knot from seed {seed}'s start in {actions} actions; try another seed or raise the planner's max_actions"
+    )]
+    KnotNotTied { seed: u64, actions: usize },
+    #[error("the knot planner: {0}")]
+    KnotPlan(String),
     #[error("simulator: {0}")]
     Sim(#[from] SimError),
     #[error("demonstrator built an invalid action: {0}")]
@@ -92,8 +114,10 @@ pub struct DemoConfig {
     pub max_steps: usize,
     /// Stop once the mean segment distance to the target is below this, metres.
     pub tolerance_m: f64,
-    /// Candidates tried on a scratch world per step (0: plain greedy, drag the farthest segment).
-    pub lookahead: usize,
+    /// The candidate actions tried on a copy of the world at each step.
+    pub candidates: CandidateGrid,
+    /// Stop when no candidate brings the rope at least this much closer, metres.
+    pub min_gain_m: f64,
 }
 
 impl Default for DemoConfig {
@@ -102,8 +126,63 @@ impl Default for DemoConfig {
             sim: SimConfig::default(),
             max_steps: 8,
             tolerance_m: 0.01,
-            lookahead: 0,
+            candidates: CandidateGrid::default(),
+            min_gain_m: 0.0005,
         }
+    }
+}
+
+/// A regular set of actions over the rope: picks on segment centres, directions evenly over the
+/// circle, a few lengths. Chosen by outcome, not by where a point should go, so the demonstrator
+/// shares no rule with the TPS-RPM baseline (which drags its most deformed point to its match).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CandidateGrid {
+    /// First segment (from the clamp) picked.
+    pub first_segment: usize,
+    /// Every how many segments a pick is tried (the free end always is).
+    pub pick_stride: usize,
+    /// Directions, evenly over [0, 2π).
+    pub directions: usize,
+    /// Drag lengths, metres, each within the primitive's 1–15 cm.
+    pub lengths_m: Vec<f64>,
+}
+
+impl Default for CandidateGrid {
+    fn default() -> Self {
+        Self {
+            first_segment: 1,
+            pick_stride: 3,
+            directions: 12,
+            lengths_m: vec![0.03, 0.07, 0.12],
+        }
+    }
+}
+
+impl CandidateGrid {
+    /// Every candidate action from the world's current state (picks off the image are left out).
+    pub fn actions(&self, world: &RopeWorld) -> Vec<Action> {
+        let state = world.rope_state();
+        let n = state.segments.len();
+        let mut picks: Vec<usize> = (self.first_segment.min(n)..n)
+            .step_by(self.pick_stride.max(1))
+            .collect();
+        if n > 0 && picks.last() != Some(&(n - 1)) {
+            picks.push(n - 1);
+        }
+        let directions = self.directions.max(1);
+        let mut out = Vec::with_capacity(picks.len() * directions * self.lengths_m.len());
+        for &seg in &picks {
+            let pixel: PixelPoint = world.calibration().to_pixel(state.segments[seg].table_point());
+            for k in 0..directions {
+                let theta = Action::wrap_theta(k as f64 * TAU / directions as f64);
+                for &length in &self.lengths_m {
+                    if let Ok(a) = Action::new(world.image_size(), pixel, theta, length) {
+                        out.push(a);
+                    }
+                }
+            }
+        }
+        out
     }
 }
 
@@ -117,16 +196,26 @@ pub struct Demonstration {
     pub image_size: ImageSize,
     /// `rgb8` images; `images[0]` is the start, `images[t + 1]` is after action `t`.
     pub images: Vec<Vec<u8>>,
-    /// True rope states, `states[t]` shown in `images[t]` (evaluation only).
+    /// True rope states, `states[t]` shown in `images[t]` (evaluation only). `states[0]` is the
+    /// state the start was set to (a robot reset to it starts where the demonstration did).
     pub states: Vec<RopeState>,
-    /// The demonstrator's actions (evaluation only). Empty for the overhand knot: a person
-    /// arranged that rope by hand (see [`crate::knot_demo`]), so it has images and states only.
+    /// The demonstrator's actions (evaluation only). Empty for the hand-arranged knot (see
+    /// [`crate::knot_demo`]): it has images and states only.
     pub actions: Vec<Action>,
     /// Segment centres the demonstrator aimed at, table frame, clamped end first.
     pub target: Vec<TablePoint>,
 }
 
+/// Seeds `1..=TUNING_SEEDS` of each shape are the ones looked at while tuning the demonstrator,
+/// the planner and the evaluation; later seeds are held out and reported apart.
+pub const TUNING_SEEDS: u64 = 2;
+
 impl Demonstration {
+    /// Whether this demonstration is held out (a seed above [`TUNING_SEEDS`]).
+    pub fn held_out(&self) -> bool {
+        self.seed > TUNING_SEEDS
+    }
+
     /// Mean table-plane distance of each state's segments to the target, metres, per image.
     pub fn distances_m(&self) -> Vec<f64> {
         self.states.iter().map(|s| mean_distance(s, &self.target)).collect()
@@ -253,7 +342,7 @@ fn max_displacement(a: &RopeState, b: &RopeState) -> f64 {
 }
 
 /// The target's segment centres for `shape` on the world of `config`, varied by `seed`. Empty for
-/// the overhand knot, which is tied by hand rather than dragged toward a target.
+/// the knots, which are tied rather than laid along a target.
 pub fn target_shape(shape: Shape, seed: u64, config: &SimConfig) -> Result<Vec<TablePoint>, DemoError> {
     let rope = &config.rope;
     let length = rope.length_m;
@@ -267,8 +356,8 @@ pub fn target_shape(shape: Shape, seed: u64, config: &SimConfig) -> Result<Vec<T
         }
         Shape::S => wave(length, 0.10, 1.0, rng.range(0.08, 0.10), false),
         Shape::W => wave(length, 0.05, 2.0, rng.range(0.05, 0.06), true),
-        // Tied by hand, not dragged into a target shape: see `knot_demo`.
-        Shape::OverhandKnot => return Ok(Vec::new()),
+        // Knots are tied by the knot planner or by hand, not dragged into a target shape.
+        Shape::OverhandKnot | Shape::HandArrangedKnot => return Ok(Vec::new()),
     };
     let uv: Vec<(f64, f64)> = uv.into_iter().map(|(u, v)| (u, side * v)).collect();
     let clamp = &config.table.clamp;
@@ -341,23 +430,33 @@ fn point_at_arc(poly: &[TablePoint], s: f64) -> TablePoint {
     }
 }
 
-/// The drag that moves segment `k` toward its target, or `None` if its pick pixel is off the image.
-fn drag_for(world: &RopeWorld, state: &RopeState, target: &[TablePoint], k: usize) -> Option<Action> {
-    let p = state.segments[k].table_point();
-    let t = target[k];
-    let theta = Action::wrap_theta((t.y - p.y).atan2(t.x - p.x));
-    let length = p.distance(t).clamp(MIN_LENGTH_M, MAX_LENGTH_M);
-    let pick: PixelPoint = world.calibration().to_pixel(p);
-    Action::new(world.image_size(), pick, theta, length).ok()
-}
-
-/// Movable segments, farthest from their target first.
-fn farthest_first(state: &RopeState, target: &[TablePoint]) -> Vec<usize> {
-    let mut order: Vec<(usize, f64)> = (1..state.segments.len().min(target.len()))
-        .map(|i| (i, state.segments[i].table_point().distance(target[i])))
-        .collect();
-    order.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
-    order.into_iter().map(|(i, _)| i).collect()
+/// The demonstrator's next action toward `target` from the world's current state: every
+/// candidate of `cfg.candidates` is tried on an exact copy of the world and the one whose outcome
+/// lies closest to the target (mean segment distance) wins. `None` when the rope is within
+/// tolerance or no candidate gains [`DemoConfig::min_gain_m`]. The closed-loop oracle ceiling
+/// is this same rule from a trial's start.
+pub fn plan_shape_step(
+    world: &RopeWorld,
+    target: &[TablePoint],
+    cfg: &DemoConfig,
+) -> Result<Option<Action>, DemoError> {
+    let now = mean_distance(&world.rope_state(), target);
+    if now < cfg.tolerance_m {
+        return Ok(None);
+    }
+    let mut best: Option<(f64, Action)> = None;
+    for action in cfg.candidates.actions(world) {
+        let mut copy = world.clone();
+        // A candidate the simulator cannot run is simply not chosen.
+        if copy.execute(&action).is_err() {
+            continue;
+        }
+        let d = mean_distance(&copy.rope_state(), target);
+        if best.is_none_or(|(b, _)| d < b) {
+            best = Some((d, action));
+        }
+    }
+    Ok(best.filter(|(d, _)| now - d >= cfg.min_gain_m).map(|(_, a)| a))
 }
 
 /// Plays the human for a drawn shape (L, S, W): a demonstration from a straight rope, varied by
@@ -366,44 +465,23 @@ pub fn demonstrate_shape(shape: Shape, seed: u64, cfg: &DemoConfig) -> Result<De
     let mut sim = cfg.sim.clone();
     sim.rope.initial_bend_std_rad = 0.0;
     let target = target_shape(shape, seed, &sim)?;
-    let mut world = RopeWorld::new(sim.clone(), seed)?;
-    let mut scratch = if cfg.lookahead > 0 {
-        Some(RopeWorld::new(sim, seed)?)
-    } else {
-        None
-    };
+    let mut world = RopeWorld::new(sim, seed)?;
+    // Start the way a robot reset to `states[0]` starts (the rope set to that state and settled),
+    // so that replaying the actions from `states[0]` on a robot node reproduces the demonstration.
+    let start = world.rope_state();
+    world.set_rope_state(&start)?;
     let image_size = world.image_size();
-    let mut state = world.rope_state();
     let mut images = vec![world.render().rgb];
-    let mut states = vec![state.clone()];
+    let mut states = vec![start];
     let mut actions = Vec::new();
-    while actions.len() < cfg.max_steps && mean_distance(&state, &target) >= cfg.tolerance_m {
-        let order = farthest_first(&state, &target);
-        let candidates: Vec<Action> = order
-            .iter()
-            .filter_map(|&k| drag_for(&world, &state, &target, k))
-            .collect();
-        let Some(&first) = candidates.first() else { break };
-        let action = match scratch.as_mut() {
-            None => first,
-            Some(scratch) => {
-                let mut best: Option<(f64, Action)> = None;
-                for &a in candidates.iter().take(cfg.lookahead) {
-                    scratch.set_rope_state(&state)?;
-                    scratch.execute(&a)?;
-                    let d = mean_distance(&scratch.rope_state(), &target);
-                    if best.is_none_or(|(b, _)| d < b) {
-                        best = Some((d, a));
-                    }
-                }
-                best.map_or(first, |(_, a)| a)
-            }
+    while actions.len() < cfg.max_steps {
+        let Some(action) = plan_shape_step(&world, &target, cfg)? else {
+            break;
         };
         world.execute(&action)?;
-        state = world.rope_state();
         actions.push(action);
         images.push(world.render().rgb);
-        states.push(state.clone());
+        states.push(world.rope_state());
     }
     Ok(Demonstration {
         id: format!("sim-{}-{seed}", shape.name()),
@@ -508,9 +586,9 @@ mod tests {
     }
 
     #[test]
-    fn the_knot_is_tied_by_hand_without_actions() {
-        let demo = demonstrate(Shape::OverhandKnot, 1, &cfg()).unwrap();
-        assert_eq!(demo.id, "sim-overhand_knot-1");
+    fn the_hand_arranged_knot_has_no_actions() {
+        let demo = demonstrate(Shape::HandArrangedKnot, 1, &cfg()).unwrap();
+        assert_eq!(demo.id, "sim-hand_arranged_knot-1");
         assert!(demo.actions.is_empty());
         assert_eq!(demo.states.len(), demo.images.len());
         assert!(
@@ -550,17 +628,28 @@ mod tests {
     }
 
     #[test]
-    fn the_lookahead_demonstrator_also_converges() {
-        let cfg = DemoConfig { lookahead: 3, ..cfg() };
-        for seed in [1, 2] {
-            let demo = demonstrate(Shape::W, seed, &cfg).unwrap();
-            let d = demo.distances_m();
-            eprintln!(
-                "lookahead W seed {seed}: {} steps, mean distance {d:?}",
-                demo.actions.len()
-            );
-            assert!(d[d.len() - 1] <= 0.6 * d[0]);
+    fn the_demonstrator_does_not_drag_the_farthest_segment_to_its_target() {
+        // The TPS-RPM baseline's rule: pick the most deformed point, drop it at its match. The
+        // demonstrator chooses by outcome; on a straight start its first pick is not that rule's.
+        let cfg = cfg();
+        let mut differs = 0;
+        for (shape, seed) in [(Shape::L, 1), (Shape::S, 1), (Shape::W, 1), (Shape::W, 2)] {
+            let demo = demonstrate(shape, seed, &cfg).unwrap();
+            let state = &demo.states[0];
+            let farthest = (1..state.segments.len())
+                .max_by(|&a, &b| {
+                    let d = |i: usize| state.segments[i].table_point().distance(demo.target[i]);
+                    d(a).total_cmp(&d(b))
+                })
+                .unwrap();
+            let calibration = cfg.sim.calibration();
+            let rule_pick = calibration.to_pixel(state.segments[farthest].table_point());
+            differs += usize::from(demo.actions[0].pick().distance(rule_pick) > 12.0);
         }
+        assert!(
+            differs >= 2,
+            "{differs} of 4 first picks differ from the farthest-segment rule"
+        );
     }
 
     #[test]

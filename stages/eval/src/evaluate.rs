@@ -16,19 +16,54 @@ use ropeline_schemas::policy::Policy;
 use ropeline_schemas::{Action, CameraCalibration, PixelPoint, TablePoint};
 use serde::{Deserialize, Serialize};
 
+use ropeline_sim::RopeState;
+
 use crate::demo::{Demonstration, Shape, perturb_state};
-use crate::imitate::{GoalMode, ImitateConfig, ImitateError, ImitationRun, imitate};
+use crate::imitate::{Actor, Ceiling, GoalMode, ImitateConfig, ImitateError, ImitationRun, imitate};
 use crate::knot::has_overhand_knot;
 use crate::results::{
-    DrawnAction, ExecutionStrip, KnotResult, MethodCurve, RunFailure, RunRecord, ShapeResult, StepStat,
+    DrawnAction, ExecutionStrip, KnotResult, MethodCurve, RunFailure, RunRecord, ShapeResult, StepStat, StepStatMm,
 };
 
-/// One of the compared methods: a policy and what it is shown.
+/// One of the compared methods, or a ceiling, and what it is shown.
 pub struct Method<'a> {
-    /// The name in the report (`inverse_model`, `no_imitation`, …).
+    /// The name in the report (`inverse_model`, `no_imitation`, `oracle`, …).
     pub name: String,
-    pub policy: &'a (dyn Policy + Sync),
+    pub actor: MethodActor<'a>,
     pub goal: GoalMode,
+}
+
+/// What chooses a run's actions.
+#[derive(Clone, Copy)]
+pub enum MethodActor<'a> {
+    /// A method: sees images only.
+    Policy(&'a (dyn Policy + Sync)),
+    /// A ceiling: may use the demonstration's actions or the true state.
+    Ceiling(&'a (dyn Ceiling + Sync)),
+}
+
+impl<'a> Method<'a> {
+    /// A method imitating step by step.
+    pub fn policy(name: &str, policy: &'a (dyn Policy + Sync), goal: GoalMode) -> Self {
+        Self {
+            name: name.to_owned(),
+            actor: MethodActor::Policy(policy),
+            goal,
+        }
+    }
+
+    /// A ceiling, under its own name.
+    pub fn ceiling(ceiling: &'a (dyn Ceiling + Sync)) -> Self {
+        Self {
+            name: ceiling.name().to_owned(),
+            actor: MethodActor::Ceiling(ceiling),
+            goal: GoalMode::EachStep,
+        }
+    }
+
+    pub fn is_ceiling(&self) -> bool {
+        matches!(self.actor, MethodActor::Ceiling(_))
+    }
 }
 
 /// How many runs and how each starts.
@@ -73,18 +108,18 @@ impl RunOutcome {
     /// Whether the run ended with an overhand knot (only runs that asked for the true state).
     pub fn knotted(&self) -> Option<bool> {
         let run = self.result.as_ref().ok()?;
-        run.final_state.as_ref().map(has_overhand_knot)
+        run.final_state().map(has_overhand_knot)
     }
 }
 
 /// The runs for `demos` × `methods`: `repeats` per shape demonstration, and the knot trials
 /// spread evenly over the knot demonstrations (earlier demonstrations take the remainder).
 pub fn plan_runs(demos: &[Demonstration], methods: usize, cfg: &EvalConfig) -> Vec<RunSpec> {
-    let knot_demos = demos.iter().filter(|d| d.shape == Shape::OverhandKnot).count();
+    let knot_demos = demos.iter().filter(|d| d.shape.is_knot()).count();
     let mut knot_seen = 0;
     let mut specs = Vec::new();
     for (demo, d) in demos.iter().enumerate() {
-        let repeats = if d.shape == Shape::OverhandKnot {
+        let repeats = if d.shape.is_knot() {
             let share =
                 cfg.knot_trials / knot_demos.max(1) + usize::from(knot_seen < cfg.knot_trials % knot_demos.max(1));
             knot_seen += 1;
@@ -157,35 +192,90 @@ fn run_one(
     let method = &methods[spec.method];
     let start = perturb_state(&demo.states[0], start_seed(demo, spec.repeat), cfg.start_perturbation_m);
     let start = serde_json::to_value(&start).map_err(|e| ImitateError::StartState(e.to_string()))?;
-    let images: Vec<_> = demo.images.iter().map(|rgb| (demo.image_size, rgb.clone())).collect();
+    let mut images: Vec<_> = demo.images.iter().map(|rgb| (demo.image_size, rgb.clone())).collect();
     let mut imitate_cfg = cfg.imitate.clone();
+    if let MethodActor::Ceiling(ceiling) = method.actor {
+        // A ceiling with more steps than the demonstration aims at its last image beyond it.
+        let steps = ceiling.steps(demo);
+        if let Some(last) = images.last().cloned() {
+            images.resize(steps + 1, last);
+        }
+        imitate_cfg.steps = Some(steps);
+    }
     imitate_cfg.goal = method.goal;
-    imitate_cfg.final_true_state = demo.shape == Shape::OverhandKnot;
-    imitate(robot, &images, Some(&start), method.policy, &imitate_cfg)
+    // Every demonstration here is simulated: the true states give the millimetre distances, the
+    // knot check and the oracle's plans.
+    imitate_cfg.true_states = true;
+    let actor = match method.actor {
+        MethodActor::Policy(policy) => Actor::Policy(policy),
+        MethodActor::Ceiling(ceiling) => Actor::Ceiling(ceiling, demo),
+    };
+    imitate(robot, &images, Some(&start), actor, &imitate_cfg)
 }
 
-/// The per-shape curves, in the order shapes first appear in `demos`; knot demonstrations are
-/// included (their distances are the imitation metric too).
+/// Mean distance between the segment centres of two rope states, millimetres (segments are
+/// counted from the clamp, so they correspond); NaN when either state has no segments.
+pub fn segment_distance_mm(a: &RopeState, b: &RopeState) -> f64 {
+    let n = a.segments.len().min(b.segments.len());
+    if n == 0 {
+        return f64::NAN;
+    }
+    let sum: f64 = a.segments.iter().zip(&b.segments).map(|(p, q)| p.distance(q)).sum();
+    1000.0 * sum / n as f64
+}
+
+/// The true-state distance after each step of `run` to the demonstration's state at that step.
+/// Steps past the demonstration's last state (a ceiling's longer budget) compare with that state.
+fn distances_mm(run: &ImitationRun, demo: &Demonstration) -> Vec<f64> {
+    let Some(last) = demo.states.len().checked_sub(1) else {
+        return Vec::new();
+    };
+    run.states
+        .iter()
+        .enumerate()
+        .skip(1)
+        .map(|(t, got)| segment_distance_mm(got, &demo.states[t.min(last)]))
+        .collect()
+}
+
+/// The per-shape curves, in the order shapes first appear in `demos`, the tuning demonstrations of
+/// a shape first and its held-out ones in an entry of their own; knot demonstrations are included
+/// (their distances are the imitation metric too).
 pub fn summarise(demos: &[Demonstration], methods: &[Method<'_>], outcomes: &[RunOutcome]) -> Vec<ShapeResult> {
-    let mut shapes: Vec<Shape> = Vec::new();
+    let mut groups: Vec<(Shape, bool)> = Vec::new();
     for d in demos {
-        if !shapes.contains(&d.shape) {
-            shapes.push(d.shape);
+        if !groups.contains(&(d.shape, false)) {
+            groups.push((d.shape, false));
         }
     }
-    shapes
+    for d in demos.iter().filter(|d| d.held_out()) {
+        let at = groups
+            .iter()
+            .position(|g| *g == (d.shape, false))
+            .map_or(groups.len(), |i| i + 1);
+        if !groups.contains(&(d.shape, true)) {
+            groups.insert(at, (d.shape, true));
+        }
+    }
+    groups
         .into_iter()
-        .map(|shape| ShapeResult {
-            shape: shape.name().to_owned(),
-            demos: demos
+        .map(|group| {
+            let (shape, held_out) = group;
+            let ids: Vec<String> = demos
                 .iter()
-                .filter(|d| d.shape == shape)
+                .filter(|d| d.shape == shape && d.held_out() == held_out)
                 .map(|d| d.id.clone())
-                .collect(),
-            curves: (0..methods.len())
-                .map(|m| curve(demos, methods, outcomes, shape, m))
-                .collect(),
+                .collect();
+            ShapeResult {
+                shape: shape.name().to_owned(),
+                curves: (0..methods.len())
+                    .map(|m| curve(demos, methods, outcomes, group, m))
+                    .collect(),
+                demos: ids,
+                held_out,
+            }
         })
+        .filter(|r| !r.demos.is_empty())
         .collect()
 }
 
@@ -193,23 +283,26 @@ fn curve(
     demos: &[Demonstration],
     methods: &[Method<'_>],
     outcomes: &[RunOutcome],
-    shape: Shape,
+    (shape, held_out): (Shape, bool),
     m: usize,
 ) -> MethodCurve {
-    let mine: Vec<&RunOutcome> = outcomes
-        .iter()
-        .filter(|o| o.spec.method == m && demos[o.spec.demo].shape == shape)
-        .collect();
+    let in_group = |o: &&RunOutcome| {
+        let d = &demos[o.spec.demo];
+        o.spec.method == m && d.shape == shape && d.held_out() == held_out
+    };
+    let mine: Vec<&RunOutcome> = outcomes.iter().filter(in_group).collect();
     let runs: Vec<RunRecord> = mine
         .iter()
         .filter_map(|o| {
             let run = o.result.as_ref().ok()?;
+            let demo = &demos[o.spec.demo];
             Some(RunRecord {
-                demo: demos[o.spec.demo].id.clone(),
+                demo: demo.id.clone(),
                 repeat: o.spec.repeat,
                 distances_px: run.distances_px.clone(),
+                distances_mm: distances_mm(run, demo),
                 snapped_steps: run.snapped.iter().filter(|&&s| s).count(),
-                knotted: o.knotted(),
+                knotted: if shape.is_knot() { o.knotted() } else { None },
             })
         })
         .collect();
@@ -227,9 +320,40 @@ fn curve(
     MethodCurve {
         method: methods[m].name.clone(),
         steps: step_stats(&runs),
+        steps_mm: step_stats_mm(&runs),
         runs,
         failed,
+        ceiling: methods[m].is_ceiling(),
     }
+}
+
+/// Mean and population standard deviation of finite values; `None` for none.
+fn mean_std(xs: &[f64]) -> Option<(f64, f64, usize)> {
+    let xs: Vec<f64> = xs.iter().copied().filter(|d| d.is_finite()).collect();
+    if xs.is_empty() {
+        return None;
+    }
+    let n = xs.len() as f64;
+    let mean = xs.iter().sum::<f64>() / n;
+    let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
+    Some((mean, var.sqrt(), xs.len()))
+}
+
+/// [`step_stats`] of the true-state distances.
+pub fn step_stats_mm(runs: &[RunRecord]) -> Vec<StepStatMm> {
+    let longest = runs.iter().map(|r| r.distances_mm.len()).max().unwrap_or(0);
+    (0..longest)
+        .filter_map(|t| {
+            let xs: Vec<f64> = runs.iter().filter_map(|r| r.distances_mm.get(t).copied()).collect();
+            let (mean, std, n) = mean_std(&xs)?;
+            Some(StepStatMm {
+                step: t + 1,
+                mean_mm: mean,
+                std_mm: std,
+                n,
+            })
+        })
+        .collect()
 }
 
 /// Mean and population standard deviation of each step's distance over the runs reaching it;
@@ -238,28 +362,20 @@ pub fn step_stats(runs: &[RunRecord]) -> Vec<StepStat> {
     let longest = runs.iter().map(|r| r.distances_px.len()).max().unwrap_or(0);
     (0..longest)
         .filter_map(|t| {
-            let xs: Vec<f64> = runs
-                .iter()
-                .filter_map(|r| r.distances_px.get(t).copied())
-                .filter(|d| d.is_finite())
-                .collect();
-            if xs.is_empty() {
-                return None;
-            }
-            let n = xs.len() as f64;
-            let mean = xs.iter().sum::<f64>() / n;
-            let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
+            let xs: Vec<f64> = runs.iter().filter_map(|r| r.distances_px.get(t).copied()).collect();
+            let (mean, std, n) = mean_std(&xs)?;
             Some(StepStat {
                 step: t + 1,
                 mean_px: mean,
-                std_px: var.sqrt(),
-                n: xs.len(),
+                std_px: std,
+                n,
             })
         })
         .collect()
 }
 
-/// Knot-tying success per method over the runs that checked for a knot.
+/// Knot-tying success per method and ceiling over the knot task's trials (the hand-arranged
+/// extra is not the knot task and is left out), with the held-out demonstrations' share.
 pub fn knot_table(methods: &[Method<'_>], outcomes: &[RunOutcome], demos: &[Demonstration]) -> Vec<KnotResult> {
     (0..methods.len())
         .map(|m| {
@@ -267,10 +383,19 @@ pub fn knot_table(methods: &[Method<'_>], outcomes: &[RunOutcome], demos: &[Demo
                 .iter()
                 .filter(|o| o.spec.method == m && demos[o.spec.demo].shape == Shape::OverhandKnot)
                 .collect();
+            let held_out: Vec<&RunOutcome> = trials
+                .iter()
+                .copied()
+                .filter(|o| demos[o.spec.demo].held_out())
+                .collect();
+            let tied = |runs: &[&RunOutcome]| runs.iter().filter(|o| o.knotted() == Some(true)).count();
             KnotResult {
                 method: methods[m].name.clone(),
                 trials: trials.len(),
-                successes: trials.iter().filter(|o| o.knotted() == Some(true)).count(),
+                successes: tied(&trials),
+                held_out_trials: held_out.len(),
+                held_out_successes: tied(&held_out),
+                ceiling: methods[m].is_ceiling(),
             }
         })
         .filter(|k| k.trials > 0)
@@ -315,6 +440,7 @@ mod tests {
             demo: "d".into(),
             repeat: 0,
             distances_px: d.to_vec(),
+            distances_mm: Vec::new(),
             snapped_steps: 0,
             knotted: None,
         }
@@ -363,17 +489,13 @@ mod tests {
     fn a_failed_run_is_reported_with_its_error_not_dropped() {
         let demos = [demo(Shape::L, 1)];
         let policy = crate::imitate::ReplayPolicy::new(Vec::new());
-        let methods = [Method {
-            name: "replay".into(),
-            policy: &policy,
-            goal: GoalMode::EachStep,
-        }];
+        let methods = [Method::policy("replay", &policy, GoalMode::EachStep)];
         let ok = ImitationRun {
             actions: Vec::new(),
             snapped: vec![false],
             images: Vec::new(),
             distances_px: vec![3.0],
-            final_state: None,
+            states: Vec::new(),
         };
         let spec = |repeat| RunSpec {
             demo: 0,
@@ -398,6 +520,82 @@ mod tests {
         assert_eq!(
             (curve.failed[0].repeat, curve.failed[0].error.as_str()),
             (1, "robot gone")
+        );
+    }
+
+    fn finished(demo: usize, method: usize, d: f64) -> RunOutcome {
+        RunOutcome {
+            spec: RunSpec {
+                demo,
+                method,
+                repeat: 0,
+            },
+            result: Ok(ImitationRun {
+                actions: Vec::new(),
+                snapped: vec![false],
+                images: Vec::new(),
+                distances_px: vec![d],
+                states: Vec::new(),
+            }),
+        }
+    }
+
+    #[test]
+    fn held_out_demonstrations_are_summarised_apart_and_ceilings_marked() {
+        let demos = [
+            demo(Shape::L, 1),
+            demo(Shape::L, 2),
+            demo(Shape::L, 3),
+            demo(Shape::OverhandKnot, 4),
+        ];
+        let policy = crate::imitate::ReplayPolicy::new(Vec::new());
+        let methods = [
+            Method::policy("m", &policy, GoalMode::EachStep),
+            Method::ceiling(&crate::ceilings::Replay),
+        ];
+        let outcomes: Vec<RunOutcome> = (0..demos.len())
+            .flat_map(|d| (0..2).map(move |m| finished(d, m, (10 * d + m) as f64)))
+            .collect();
+        let shapes = summarise(&demos, &methods, &outcomes);
+        let groups: Vec<(&str, bool, usize)> = shapes
+            .iter()
+            .map(|s| (s.shape.as_str(), s.held_out, s.demos.len()))
+            .collect();
+        assert_eq!(groups, [("L", false, 2), ("L", true, 1), ("overhand_knot", true, 1)]);
+        // The tuning L's method curve averages demos 0 and 1 (distances 0 and 10).
+        assert_eq!(shapes[0].curves[0].steps[0].mean_px, 5.0);
+        assert_eq!(shapes[1].curves[1].steps[0].mean_px, 21.0);
+        assert!(!shapes[0].curves[0].ceiling && shapes[0].curves[1].ceiling);
+        let knot = knot_table(&methods, &outcomes, &demos);
+        assert_eq!(knot.len(), 2);
+        assert_eq!((knot[1].trials, knot[1].held_out_trials, knot[1].ceiling), (1, 1, true));
+    }
+
+    #[test]
+    fn segment_distances_are_millimetres_over_corresponding_segments() {
+        let rope = |dx: f64| RopeState {
+            segments: (0..4)
+                .map(|i| ropeline_sim::SegmentPose {
+                    x: 0.025 * i as f64 + if i > 0 { dx } else { 0.0 },
+                    y: 0.0,
+                    z: 0.0065,
+                    orientation: None,
+                })
+                .collect(),
+            radius_m: 0.0065,
+            segment_length_m: 0.025,
+        };
+        // Three of four segments 4 mm off: 3 mm on average.
+        assert!((segment_distance_mm(&rope(0.0), &rope(0.004)) - 3.0).abs() < 1e-9);
+        assert!(
+            segment_distance_mm(
+                &rope(0.0),
+                &RopeState {
+                    segments: Vec::new(),
+                    ..rope(0.0)
+                }
+            )
+            .is_nan()
         );
     }
 

@@ -13,12 +13,17 @@
 //! arranges the rope there and the client resets without a state).
 
 use ropeline_collect::{ClientError, RobotClient};
+use ropeline_schemas::bus::CameraImage;
 use ropeline_schemas::policy::{Observation, Policy, PolicyError};
 use ropeline_schemas::tables::Source;
 use ropeline_schemas::{Action, ImageSize};
 use ropeline_vision::tps_rpm::{TpsRpmConfig, points_from_flat, rope_distance};
 use ropeline_vision::{DEFAULT_POINT_COUNT, SegmentConfig, sample_points, segment};
 
+use ropeline_sim::RopeState;
+use ropeline_vision::RopeMask;
+
+use crate::demo::Demonstration;
 use crate::snap::{Snapped, snap_pick};
 
 #[derive(Debug, thiserror::Error)]
@@ -69,8 +74,9 @@ pub struct ImitateConfig {
     /// Steps to run (default: one per demonstration image after the first).
     pub steps: Option<usize>,
     pub goal: GoalMode,
-    /// Ask the robot for its true rope state at the end (simulator only; for knot detection).
-    pub final_true_state: bool,
+    /// Ask the robot for its true rope state after the start and after every step (simulator only;
+    /// for the true-state distance, knot detection and the ceilings that plan on it).
+    pub true_states: bool,
 }
 
 impl Default for ImitateConfig {
@@ -81,7 +87,7 @@ impl Default for ImitateConfig {
             tps_rpm: TpsRpmConfig::default(),
             steps: None,
             goal: GoalMode::EachStep,
-            final_true_state: false,
+            true_states: false,
         }
     }
 }
@@ -89,7 +95,8 @@ impl Default for ImitateConfig {
 /// One imitation run.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ImitationRun {
-    /// The actions executed (after snapping), one per step.
+    /// The actions executed (after snapping), one per step (fewer when a ceiling stopped early
+    /// and held the rope still for the remaining steps).
     pub actions: Vec<Action>,
     /// Whether step `t`'s pick missed the rope and was moved onto it.
     pub snapped: Vec<bool>,
@@ -97,8 +104,60 @@ pub struct ImitationRun {
     pub images: Vec<Vec<u8>>,
     /// TPS-RPM rope distance, pixels, between `images[t + 1]` and demonstration image `t + 1`.
     pub distances_px: Vec<f64>,
-    /// The true rope state at the end, when [`ImitateConfig::final_true_state`] asked for it.
-    pub final_state: Option<ropeline_sim::RopeState>,
+    /// True rope states, `states[0]` after the start reset, `states[t + 1]` after step `t`, when
+    /// [`ImitateConfig::true_states`] asked for them (empty otherwise).
+    pub states: Vec<RopeState>,
+}
+
+impl ImitationRun {
+    /// The true rope state at the end, when the true states were asked for.
+    pub fn final_state(&self) -> Option<&RopeState> {
+        self.states.last()
+    }
+}
+
+/// What a ceiling sees at one step: more than a method, since it is allowed the true state.
+pub struct StepView<'a> {
+    /// 0-based step.
+    pub step: usize,
+    /// The robot's current camera image.
+    pub current: Observation<'a>,
+    /// The rope's mask in it (the segmentation the loop snaps picks with).
+    pub mask: &'a RopeMask,
+    /// The simulator's true rope state now, when the run asked for true states.
+    pub state: Option<&'a RopeState>,
+}
+
+/// A ceiling: what a perfect model would do under the same rules (same starts, same steps, same
+/// snapping and scoring), given what only the evaluation knows: the demonstration's own actions
+/// or the true state. `Ok(None)` ends the run early (the oracle, once the knot is tied).
+pub trait Ceiling {
+    fn name(&self) -> &str;
+    fn act(&self, demo: &Demonstration, view: &StepView<'_>) -> Result<Option<Action>, PolicyError>;
+
+    /// Steps the ceiling may take on `demo`: the demonstration's, unless it plans its own way to
+    /// the goal (steps past the demonstration's last image aim at that last image).
+    fn steps(&self, demo: &Demonstration) -> usize {
+        demo.images.len().saturating_sub(1)
+    }
+}
+
+/// Who chooses each step's action.
+#[derive(Clone, Copy)]
+pub enum Actor<'a> {
+    /// A method: it sees the current image and a demonstration image, nothing else.
+    Policy(&'a dyn Policy),
+    /// A ceiling, for one demonstration.
+    Ceiling(&'a dyn Ceiling, &'a Demonstration),
+}
+
+impl Actor<'_> {
+    fn name(&self) -> &str {
+        match self {
+            Self::Policy(p) => p.name(),
+            Self::Ceiling(c, _) => c.name(),
+        }
+    }
 }
 
 /// The TPS-RPM rope distance (pixels) between the ropes of two `rgb8` images.
@@ -117,13 +176,13 @@ pub fn image_rope_distance(
 }
 
 /// Runs the imitation loop on `robot`: reset (to `start_state` when given), then for each step `t`
-/// act toward `demo_images[t + 1]` from the current image, snap the pick onto the rope, execute,
-/// observe, measure.
+/// let `actor` choose an action toward `demo_images[t + 1]` from the current image, snap the pick
+/// onto the rope, execute, observe, measure.
 pub fn imitate(
     robot: &mut RobotClient,
     demo_images: &[(ImageSize, Vec<u8>)],
     start_state: Option<&serde_json::Value>,
-    policy: &dyn Policy,
+    actor: Actor<'_>,
     cfg: &ImitateConfig,
 ) -> Result<ImitationRun, ImitateError> {
     if demo_images.len() < 2 {
@@ -145,7 +204,7 @@ pub fn imitate(
     };
     let steps = cfg.steps.unwrap_or(demo_images.len() - 1).min(demo_images.len() - 1);
     let policy_err = |step, source| ImitateError::Policy {
-        policy: policy.name().to_owned(),
+        policy: actor.name().to_owned(),
         step,
         source,
     };
@@ -155,8 +214,11 @@ pub fn imitate(
         snapped: Vec::with_capacity(steps),
         images: vec![current.data.clone()],
         distances_px: Vec::with_capacity(steps),
-        final_state: None,
+        states: Vec::new(),
     };
+    if cfg.true_states {
+        run.states.push(robot.true_state::<RopeState>()?);
+    }
     for t in 0..steps {
         let (goal_size, goal_rgb) = &demo_images[t + 1];
         let (shown_size, shown_rgb) = match cfg.goal {
@@ -164,10 +226,29 @@ pub fn imitate(
             GoalMode::FinalOnly => &demo_images[demo_images.len() - 1],
         };
         let obs = Observation::new(current.size, &current.data).map_err(|e| policy_err(t, e))?;
-        let goal = Observation::new(*shown_size, shown_rgb).map_err(|e| policy_err(t, e))?;
-        let proposed = policy.act(&obs, &goal).map_err(|e| policy_err(t, e))?;
         let mask =
             segment(&current.data, current.size, &segment_config).map_err(|e| ImitateError::Vision(e.to_string()))?;
+        let proposed = match actor {
+            Actor::Policy(policy) => {
+                let goal = Observation::new(*shown_size, shown_rgb).map_err(|e| policy_err(t, e))?;
+                policy.act(&obs, &goal).map_err(|e| policy_err(t, e))?
+            }
+            Actor::Ceiling(ceiling, demo) => {
+                let view = StepView {
+                    step: t,
+                    current: obs,
+                    mask: &mask,
+                    state: run.states.last(),
+                };
+                match ceiling.act(demo, &view).map_err(|e| policy_err(t, e))? {
+                    Some(action) => action,
+                    None => {
+                        hold_still(&mut run, &current, &demo_images[t + 1..steps + 1], &segment_config, cfg)?;
+                        break;
+                    }
+                }
+            }
+        };
         let snapped = snap_pick(&proposed, &mask);
         let action = snapped.action();
         // The bus has no imitation source; these actions follow a demonstration.
@@ -183,12 +264,39 @@ pub fn imitate(
         run.snapped.push(matches!(snapped, Snapped::Moved { .. }));
         run.distances_px.push(d);
         run.images.push(after.data.clone());
+        if cfg.true_states {
+            run.states.push(robot.true_state::<RopeState>()?);
+        }
         current = after;
     }
-    if cfg.final_true_state {
-        run.final_state = Some(robot.true_state::<ropeline_sim::RopeState>()?);
-    }
     Ok(run)
+}
+
+/// A ceiling that is done (the knot tied, nothing left to gain) leaves the rope where it is: the
+/// remaining steps are measured from the current image without an action, so every run has the
+/// same number of distances.
+fn hold_still(
+    run: &mut ImitationRun,
+    current: &CameraImage,
+    goals: &[(ImageSize, Vec<u8>)],
+    segment_config: &SegmentConfig,
+    cfg: &ImitateConfig,
+) -> Result<(), ImitateError> {
+    for (goal_size, goal_rgb) in goals {
+        let d = image_rope_distance(
+            (current.size, &current.data),
+            (*goal_size, goal_rgb),
+            segment_config,
+            cfg.points,
+            &cfg.tps_rpm,
+        )?;
+        run.distances_px.push(d);
+        run.images.push(current.data.clone());
+        if let Some(last) = run.states.last().cloned() {
+            run.states.push(last);
+        }
+    }
+    Ok(())
 }
 
 /// A test stub: returns the demonstrator's recorded actions in order, ignoring the images. With

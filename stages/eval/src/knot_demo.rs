@@ -1,10 +1,10 @@
-//! The overhand-knot demonstration: a person tying the knot by hand, photographed after each step.
-//!
-//! The robot's primitive (a straight pick-lift-drag-release) cannot tie a knot, and neither can
-//! the scripted demonstrator of [`demo`](crate::demo): a knot needs the free end passed under a
-//! strand. So this demonstration plays what the paper's human did: arrange the rope by hand in a
-//! few steps. Each step is a keyframe rope state set with [`RopeWorld::set_rope_state`] (which lets
-//! it settle under gravity, the robot clock standing still) and rendered.
+//! The hand-arranged knot: an EXTRA demonstration, never the knot task. A person ties an overhand
+//! knot by hand and photographs it after each step. The knot task itself is tied with the robot's
+//! own actions ([`crate::knot_plan`]); this one is kept to show what a hand-made knot looks like,
+//! and no sequence of the robot's actions is known to follow it (four steps needing about 0.74 m of
+//! rope travel against the primitive's 15 cm). Each step is a keyframe rope state set with
+//! [`RopeWorld::set_rope_state`] (which lets it settle under gravity, the robot clock standing
+//! still) and rendered.
 //!
 //! The keyframes are built on one curve, the open trefoil of [`trefoil_rope`]: a person lays the
 //! rope along the knot's path from the clamp on, the rest of the rope trailing off on top of what
@@ -268,8 +268,8 @@ pub fn demonstrate_knot(seed: u64, cfg: &DemoConfig) -> Result<Demonstration, De
     };
     let target: Vec<TablePoint> = last.segments.iter().map(SegmentPose::table_point).collect();
     Ok(Demonstration {
-        id: format!("sim-{}-{seed}", Shape::OverhandKnot.name()),
-        shape: Shape::OverhandKnot,
+        id: format!("sim-{}-{seed}", Shape::HandArrangedKnot.name()),
+        shape: Shape::HandArrangedKnot,
         seed,
         image_size,
         images,

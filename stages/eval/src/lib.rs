@@ -3,17 +3,24 @@
 //! to the demonstration after each step; knot-tying success) and shown as the paper's figures.
 //!
 //! - [`demo`]: the scripted demonstrator that plays the human in the simulator ("L", "S", "W" from
-//!   a straight rope, planned on the true state; [`knot_demo`]: an overhand knot arranged by hand
-//!   through keyframe states, images and states but no actions), demonstration folders, and the
-//!   seeded start perturbation of repeats. True states and actions are for evaluation only.
+//!   a straight rope, a one-step lookahead on the true state that shares no rule with any method),
+//!   demonstration folders, and the seeded start perturbation of repeats; [`knot_plan`]: the
+//!   overhand knot tied with the robot's own actions (the knot task); [`knot_demo`]: an extra
+//!   knot arranged by hand through keyframe states (images and states, no actions). True states
+//!   and actions are for evaluation only; seeds above [`demo::TUNING_SEEDS`] are held out.
+//! - [`ceilings`]: what a perfect model would score under the same rules: the demonstrator's
+//!   planner closed loop (oracle), the demonstration's actions open loop (replay), and those
+//!   actions through the model's classes and decoding (discretised replay).
 //! - [`imitate`]: the loop. A [`RobotClient`](ropeline_collect::RobotClient) (the collector's
 //!   client of the robot bus) talks to a robot node over Zenoh (reset, optionally to a true state;
 //!   execute; the frame after; the simulator's true state; MCAP recording of everything it sends
-//!   and sees); [`imitate()`] asks a [`Policy`](ropeline_schemas::policy::Policy)
-//!   for each step's action toward the next demonstration image (or only the last one:
-//!   [`GoalMode::FinalOnly`]), snaps the pick onto the rope ([`snap`]), executes and measures.
+//!   and sees); [`imitate()`] asks a [`Policy`](ropeline_schemas::policy::Policy) (or a
+//!   ceiling) for each step's action toward the next demonstration image (or only the last one:
+//!   [`GoalMode::FinalOnly`]), snaps the pick onto the rope ([`snap`]), executes and measures,
+//!   in image pixels and, on the simulator, against the demonstration's true states in mm.
 //! - [`evaluate`]: the protocol — runs planned over demonstrations × methods × repeats, spread
-//!   over several robot nodes, summarised into [`results`] (mean/std per step, knot success).
+//!   over several robot nodes, summarised into [`results`] (mean/std per step, knot success with
+//!   its 95 % interval, held-out demonstrations apart).
 //! - [`knot`]: whether the true 3D rope state holds an overhand knot (projected crossings with
 //!   over/under, closed above, Reidemeister I/II, the knot determinant).
 //! - [`report`]: the figures (plotters, an embedded font), `report.json` and a self-contained HTML
@@ -36,19 +43,25 @@
 //! assert_eq!(analyse_polyline(&[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]).crossings, 0);
 //! ```
 
+pub mod ceilings;
 pub mod demo;
 pub mod demonstrate;
 pub mod evaluate;
 pub mod imitate;
 pub mod knot;
 pub mod knot_demo;
+pub mod knot_plan;
 pub mod report;
 pub mod results;
 pub mod saved;
 pub mod snap;
 
-pub use demo::{DemoConfig, DemoError, Demonstration, Shape, load_image_folder, save_demo_folder};
-pub use demonstrate::demonstrate;
-pub use imitate::{GoalMode, ImitateConfig, ImitateError, ImitationRun, ReplayPolicy, imitate};
+pub use ceilings::{CEILINGS, DiscretisedReplay, Oracle, Replay};
+pub use demo::{CandidateGrid, DemoConfig, DemoError, Demonstration, Shape, load_image_folder, save_demo_folder};
+pub use demonstrate::{demonstrate, demonstrate_overhand_knot};
+pub use imitate::{
+    Actor, Ceiling, GoalMode, ImitateConfig, ImitateError, ImitationRun, ReplayPolicy, StepView, imitate,
+};
 pub use knot::{KnotReport, analyse, analyse_polyline, has_overhand_knot};
+pub use knot_plan::{KnotAttempt, KnotPlanConfig, KnotPlanError, knot_progress, replay_actions, tie_overhand_knot};
 pub use snap::{Snapped, snap_pick};

@@ -5,7 +5,7 @@
 use ropeline_collect::{ClientError, RobotClient};
 use ropeline_eval::demo::{DemoConfig, Demonstration, Shape};
 use ropeline_eval::demonstrate;
-use ropeline_eval::imitate::{ImitateConfig, ReplayPolicy, image_rope_distance, imitate};
+use ropeline_eval::imitate::{Actor, ImitateConfig, ReplayPolicy, image_rope_distance, imitate};
 use ropeline_robot::{LocalNode, NodeConfig};
 use ropeline_schemas::bus::McapTopic;
 use ropeline_schemas::policy::{Observation, Policy, PolicyError};
@@ -51,15 +51,22 @@ fn replaying_the_demonstrators_actions_reproduces_the_demonstration() {
     let start = serde_json::to_value(&demo.states[0]).unwrap();
     let policy = ReplayPolicy::new(demo.actions.clone());
     let cfg = ImitateConfig {
-        final_true_state: true,
+        true_states: true,
         ..ImitateConfig::default()
     };
-    let run = imitate(&mut robot, &demo_images(&demo), Some(&start), &policy, &cfg).unwrap();
+    let run = imitate(
+        &mut robot,
+        &demo_images(&demo),
+        Some(&start),
+        Actor::Policy(&policy),
+        &cfg,
+    )
+    .unwrap();
     let files = robot.finish_recording().unwrap();
     robot.close().unwrap();
 
     // The robot's true final state is the demonstration's (the same physics from the same start).
-    let last = run.final_state.as_ref().expect("the simulator reports its true state");
+    let last = run.final_state().expect("the simulator reports its true state");
     let worst = last
         .segments
         .iter()
@@ -145,7 +152,7 @@ fn a_pick_off_the_rope_is_snapped_onto_it() {
         &mut robot,
         &demo_images(&demo),
         Some(&start),
-        &OffRope,
+        Actor::Policy(&OffRope),
         &ImitateConfig::default(),
     )
     .unwrap();

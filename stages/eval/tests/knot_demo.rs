@@ -1,13 +1,13 @@
 //! The hand-tied overhand-knot demonstration and the perturbed start states of repeats, in the
 //! real simulator.
 
-use ropeline_eval::demo::{DemoConfig, perturb_state};
+use ropeline_eval::demo::{DemoConfig, Shape, perturb_state};
 use ropeline_eval::knot::analyse;
 use ropeline_eval::knot_demo::demonstrate_knot;
 use ropeline_sim::{RopeWorld, SimConfig};
 
 #[test]
-fn the_knot_demonstration_goes_from_straight_to_an_overhand_knot() {
+fn the_hand_arranged_knot_goes_from_straight_to_an_overhand_knot() {
     let cfg = DemoConfig::default();
     let demos: Vec<_> = [1, 2].map(|seed| demonstrate_knot(seed, &cfg).unwrap()).into();
     for demo in &demos {
@@ -33,7 +33,8 @@ fn the_knot_demonstration_goes_from_straight_to_an_overhand_knot() {
         assert!((4..=6).contains(&demo.images.len()), "{} images", demo.images.len());
         assert_eq!(demo.states.len(), demo.images.len());
         assert!(demo.actions.is_empty(), "arranged by hand: no robot actions");
-        assert_eq!(demo.id, format!("sim-overhand_knot-{}", demo.seed));
+        assert_eq!(demo.id, format!("sim-hand_arranged_knot-{}", demo.seed));
+        assert_eq!(demo.shape, Shape::HandArrangedKnot, "an extra, never the knot task");
         assert_eq!(demo.target.len(), cfg.sim.rope.segments);
         let size = demo.image_size.pixel_count() as usize * 3;
         assert!(demo.images.iter().all(|img| img.len() == size));

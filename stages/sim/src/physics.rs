@@ -34,7 +34,42 @@ pub(crate) struct RopePhysics {
     steps: u64,
 }
 
+/// An exact copy of the world: bodies, joints, contacts (with their warm-start impulses) and the
+/// broad phase are cloned, the pipelines (scratch buffers only) are made fresh. A planner can then
+/// try an action on the copy and get what the original would do, step for step.
+impl Clone for RopePhysics {
+    fn clone(&self) -> Self {
+        let w = &self.world;
+        let world = PhysicsWorld {
+            gravity: w.gravity,
+            integration_parameters: w.integration_parameters,
+            physics_pipeline: PhysicsPipeline::new(),
+            collision_pipeline: CollisionPipeline::new(),
+            islands: w.islands.clone(),
+            broad_phase: w.broad_phase.clone(),
+            narrow_phase: w.narrow_phase.clone(),
+            bodies: w.bodies.clone(),
+            colliders: w.colliders.clone(),
+            impulse_joints: w.impulse_joints.clone(),
+            multibody_joints: w.multibody_joints.clone(),
+            soft_bodies: w.soft_bodies.clone(),
+            ccd_solver: CCDSolver::new(),
+        };
+        Self {
+            world,
+            segments: self.segments.clone(),
+            gripper: self.gripper,
+            grip: self.grip.clone(),
+            half_length: self.half_length,
+            radius: self.radius,
+            saw_non_finite: self.saw_non_finite,
+            steps: self.steps,
+        }
+    }
+}
+
 /// The gripper holding a segment.
+#[derive(Clone)]
 struct Grip {
     segment: usize,
     joint: ImpulseJointHandle,

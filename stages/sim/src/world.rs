@@ -19,6 +19,10 @@ const HOLD_STEPS: u32 = 3;
 const QUIET_STEPS: u32 = 3;
 
 /// A simulated rope on a table, a robot arm acting on it, and a camera looking down at it.
+///
+/// A clone is an exact copy (physics included): the same actions on the original and the clone
+/// give the same states, so a planner can look ahead on a clone (see `ropeline_eval::knot_plan`).
+#[derive(Clone)]
 pub struct RopeWorld {
     config: SimConfig,
     calibration: CameraCalibration,

@@ -109,6 +109,31 @@ fn same_seed_and_actions_give_identical_frames() {
     );
 }
 
+#[test]
+fn a_clone_is_an_exact_copy_that_acts_alone() {
+    let mut original = world(5);
+    let mut rng = ChaCha8Rng::seed_from_u64(6);
+    for _ in 0..5 {
+        let action = random_action(&original, &mut rng);
+        original.execute(&action).unwrap();
+    }
+    let mut copy = original.clone();
+    let before = original.rope_state();
+    for _ in 0..10 {
+        let action = random_action(&original, &mut rng);
+        let (ra, rb) = (original.execute(&action), copy.execute(&action));
+        assert_eq!(ra, rb);
+        assert_eq!(original.rope_state(), copy.rope_state(), "the copy diverged");
+    }
+    assert_eq!(original.render().rgb, copy.render().rgb);
+    // Acting on a copy leaves the original where it was.
+    let mut scratch = copy.clone();
+    let state = copy.rope_state();
+    scratch.execute(&random_action(&scratch, &mut rng)).unwrap();
+    assert_eq!(copy.rope_state(), state);
+    assert_ne!(before, original.rope_state());
+}
+
 /// A table point at least `clearance` from every segment centre, inside the image.
 fn empty_spot(world: &RopeWorld, clearance: f64) -> TablePoint {
     let state = world.rope_state();

@@ -8,7 +8,8 @@ use burn::tensor::{Device, Tensor};
 use ropeline_schemas::action::{LENGTH_BINS, PICK_CLASSES, THETA_BINS};
 use ropeline_schemas::policy::{Observation, Policy, PolicyError};
 use ropeline_schemas::{Action, ActionGrid, DiscreteAction};
-use ropeline_vision::resize_rgb;
+use ropeline_vision::on_rope::{PickDecoding, decode, masked_argmax, rope_cells};
+use ropeline_vision::{SegmentConfig, resize_rgb, segment};
 
 use crate::card::Card;
 use crate::checkpoint::{ModelDir, load_safetensors};
@@ -74,6 +75,28 @@ impl InverseModel {
 
     /// Predicts a batch of (current, goal) pairs in one pass.
     pub fn predict_batch(&self, pairs: &[(Observation<'_>, Observation<'_>)]) -> Result<Vec<Prediction>> {
+        self.predict_batch_masked(pairs, None)
+    }
+
+    /// [`predict`](Self::predict) with the pick chosen among the cells `allowed` marks (a masked
+    /// argmax: the cells that hold rope); the direction and length heads are then fed that pick.
+    /// The pick distribution reported is the model's own, unmasked.
+    pub fn predict_masked(
+        &self,
+        current: &Observation<'_>,
+        goal: &Observation<'_>,
+        allowed: &[bool],
+    ) -> Result<Prediction> {
+        Ok(self
+            .predict_batch_masked(&[(*current, *goal)], Some(&[allowed]))?
+            .remove(0))
+    }
+
+    fn predict_batch_masked(
+        &self,
+        pairs: &[(Observation<'_>, Observation<'_>)],
+        allowed: Option<&[&[bool]]>,
+    ) -> Result<Vec<Prediction>> {
         if pairs.is_empty() {
             return Ok(Vec::new());
         }
@@ -86,7 +109,17 @@ impl InverseModel {
 
         let joint = self.net.joint_features(b, a);
         let pick_logits = self.net.pick_logits(joint.clone());
-        let picks = argmax_rows(pick_logits.clone());
+        let picks = match allowed {
+            None => argmax_rows(pick_logits.clone()),
+            Some(allowed) => {
+                let (_, k, scores) = to_rows(pick_logits.clone());
+                scores
+                    .chunks_exact(k.max(1))
+                    .enumerate()
+                    .map(|(i, row)| masked_argmax(row, allowed.get(i).copied().unwrap_or(&[])))
+                    .collect()
+            }
+        };
         let pick_oh = one_hot_rows(&picks, PICK_CLASSES as usize, &self.device);
         let theta_logits = self.net.theta_logits(joint.clone(), pick_oh.clone());
         let thetas = argmax_rows(theta_logits.clone());
@@ -140,5 +173,49 @@ impl Policy for InverseModel {
         self.predict(current, goal)
             .map(|p| p.action)
             .map_err(|e: TrainError| PolicyError::NoAction(e.to_string()))
+    }
+}
+
+/// The model as a policy that decodes its picks onto the rope ([`ropeline_vision::on_rope`]): the
+/// current image is segmented, the pick is the best-scoring cell holding rope, on the rope pixel
+/// nearest the cell's centre. With [`PickDecoding::CellCentre`] it is the plain model (argmax,
+/// cell centres).
+pub struct DecodedModel<'a> {
+    model: &'a InverseModel,
+    segment: SegmentConfig,
+    decoding: PickDecoding,
+}
+
+impl<'a> DecodedModel<'a> {
+    /// `segment` is the segmentation of the world the model acts in (its rope and table colours).
+    pub fn new(model: &'a InverseModel, segment: SegmentConfig, decoding: PickDecoding) -> Self {
+        Self {
+            model,
+            segment,
+            decoding,
+        }
+    }
+
+    fn act_on_rope(&self, current: &Observation<'_>, goal: &Observation<'_>) -> Result<Action> {
+        let mask = segment(current.rgb, current.size, &self.segment)
+            .map_err(|e| TrainError::Inference(format!("segmenting the current image: {e}")))?;
+        let grid = ActionGrid::new(current.size);
+        let p = self.model.predict_masked(current, goal, &rope_cells(&mask, &grid))?;
+        Ok(decode(&grid, &p.discrete, &mask, self.decoding))
+    }
+}
+
+impl Policy for DecodedModel<'_> {
+    fn name(&self) -> &str {
+        self.model.name()
+    }
+
+    fn act(&self, current: &Observation<'_>, goal: &Observation<'_>) -> std::result::Result<Action, PolicyError> {
+        match self.decoding {
+            PickDecoding::CellCentre => self.model.act(current, goal),
+            PickDecoding::OnRope => self
+                .act_on_rope(current, goal)
+                .map_err(|e| PolicyError::NoAction(e.to_string())),
+        }
     }
 }

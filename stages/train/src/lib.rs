@@ -19,7 +19,7 @@ use std::path::PathBuf;
 
 pub use card::{Card, EpochRecord, HeadLosses};
 pub use config::{StopReason, TrainConfig};
-pub use inference::{InverseModel, Prediction};
+pub use inference::{DecodedModel, InverseModel, Prediction};
 pub use metrics::{Accuracy, AccuracyCounter};
 pub use model::{InverseNet, ModelConfig};
 pub use train::{Progress, RunLimits, TrainOutcome, train};
@@ -32,6 +32,8 @@ pub enum TrainError {
     Checkpoint { path: PathBuf, reason: String },
     #[error("training configuration: {0}")]
     Config(String),
+    #[error("inference: {0}")]
+    Inference(String),
     #[error(transparent)]
     Shard(#[from] ropeline_shard::ShardError),
     /// A card, checkpoint state or weights file could not be replaced.

@@ -76,6 +76,23 @@ fn loss_falls_and_accuracy_climbs_far_above_chance_on_a_displacement_task() {
         "{theta_acc} vs {}",
         acc.theta_exact
     );
+
+    // A masked argmax keeps the pick among the allowed cells; allowing all changes nothing.
+    let (current, goal) = (
+        Observation::new(size, &val[0].before).unwrap(),
+        Observation::new(size, &val[0].after).unwrap(),
+    );
+    let plain = model.predict(&current, &goal).unwrap();
+    assert_eq!(model.predict_masked(&current, &goal, &[true; 400]).unwrap(), plain);
+    let other = (plain.discrete.pick.index() as usize + 37) % 400;
+    let mut allowed = [false; 400];
+    allowed[other] = true;
+    let masked = model.predict_masked(&current, &goal, &allowed).unwrap();
+    assert_eq!(masked.discrete.pick.index() as usize, other);
+    assert_eq!(
+        masked.pick_probs, plain.pick_probs,
+        "the reported distribution is the model's own"
+    );
 }
 
 #[test]

@@ -16,6 +16,7 @@ use ropeline_eval::report::{ReportFiles, ReportInput, write_report};
 use ropeline_eval::results::{EvalResults, EvalSettings, GeneralisationResult};
 use ropeline_eval::saved::{self, ReportImages};
 use ropeline_store::{SideFolder, Store};
+use ropeline_vision::PickDecoding;
 
 use crate::Outcome;
 use crate::config::Config;
@@ -37,13 +38,17 @@ pub struct EvalJob {
     pub model_dir: PathBuf,
     /// Repeats of each demonstration per method (the paper: 10).
     pub repeats: usize,
-    /// Demonstrations per shape, seeds 1..=N (the paper: 2).
+    /// Demonstrations per shape, seeds 1..=N; seeds above `TUNING_SEEDS` are held out.
     pub demos_per_shape: usize,
     /// Knot-tying trials per method (the paper: 50); 0 skips the knot.
     pub knot_trials: usize,
     pub shapes: Vec<Shape>,
     /// Methods compared, from [`METHODS`](crate::jobs::policies::METHODS).
     pub methods: Vec<String>,
+    /// Ceilings measured beside them, from [`CEILINGS`](ropeline_eval::CEILINGS).
+    pub ceilings: Vec<String>,
+    /// How the models' pick classes become picks.
+    pub decoding: PickDecoding,
     /// Other inverse models compared as methods of their own, with imitation.
     pub extra_models: Vec<(String, PathBuf)>,
     /// Robot nodes (and worker threads) run side by side (default: the machine's cores).
@@ -58,10 +63,11 @@ pub struct EvalJob {
 }
 
 impl EvalJob {
-    /// The requested methods, then the extra models.
+    /// The requested methods, then the extra models, then the ceilings.
     fn method_names(&self) -> Vec<String> {
         let mut names = self.methods.clone();
         names.extend(self.extra_models.iter().map(|(n, _)| n.clone()));
+        names.extend(self.ceilings.iter().cloned());
         names
     }
 }
@@ -107,11 +113,12 @@ pub fn run(job: &EvalJob, config: &Config, ctx: &JobContext) -> Result<Evaluated
             demos_per_shape: job.demos_per_shape,
             workers: job.workers,
             progress: job.progress,
+            decoding: job.decoding,
         },
     )?;
     let mut generalisation = Vec::new();
     if job.generalisation_repeats > 0 {
-        let shape_only: Vec<Shape> = shapes.iter().copied().filter(|&s| s != Shape::OverhandKnot).collect();
+        let shape_only: Vec<Shape> = shapes.iter().copied().filter(|s| !s.is_knot()).collect();
         for (rope, table) in GENERALISATION {
             let world = evaluate_world(
                 &methods,
@@ -129,6 +136,7 @@ pub fn run(job: &EvalJob, config: &Config, ctx: &JobContext) -> Result<Evaluated
                     demos_per_shape: job.demos_per_shape,
                     workers: job.workers,
                     progress: job.progress,
+                    decoding: job.decoding,
                 },
             )?;
             generalisation.push(GeneralisationResult {
@@ -156,6 +164,7 @@ pub fn run(job: &EvalJob, config: &Config, ctx: &JobContext) -> Result<Evaluated
         shapes: main.shapes.clone(),
         knot: main.knot.clone(),
         generalisation,
+        coupling: main.coupling,
     };
     let images = ReportImages {
         strips: figures::strips(&main, &job.methods),
@@ -216,20 +225,39 @@ fn record_in_store(config: &Config, results: &EvalResults) -> Result<String> {
 }
 
 fn summary_lines(results: &EvalResults) -> Vec<String> {
-    let mut out = vec!["final-step TPS-RPM distance to the demonstration, px (mean ± std over runs):".to_owned()];
+    let mut out = vec![
+        "final distance to the demonstration (each run's last step): TPS-RPM px | true state mm (mean ± std over runs); ceilings marked *:"
+            .to_owned(),
+    ];
     for shape in &results.shapes {
-        let cells: Vec<String> = shape
-            .curves
-            .iter()
-            .map(|c| match c.steps.last() {
-                Some(s) => format!("{} {:.1} ± {:.1}", c.method, s.mean_px, s.std_px),
-                None => format!("{} -", c.method),
-            })
-            .collect();
-        out.push(format!("  {:<14} {}", shape.shape, cells.join("   ")));
+        let held = if shape.held_out { " (held out)" } else { "" };
+        out.push(format!("  {}{held}:", shape.shape));
+        for c in &shape.curves {
+            let f = c.final_stat();
+            let px = f.map_or("-".into(), |f| format!("{:.1} ± {:.1}", f.mean_px, f.std_px));
+            let mm = f.map_or("-".into(), |f| format!("{:.1} ± {:.1}", f.mean_mm, f.std_mm));
+            let n = f.map_or(0, |f| f.n);
+            let (snapped, steps) = c.snap_count();
+            let star = if c.ceiling { "*" } else { " " };
+            out.push(format!(
+                "    {star}{:<20} {px:>14} px | {mm:>14} mm  (n = {n}, snapped {snapped}/{steps})",
+                c.method
+            ));
+        }
     }
     for k in &results.knot {
-        out.push(format!("  knot: {} {}/{}", k.method, k.successes, k.trials));
+        let (lo, hi) = k.interval95();
+        let star = if k.ceiling { "*" } else { " " };
+        out.push(format!(
+            "  knot: {star}{:<20} {}/{} (95% CI {:.2}–{:.2}; held out {}/{})",
+            k.method, k.successes, k.trials, lo, hi, k.held_out_successes, k.held_out_trials
+        ));
+    }
+    if let Some(c) = results.coupling {
+        out.push(format!(
+            "  the TPS-RPM baseline picks within one cell of the demonstrator on {}/{} demonstration steps",
+            c.within_one_cell, c.steps
+        ));
     }
     out
 }

@@ -7,10 +7,12 @@ use anyhow::{Context, Result};
 use ropeline_collect::RecorderConfig;
 use ropeline_collect::RobotClient;
 use ropeline_eval::evaluate::{self, EvalConfig, RunOutcome};
-use ropeline_eval::results::{KnotResult, ShapeResult};
+use ropeline_eval::results::{KnotResult, PickCoupling, ShapeResult};
 use ropeline_eval::{Demonstration, Shape, save_demo_folder};
 use ropeline_index::baselines::TpsRpmPolicy;
-use ropeline_schemas::CameraCalibration;
+use ropeline_schemas::policy::{Observation, Policy};
+use ropeline_schemas::{ActionGrid, CameraCalibration};
+use ropeline_vision::PickDecoding;
 
 use crate::jobs::demo::{make_demos, sim_config};
 use crate::jobs::policies::Learned;
@@ -49,6 +51,7 @@ pub(super) struct WorldRun {
     pub shapes: Vec<ShapeResult>,
     pub knot: Vec<KnotResult>,
     pub calibration: CameraCalibration,
+    pub coupling: Option<PickCoupling>,
 }
 
 /// What to run in one world, and where its files go.
@@ -62,6 +65,7 @@ pub(super) struct WorldPlan<'a> {
     pub demos_per_shape: usize,
     pub workers: Option<usize>,
     pub progress: bool,
+    pub decoding: PickDecoding,
 }
 
 pub(super) fn evaluate_world(methods: &[String], learned: &Learned, plan: &WorldPlan<'_>) -> Result<WorldRun> {
@@ -86,11 +90,9 @@ pub(super) fn evaluate_world(methods: &[String], learned: &Learned, plan: &World
     let mut robots = start_robots(plan.rope, plan.table, workers, &plan.out.join("runs").join(&condition))?;
     let info = robots.clients[0].info()?;
     let segment = robots.clients[0].segment_config()?;
-    let tps = TpsRpmPolicy::new(segment, info.calibration.clone());
-    let methods = methods
-        .iter()
-        .map(|m| learned.method(m, &tps))
-        .collect::<Result<Vec<_>>>()?;
+    let policies = learned.in_world(segment, info.calibration.clone(), &sim, plan.decoding);
+    let methods = methods.iter().map(|m| policies.method(m)).collect::<Result<Vec<_>>>()?;
+    let coupling = pick_coupling(policies.tps_rpm(), &demos)?;
     let specs = evaluate::plan_runs(&demos, methods.len(), &plan.cfg);
     let bar = progress::runs_bar(specs.len(), !plan.progress, &condition);
     let outcomes = evaluate::run_all(&mut robots.clients, &demos, &methods, &specs, &plan.cfg, &|done, _| {
@@ -107,7 +109,31 @@ pub(super) fn evaluate_world(methods: &[String], learned: &Learned, plan: &World
         demos,
         outcomes,
         calibration: info.calibration,
+        coupling: Some(coupling),
     })
+}
+
+/// The TPS-RPM baseline shown each demonstration step's own image pair, against what the
+/// demonstrator did: how often its pick lands within one grid cell of the demonstrator's.
+fn pick_coupling(tps: &TpsRpmPolicy, demos: &[Demonstration]) -> Result<PickCoupling> {
+    let mut coupling = PickCoupling {
+        steps: 0,
+        within_one_cell: 0,
+    };
+    for demo in demos {
+        let grid = ActionGrid::new(demo.image_size);
+        for (t, action) in demo.actions.iter().enumerate() {
+            let current = Observation::new(demo.image_size, &demo.images[t])?;
+            let goal = Observation::new(demo.image_size, &demo.images[t + 1])?;
+            let theirs = tps
+                .act(&current, &goal)
+                .with_context(|| format!("the TPS-RPM baseline on {} step {}", demo.id, t + 1))?;
+            let (a, b) = (grid.pick_class(action.pick())?, grid.pick_class(theirs.pick())?);
+            coupling.steps += 1;
+            coupling.within_one_cell += usize::from(a.cell_distance(b) <= 1);
+        }
+    }
+    Ok(coupling)
 }
 
 fn report_failures(condition: &str, outcomes: &[RunOutcome]) {

@@ -27,8 +27,28 @@ pub(crate) fn render(report: &ReportJson, rendered: &Rendered) -> String {
     );
     page.push_str("<h1>Rope imitation: evaluation report</h1>\n");
     page.push_str(&settings_table(&results.settings, &results.methods));
-    page.push_str("<h2>Final-step TPS-RPM distance (pixels, mean &plusmn; std)</h2>\n");
+    page.push_str("<h2>Final distance to the demonstration</h2>\n");
+    page.push_str(
+        "<p>Each cell: after each run's last step, the TPS-RPM image distance in pixels, then the \
+         true-state distance in mm (mean segment-centre distance to the demonstration's rope), mean \
+         &plusmn; std over n runs, and \
+         the share of steps whose pick was snapped onto the rope. Columns marked * are ceilings: \
+         what a perfect model would score under the same rules (oracle: the demonstrator's planner \
+         closed loop; replay: the demonstration's actions open loop; discretised replay: those \
+         actions through the model's classes and decoding). Held-out demonstrations were never \
+         looked at while tuning and are reported in rows of their own.</p>\n",
+    );
     page.push_str(&distance_table(&results.shapes, &results.methods));
+    if let Some(c) = results.coupling {
+        let _ = writeln!(
+            page,
+            "<p>The TPS-RPM baseline, shown the demonstrations' own image pairs, picks within one grid \
+             cell of the demonstrator on {} of {} steps ({}).</p>",
+            c.within_one_cell,
+            c.steps,
+            percent(c.within_one_cell, c.steps)
+        );
+    }
     page.push_str("<h2>Knot-tying success</h2>\n");
     page.push_str(&knot_table(&results.knot));
     page.push_str("<h2>Generalisation to other ropes and tables</h2>\n");
@@ -85,18 +105,26 @@ fn settings_table(s: &EvalSettings, methods: &[String]) -> String {
     out
 }
 
-/// Shapes down, methods across: each method's last step as `mean ± std (step k, n runs)`.
+/// Shapes down (held-out demonstrations in rows of their own), methods and ceilings across.
 fn distance_table(shapes: &[ShapeResult], methods: &[String]) -> String {
     if shapes.is_empty() {
         return "<p class=\"note\">No shapes were evaluated.</p>\n".into();
     }
+    let ceiling = |m: &String| {
+        shapes
+            .iter()
+            .flat_map(|s| &s.curves)
+            .any(|c| &c.method == m && c.ceiling)
+    };
     let mut out = String::from("<table class=\"distance\">\n<tr><th>shape</th>");
     for m in methods {
-        let _ = write!(out, "<th>{}</th>", esc(m));
+        let star = if ceiling(m) { " *" } else { "" };
+        let _ = write!(out, "<th>{}{star}</th>", esc(m));
     }
     out.push_str("</tr>\n");
     for shape in shapes {
-        let _ = write!(out, "<tr><td>{}</td>", esc(&shape.shape));
+        let held = if shape.held_out { " (held out)" } else { "" };
+        let _ = write!(out, "<tr><td>{}{held}</td>", esc(&shape.shape));
         for m in methods {
             let cell = shape
                 .curves
@@ -112,34 +140,57 @@ fn distance_table(shapes: &[ShapeResult], methods: &[String]) -> String {
 }
 
 fn final_step(curve: &MethodCurve) -> String {
-    match curve.steps.last() {
-        None => "no steps".into(),
-        Some(s) if !s.mean_px.is_finite() => format!("n/a (step {})", s.step),
-        Some(s) => format!(
-            "{:.1} &plusmn; {:.1} (step {}, n = {})",
-            s.mean_px, s.std_px, s.step, s.n
-        ),
-    }
+    let Some(f) = curve.final_stat() else {
+        return "no steps".into();
+    };
+    let mm = if f.mean_mm.is_finite() {
+        format!("<br>{:.1} &plusmn; {:.1} mm", f.mean_mm, f.std_mm)
+    } else {
+        String::new()
+    };
+    let (snapped, steps) = curve.snap_count();
+    format!(
+        "{:.1} &plusmn; {:.1} px{mm}<br>n = {}, snapped {}",
+        f.mean_px,
+        f.std_px,
+        f.n,
+        percent(snapped, steps)
+    )
 }
 
 fn knot_table(knot: &[KnotResult]) -> String {
     if knot.is_empty() {
         return "<p class=\"note\">No knot trials ran.</p>\n".into();
     }
-    let mut out =
-        String::from("<table class=\"knot\">\n<tr><th>method</th><th>successes / trials</th><th>rate</th></tr>\n");
+    let mut out = String::from(
+        "<table class=\"knot\">\n<tr><th>method</th><th>successes / trials</th><th>rate (95 % CI)</th>\
+         <th>held out</th></tr>\n",
+    );
     for k in knot {
+        let star = if k.ceiling { " * (ceiling)" } else { "" };
         let _ = writeln!(
             out,
-            "<tr><td>{}</td><td class=\"num\">{} / {}</td><td class=\"num\">{}</td></tr>",
+            "<tr><td>{}{star}</td><td class=\"num\">{} / {}</td><td class=\"num\">{}</td>\
+             <td class=\"num\">{} / {}</td></tr>",
             esc(&k.method),
             k.successes,
             k.trials,
-            success_rate(k)
+            success_rate(k),
+            k.held_out_successes,
+            k.held_out_trials
         );
     }
     out.push_str("</table>\n");
     out
+}
+
+/// `"12 %"` of a count, or "n/a" of nothing.
+fn percent(part: usize, whole: usize) -> String {
+    if whole == 0 {
+        "n/a".into()
+    } else {
+        format!("{:.0} %", 100.0 * part as f64 / whole as f64)
+    }
 }
 
 /// Escapes text for HTML element content and quoted attributes.

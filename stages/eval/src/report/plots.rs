@@ -100,28 +100,39 @@ fn curves_panel(area: &Area<'_>, caption: &str, curves: &[MethodCurve], methods:
 }
 
 const ROW_H: i32 = 30;
-const KNOT_COLS: [i32; 3] = [16, 250, 420];
+const KNOT_COLS: [i32; 3] = [16, 300, 470];
 
 /// Fig. 6: successes / trials and the success rate per method, as a drawn table.
 pub(crate) fn knot_table(path: &Path, knot: &[KnotResult]) -> Result<Vec<u8>, ReportError> {
     let height = (TITLE_H as i32 + ROW_H * (knot.len() as i32 + 1) + 16) as u32;
-    render_png(path, (560, height), |root| {
-        let body = root.titled("Knot-tying success", bold(22))?;
-        table_row(&body, 0, ["method", "successes / trials", "success rate"], true)?;
+    render_png(path, (820, height), |root| {
+        let body = root.titled("Knot-tying success (* ceiling)", bold(22))?;
+        table_row(&body, 0, ["method", "successes / trials", "rate (95 % CI)"], true)?;
         for (i, k) in knot.iter().enumerate() {
             let counts = format!("{} / {}", k.successes, k.trials);
-            table_row(&body, i as i32 + 1, [&k.method, &counts, &success_rate(k)], false)?;
+            let name = if k.ceiling {
+                format!("{} *", k.method)
+            } else {
+                k.method.clone()
+            };
+            table_row(&body, i as i32 + 1, [&name, &counts, &success_rate(k)], false)?;
         }
         Ok(())
     })
 }
 
-/// `"38.0 %"`, or "n/a" for a method with no trials.
+/// `"38.0 % (25.9–51.8)"` with the 95 % Wilson interval, or "n/a" for a method with no trials.
 pub(crate) fn success_rate(k: &KnotResult) -> String {
     if k.trials == 0 {
         "n/a".into()
     } else {
-        format!("{:.1} %", 100.0 * k.successes as f64 / k.trials as f64)
+        let (lo, hi) = k.interval95();
+        format!(
+            "{:.1} % ({:.1}–{:.1})",
+            100.0 * k.successes as f64 / k.trials as f64,
+            100.0 * lo,
+            100.0 * hi
+        )
     }
 }
 

@@ -38,6 +38,7 @@ fn curve(method: &str, base: f64) -> MethodCurve {
         demo: "L-0".into(),
         repeat: 0,
         distances_px: vec![base, base / 2.0],
+        distances_mm: vec![base * 2.0, base],
         snapped_steps: 1,
         knotted: None,
     }];
@@ -46,6 +47,8 @@ fn curve(method: &str, base: f64) -> MethodCurve {
         steps,
         runs,
         failed: Vec::new(),
+        steps_mm: Vec::new(),
+        ceiling: method == "replay",
     }
 }
 
@@ -54,6 +57,7 @@ fn shape(name: &str) -> ShapeResult {
         shape: name.into(),
         demos: vec![format!("{name}-0")],
         curves: vec![curve("inverse_model", 20.0), curve("no_imitation", 35.0)],
+        held_out: false,
     }
 }
 
@@ -77,11 +81,17 @@ fn results() -> EvalResults {
                 method: "inverse_model".into(),
                 trials: 50,
                 successes: 19,
+                held_out_trials: 0,
+                held_out_successes: 0,
+                ceiling: false,
             },
             KnotResult {
                 method: "no_imitation".into(),
                 trials: 50,
                 successes: 11,
+                held_out_trials: 0,
+                held_out_successes: 0,
+                ceiling: false,
             },
         ],
         generalisation: vec![GeneralisationResult {
@@ -90,6 +100,10 @@ fn results() -> EvalResults {
             table: "green".into(),
             shapes: vec![shape("L")],
         }],
+        coupling: Some(PickCoupling {
+            steps: 40,
+            within_one_cell: 9,
+        }),
     }
 }
 
@@ -243,7 +257,14 @@ fn html_embeds_every_figure_and_links_nothing() {
     assert!(!html.to_lowercase().contains("http"), "the page must not link anywhere");
     assert!(!html.contains("<script") && !html.contains("<link"));
     assert!(html.contains("model-a (card 1234)") && html.contains("19 / 50") && html.contains("38.0 %"));
-    assert!(html.contains("5.0 &plusmn; 2.5 (step 4, n = 10)"), "final-step table");
+    // Each run's own last step: the one run of `curve("inverse_model", 20.0)` ends at 10 px, 20 mm.
+    assert!(
+        html.contains("10.0 &plusmn; 0.0 px<br>20.0 &plusmn; 0.0 mm"),
+        "final-distance table"
+    );
+    assert!(html.contains("n = 1, snapped 50 %"), "snap rate beside the distance");
+    assert!(html.contains("38.0 % (25.9–51.8)"), "knot rate with its 95 % interval");
+    assert!(html.contains("within one grid cell of the demonstrator on 9 of 40 steps"));
     assert!(html.contains("white_jute rope on green table"));
 }
 
@@ -287,11 +308,15 @@ fn odd_input_is_drawn_around_not_an_error() {
         shape: "W/odd name".into(),
         demos: vec![],
         curves: vec![],
+        held_out: true,
     });
     results.knot.push(KnotResult {
         method: "tps_rpm".into(),
         trials: 0,
         successes: 0,
+        held_out_trials: 0,
+        held_out_successes: 0,
+        ceiling: false,
     });
     let mut bad = strip("L");
     bad.robot_images[1].truncate(10); // a frame of the wrong size
