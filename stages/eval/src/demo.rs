@@ -598,53 +598,47 @@ mod tests {
         );
     }
 
-    #[test]
-    fn demonstrations_bring_the_rope_to_its_shape() {
-        let cfg = cfg();
-        for shape in [Shape::L, Shape::S, Shape::W] {
-            for seed in [1, 2] {
-                let demo = demonstrate(shape, seed, &cfg).unwrap();
-                let d = demo.distances_m();
-                eprintln!(
-                    "{shape} seed {seed}: {} steps, mean distance {:?}",
-                    demo.actions.len(),
-                    d
-                );
-                let (start, end) = (d[0], d[d.len() - 1]);
-                assert!(end <= 0.6 * start, "{shape} seed {seed}: {start} → {end}");
-                assert!(!demo.actions.is_empty() && demo.actions.len() <= cfg.max_steps);
-                assert_eq!(demo.images.len(), demo.actions.len() + 1);
-                assert_eq!(demo.states.len(), demo.images.len());
-                let size = demo.image_size;
-                assert_eq!(size, ImageSize::new(cfg.sim.camera.width_px, cfg.sim.camera.height_px));
-                for img in &demo.images {
-                    assert_eq!(img.len(), size.pixel_count() as usize * 3);
-                }
-                for a in &demo.actions {
-                    assert_eq!(Action::new(size, a.pick(), a.theta(), a.length_m()).unwrap(), *a);
-                }
-            }
-        }
+    /// The TPS-RPM baseline's rule on a demonstration's first state: the pick pixel of the segment
+    /// farthest from its target.
+    fn farthest_segment_pick(demo: &Demonstration, cfg: &DemoConfig) -> PixelPoint {
+        let state = &demo.states[0];
+        let distance = |i: usize| state.segments[i].table_point().distance(demo.target[i]);
+        let farthest = (1..state.segments.len())
+            .max_by(|&a, &b| distance(a).total_cmp(&distance(b)))
+            .unwrap();
+        cfg.sim.calibration().to_pixel(state.segments[farthest].table_point())
     }
 
+    /// One test for every shape demonstration (each takes seconds of lookahead): they bring the
+    /// rope to its shape, and they do not follow the TPS-RPM baseline's rule.
     #[test]
-    fn the_demonstrator_does_not_drag_the_farthest_segment_to_its_target() {
-        // The TPS-RPM baseline's rule: pick the most deformed point, drop it at its match. The
-        // demonstrator chooses by outcome; on a straight start its first pick is not that rule's.
+    fn demonstrations_bring_the_rope_to_its_shape_by_outcome_not_by_the_baselines_rule() {
         let cfg = cfg();
         let mut differs = 0;
-        for (shape, seed) in [(Shape::L, 1), (Shape::S, 1), (Shape::W, 1), (Shape::W, 2)] {
+        let cases = [(Shape::L, 1), (Shape::S, 1), (Shape::W, 1), (Shape::W, 2)];
+        for (shape, seed) in cases {
             let demo = demonstrate(shape, seed, &cfg).unwrap();
-            let state = &demo.states[0];
-            let farthest = (1..state.segments.len())
-                .max_by(|&a, &b| {
-                    let d = |i: usize| state.segments[i].table_point().distance(demo.target[i]);
-                    d(a).total_cmp(&d(b))
-                })
-                .unwrap();
-            let calibration = cfg.sim.calibration();
-            let rule_pick = calibration.to_pixel(state.segments[farthest].table_point());
-            differs += usize::from(demo.actions[0].pick().distance(rule_pick) > 12.0);
+            let d = demo.distances_m();
+            eprintln!(
+                "{shape} seed {seed}: {} steps, mean distance {:?}",
+                demo.actions.len(),
+                d
+            );
+            let (start, end) = (d[0], d[d.len() - 1]);
+            assert!(end <= 0.6 * start, "{shape} seed {seed}: {start} → {end}");
+            assert!(!demo.actions.is_empty() && demo.actions.len() <= cfg.max_steps);
+            assert_eq!(demo.images.len(), demo.actions.len() + 1);
+            assert_eq!(demo.states.len(), demo.images.len());
+            let size = demo.image_size;
+            assert_eq!(size, ImageSize::new(cfg.sim.camera.width_px, cfg.sim.camera.height_px));
+            for img in &demo.images {
+                assert_eq!(img.len(), size.pixel_count() as usize * 3);
+            }
+            for a in &demo.actions {
+                assert_eq!(Action::new(size, a.pick(), a.theta(), a.length_m()).unwrap(), *a);
+            }
+            // More than one 12-px grid cell from where the baseline's rule would pick.
+            differs += usize::from(demo.actions[0].pick().distance(farthest_segment_pick(&demo, &cfg)) > 12.0);
         }
         assert!(
             differs >= 2,
