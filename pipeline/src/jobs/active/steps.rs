@@ -11,7 +11,6 @@ use ropeline_schemas::Split;
 use ropeline_shard::ShardConfig;
 use ropeline_sim::{RopePreset, SimConfig, TablePreset};
 use ropeline_train::InverseModel;
-use ropeline_train::model::ModelConfig;
 
 use super::layout::RoundLayout;
 use super::options::{GoalsFrom, RoundOptions, Target, TrainMode};
@@ -257,22 +256,34 @@ pub(super) fn ingest(dir: &Path, config: &Config, progress: bool, ctx: &JobConte
     })
 }
 
-/// The stream preset of the next model: the parent's to fine-tune, else `--model` or `[train]`.
-fn model_preset(state: &RoundState, config: &Config) -> Result<String> {
+/// The next model's stream preset and input size: the parent's to fine-tune (its weights only fit
+/// that shape), else `--model` or `[train]` (with `[train] input_size` where set).
+fn next_model(state: &RoundState, config: &Config) -> Result<(String, Option<u32>)> {
     let t = &state.plan.options.train;
     Ok(match t.mode {
         TrainMode::FineTune => {
             let parent = InverseModel::load(Path::new(&state.plan.parent_model_dir))?;
-            parent.card().model.name.clone()
+            (parent.card().model.name.clone(), Some(parent.card().model.input_size))
         }
-        TrainMode::Retrain => t.knobs.model.clone().unwrap_or_else(|| config.train.model.clone()),
+        TrainMode::Retrain => (
+            t.knobs.model.clone().unwrap_or_else(|| config.train.model.clone()),
+            None,
+        ),
     })
 }
 
 /// The shard set of the round's output snapshot, at the next model's input size.
 pub(super) fn shard(state: &RoundState, config: &Config, ingested: &Ingested, ctx: &JobContext) -> Result<Sharded> {
-    let preset = model_preset(state, config)?;
-    let model = ModelConfig::preset(&preset).with_context(|| format!("unknown model preset `{preset}`"))?;
+    let (preset, input_size) = next_model(state, config)?;
+    let overrides = TrainOverrides {
+        knobs: TrainKnobs {
+            model: Some(preset),
+            ..TrainKnobs::default()
+        },
+        input_size,
+        ..TrainOverrides::default()
+    };
+    let model = config.train.train_config(&overrides)?.model;
     let cfg = ShardConfig {
         input_size: model.input_size,
         ..config.shard.shard_config()
@@ -313,12 +324,14 @@ pub(super) fn train(
         TrainMode::FineTune => Some(Path::new(&plan.parent_model_dir).join(ropeline_train::card::WEIGHTS_FILE)),
         TrainMode::Retrain => None,
     };
+    let (preset, input_size) = next_model(state, config)?;
     let overrides = TrainOverrides {
         knobs: TrainKnobs {
-            model: Some(model_preset(state, config)?),
+            model: Some(preset),
             ..t.knobs.clone()
         },
         init_weights,
+        input_size,
         ..TrainOverrides::default()
     };
     // Fine-tuning starts from a model trained on this task: nothing to keep frozen.
