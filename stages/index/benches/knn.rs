@@ -1,5 +1,7 @@
 //! kNN throughput at 60K synthetic transitions for batches of 1, 16 and 256 queries, beside the
-//! memory bandwidth of a plain parallel read (sum) of the same bytes measured in the same run.
+//! memory bandwidth of a plain parallel read (sum) of the same bytes and beside the streaming scan
+//! (`query_batch_scan`, the path every batch took before the matrix product), both measured in the
+//! same run.
 
 use std::hint::black_box;
 use std::time::{Duration, Instant};
@@ -74,17 +76,33 @@ fn main() {
         .chunks_exact(2 * THUMBNAIL_BYTES)
         .map(|q| q.split_at(THUMBNAIL_BYTES))
         .collect();
+    let filter = Filter::default();
     for batch in [1usize, 16, 256] {
+        let queries = &pairs[..batch];
+        assert_eq!(
+            index.query_batch(queries, 1, &filter),
+            index.query_batch_scan(queries, 1, &filter),
+            "the batched path must equal the scan"
+        );
         let secs = time(Duration::from_secs(4), || {
-            black_box(index.query_batch(&pairs[..batch], 1, &Filter::default()));
+            black_box(index.query_batch(queries, 1, &filter));
         });
+        let scan_secs = if batch == 1 {
+            secs
+        } else {
+            time(Duration::from_secs(4), || {
+                black_box(index.query_batch_scan(queries, 1, &filter));
+            })
+        };
         let scanned = bytes / secs / 1e9;
         println!(
-            "knn: batch {batch:>3}: {:>8.1} queries/s, {:>6.2} GB/s of index scanned ({:.2}× bandwidth), {:>7.1} GB/s compared (batch × bytes)",
+            "knn: batch {batch:>3}: {:>8.1} queries/s, {:>6.2} GB/s of index scanned ({:.2}× bandwidth), {:>7.1} GB/s compared (batch × bytes); scan {:>8.1} queries/s, {:.2}× the scan",
             batch as f64 / secs,
             scanned,
             scanned / bandwidth,
             scanned * batch as f64,
+            batch as f64 / scan_secs,
+            scan_secs / secs,
         );
     }
 }

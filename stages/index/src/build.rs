@@ -97,6 +97,7 @@ pub fn build_incremental(snap: &Snapshot<'_>, previous: Option<KnnIndex>) -> Res
         snapshot: snap.id().0,
         entries,
         data,
+        norms: Default::default(),
     })
 }
 

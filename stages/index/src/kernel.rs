@@ -57,6 +57,97 @@ pub fn l2(a: &[u8], b: &[u8]) -> f64 {
     (squared_l2(a, b) as f64).sqrt()
 }
 
+/// Queries per register block of [`dot_block`].
+pub const BLOCK_QUERIES: usize = 4;
+/// Index rows per register block of [`dot_block`].
+pub const BLOCK_ROWS: usize = 2;
+
+/// Dot products of a register block: `out[r][c] = Σ_i q[r][i] · x[c][i]` over the shortest slice.
+///
+/// The queries come pre-widened to `i16` (values 0–255, widened once per batch) so that each index
+/// byte is widened once and multiplied by [`BLOCK_QUERIES`] queries while it sits in a register.
+/// Every product is at most 255², and a lane sums two per step, so `i32` lanes hold any length
+/// below 2³¹ / 65025 · 2 ≈ 66K bytes without overflow; callers pass at most a pair (6 KiB).
+pub fn dot_block(q: [&[i16]; BLOCK_QUERIES], x: [&[u8]; BLOCK_ROWS]) -> [[u32; BLOCK_ROWS]; BLOCK_QUERIES] {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        return unsafe { dot_block_avx2(q, x) };
+    }
+    dot_block_portable(q, x)
+}
+
+/// The shortest length among a block's slices: the length every product runs over.
+fn block_len(q: &[&[i16]; BLOCK_QUERIES], x: &[&[u8]; BLOCK_ROWS]) -> usize {
+    let shortest_q = q.iter().map(|s| s.len()).min().unwrap_or(0);
+    let shortest_x = x.iter().map(|s| s.len()).min().unwrap_or(0);
+    shortest_q.min(shortest_x)
+}
+
+fn dot_block_portable(q: [&[i16]; BLOCK_QUERIES], x: [&[u8]; BLOCK_ROWS]) -> [[u32; BLOCK_ROWS]; BLOCK_QUERIES] {
+    let n = block_len(&q, &x);
+    let mut out = [[0u32; BLOCK_ROWS]; BLOCK_QUERIES];
+    for (row, qr) in out.iter_mut().zip(q) {
+        for (cell, xc) in row.iter_mut().zip(x) {
+            let sum: i64 = qr[..n]
+                .iter()
+                .zip(&xc[..n])
+                .map(|(&a, &b)| i64::from(a) * i64::from(b))
+                .sum();
+            *cell = sum as u32;
+        }
+    }
+    out
+}
+
+/// [`dot_block`] with AVX2: `vpmovzxbw` widens 16 index bytes, `vpmaddwd` multiplies them by 16
+/// query values and adds adjacent pairs into 8 `i32` lanes; 8 accumulators stay in registers.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn dot_block_avx2(q: [&[i16]; BLOCK_QUERIES], x: [&[u8]; BLOCK_ROWS]) -> [[u32; BLOCK_ROWS]; BLOCK_QUERIES] {
+    use std::arch::x86_64::*;
+    const STEP: usize = 16;
+    let n = block_len(&q, &x);
+    let mut acc = [[_mm256_setzero_si256(); BLOCK_ROWS]; BLOCK_QUERIES];
+    let mut i = 0;
+    while i + STEP <= n {
+        let mut xs = [_mm256_setzero_si256(); BLOCK_ROWS];
+        for (v, xc) in xs.iter_mut().zip(&x) {
+            // SAFETY: `i + 16 <= n <= xc.len()`, so the 16-byte unaligned load stays in bounds.
+            *v = _mm256_cvtepu8_epi16(unsafe { _mm_loadu_si128(xc.as_ptr().add(i).cast()) });
+        }
+        for (row, qr) in acc.iter_mut().zip(&q) {
+            // SAFETY: `i + 16 <= n <= qr.len()`, so the 16-lane (32-byte) unaligned load stays in bounds.
+            let qv = unsafe { _mm256_loadu_si256(qr.as_ptr().add(i).cast()) };
+            for (a, xv) in row.iter_mut().zip(&xs) {
+                *a = _mm256_add_epi32(*a, _mm256_madd_epi16(qv, *xv));
+            }
+        }
+        i += STEP;
+    }
+    let mut out = [[0u32; BLOCK_ROWS]; BLOCK_QUERIES];
+    for (r, (orow, arow)) in out.iter_mut().zip(&acc).enumerate() {
+        for (c, (cell, a)) in orow.iter_mut().zip(arow).enumerate() {
+            let mut lanes = [0i32; 8];
+            // SAFETY: `lanes` is 32 bytes, the size of one `__m256i`.
+            unsafe { _mm256_storeu_si256(lanes.as_mut_ptr().cast(), *a) };
+            let tail: i64 = q[r][i..n]
+                .iter()
+                .zip(&x[c][i..n])
+                .map(|(&a, &b)| i64::from(a) * i64::from(b))
+                .sum();
+            *cell = (lanes.iter().map(|&l| i64::from(l)).sum::<i64>() + tail) as u32;
+        }
+    }
+    out
+}
+
+/// `Σ a_i²`, the squared norm of a byte vector.
+pub fn squared_norm(a: &[u8]) -> u64 {
+    const ZEROS: [u8; 1024] = [0; 1024];
+    a.chunks(ZEROS.len()).map(|c| squared_l2(c, &ZEROS)).sum()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -75,5 +166,33 @@ mod tests {
         assert_eq!(squared_l2(&a[..100], &b), squared_l2(&a[..100], &b[..100]));
         assert_eq!(squared_l2(&a, &a), 0);
         assert_eq!(squared_l2(&[0; 3072], &[255; 3072]), 3072 * 255 * 255);
+    }
+
+    #[test]
+    fn dot_block_matches_a_plain_loop_with_tails_and_extremes() {
+        let bytes = |seed: u32, n: usize| -> Vec<u8> { (0..n as u32).map(|i| (i * seed % 256) as u8).collect() };
+        let plain = |q: &[i16], x: &[u8]| -> u32 {
+            q.iter().zip(x).map(|(&a, &b)| i64::from(a) * i64::from(b)).sum::<i64>() as u32
+        };
+        for n in [0usize, 1, 15, 16, 17, 512, 3072, 3083, 6144] {
+            let q: Vec<Vec<i16>> = (0..BLOCK_QUERIES as u32)
+                .map(|r| bytes(37 + 2 * r, n).into_iter().map(i16::from).collect())
+                .collect();
+            let x: Vec<Vec<u8>> = (0..BLOCK_ROWS as u32).map(|c| bytes(91 + 4 * c, n)).collect();
+            let qs: [&[i16]; BLOCK_QUERIES] = std::array::from_fn(|r| q[r].as_slice());
+            let xs: [&[u8]; BLOCK_ROWS] = std::array::from_fn(|c| x[c].as_slice());
+            let want: [[u32; BLOCK_ROWS]; BLOCK_QUERIES] =
+                std::array::from_fn(|r| std::array::from_fn(|c| plain(qs[r], xs[c])));
+            assert_eq!(dot_block(qs, xs), want, "n = {n}");
+            assert_eq!(dot_block_portable(qs, xs), want, "n = {n}");
+        }
+        let full_q = vec![255i16; 6144];
+        let full_x = vec![255u8; 6144];
+        let top = dot_block([&full_q; BLOCK_QUERIES], [&full_x; BLOCK_ROWS]);
+        assert!(top.iter().flatten().all(|&d| d == 6144 * 255 * 255));
+        let short = dot_block([&full_q[..20]; BLOCK_QUERIES], [&full_x[..100]; BLOCK_ROWS]);
+        assert!(short.iter().flatten().all(|&d| d == 20 * 255 * 255));
+        let norm_input = bytes(53, 3100);
+        assert_eq!(squared_norm(&norm_input), squared_l2(&norm_input, &vec![0; 3100]));
     }
 }

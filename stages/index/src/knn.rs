@@ -1,11 +1,14 @@
 //! The in-memory index and its exact, parallel, batched search.
 
+use std::sync::OnceLock;
+
 use rayon::prelude::*;
 use ropeline_schemas::tables::THUMBNAIL_BYTES;
 use ropeline_schemas::{Action, ActionError, ImageSize, PixelPoint, Source, Split};
 use serde::{Deserialize, Serialize};
 
-use crate::kernel::squared_l2;
+use crate::gemm::query_batch_gemm;
+use crate::kernel::{squared_l2, squared_norm};
 
 /// Bytes per indexed transition: the before thumbnail then the after thumbnail.
 pub const PAIR_BYTES: usize = 2 * THUMBNAIL_BYTES;
@@ -62,12 +65,39 @@ pub struct Neighbour {
     pub distance: f64,
 }
 
+/// Batches at least this large go through the matrix product ([`crate::gemm`]); smaller ones
+/// (a single query) stream the index once, which is bound by memory bandwidth, not arithmetic.
+const MIN_GEMM_BATCH: usize = 2;
+
 /// Thumbnail pairs of one snapshot's transitions.
 #[derive(Debug, Clone, PartialEq)]
 pub struct KnnIndex {
     pub(crate) snapshot: u64,
     pub(crate) entries: Vec<Entry>,
     pub(crate) data: Vec<u8>,
+    pub(crate) norms: RowNorms,
+}
+
+/// Each entry's `[‖before‖², ‖after‖²]`, computed on the first batched query and kept: derived
+/// from `data` alone, so it is not saved (the file format is unchanged) and never compared.
+#[derive(Clone, Default)]
+pub(crate) struct RowNorms(OnceLock<Vec<[u64; 2]>>);
+
+impl PartialEq for RowNorms {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
+}
+
+impl std::fmt::Debug for RowNorms {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let state = if self.0.get().is_some() {
+            "computed"
+        } else {
+            "not yet computed"
+        };
+        write!(f, "RowNorms({state})")
+    }
 }
 
 impl KnnIndex {
@@ -77,6 +107,20 @@ impl KnnIndex {
             snapshot,
             entries,
             data,
+            norms: RowNorms::default(),
+        })
+    }
+
+    /// Each entry's `[‖before‖², ‖after‖²]`, computed in parallel on first use.
+    pub(crate) fn row_norms(&self) -> &[[u64; 2]] {
+        self.norms.0.get_or_init(|| {
+            self.data
+                .par_chunks_exact(PAIR_BYTES)
+                .map(|p| {
+                    let (before, after) = p.split_at(THUMBNAIL_BYTES);
+                    [squared_norm(before), squared_norm(after)]
+                })
+                .collect()
         })
     }
 
@@ -104,14 +148,30 @@ impl KnnIndex {
 
     /// The `k` nearest admitted transitions to one (current, goal) query, nearest first.
     pub fn query(&self, current: &[u8], goal: &[u8], k: usize, filter: &Filter) -> Vec<Neighbour> {
-        self.query_batch(&[(current, goal)], k, filter)
+        self.query_batch_scan(&[(current, goal)], k, filter)
             .pop()
             .unwrap_or_default()
     }
 
     /// The `k` nearest admitted transitions for each query, nearest first; ties go to the earlier
     /// entry. Thumbnails shorter than [`THUMBNAIL_BYTES`] compare only their common prefix.
+    ///
+    /// Batches go through an exact integer matrix product ([`crate::gemm`]) whose neighbours and
+    /// distances equal [`Self::query_batch_scan`]'s exactly; a single query, or a batch with a
+    /// short thumbnail, is scanned.
     pub fn query_batch(&self, queries: &[(&[u8], &[u8])], k: usize, filter: &Filter) -> Vec<Vec<Neighbour>> {
+        let k = k.max(1);
+        if queries.len() >= MIN_GEMM_BATCH
+            && let Some(found) = query_batch_gemm(self, queries, k, filter)
+        {
+            return found;
+        }
+        self.query_batch_scan(queries, k, filter)
+    }
+
+    /// [`Self::query_batch`] by streaming the index once and comparing each block with every query:
+    /// the reference the matrix product must equal, and the faster path for one query.
+    pub fn query_batch_scan(&self, queries: &[(&[u8], &[u8])], k: usize, filter: &Filter) -> Vec<Vec<Neighbour>> {
         let k = k.max(1);
         let empty = || vec![Vec::new(); queries.len()];
         self.data
@@ -158,7 +218,7 @@ pub fn pair_distance(before: &[u8], after: &[u8], current: &[u8], goal: &[u8]) -
 }
 
 /// Inserts into a sorted top-`k` list (ascending distance, then index).
-fn push_top(top: &mut Vec<Neighbour>, n: Neighbour, k: usize) {
+pub(crate) fn push_top(top: &mut Vec<Neighbour>, n: Neighbour, k: usize) {
     let worse = |a: &Neighbour, b: &Neighbour| (a.distance, a.index) > (b.distance, b.index);
     if top.len() == k && top.last().is_some_and(|last| !worse(last, &n)) {
         return;

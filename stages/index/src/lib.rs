@@ -5,19 +5,23 @@
 //! RGB `u8`. A query is (current thumbnail, goal thumbnail). The pair distance is the sum of the two
 //! images' Euclidean distances in raw RGB at 32×32:
 //! `d = ‖before − current‖₂ + ‖after − goal‖₂`, each over the 3072 bytes as integers (see
-//! [`kernel`]). The search is an exact scan, parallel over blocks of the data with `rayon`; a batch
-//! of queries reuses each loaded block for every query of the batch.
+//! [`kernel`]). The search is exact and parallel with `rayon`: one query streams the data once; a
+//! batch computes the distances as an integer matrix product over tiles of the index (see `gemm`),
+//! equal to the scan's exactly.
 //!
 //! An index is built from one pinned store snapshot and saved beside the store under
 //! `_indexes/knn-<snapshot>.bin` with that snapshot's id; loading it for another snapshot is refused
 //! until it is rebuilt (an incremental build appends only the transitions it lacks).
 //!
 //! This crate does NOT build an approximate index: at the store's size (~60K pairs, ~370 MB of
-//! thumbnails) one exact query takes ~25 ms on 2 cores (`make bench`: ~44 queries/s alone, ~70/s
-//! batched), and recall@1 = 1 by construction; no approximate index was tried or measured. It does not decode PNGs or talk to the robot.
+//! thumbnails) one exact query takes ~17–25 ms on 2 cores (`cargo bench -p ropeline-index`:
+//! ~60 queries/s alone, ~230/s in batches of 256 against ~80/s for the scan in the same run), and
+//! recall@1 = 1 by construction; no approximate index was tried or measured. It does not decode
+//! PNGs or talk to the robot.
 
 pub mod baselines;
 pub mod build;
+mod gemm;
 pub mod kernel;
 pub mod knn;
 

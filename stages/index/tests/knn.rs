@@ -2,7 +2,7 @@
 
 use std::collections::BTreeMap;
 
-use rand::{Rng, SeedableRng};
+use rand::{Rng, RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use ropeline_index::{Entry, Filter, IndexError, KnnIndex, PAIR_BYTES, build, build_incremental, load_for};
 use ropeline_schemas::rows::{FrameRow, TransitionRow};
@@ -258,5 +258,111 @@ fn store_index_finds_itself_refuses_other_snapshots_and_builds_incrementally() {
         incr.query(b, a, 20, &train)
             .iter()
             .all(|n| incr.entries()[n.index].split == Split::Train)
+    );
+}
+
+/// An index whose every third entry copies an earlier one, so equal distances (ties) are common.
+fn index_with_duplicates(n: usize, seed: u64) -> KnnIndex {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut data = vec![0u8; n * PAIR_BYTES];
+    rng.fill_bytes(&mut data);
+    for i in (3..n).step_by(3) {
+        let source = rng.random_range(0..i);
+        data.copy_within(source * PAIR_BYTES..(source + 1) * PAIR_BYTES, i * PAIR_BYTES);
+    }
+    KnnIndex::from_parts(1, (0..n).map(entry).collect(), data).unwrap()
+}
+
+/// Queries mixing copies of index entries (distance 0 and ties), repeated queries and random ones.
+fn mixed_queries(index: &KnnIndex, count: usize, seed: u64) -> Vec<(Vec<u8>, Vec<u8>)> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..count)
+        .map(|q| match q % 4 {
+            0 => {
+                let (b, a) = index.pair(rng.random_range(0..index.len()));
+                (b.to_vec(), a.to_vec())
+            }
+            1 if q > 4 => {
+                let (b, _) = index.pair(rng.random_range(0..index.len()));
+                (b.to_vec(), vec![0; THUMBNAIL_BYTES])
+            }
+            _ => {
+                let mut c = vec![0u8; THUMBNAIL_BYTES];
+                let mut g = vec![0u8; THUMBNAIL_BYTES];
+                rng.fill_bytes(&mut c);
+                rng.fill_bytes(&mut g);
+                (c, g)
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn batched_matrix_product_equals_the_scan_exactly_with_ties_and_filters() {
+    // Small, as this crate's tests build unoptimised; 130 rows make three 64-row tiles, the last short.
+    let index = index_with_duplicates(130, 21);
+    let queries = mixed_queries(&index, 257, 22);
+    let refs: Vec<(&[u8], &[u8])> = queries.iter().map(|(c, g)| (c.as_slice(), g.as_slice())).collect();
+    let filters = [
+        Filter::default(),
+        Filter {
+            split: Some(Split::Val),
+            ..Filter::default()
+        },
+        Filter {
+            round: Some(1),
+            source: Some(Source::Random),
+            ..Filter::default()
+        },
+        Filter {
+            round: Some(7),
+            ..Filter::default()
+        },
+    ];
+    let mut ties = 0;
+    for filter in &filters {
+        for batch in [1usize, 2, 3, 16, 257] {
+            for k in [1usize, 7, 200] {
+                let got = index.query_batch(&refs[..batch], k, filter);
+                let want = index.query_batch_scan(&refs[..batch], k, filter);
+                assert_eq!(got, want, "batch {batch}, k {k}, {filter:?}");
+                for ((c, g), found) in refs[..batch].iter().zip(&got).step_by(16) {
+                    assert_eq!(&index.query(c, g, k, filter), found);
+                }
+                ties += got
+                    .iter()
+                    .flat_map(|top| top.windows(2))
+                    .filter(|w| w[0].distance == w[1].distance)
+                    .count();
+            }
+        }
+    }
+    assert!(ties > 0, "the data must exercise tie-breaking");
+    let (c, g) = refs[5];
+    let brute_force = brute(&index, c, g, 40, &filters[1]);
+    let batched = &index.query_batch(&refs[..8], 40, &filters[1])[5];
+    let batched: Vec<(usize, f64)> = batched.iter().map(|n| (n.index, n.distance)).collect();
+    // Squared distances are integers below 2⁵³, so even the f64 reference is exact.
+    assert_eq!(batched, brute_force);
+}
+
+#[test]
+fn batches_with_short_or_long_thumbnails_match_the_scan() {
+    let index = index_with_duplicates(130, 31);
+    let queries = mixed_queries(&index, 6, 32);
+    let long: Vec<Vec<u8>> = queries.iter().map(|(c, _)| [c.as_slice(), &[9; 40]].concat()).collect();
+    let mut refs: Vec<(&[u8], &[u8])> = queries
+        .iter()
+        .zip(&long)
+        .map(|((_, g), l)| (l.as_slice(), g.as_slice()))
+        .collect();
+    assert_eq!(
+        index.query_batch(&refs, 7, &Filter::default()),
+        index.query_batch_scan(&refs, 7, &Filter::default())
+    );
+    refs[2].1 = &queries[2].1[..100];
+    assert_eq!(
+        index.query_batch(&refs, 7, &Filter::default()),
+        index.query_batch_scan(&refs, 7, &Filter::default())
     );
 }
