@@ -132,6 +132,12 @@ fn eval_runs_every_method_and_writes_the_report() {
     // The oracle is the knot planner closed loop: it ties the knot from a 5 mm perturbed start.
     let oracle = knot.iter().find(|k| k["method"] == "oracle").unwrap();
     assert_eq!(oracle["ceiling"], true);
+    let interval = oracle["interval95"].as_array().unwrap();
+    let (lo, hi) = (interval[0].as_f64().unwrap(), interval[1].as_f64().unwrap());
+    assert!(
+        lo <= hi && (0.0..=1.0).contains(&lo) && (0.0..=1.0).contains(&hi),
+        "{oracle}"
+    );
     assert!(oracle["successes"].as_u64().unwrap() >= 1, "{oracle}");
     assert!(text.contains("knot: *oracle"), "{text}");
     let coupling = &results["coupling"];

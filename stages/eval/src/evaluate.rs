@@ -23,6 +23,7 @@ use crate::imitate::{Actor, Ceiling, GoalMode, ImitateConfig, ImitateError, Imit
 use crate::knot::has_overhand_knot;
 use crate::results::{
     DrawnAction, ExecutionStrip, KnotResult, MethodCurve, RunFailure, RunRecord, ShapeResult, StepStat, StepStatMm,
+    wilson95,
 };
 
 /// One of the compared methods, or a ceiling, and what it is shown.
@@ -396,6 +397,7 @@ pub fn knot_table(methods: &[Method<'_>], outcomes: &[RunOutcome], demos: &[Demo
                 held_out_trials: held_out.len(),
                 held_out_successes: tied(&held_out),
                 ceiling: methods[m].is_ceiling(),
+                interval95: Some(wilson95(tied(&trials), trials.len()).into()),
             }
         })
         .filter(|k| k.trials > 0)
@@ -569,6 +571,11 @@ mod tests {
         let knot = knot_table(&methods, &outcomes, &demos);
         assert_eq!(knot.len(), 2);
         assert_eq!((knot[1].trials, knot[1].held_out_trials, knot[1].ceiling), (1, 1, true));
+        assert_eq!(
+            knot[1].interval95,
+            Some(wilson95(0, 1).into()),
+            "the interval goes into report.json"
+        );
     }
 
     #[test]

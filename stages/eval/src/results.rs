@@ -211,6 +211,10 @@ pub struct KnotResult {
     /// Whether this is a ceiling rather than a method.
     #[serde(default)]
     pub ceiling: bool,
+    /// The 95 % Wilson interval of the success rate, as written to `report.json` (absent in older
+    /// reports; [`KnotResult::interval95`] computes it from the counts either way).
+    #[serde(default)]
+    pub interval95: Option<[f64; 2]>,
 }
 
 impl KnotResult {

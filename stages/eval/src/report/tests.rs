@@ -84,6 +84,7 @@ fn results() -> EvalResults {
                 held_out_trials: 0,
                 held_out_successes: 0,
                 ceiling: false,
+                interval95: None,
             },
             KnotResult {
                 method: "no_imitation".into(),
@@ -92,6 +93,7 @@ fn results() -> EvalResults {
                 held_out_trials: 0,
                 held_out_successes: 0,
                 ceiling: false,
+                interval95: None,
             },
         ],
         generalisation: vec![GeneralisationResult {
@@ -317,6 +319,7 @@ fn odd_input_is_drawn_around_not_an_error() {
         held_out_trials: 0,
         held_out_successes: 0,
         ceiling: false,
+        interval95: None,
     });
     let mut bad = strip("L");
     bad.robot_images[1].truncate(10); // a frame of the wrong size
