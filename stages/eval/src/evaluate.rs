@@ -23,7 +23,7 @@ use crate::imitate::{Actor, Ceiling, GoalMode, ImitateConfig, ImitateError, Imit
 use crate::knot::has_overhand_knot;
 use crate::results::{
     DrawnAction, ExecutionStrip, KnotResult, MethodCurve, RunFailure, RunRecord, ShapeResult, StepStat, StepStatMm,
-    wilson95,
+    mean_std, wilson95,
 };
 
 /// One of the compared methods, or a ceiling, and what it is shown.
@@ -328,16 +328,10 @@ fn curve(
     }
 }
 
-/// Mean and population standard deviation of finite values; `None` for none.
-fn mean_std(xs: &[f64]) -> Option<(f64, f64, usize)> {
-    let xs: Vec<f64> = xs.iter().copied().filter(|d| d.is_finite()).collect();
-    if xs.is_empty() {
-        return None;
-    }
-    let n = xs.len() as f64;
-    let mean = xs.iter().sum::<f64>() / n;
-    let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
-    Some((mean, var.sqrt(), xs.len()))
+/// [`mean_std`] of the finite values, `None` when there is none.
+fn finite_mean_std(xs: &[f64]) -> Option<(f64, f64, usize)> {
+    let (mean, std, n) = mean_std(xs.iter().copied());
+    (n > 0).then_some((mean, std, n))
 }
 
 /// [`step_stats`] of the true-state distances.
@@ -346,7 +340,7 @@ pub fn step_stats_mm(runs: &[RunRecord]) -> Vec<StepStatMm> {
     (0..longest)
         .filter_map(|t| {
             let xs: Vec<f64> = runs.iter().filter_map(|r| r.distances_mm.get(t).copied()).collect();
-            let (mean, std, n) = mean_std(&xs)?;
+            let (mean, std, n) = finite_mean_std(&xs)?;
             Some(StepStatMm {
                 step: t + 1,
                 mean_mm: mean,
@@ -364,7 +358,7 @@ pub fn step_stats(runs: &[RunRecord]) -> Vec<StepStat> {
     (0..longest)
         .filter_map(|t| {
             let xs: Vec<f64> = runs.iter().filter_map(|r| r.distances_px.get(t).copied()).collect();
-            let (mean, std, n) = mean_std(&xs)?;
+            let (mean, std, n) = finite_mean_std(&xs)?;
             Some(StepStat {
                 step: t + 1,
                 mean_px: mean,

@@ -113,7 +113,7 @@ pub struct FinalStat {
 }
 
 /// Mean and population standard deviation of the finite values (NaN, NaN, 0 for none).
-fn mean_std(xs: impl Iterator<Item = f64>) -> (f64, f64, usize) {
+pub(crate) fn mean_std(xs: impl Iterator<Item = f64>) -> (f64, f64, usize) {
     let xs: Vec<f64> = xs.filter(|x| x.is_finite()).collect();
     if xs.is_empty() {
         return (f64::NAN, f64::NAN, 0);

@@ -104,17 +104,7 @@ pub fn run(job: &EvalJob, config: &Config, ctx: &JobContext) -> Result<Evaluated
     let main = evaluate_world(
         &methods,
         &learned,
-        &WorldPlan {
-            rope: "red",
-            table: "green",
-            shapes: &shapes,
-            cfg: cfg.clone(),
-            out: &job.out,
-            demos_per_shape: job.demos_per_shape,
-            workers: job.workers,
-            progress: job.progress,
-            decoding: job.decoding,
-        },
+        &world_plan(job, ("red", "green"), &shapes, cfg.clone()),
     )?;
     let mut generalisation = Vec::new();
     if job.generalisation_repeats > 0 {
@@ -123,21 +113,16 @@ pub fn run(job: &EvalJob, config: &Config, ctx: &JobContext) -> Result<Evaluated
             let world = evaluate_world(
                 &methods,
                 &learned,
-                &WorldPlan {
-                    rope,
-                    table,
-                    shapes: &shape_only,
-                    cfg: EvalConfig {
+                &world_plan(
+                    job,
+                    (rope, table),
+                    &shape_only,
+                    EvalConfig {
                         repeats: job.generalisation_repeats,
                         knot_trials: 0,
                         ..cfg.clone()
                     },
-                    out: &job.out,
-                    demos_per_shape: job.demos_per_shape,
-                    workers: job.workers,
-                    progress: job.progress,
-                    decoding: job.decoding,
-                },
+                ),
             )?;
             generalisation.push(GeneralisationResult {
                 condition: format!("{rope} rope on {table} table"),
@@ -184,6 +169,26 @@ pub fn run(job: &EvalJob, config: &Config, ctx: &JobContext) -> Result<Evaluated
         files.json.display()
     ));
     Ok(Evaluated { results, files, record })
+}
+
+/// One world's plan: its rope and table, shapes and run sizes; the rest is the job's.
+fn world_plan<'a>(
+    job: &'a EvalJob,
+    (rope, table): (&'a str, &'a str),
+    shapes: &'a [Shape],
+    cfg: EvalConfig,
+) -> WorldPlan<'a> {
+    WorldPlan {
+        rope,
+        table,
+        shapes,
+        cfg,
+        out: &job.out,
+        demos_per_shape: job.demos_per_shape,
+        workers: job.workers,
+        progress: job.progress,
+        decoding: job.decoding,
+    }
 }
 
 fn render(results: &EvalResults, images: &ReportImages, out: &Path) -> Result<ReportFiles> {
