@@ -14,7 +14,7 @@ use rayon::prelude::*;
 use ropeline_schemas::tables::THUMBNAIL_BYTES;
 
 use crate::kernel::{BLOCK_QUERIES, BLOCK_ROWS, dot_block, squared_norm};
-use crate::knn::{Filter, KnnIndex, Neighbour, PAIR_BYTES, push_top};
+use crate::neighbour::{Neighbour, PAIR_BYTES, push_top};
 
 /// Index rows per tile: 64 × 6 KiB = 384 KiB, which stays in L2 while the batch passes over it.
 const TILE_ROWS: usize = 64;
@@ -25,6 +25,20 @@ const TILE_ROWS: usize = 64;
 const DEPTH: usize = 512;
 
 const _: () = assert!(THUMBNAIL_BYTES.is_multiple_of(DEPTH));
+
+/// What the product needs of an index: its thumbnail pairs (`PAIR_BYTES` per row), each row's
+/// `[‖before‖², ‖after‖²]`, and which rows the query's filter admits.
+pub(crate) struct IndexRows<'a> {
+    pub data: &'a [u8],
+    pub norms: &'a [[u64; 2]],
+    pub admits: Box<dyn Fn(usize) -> bool + Sync + 'a>,
+}
+
+impl IndexRows<'_> {
+    fn len(&self) -> usize {
+        self.norms.len()
+    }
+}
 
 /// The batch widened to `i16` rows of [`PAIR_BYTES`] (current ‖ goal), padded with zero rows to a
 /// multiple of [`BLOCK_QUERIES`], with each row's two squared norms.
@@ -67,19 +81,14 @@ impl WideQueries {
 
 /// The batch's `k` nearest admitted entries per query through the matrix product, or `None` where
 /// the batch cannot take this path (see [`WideQueries::new`]) and the caller must scan.
-pub(crate) fn query_batch_gemm(
-    index: &KnnIndex,
-    queries: &[(&[u8], &[u8])],
-    k: usize,
-    filter: &Filter,
-) -> Option<Vec<Vec<Neighbour>>> {
+pub(crate) fn query_batch_gemm(index: &IndexRows, queries: &[(&[u8], &[u8])], k: usize) -> Option<Vec<Vec<Neighbour>>> {
     let wide = WideQueries::new(queries)?;
     let empty = || vec![Vec::with_capacity(k + 1); wide.count];
     let tiles = index.len().div_ceil(TILE_ROWS);
     let result = (0..tiles)
         .into_par_iter()
         .fold(empty, |mut tops, tile| {
-            scan_tile(index, tile * TILE_ROWS, &wide, k, filter, &mut tops);
+            scan_tile(index, tile * TILE_ROWS, &wide, k, &mut tops);
             tops
         })
         .reduce(empty, |mut acc, other| {
@@ -94,21 +103,14 @@ pub(crate) fn query_batch_gemm(
 }
 
 /// Adds the admitted entries of the tile starting at `first` to every query's top-`k`.
-fn scan_tile(
-    index: &KnnIndex,
-    first: usize,
-    wide: &WideQueries,
-    k: usize,
-    filter: &Filter,
-    tops: &mut [Vec<Neighbour>],
-) {
+fn scan_tile(index: &IndexRows, first: usize, wide: &WideQueries, k: usize, tops: &mut [Vec<Neighbour>]) {
     let end = (first + TILE_ROWS).min(index.len());
-    let rows: Vec<usize> = (first..end).filter(|&i| filter.admits(&index.entries[i])).collect();
+    let rows: Vec<usize> = (first..end).filter(|&i| (index.admits)(i)).collect();
     if rows.is_empty() {
         return;
     }
     let dots = tile_dots(index, &rows, wide);
-    let norms = index.row_norms();
+    let norms = index.norms;
     for (q, top) in tops.iter_mut().enumerate() {
         let [qn_cur, qn_goal] = wide.norms[q];
         for (r, &entry) in rows.iter().enumerate() {
@@ -125,7 +127,7 @@ fn scan_tile(
 
 /// `dots[q * rows.len() + r] = [current_q · before_r, goal_q · after_r]` for every (padded) query
 /// and every row of the tile, one L1-sized depth slice at a time.
-fn tile_dots(index: &KnnIndex, rows: &[usize], wide: &WideQueries) -> Vec<[u32; 2]> {
+fn tile_dots(index: &IndexRows, rows: &[usize], wide: &WideQueries) -> Vec<[u32; 2]> {
     // `u32` holds a whole thumbnail's dot product (at most 3072 · 255² < 2³²) at half the cache of `u64`.
     let mut dots = vec![[0u32; 2]; wide.padded_count() * rows.len()];
     for from in (0..PAIR_BYTES).step_by(DEPTH) {

@@ -7,11 +7,10 @@ use ropeline_schemas::tables::THUMBNAIL_BYTES;
 use ropeline_schemas::{Action, ActionError, ImageSize, PixelPoint, Source, Split};
 use serde::{Deserialize, Serialize};
 
-use crate::gemm::query_batch_gemm;
+use crate::gemm::{IndexRows, query_batch_gemm};
 use crate::kernel::{squared_l2, squared_norm};
-
-/// Bytes per indexed transition: the before thumbnail then the after thumbnail.
-pub const PAIR_BYTES: usize = 2 * THUMBNAIL_BYTES;
+use crate::neighbour::push_top;
+pub use crate::neighbour::{Neighbour, PAIR_BYTES};
 
 /// Transitions per block of the scan: each block (256 × 6 KiB = 1.5 MiB) is read once and compared
 /// with every query of the batch while it is in cache.
@@ -56,13 +55,6 @@ impl Filter {
             && self.round.is_none_or(|r| r == e.round)
             && self.source.is_none_or(|s| s == e.source)
     }
-}
-
-/// One search result: the entry's position in the index and its pair distance.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Neighbour {
-    pub index: usize,
-    pub distance: f64,
 }
 
 /// Batches at least this large go through the matrix product ([`crate::gemm`]); smaller ones
@@ -124,6 +116,15 @@ impl KnnIndex {
         })
     }
 
+    /// The view of this index the matrix product works on: thumbnails, norms and what `filter` admits.
+    fn rows<'a>(&'a self, filter: &'a Filter) -> IndexRows<'a> {
+        IndexRows {
+            data: &self.data,
+            norms: self.row_norms(),
+            admits: Box::new(move |i| filter.admits(&self.entries[i])),
+        }
+    }
+
     pub fn snapshot(&self) -> u64 {
         self.snapshot
     }
@@ -162,7 +163,7 @@ impl KnnIndex {
     pub fn query_batch(&self, queries: &[(&[u8], &[u8])], k: usize, filter: &Filter) -> Vec<Vec<Neighbour>> {
         let k = k.max(1);
         if queries.len() >= MIN_GEMM_BATCH
-            && let Some(found) = query_batch_gemm(self, queries, k, filter)
+            && let Some(found) = query_batch_gemm(&self.rows(filter), queries, k)
         {
             return found;
         }
@@ -215,15 +216,4 @@ impl KnnIndex {
 /// `‖before − current‖₂ + ‖after − goal‖₂`.
 pub fn pair_distance(before: &[u8], after: &[u8], current: &[u8], goal: &[u8]) -> f64 {
     (squared_l2(before, current) as f64).sqrt() + (squared_l2(after, goal) as f64).sqrt()
-}
-
-/// Inserts into a sorted top-`k` list (ascending distance, then index).
-pub(crate) fn push_top(top: &mut Vec<Neighbour>, n: Neighbour, k: usize) {
-    let worse = |a: &Neighbour, b: &Neighbour| (a.distance, a.index) > (b.distance, b.index);
-    if top.len() == k && top.last().is_some_and(|last| !worse(last, &n)) {
-        return;
-    }
-    let pos = top.partition_point(|x| !worse(x, &n));
-    top.insert(pos, n);
-    top.truncate(k);
 }

@@ -24,6 +24,7 @@ pub mod build;
 mod gemm;
 pub mod kernel;
 pub mod knn;
+mod neighbour;
 
 pub use baselines::{NearestNeighbourPolicy, TpsRpmPlan, TpsRpmPolicy};
 pub use build::{IndexError, build, build_incremental, index_path, load_for};
