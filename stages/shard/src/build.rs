@@ -59,6 +59,7 @@ pub struct BuildOutcome {
 struct Candidate {
     id: String,
     split: Split,
+    source: Source,
     round: u32,
     before: String,
     after: String,
@@ -83,7 +84,8 @@ pub fn build(snap: &Snapshot<'_>, cfg: &ShardConfig, shards_root: &Path) -> Resu
     let tmp = TempDir(shards_root.join(format!(".tmp-{id}-{}-{nanos}", std::process::id())));
     std::fs::create_dir(&tmp.0).map_err(io(&tmp.0))?;
 
-    let (candidates, mut skipped, filtered) = read_transitions(snap, &cfg)?;
+    let (mut candidates, mut skipped, mut filtered) = read_transitions(snap, &cfg)?;
+    keep_subset(&mut candidates, &cfg, &mut filtered);
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let mut order: [Vec<usize>; 2] = [Vec::new(), Vec::new()];
     for (i, c) in candidates.iter().enumerate() {
@@ -297,6 +299,47 @@ fn bools<'b>(b: &'b RecordBatch, column: &'static str) -> Result<&'b arrow::arra
 const FLAGS: [&str; TRANSITION_QUALITY_FLAGS.len()] = TRANSITION_QUALITY_FLAGS;
 
 /// The transitions passing the filters (sorted by id), those that cannot be samples, and counts.
+/// Applies `random_subset` and `val_sources` to the filtered transitions (sorted by id).
+fn keep_subset(candidates: &mut Vec<Candidate>, cfg: &ShardConfig, counts: &mut FilterCounts) {
+    let in_subset: Option<HashSet<usize>> = cfg.random_subset.map(|n| {
+        let mut random: Vec<(u64, usize)> = candidates
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| c.source == Source::Random)
+            .map(|(i, c)| (subset_rank(cfg.seed, &c.id), i))
+            .collect();
+        random.sort_unstable();
+        random.into_iter().take(n as usize).map(|(_, i)| i).collect()
+    });
+    let mut index = 0;
+    candidates.retain(|c| {
+        let i = index;
+        index += 1;
+        match c.split {
+            Split::Val if !cfg.validates_on(c.source) => {
+                counts.not_validated += 1;
+                false
+            }
+            Split::Train if c.source == Source::Random && in_subset.as_ref().is_some_and(|s| !s.contains(&i)) => {
+                counts.outside_subset += 1;
+                false
+            }
+            _ => true,
+        }
+    });
+    counts.kept -= counts.not_validated + counts.outside_subset;
+}
+
+/// A transition's place in the seeded order that nested random subsets are cut from (ties, which
+/// a 64-bit hash all but never has, go to the earlier id: the candidates are sorted by id).
+fn subset_rank(seed: u64, transition_id: &str) -> u64 {
+    let mut h = blake3::Hasher::new();
+    h.update(&seed.to_le_bytes());
+    h.update(transition_id.as_bytes());
+    let bytes = h.finalize();
+    u64::from_le_bytes(bytes.as_bytes()[..8].try_into().expect("8 bytes"))
+}
+
 fn read_transitions(
     snap: &Snapshot<'_>,
     cfg: &ShardConfig,
@@ -369,6 +412,7 @@ fn read_transitions(
                 out.push(Candidate {
                     id,
                     split: Split::parse(split.value(i)).ok_or_else(|| bad("split", split.value(i)))?,
+                    source,
                     round: round.value(i),
                     before: before.value(i).into(),
                     after: after.value(i).into(),

@@ -21,6 +21,17 @@ pub struct ShardConfig {
     /// rope_left_workspace, frozen_frame, slipped). Off by default: the paper trained on every
     /// interaction.
     pub exclude_flagged: bool,
+    /// Train on `n` random interactions only: the snapshot's random transitions are ranked by a
+    /// hash of (seed, id) and the first `n`, of both splits, are the subset, so a smaller subset
+    /// lies inside a larger one (the learning curve's nested subsets). Random training-split
+    /// transitions outside it are dropped; the validation set is not limited.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub random_subset: Option<u64>,
+    /// The sources whose validation-split transitions make the validation set (default:
+    /// `sources`): `[random]` keeps one fixed validation set while active data joins training.
+    /// Validation-split transitions of other sources are dropped, never trained on.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub val_sources: Option<Vec<Source>>,
 }
 
 impl Default for ShardConfig {
@@ -31,6 +42,8 @@ impl Default for ShardConfig {
             seed: 0,
             sources: vec![Source::Random, Source::Active],
             exclude_flagged: false,
+            random_subset: None,
+            val_sources: None,
         }
     }
 }
@@ -49,6 +62,10 @@ impl ShardConfig {
         let mut c = self.clone();
         c.sources.sort_by_key(|&s| source_rank(s));
         c.sources.dedup();
+        if let Some(v) = &mut c.val_sources {
+            v.sort_by_key(|&s| source_rank(s));
+            v.dedup();
+        }
         c
     }
 
@@ -68,6 +85,19 @@ impl ShardConfig {
                 "sources is empty: no transition would be used".into(),
             ));
         }
+        if let Some(v) = &self.val_sources
+            && let Some(s) = v.iter().find(|s| !self.sources.contains(s))
+        {
+            return Err(ShardError::BadConfig(format!(
+                "val_sources names {}, which is not in sources",
+                s.as_str()
+            )));
+        }
         Ok(())
+    }
+
+    /// Whether validation-split transitions of `source` make the validation set.
+    pub fn validates_on(&self, source: Source) -> bool {
+        self.val_sources.as_ref().unwrap_or(&self.sources).contains(&source)
     }
 }

@@ -116,6 +116,12 @@ pub struct FilterCounts {
     pub other_source: u64,
     /// Dropped because they carry a quality flag and `config.exclude_flagged` is set.
     pub flagged: u64,
+    /// Random training-split transitions outside `config.random_subset`.
+    #[serde(default)]
+    pub outside_subset: u64,
+    /// Validation-split transitions of a source not in `config.val_sources`.
+    #[serde(default)]
+    pub not_validated: u64,
     /// Kept by the filters (samples + skipped).
     pub kept: u64,
 }

@@ -563,3 +563,63 @@ fn undecodable_and_missing_frames_are_listed_as_skipped() {
     }
     assert_eq!(set.manifest().filtered.kept, 5);
 }
+
+#[test]
+fn random_subsets_are_nested_and_validation_sources_fix_the_validation_set() {
+    let dir = tempfile::tempdir().unwrap();
+    let (store, fx) = make_store(&dir.path().join("store"), 12, 4);
+    let snap = store.latest_snapshot().unwrap();
+    let shards = dir.path().join("shards");
+    // In the fixture every random episode is a training episode and every active one validation.
+    let random_total = fx.transitions.iter().filter(|t| t.source == "random").count();
+    let active_total = fx.transitions.iter().filter(|t| t.source == "active").count();
+    assert!(random_total > 12 && active_total > 0);
+    let subset = |n: Option<u64>| {
+        let c = ShardConfig {
+            random_subset: n,
+            ..cfg(4, 4, 0)
+        };
+        let set = build(&snap, &c, &shards).unwrap().set;
+        let train: BTreeSet<String> = ids(&read_all(&set, Split::Train, &ReadOptions::default()))
+            .into_iter()
+            .collect();
+        let val: BTreeSet<String> = ids(&read_all(&set, Split::Val, &ReadOptions::default()))
+            .into_iter()
+            .collect();
+        (train, val, set.manifest().filtered.clone())
+    };
+    let (small, val_small, counts) = subset(Some(5));
+    let (large, val_large, _) = subset(Some(12));
+    let (all, val_all, _) = subset(None);
+    assert_eq!(small.len(), 5);
+    assert_eq!(large.len(), 12);
+    assert_eq!(all.len(), random_total);
+    assert!(small.is_subset(&large) && large.is_subset(&all), "subsets must nest");
+    assert_eq!(counts.outside_subset as usize, random_total - 5);
+    assert_eq!(val_small, val_large, "the validation set does not depend on the subset");
+    assert_eq!(val_small, val_all);
+    assert_eq!(val_all.len(), active_total);
+
+    // Validating on random data only drops the active validation episodes.
+    let fixed = ShardConfig {
+        sources: vec![Source::Random, Source::Active],
+        val_sources: Some(vec![Source::Random]),
+        ..cfg(4, 4, 0)
+    };
+    let set = build(&snap, &fixed, &shards).unwrap().set;
+    assert_eq!(set.samples(Split::Val), 0);
+    assert_eq!(set.samples(Split::Train) as usize, random_total);
+    let f = &set.manifest().filtered;
+    assert_eq!(f.not_validated as usize, active_total);
+    assert_eq!(f.kept, set.samples(Split::Train) + set.samples(Split::Val));
+
+    // The new keys are absent from a default config, so the ids of existing sets hold.
+    let plain = serde_json::to_value(cfg(4, 4, 0)).unwrap();
+    assert!(plain.get("random_subset").is_none() && plain.get("val_sources").is_none());
+    let bad = ShardConfig {
+        sources: vec![Source::Random],
+        val_sources: Some(vec![Source::Demo]),
+        ..cfg(4, 4, 0)
+    };
+    assert!(matches!(build(&snap, &bad, &shards), Err(ShardError::BadConfig(_))));
+}
