@@ -18,7 +18,7 @@ SEED ?= 0
 ROPE ?= red
 TABLE ?= green
 
-.PHONY: build test lint fmt demo bench collect ingest index shard train eval active-experiment nightly release clean help
+.PHONY: build test lint fmt demo bench collect ingest index shard train eval active-experiment reproduce nightly release clean help
 
 help:
 	@echo "make demo     collect with the simulator, ingest, check the store, build the index"
@@ -31,6 +31,7 @@ help:
 	@echo "make eval     the paper's evaluation of MODEL=$(MODEL) (four methods, knot, report) into OUT=$(GENERATED)/eval"
 	@echo "make active-round  one active round on STORE=$(STORE) from MODEL=$(MODEL) (ROUND=k to rerun or resume one)"
 	@echo "make active-experiment  EXP_N random + EXP_N active against 2*EXP_N random (EXP_N=$(EXP_N)), report in EXP/eval"
+	@echo "make reproduce  the paper's experiment at 1/SCALE=$(SCALE) of its size: learning curve, active round, evaluation, report in OUT=$(GENERATED)/reproduce"
 	@echo "make nightly  ingest -> index (incremental) -> shard -> train on whatever is new (cron-safe)"
 	@echo "make bench    print throughput figures beside same-run baselines"
 	@echo "make lint     clippy (warnings are errors) and rustfmt --check"
@@ -104,6 +105,15 @@ active-experiment: release
 	$(BIN) --store $(EXP)/random-2n/store eval --model-dir $(EXP)/random-2n/model --methods inverse_model \
 		--extra-model random_n_plus_active_n=$(EXP)/random-n/store/_rounds/1/model \
 		--extra-model random_n=$(EXP)/random-n/model --generalisation-repeats 0 --no-progress --out $(EXP)/eval
+
+# The paper at its scale (docs/reproduce.md): SCALE=1 is the full 60K-interaction run (hours; run it
+# again to go on where it stopped), SCALE=200 runs every stage in minutes. ROBOTS=n collects with n
+# robots side by side; REMOVE_RAW=1 deletes each chunk's raw logs once ingest has taken them.
+SCALE ?= 1
+REPRODUCE_OUT := $(if $(filter command line,$(origin OUT)),$(OUT),$(GENERATED)/reproduce)
+reproduce: release
+	$(BIN) reproduce --scale $(SCALE) --out $(REPRODUCE_OUT) $(if $(ROBOTS),--robots $(ROBOTS)) \
+		$(if $(REMOVE_RAW),--remove-raw)
 
 # The scheduled chain (docs/scheduled-jobs.md): `ropeline nightly` runs ingest -> index build
 # --incremental -> shard -> train, each a locked job with its own log under [jobs] dir, each a

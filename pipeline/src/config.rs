@@ -31,8 +31,16 @@ pub struct ShardSection {
     pub input_size: u32,
     /// Samples per shard file (the last shard of a split may be short).
     pub samples_per_shard: u32,
-    /// Seed of the build-time shuffle.
+    /// Seed of the build-time shuffle (and of the order nested random subsets are cut from).
     pub seed: u64,
+    /// Train on this many random interactions only, a seeded subset nested in every larger one
+    /// (`ropeline reproduce`'s learning curve); see `ropeline_shard::ShardConfig::random_subset`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub random_subset: Option<u64>,
+    /// The sources that make the validation set (default: all used): `["random"]` keeps one
+    /// fixed validation set while active data joins training.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub val_sources: Option<Vec<ropeline_schemas::Source>>,
 }
 
 impl Default for ShardSection {
@@ -42,6 +50,8 @@ impl Default for ShardSection {
             input_size: d.input_size,
             samples_per_shard: d.samples_per_shard,
             seed: d.seed,
+            random_subset: None,
+            val_sources: None,
         }
     }
 }
@@ -53,6 +63,8 @@ impl ShardSection {
             input_size: self.input_size,
             samples_per_shard: self.samples_per_shard,
             seed: self.seed,
+            random_subset: self.random_subset,
+            val_sources: self.val_sources.clone(),
             ..ropeline_shard::ShardConfig::default()
         }
     }

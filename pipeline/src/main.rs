@@ -56,6 +56,9 @@ enum Command {
     Eval(cmd::eval::EvalArgs),
     /// Redraw the report of a finished `ropeline eval` from its saved numbers and images.
     Report(cmd::eval::ReportArgs),
+    /// The paper's experiment at its scale (or 1/--scale): collect, ingest, learning curve, active
+    /// round, evaluation and report, as resumable stages.
+    Reproduce(cmd::reproduce::Args),
 }
 
 fn main() -> ExitCode {
@@ -117,6 +120,13 @@ fn run(cli: Cli) -> anyhow::Result<Outcome> {
         Command::Demo(args) => jobs::demo::run(&args.job()?, &shown).map(|r| r.outcome()),
         Command::Imitate(args) => jobs::imitate::run(&args.job(config), config, &shown).map(|r| r.outcome()),
         Command::Eval(args) => jobs::eval::run(&args.job(config)?, config, &shown).map(|r| r.outcome()),
+        Command::Reproduce(args) => {
+            let job = args.job();
+            let run_config = jobs::reproduce::lock_config(config, &job.out);
+            scheduled("reproduce", &run_config, options, |c| {
+                jobs::reproduce::run(&job, config, c)
+            })
+        }
         Command::Report(args) => {
             let out = args.out.clone().unwrap_or_else(|| args.eval_dir.clone());
             let files = jobs::eval::redraw(&args.eval_dir, &out)?;

@@ -7,6 +7,7 @@ pub mod eval;
 pub mod index;
 pub mod ingest;
 pub mod nightly;
+pub mod reproduce;
 pub mod shard;
 pub mod sim;
 pub mod store;

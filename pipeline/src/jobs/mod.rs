@@ -15,6 +15,7 @@ pub mod index;
 pub mod ingest;
 pub mod nightly;
 pub mod policies;
+pub mod reproduce;
 pub mod shard;
 pub mod train;
 

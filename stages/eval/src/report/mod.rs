@@ -18,6 +18,7 @@ mod canvas;
 mod error;
 mod figures;
 mod html;
+mod learning;
 mod pictures;
 mod plots;
 mod records;
@@ -27,6 +28,7 @@ use std::fs;
 use std::path::Path;
 
 pub use error::ReportError;
+pub use learning::{LearningPoint, learning_curve_figure};
 pub use records::{
     HeatmapRecord, MIN_TSNE_POINTS, ReportFiles, ReportInput, ReportJson, StripRecord, TSNE_ITERATIONS,
     TSNE_PERPLEXITY, TsnePoint,

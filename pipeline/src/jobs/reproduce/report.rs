@@ -1,0 +1,534 @@
+//! The run's report: the learning curve (validation accuracy and imitation distances against data
+//! size), the paper's Fig. 6 beside ours, random against active collection at equal size, and each
+//! stage's wall time and data volume. `results` depends only on what the stages computed, so an
+//! interrupted and resumed run reports the same results as an uninterrupted one; `stages` holds the
+//! wall times.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use ropeline_eval::results::{EvalResults, wilson95};
+use serde::{Deserialize, Serialize};
+
+use super::models::{TrainedModel, active_name};
+use super::plan::Plan;
+use super::stage::{Marker, Stages};
+
+pub const REPORT_FILE: &str = "report.json";
+const HTML_FILE: &str = "report.html";
+const FIGURE_FILE: &str = "learning_curve.png";
+
+/// 1.96: the two-sided 95 % normal quantile.
+const Z95: f64 = 1.959_963_984_540_054;
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ReproduceReport {
+    pub results: Results,
+    pub stages: Vec<StageRecord>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Results {
+    pub plan: Plan,
+    /// Every model, by training data, with its validation accuracy and imitation scores.
+    pub learning_curve: Vec<CurvePoint>,
+    /// Every method and ceiling of the evaluation.
+    pub methods: Vec<MethodScores>,
+    pub paper_fig6: Vec<PaperRow>,
+    pub random_vs_active: Comparison,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CurvePoint {
+    pub model: TrainedModel,
+    pub scores: MethodScores,
+}
+
+/// One method's final distances per shape and its knot result.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MethodScores {
+    pub method: String,
+    pub ceiling: bool,
+    pub shapes: Vec<FinalDistance>,
+    pub knot: Option<KnotScore>,
+}
+
+/// Each run's distance after its own last step, over every demonstration of the shape.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FinalDistance {
+    pub shape: String,
+    pub runs: usize,
+    pub mean_px: f64,
+    pub std_px: f64,
+    pub mean_mm: f64,
+    pub std_mm: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct KnotScore {
+    pub successes: usize,
+    pub trials: usize,
+    pub interval95: [f64; 2],
+}
+
+/// A row of the paper's Fig. 6 and ours under the same condition.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PaperRow {
+    pub condition: String,
+    /// The paper's knot successes of 50, where it reported one.
+    pub paper: Option<String>,
+    pub method: String,
+    pub ours: Option<KnotScore>,
+}
+
+/// The paper's open question: all-random against random plus active data at equal size.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Comparison {
+    pub random: String,
+    pub active: String,
+    /// Per shape and measure, active minus random (negative: active is closer), with a 95 % interval.
+    pub differences: Vec<Difference>,
+    pub sentence: String,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Difference {
+    pub measure: String,
+    pub difference: f64,
+    pub interval95: [f64; 2],
+    /// The interval excludes zero.
+    pub beyond_noise: bool,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StageRecord {
+    pub stage: String,
+    pub wall_s: f64,
+    pub bytes: u64,
+}
+
+/// Builds and writes the report from the stages' results and the evaluation's `report.json`.
+pub fn write(
+    out: &Path,
+    plan: &Plan,
+    active: &TrainedModel,
+    random_models: &[TrainedModel],
+    eval_dir: &Path,
+    stages: &Stages,
+) -> Result<ReproduceReport> {
+    let eval = read_eval(&eval_dir.join("report.json"))?;
+    let methods: Vec<MethodScores> = eval.methods.iter().map(|m| scores(&eval, m)).collect();
+    let by_name = |name: &str| methods.iter().find(|m| m.method == name).cloned();
+    // Folders relative to `out`, so the report reads the same wherever the run lives.
+    let relative = |m: &TrainedModel| TrainedModel {
+        dir: Path::new(&m.dir)
+            .strip_prefix(out)
+            .map_or_else(|_| m.dir.clone(), |p| p.display().to_string()),
+        ..m.clone()
+    };
+    let mut learning_curve: Vec<CurvePoint> = random_models
+        .iter()
+        .map(|m| CurvePoint {
+            model: relative(m),
+            scores: by_name(&m.name).unwrap_or_else(|| empty_scores(&m.name)),
+        })
+        .collect();
+    learning_curve.push(CurvePoint {
+        model: relative(active),
+        scores: by_name("inverse_model").unwrap_or_else(|| empty_scores("inverse_model")),
+    });
+    let largest = random_models.last().map(|m| m.name.clone()).unwrap_or_default();
+    let results = Results {
+        plan: plan.clone(),
+        paper_fig6: paper_fig6(plan, &methods, &largest),
+        random_vs_active: compare(&methods, &largest, "inverse_model", &active_name(plan)),
+        learning_curve,
+        methods,
+    };
+    let report = ReproduceReport {
+        results,
+        stages: stage_records(stages)?,
+    };
+    ropeline_store::fsutil::write_atomic(&out.join(REPORT_FILE), &serde_json::to_vec_pretty(&report)?)?;
+    ropeline_store::fsutil::write_atomic(&out.join(HTML_FILE), html(&report).as_bytes())?;
+    ropeline_eval::report::learning_curve_figure(&out.join(FIGURE_FILE), &figure_points(&report.results))
+        .with_context(|| format!("drawing {}", out.join(FIGURE_FILE).display()))?;
+    Ok(report)
+}
+
+fn read_eval(path: &Path) -> Result<EvalResults> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let v: serde_json::Value = serde_json::from_slice(&bytes).with_context(|| format!("parsing {}", path.display()))?;
+    serde_json::from_value(v["results"].clone())
+        .with_context(|| format!("{} holds no evaluation results", path.display()))
+}
+
+fn empty_scores(method: &str) -> MethodScores {
+    MethodScores {
+        method: method.to_owned(),
+        ceiling: false,
+        shapes: Vec::new(),
+        knot: None,
+    }
+}
+
+/// Mean and population standard deviation of the finite values.
+fn mean_std(xs: &[f64]) -> (f64, f64, usize) {
+    let xs: Vec<f64> = xs.iter().copied().filter(|x| x.is_finite()).collect();
+    if xs.is_empty() {
+        return (f64::NAN, f64::NAN, 0);
+    }
+    let n = xs.len() as f64;
+    let mean = xs.iter().sum::<f64>() / n;
+    let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
+    (mean, var.sqrt(), xs.len())
+}
+
+/// The method's final distances, pooling a shape's tuning and held-out demonstrations.
+fn final_distances(eval: &EvalResults, method: &str) -> Vec<FinalDistance> {
+    let mut names: Vec<&str> = Vec::new();
+    for s in &eval.shapes {
+        if !names.contains(&s.shape.as_str()) {
+            names.push(&s.shape);
+        }
+    }
+    names
+        .into_iter()
+        .map(|shape| {
+            let runs: Vec<_> = eval
+                .shapes
+                .iter()
+                .filter(|s| s.shape == shape)
+                .flat_map(|s| s.curves.iter().filter(|c| c.method == method))
+                .flat_map(|c| c.runs.iter())
+                .collect();
+            let px: Vec<f64> = runs.iter().filter_map(|r| r.distances_px.last().copied()).collect();
+            let mm: Vec<f64> = runs.iter().filter_map(|r| r.distances_mm.last().copied()).collect();
+            let (mean_px, std_px, n) = mean_std(&px);
+            let (mean_mm, std_mm, _) = mean_std(&mm);
+            FinalDistance {
+                shape: shape.to_owned(),
+                runs: n,
+                mean_px,
+                std_px,
+                mean_mm,
+                std_mm,
+            }
+        })
+        .collect()
+}
+
+fn scores(eval: &EvalResults, method: &str) -> MethodScores {
+    let knot = eval.knot.iter().find(|k| k.method == method);
+    MethodScores {
+        method: method.to_owned(),
+        ceiling: eval
+            .shapes
+            .iter()
+            .flat_map(|s| &s.curves)
+            .any(|c| c.method == method && c.ceiling)
+            || knot.is_some_and(|k| k.ceiling),
+        shapes: final_distances(eval, method),
+        knot: knot.map(|k| {
+            let (lo, hi) = wilson95(k.successes, k.trials);
+            KnotScore {
+                successes: k.successes,
+                trials: k.trials,
+                interval95: [lo, hi],
+            }
+        }),
+    }
+}
+
+fn paper_fig6(plan: &Plan, methods: &[MethodScores], largest_random: &str) -> Vec<PaperRow> {
+    let knot = |m: &str| methods.iter().find(|s| s.method == m).and_then(|s| s.knot.clone());
+    let parent = format!("random_{}", plan.active_parent);
+    let (p, a) = (plan.active_parent, plan.active_actions);
+    vec![
+        PaperRow {
+            condition: format!("{p} random, with imitation"),
+            paper: Some("6/50 (30K random)".into()),
+            ours: knot(&parent),
+            method: parent,
+        },
+        PaperRow {
+            condition: format!("{p} random + {a} active, with imitation"),
+            paper: Some("19/50 (30K + 30K active)".into()),
+            method: "inverse_model".into(),
+            ours: knot("inverse_model"),
+        },
+        PaperRow {
+            condition: format!("{p} random + {a} active, without imitation"),
+            paper: Some("11/50 (30K + 30K active)".into()),
+            method: "no_imitation".into(),
+            ours: knot("no_imitation"),
+        },
+        PaperRow {
+            condition: format!("{} random, with imitation", plan.random_actions),
+            paper: None,
+            method: largest_random.to_owned(),
+            ours: knot(largest_random),
+        },
+    ]
+}
+
+/// Active minus random for every shape (px and mm) and the knot, each with a 95 % interval:
+/// Welch's normal interval for distances, Newcombe's hybrid score interval for knot rates.
+fn compare(methods: &[MethodScores], random: &str, active: &str, active_label: &str) -> Comparison {
+    let find = |m: &str| methods.iter().find(|s| s.method == m);
+    let mut differences = Vec::new();
+    if let (Some(r), Some(a)) = (find(random), find(active)) {
+        for (rs, as_) in r.shapes.iter().zip(&a.shapes) {
+            for (unit, (rm, rsd), (am, asd)) in [
+                ("px", (rs.mean_px, rs.std_px), (as_.mean_px, as_.std_px)),
+                ("mm", (rs.mean_mm, rs.std_mm), (as_.mean_mm, as_.std_mm)),
+            ] {
+                if let Some(d) = mean_difference((rm, rsd, rs.runs), (am, asd, as_.runs)) {
+                    differences.push(Difference {
+                        measure: format!("{} final distance ({unit})", rs.shape),
+                        ..d
+                    });
+                }
+            }
+        }
+        if let (Some(rk), Some(ak)) = (&r.knot, &a.knot) {
+            differences.push(rate_difference(rk, ak));
+        }
+    }
+    let sentence = verdict(&differences, random, active_label);
+    Comparison {
+        random: random.to_owned(),
+        active: active_label.to_owned(),
+        differences,
+        sentence,
+    }
+}
+
+fn mean_difference((rm, rs, rn): (f64, f64, usize), (am, as_, an): (f64, f64, usize)) -> Option<Difference> {
+    if rn < 2 || an < 2 || !(rm.is_finite() && am.is_finite()) {
+        return None;
+    }
+    // Sample variances from the population ones the scores hold.
+    let var = |s: f64, n: usize| s * s * n as f64 / (n as f64 - 1.0);
+    let half = Z95 * (var(rs, rn) / rn as f64 + var(as_, an) / an as f64).sqrt();
+    let d = am - rm;
+    Some(Difference {
+        measure: String::new(),
+        difference: d,
+        interval95: [d - half, d + half],
+        beyond_noise: d - half > 0.0 || d + half < 0.0,
+    })
+}
+
+fn rate_difference(random: &KnotScore, active: &KnotScore) -> Difference {
+    let rate = |k: &KnotScore| k.successes as f64 / k.trials.max(1) as f64;
+    let (p1, p2) = (rate(active), rate(random));
+    let ([l1, u1], [l2, u2]) = (active.interval95, random.interval95);
+    let d = p1 - p2;
+    let lo = d - ((p1 - l1).powi(2) + (u2 - p2).powi(2)).sqrt();
+    let hi = d + ((u1 - p1).powi(2) + (p2 - l2).powi(2)).sqrt();
+    Difference {
+        measure: "knot success rate".into(),
+        difference: d,
+        interval95: [lo, hi],
+        beyond_noise: lo > 0.0 || hi < 0.0,
+    }
+}
+
+fn verdict(differences: &[Difference], random: &str, active: &str) -> String {
+    if differences.is_empty() {
+        return format!("{active} and {random} could not be compared: too few runs for an interval.");
+    }
+    let beyond: Vec<&Difference> = differences.iter().filter(|d| d.beyond_noise).collect();
+    if beyond.is_empty() {
+        return format!(
+            "At equal size, no difference between {active} and {random} is larger than the noise: every \
+             95 % interval of the {} differences contains zero.",
+            differences.len()
+        );
+    }
+    let described: Vec<String> = beyond
+        .iter()
+        .map(|d| {
+            let better = if d.measure.starts_with("knot") {
+                if d.difference > 0.0 { active } else { random }
+            } else if d.difference < 0.0 {
+                active
+            } else {
+                random
+            };
+            format!("{} ({better} better by {:.2})", d.measure, d.difference.abs())
+        })
+        .collect();
+    format!(
+        "At equal size, {} of {} differences between {active} and {random} are larger than the noise: {}.",
+        beyond.len(),
+        differences.len(),
+        described.join("; ")
+    )
+}
+
+fn stage_records(stages: &Stages) -> Result<Vec<StageRecord>> {
+    let mut out = Vec::new();
+    for name in stages.names() {
+        if let Some(m) = stages.finished::<serde_json::Value>(name)? {
+            let Marker {
+                stage, wall_s, bytes, ..
+            } = m;
+            out.push(StageRecord { stage, wall_s, bytes });
+        }
+    }
+    Ok(out)
+}
+
+fn figure_points(results: &Results) -> Vec<ropeline_eval::report::LearningPoint> {
+    results
+        .learning_curve
+        .iter()
+        .map(|p| ropeline_eval::report::LearningPoint {
+            label: p.model.name.clone(),
+            interactions: p.model.random_interactions + p.model.active_interactions,
+            active: p.model.active_interactions > 0,
+            pick_within_one: p.model.val_accuracy.as_ref().map(|a| a.pick_within_one),
+            final_px: p
+                .scores
+                .shapes
+                .iter()
+                .map(|s| (s.shape.clone(), s.mean_px, s.std_px))
+                .collect(),
+        })
+        .collect()
+}
+
+fn fmt_knot(k: &Option<KnotScore>) -> String {
+    match k {
+        Some(k) => format!(
+            "{}/{} [{:.2}, {:.2}]",
+            k.successes, k.trials, k.interval95[0], k.interval95[1]
+        ),
+        None => "—".into(),
+    }
+}
+
+fn fmt_shapes(s: &MethodScores) -> String {
+    s.shapes
+        .iter()
+        .map(|d| {
+            format!(
+                "{} {:.1}±{:.1} px / {:.0}±{:.0} mm (n={})",
+                d.shape, d.mean_px, d.std_px, d.mean_mm, d.std_mm, d.runs
+            )
+        })
+        .collect::<Vec<_>>()
+        .join("; ")
+}
+
+/// The report's lines for a person.
+pub fn lines(report: &ReproduceReport) -> Vec<String> {
+    let r = &report.results;
+    let mut out = vec![format!("reproduce at scale {} (1 = the paper's 60K):", r.plan.scale)];
+    for p in &r.learning_curve {
+        let acc = p
+            .model
+            .val_accuracy
+            .as_ref()
+            .map_or("—".into(), |a| format!("{:.1} %", 100.0 * a.pick_within_one));
+        out.push(format!(
+            "  {:<28} {:>6} train pairs  val pick ±1 {acc:>7}  knot {}  {}",
+            p.model.name,
+            p.model.train_pairs,
+            fmt_knot(&p.scores.knot),
+            fmt_shapes(&p.scores)
+        ));
+    }
+    // The active model is `inverse_model` in the evaluation, already on the curve.
+    let on_curve = |m: &str| m == "inverse_model" || r.learning_curve.iter().any(|p| p.model.name == m);
+    for m in r.methods.iter().filter(|m| !on_curve(&m.method)) {
+        out.push(format!(
+            "  {:<28} knot {}  {}",
+            m.method,
+            fmt_knot(&m.knot),
+            fmt_shapes(m)
+        ));
+    }
+    out.push(format!("  {}", r.random_vs_active.sentence));
+    out
+}
+
+fn html(report: &ReproduceReport) -> String {
+    let r = &report.results;
+    let mut h = String::from(
+        "<!doctype html><meta charset=utf-8><title>ropeline reproduce</title>\
+         <style>body{font-family:sans-serif;max-width:70em;margin:2em auto}td,th{border:1px solid #ccc;padding:.3em .6em}\
+         table{border-collapse:collapse;margin:1em 0}</style>",
+    );
+    let _ = write!(
+        h,
+        "<h1>The paper at scale 1/{}: {} random + {} active actions</h1>\
+         <p>Evaluation: eval/report.html. Learning curve:</p><img src={FIGURE_FILE} alt='learning curve'>",
+        r.plan.scale, r.plan.random_actions, r.plan.active_actions
+    );
+    h.push_str("<h2>Learning curve</h2><table><tr><th>model<th>train pairs<th>val pairs<th>val pick exact / ±1<th>knot<th>final distances</tr>");
+    for p in &r.learning_curve {
+        let acc = p.model.val_accuracy.as_ref().map_or("—".into(), |a| {
+            format!("{:.1} % / {:.1} %", 100.0 * a.pick_exact, 100.0 * a.pick_within_one)
+        });
+        let _ = write!(
+            h,
+            "<tr><td>{}<td>{}<td>{}<td>{acc}<td>{}<td>{}</tr>",
+            p.model.name,
+            p.model.train_pairs,
+            p.model.val_pairs,
+            fmt_knot(&p.scores.knot),
+            fmt_shapes(&p.scores)
+        );
+    }
+    h.push_str(
+        "</table><h2>Every method and ceiling</h2><table><tr><th>method<th>ceiling<th>knot<th>final distances</tr>",
+    );
+    for m in &r.methods {
+        let _ = write!(
+            h,
+            "<tr><td>{}<td>{}<td>{}<td>{}</tr>",
+            m.method,
+            if m.ceiling { "yes" } else { "" },
+            fmt_knot(&m.knot),
+            fmt_shapes(m)
+        );
+    }
+    h.push_str("</table><h2>Fig. 6: knot tying</h2><table><tr><th>condition<th>paper<th>ours</tr>");
+    for row in &r.paper_fig6 {
+        let _ = write!(
+            h,
+            "<tr><td>{}<td>{}<td>{}</tr>",
+            row.condition,
+            row.paper.as_deref().unwrap_or("not run"),
+            fmt_knot(&row.ours)
+        );
+    }
+    let _ = write!(
+        h,
+        "</table><h2>Random against active at equal size</h2><p>{}</p><table><tr><th>measure<th>active − random<th>95 % interval</tr>",
+        r.random_vs_active.sentence
+    );
+    for d in &r.random_vs_active.differences {
+        let _ = write!(
+            h,
+            "<tr><td>{}<td>{:.3}<td>[{:.3}, {:.3}]</tr>",
+            d.measure, d.difference, d.interval95[0], d.interval95[1]
+        );
+    }
+    h.push_str("</table><h2>Stages</h2><table><tr><th>stage<th>wall time<th>on disk</tr>");
+    for s in &report.stages {
+        let _ = write!(
+            h,
+            "<tr><td>{}<td>{:.0} s<td>{:.1} MB</tr>",
+            s.stage,
+            s.wall_s,
+            s.bytes as f64 / 1e6
+        );
+    }
+    h.push_str("</table>");
+    h
+}

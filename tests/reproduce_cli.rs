@@ -1,0 +1,162 @@
+//! `ropeline reproduce` end to end at a tiny scale, as a user runs it: every stage once, a rerun
+//! that does nothing and leaves the report byte-identical, another plan refused on the same folder,
+//! and a run SIGKILLed during its collection, its training and its evaluation that, run again each
+//! time, reports exactly what the uninterrupted run reports.
+
+use std::path::Path;
+use std::process::{Child, Command};
+use std::time::{Duration, Instant};
+
+mod common;
+use common::{BIN, json, ok};
+
+/// 60 random actions, subsets of 10, 30 and 60, 30 active actions, the L shape only.
+const SCALE: &str = "2000";
+
+fn reproduce(jobs: &Path, out: &Path) -> Command {
+    let mut c = Command::new(BIN);
+    c.args(["reproduce", "--scale", SCALE, "--robots", "1", "--no-progress", "--out"])
+        .arg(out)
+        .env_remove("ROPELINE_FAILPOINT")
+        .env_remove("ROPELINE_CONFIG")
+        .env("ROPELINE_JOBS_DIR", jobs)
+        // A checkpoint after every step, so a kill during training resumes part way through an epoch.
+        .env("ROPELINE_TRAIN_CHECKPOINT_EVERY_STEPS", "1");
+    c
+}
+
+/// Starts a run and SIGKILLs it as soon as `when` holds; fails if the run ends first.
+fn kill_when(jobs: &Path, out: &Path, what: &str, when: impl Fn() -> bool) {
+    let mut child: Child = reproduce(jobs, out)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let started = Instant::now();
+    while !when() {
+        if let Some(status) = child.try_wait().unwrap() {
+            panic!("the run ended ({status}) before {what}");
+        }
+        assert!(
+            started.elapsed() < Duration::from_secs(300),
+            "no {what} within 5 minutes"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+}
+
+fn results(out: &Path) -> serde_json::Value {
+    json(&out.join("report.json"))["results"].clone()
+}
+
+#[test]
+fn a_run_is_staged_reruns_as_a_no_op_and_resumes_after_kills_to_the_same_results() {
+    let dir = tempfile::tempdir().unwrap();
+    let jobs = dir.path().join("jobs");
+    let whole = dir.path().join("whole");
+    let text = ok(reproduce(&jobs, &whole).output().unwrap());
+    for stage in [
+        "collect-random",
+        "ingest-random",
+        "train-random-10",
+        "train-random-30",
+        "train-random-60",
+    ] {
+        assert!(
+            text.contains(&format!("{stage}: done in")),
+            "{stage} did not run:\n{text}"
+        );
+    }
+    assert!(
+        text.contains("active-round: done in") && text.contains("eval: done in"),
+        "{text}"
+    );
+
+    let report = json(&whole.join("report.json"));
+    let curve = report["results"]["learning_curve"].as_array().unwrap();
+    let names: Vec<&str> = curve.iter().map(|p| p["model"]["name"].as_str().unwrap()).collect();
+    assert_eq!(names, ["random_10", "random_30", "random_60", "random_30_active_30"]);
+    // Nested subsets of one collection, one fixed validation set.
+    let pairs: Vec<u64> = curve
+        .iter()
+        .map(|p| p["model"]["train_pairs"].as_u64().unwrap())
+        .collect();
+    assert!(pairs[0] < pairs[1] && pairs[1] < pairs[2], "{pairs:?}");
+    let val: Vec<u64> = curve
+        .iter()
+        .map(|p| p["model"]["val_pairs"].as_u64().unwrap())
+        .collect();
+    assert!(
+        val[0] > 0 && val.iter().all(|&v| v == val[0]),
+        "validation sets differ: {val:?}"
+    );
+    assert!(
+        curve
+            .iter()
+            .all(|p| p["scores"]["shapes"][0]["runs"].as_u64() == Some(1))
+    );
+    let methods: Vec<&str> = report["results"]["methods"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| m["method"].as_str().unwrap())
+        .collect();
+    for m in [
+        "inverse_model",
+        "no_imitation",
+        "nearest_neighbour",
+        "tps_rpm",
+        "replay",
+    ] {
+        assert!(methods.contains(&m), "{m} missing from {methods:?}");
+    }
+    assert_eq!(report["results"]["paper_fig6"].as_array().unwrap().len(), 4);
+    assert!(
+        report["results"]["random_vs_active"]["sentence"]
+            .as_str()
+            .unwrap()
+            .contains("random_60")
+    );
+    let stages = report["stages"].as_array().unwrap();
+    assert_eq!(stages.len(), 7);
+    assert!(whole.join("learning_curve.png").is_file() && whole.join("eval/report.html").is_file());
+
+    // A rerun does nothing new: every stage is found done, the report's bytes are the same.
+    let before: Vec<Vec<u8>> = ["report.json", "report.html", "learning_curve.png"]
+        .iter()
+        .map(|f| std::fs::read(whole.join(f)).unwrap())
+        .collect();
+    let again = ok(reproduce(&jobs, &whole).output().unwrap());
+    assert_eq!(again.matches("done earlier").count(), 7, "{again}");
+    for (f, bytes) in ["report.json", "report.html", "learning_curve.png"].iter().zip(&before) {
+        assert_eq!(&std::fs::read(whole.join(f)).unwrap(), bytes, "{f} changed on a rerun");
+    }
+    // Another scale on the same folder is refused, naming both plans.
+    let other = Command::new(BIN)
+        .args(["reproduce", "--scale", "1000", "--no-progress", "--out"])
+        .arg(&whole)
+        .env("ROPELINE_JOBS_DIR", &jobs)
+        .output()
+        .unwrap();
+    assert_eq!(other.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&other.stderr).contains("another plan (scale 2000"));
+
+    // Killed during its collection, its training and its evaluation, and run again each time.
+    let killed = dir.path().join("killed");
+    kill_when(&jobs, &killed, "a finished chunk", || {
+        killed.join("raw/random/chunk-00000").is_dir()
+    });
+    kill_when(&jobs, &killed, "a training checkpoint", || {
+        killed.join("models/random_30").is_dir() && !killed.join("stages/train-random-30.json").exists()
+    });
+    kill_when(&jobs, &killed, "the evaluation", || killed.join("eval").is_dir());
+    let text = ok(reproduce(&jobs, &killed).output().unwrap());
+    assert!(text.contains("eval: done in"), "{text}");
+    assert_eq!(
+        results(&killed),
+        results(&whole),
+        "a resumed run must report what an uninterrupted one does"
+    );
+}
