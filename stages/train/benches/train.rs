@@ -78,7 +78,11 @@ fn main() {
     let device = Device::flex();
     let peak = matmul_gflops(&device, 1024);
     println!("f32 matmul 1024³ (same backend): {peak:.1} GFLOP/s");
-    for (cfg, batch, steps) in [(ModelConfig::cpu(), 32, 12), (ModelConfig::paper(), 8, 2)] {
+    for (cfg, batch, steps) in [
+        (ModelConfig::cpu(), 32, 12),
+        (ModelConfig::cpu(), 128, 4),
+        (ModelConfig::paper(), 8, 2),
+    ] {
         let rate = train_samples_per_s(&cfg, batch, steps);
         // A training step costs about three forward passes (forward, and backward's two products).
         let gflops = rate * 3.0 * 2.0 * cfg.forward_macs_per_pair() as f64 / 1e9;
