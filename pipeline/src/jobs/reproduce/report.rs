@@ -278,17 +278,19 @@ fn paper_fig6(plan: &Plan, methods: &[MethodScores], largest_random: &str) -> Ve
 fn compare(methods: &[MethodScores], random: &str, active: &str, active_label: &str) -> Comparison {
     let find = |m: &str| methods.iter().find(|s| s.method == m);
     let mut differences = Vec::new();
+    let mut too_few = 0;
     if let (Some(r), Some(a)) = (find(random), find(active)) {
         for (rs, as_) in r.shapes.iter().zip(&a.shapes) {
             for (unit, (rm, rsd), (am, asd)) in [
                 ("px", (rs.mean_px, rs.std_px), (as_.mean_px, as_.std_px)),
                 ("mm", (rs.mean_mm, rs.std_mm), (as_.mean_mm, as_.std_mm)),
             ] {
-                if let Some(d) = mean_difference((rm, rsd, rs.runs), (am, asd, as_.runs)) {
-                    differences.push(Difference {
+                match mean_difference((rm, rsd, rs.runs), (am, asd, as_.runs)) {
+                    Some(d) => differences.push(Difference {
                         measure: format!("{} final distance ({unit})", rs.shape),
                         ..d
-                    });
+                    }),
+                    None => too_few += 1,
                 }
             }
         }
@@ -296,7 +298,12 @@ fn compare(methods: &[MethodScores], random: &str, active: &str, active_label: &
             differences.push(rate_difference(rk, ak));
         }
     }
-    let sentence = verdict(&differences, random, active_label);
+    let mut sentence = verdict(&differences, random, active_label);
+    if too_few > 0 && !differences.is_empty() {
+        sentence.push_str(&format!(
+            " {too_few} other measures had fewer than two runs a side, too few for an interval."
+        ));
+    }
     Comparison {
         random: random.to_owned(),
         active: active_label.to_owned(),
@@ -531,4 +538,45 @@ fn html(report: &ReproduceReport) -> String {
     }
     h.push_str("</table>");
     h
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn knot(successes: usize, trials: usize) -> KnotScore {
+        let (lo, hi) = wilson95(successes, trials);
+        KnotScore {
+            successes,
+            trials,
+            interval95: [lo, hi],
+        }
+    }
+
+    #[test]
+    fn differences_beyond_the_noise_are_named_and_the_rest_are_not() {
+        // Active 5 ± 1 px against random 10 ± 1 px over 10 runs each: far outside the noise.
+        let d = mean_difference((10.0, 1.0, 10), (5.0, 1.0, 10)).unwrap();
+        assert!((d.difference + 5.0).abs() < 1e-12);
+        assert!(d.beyond_noise && d.interval95[1] < 0.0, "{d:?}");
+        // One run a side gives no interval.
+        assert!(mean_difference((10.0, 0.0, 1), (5.0, 0.0, 1)).is_none());
+        // The paper's 19/50 with active data against 6/50 without is beyond the noise; 11/50
+        // against 6/50 is not.
+        assert!(rate_difference(&knot(6, 50), &knot(19, 50)).beyond_noise);
+        let close = rate_difference(&knot(6, 50), &knot(11, 50));
+        assert!(!close.beyond_noise && close.interval95[0] < 0.0 && close.interval95[1] > 0.0);
+
+        let named = Difference {
+            measure: "L final distance (px)".into(),
+            ..d
+        };
+        let sentence = verdict(&[named, close], "random_60000", "random_30000_active_30000");
+        assert!(
+            sentence.contains("1 of 2") && sentence.contains("random_30000_active_30000 better by 5.00"),
+            "{sentence}"
+        );
+        let none = verdict(&[rate_difference(&knot(6, 50), &knot(11, 50))], "r", "a");
+        assert!(none.contains("no difference"), "{none}");
+    }
 }

@@ -112,6 +112,8 @@ fn panel(area: &Area<'_>, caption: &str, y_desc: &str, series: &[Series]) -> Dra
     chart
         .configure_mesh()
         .x_desc("interactions trained on")
+        .x_labels(6)
+        .light_line_style(RGBColor(238, 238, 238))
         .y_desc(y_desc)
         .x_label_formatter(&|x| format!("{x:.0}"))
         .label_style(font(13))
