@@ -87,8 +87,12 @@ impl Stages {
         };
         std::fs::create_dir_all(&self.dir).with_context(|| format!("creating {}", self.dir.display()))?;
         let path = self.marker_path(name);
-        ropeline_store::fsutil::write_atomic(&path, &serde_json::to_vec_pretty(&marker)?)
-            .with_context(|| format!("writing {}", path.display()))?;
+        let bytes = serde_json::to_vec_pretty(&marker)?;
+        ropeline_store::fsutil::write_atomic(&path, &bytes).with_context(|| format!("writing {}", path.display()))?;
+        // The result as a later run will read it: JSON does not give every float back to the last
+        // bit, and the report must not depend on whether a stage ran now or before.
+        let marker: Marker<T> =
+            serde_json::from_slice(&bytes).with_context(|| format!("reading {}", path.display()))?;
         ctx.say(format!(
             "{head}: done in {:.0} s ({:.1} MB)",
             marker.wall_s,
@@ -109,4 +113,25 @@ pub fn disk_bytes(path: &Path) -> u64 {
     std::fs::read_dir(path)
         .map(|entries| entries.flatten().map(|e| disk_bytes(&e.path())).sum())
         .unwrap_or(0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_stage_returns_what_a_later_run_reads_and_runs_once() {
+        let dir = tempfile::tempdir().unwrap();
+        let ctx = JobContext::detached();
+        // 7/69: a ratio the validation accuracies hold, which JSON gives back one bit off.
+        let value = 7.0_f64 / 69.0;
+        let mut first = Stages::new(dir.path(), 1);
+        let now: f64 = first.run(&ctx, "ratio", || Ok(value), |_| 0).unwrap();
+        let mut second = Stages::new(dir.path(), 1);
+        let later: f64 = second
+            .run(&ctx, "ratio", || panic!("a finished stage must not run again"), |_| 0)
+            .unwrap();
+        assert_eq!(now.to_bits(), later.to_bits());
+        assert_eq!(second.names(), ["ratio"]);
+    }
 }
