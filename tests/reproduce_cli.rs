@@ -121,6 +121,11 @@ fn a_run_is_staged_reruns_as_a_no_op_and_resumes_after_kills_to_the_same_results
     );
     let stages = report["stages"].as_array().unwrap();
     assert_eq!(stages.len(), 7);
+    for s in stages {
+        let since = s["since_first_start_s"].as_f64().unwrap();
+        // Two clocks (the system's and the monotonic one): equal within their resolution.
+        assert!(since >= s["wall_s"].as_f64().unwrap() - 0.05, "{s}");
+    }
     assert!(whole.join("learning_curve.png").is_file() && whole.join("eval/report.html").is_file());
 
     // A rerun does nothing new: every stage is found done, the report's bytes are the same.

@@ -105,6 +105,8 @@ pub struct Difference {
 pub struct StageRecord {
     pub stage: String,
     pub wall_s: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub since_first_start_s: Option<f64>,
     pub bytes: u64,
 }
 
@@ -381,9 +383,18 @@ fn stage_records(stages: &Stages) -> Result<Vec<StageRecord>> {
     for name in stages.names() {
         if let Some(m) = stages.finished::<serde_json::Value>(name)? {
             let Marker {
-                stage, wall_s, bytes, ..
+                stage,
+                wall_s,
+                since_first_start_s,
+                bytes,
+                ..
             } = m;
-            out.push(StageRecord { stage, wall_s, bytes });
+            out.push(StageRecord {
+                stage,
+                wall_s,
+                since_first_start_s,
+                bytes,
+            });
         }
     }
     Ok(out)
@@ -526,11 +537,14 @@ fn html(report: &ReproduceReport) -> String {
             d.measure, d.difference, d.interval95[0], d.interval95[1]
         );
     }
-    h.push_str("</table><h2>Stages</h2><table><tr><th>stage<th>wall time<th>on disk</tr>");
+    h.push_str(
+        "</table><h2>Stages</h2><table><tr><th>stage<th>wall time (finishing run)<th>first start to end<th>on disk</tr>",
+    );
     for s in &report.stages {
+        let since = s.since_first_start_s.map_or("—".into(), |t| format!("{t:.0} s"));
         let _ = write!(
             h,
-            "<tr><td>{}<td>{:.0} s<td>{:.1} MB</tr>",
+            "<tr><td>{}<td>{:.0} s<td>{since}<td>{:.1} MB</tr>",
             s.stage,
             s.wall_s,
             s.bytes as f64 / 1e6

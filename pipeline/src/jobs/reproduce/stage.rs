@@ -14,7 +14,12 @@ use crate::jobs::JobContext;
 #[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct Marker<T> {
     pub stage: String,
+    /// Wall time of the run that finished the stage.
     pub wall_s: f64,
+    /// Seconds from the stage's first start to its end, across interrupted runs (and the time
+    /// between them); absent for stages finished before it was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub since_first_start_s: Option<f64>,
     /// Bytes the stage's outputs take on disk when it finished.
     pub bytes: u64,
     pub result: T,
@@ -77,11 +82,13 @@ impl Stages {
             return Ok(marker.result);
         }
         ctx.say(format!("{head}: starting"));
+        let first_start = self.first_start(name)?;
         let started = Instant::now();
         let result = work().with_context(|| format!("stage {name}"))?;
         let marker = Marker {
             stage: name.to_owned(),
             wall_s: started.elapsed().as_secs_f64(),
+            since_first_start_s: Some(unix_now() - first_start),
             bytes: size(&result),
             result,
         };
@@ -100,6 +107,27 @@ impl Stages {
         ));
         Ok(marker.result)
     }
+}
+
+impl Stages {
+    /// When stage `name` was first started (Unix seconds), recorded by the first attempt.
+    fn first_start(&self, name: &str) -> Result<f64> {
+        std::fs::create_dir_all(&self.dir).with_context(|| format!("creating {}", self.dir.display()))?;
+        let path = self.dir.join(format!("{name}.first-start"));
+        if let Some(t) = std::fs::read_to_string(&path).ok().and_then(|s| s.trim().parse().ok()) {
+            return Ok(t);
+        }
+        let now = unix_now();
+        ropeline_store::fsutil::write_atomic(&path, now.to_string().as_bytes())
+            .with_context(|| format!("writing {}", path.display()))?;
+        Ok(now)
+    }
+}
+
+fn unix_now() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64())
 }
 
 /// Bytes of the files under `path` (0 when it does not exist).
