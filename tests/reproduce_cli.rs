@@ -165,3 +165,39 @@ fn a_run_is_staged_reruns_as_a_no_op_and_resumes_after_kills_to_the_same_results
         "a resumed run must report what an uninterrupted one does"
     );
 }
+
+#[test]
+fn a_second_sigterm_ends_a_run_after_its_collection() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let mut child = reproduce(&dir.path().join("jobs"), &out)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let started = Instant::now();
+    // The collection has installed its signal handlers and finished: training is under way.
+    while !out.join("models/random_10").is_dir() {
+        assert!(child.try_wait().unwrap().is_none(), "the run ended before training");
+        assert!(started.elapsed() < Duration::from_secs(300));
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let pid = child.id() as libc::pid_t;
+    for _ in 0..2 {
+        // SAFETY: signalling our own child, which has not been reaped.
+        assert_eq!(unsafe { libc::kill(pid, libc::SIGTERM) }, 0);
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    let waited = Instant::now();
+    let status = loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            break status;
+        }
+        if waited.elapsed() > Duration::from_secs(20) {
+            child.kill().unwrap();
+            panic!("two SIGTERMs did not end the run");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    assert_eq!(status.code(), Some(128 + libc::SIGTERM), "{status:?}");
+}

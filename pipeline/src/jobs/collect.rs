@@ -42,6 +42,10 @@ pub struct CollectJob {
 pub fn run(job: &CollectJob) -> Result<CollectSummary> {
     let stop = Arc::new(AtomicBool::new(false));
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        // The handlers outlive the collection (signal-hook cannot give the default back), so a
+        // second signal, after the collection or during it, ends the process as the default would.
+        signal_hook::flag::register_conditional_shutdown(signal, 128 + signal, Arc::clone(&stop))
+            .context("installing signal handlers")?;
         signal_hook::flag::register(signal, Arc::clone(&stop)).context("installing signal handlers")?;
     }
     let (_node, connect) = match &job.robot {
