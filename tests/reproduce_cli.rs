@@ -37,10 +37,10 @@ fn kill_when(jobs: &Path, out: &Path, what: &str, when: impl Fn() -> bool) {
         if let Some(status) = child.try_wait().unwrap() {
             panic!("the run ended ({status}) before {what}");
         }
-        assert!(
-            started.elapsed() < Duration::from_secs(300),
-            "no {what} within 5 minutes"
-        );
+        if started.elapsed() > Duration::from_secs(300) {
+            child.kill().unwrap();
+            panic!("no {what} within 5 minutes");
+        }
         std::thread::sleep(Duration::from_millis(10));
     }
     child.kill().unwrap();
@@ -179,7 +179,10 @@ fn a_second_sigterm_ends_a_run_after_its_collection() {
     // The collection has installed its signal handlers and finished: training is under way.
     while !out.join("models/random_10").is_dir() {
         assert!(child.try_wait().unwrap().is_none(), "the run ended before training");
-        assert!(started.elapsed() < Duration::from_secs(300));
+        if started.elapsed() > Duration::from_secs(300) {
+            child.kill().unwrap();
+            panic!("no training within 5 minutes");
+        }
         std::thread::sleep(Duration::from_millis(10));
     }
     let pid = child.id() as libc::pid_t;
