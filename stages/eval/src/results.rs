@@ -124,11 +124,11 @@ pub(crate) fn mean_std(xs: impl Iterator<Item = f64>) -> (f64, f64, usize) {
     (mean, var.sqrt(), xs.len())
 }
 
-impl MethodCurve {
-    /// The runs' final distances, or `None` when no run has one.
-    pub fn final_stat(&self) -> Option<FinalStat> {
-        let (mean_px, std_px, n) = mean_std(self.runs.iter().filter_map(|r| r.distances_px.last().copied()));
-        let (mean_mm, std_mm, _) = mean_std(self.runs.iter().filter_map(|r| r.distances_mm.last().copied()));
+impl FinalStat {
+    /// The final distances of `runs`, or `None` when no run has one.
+    pub fn of_runs<'a>(runs: impl Iterator<Item = &'a RunRecord> + Clone) -> Option<FinalStat> {
+        let (mean_px, std_px, n) = mean_std(runs.clone().filter_map(|r| r.distances_px.last().copied()));
+        let (mean_mm, std_mm, _) = mean_std(runs.filter_map(|r| r.distances_mm.last().copied()));
         (n > 0).then_some(FinalStat {
             mean_px,
             std_px,
@@ -136,6 +136,13 @@ impl MethodCurve {
             std_mm,
             n,
         })
+    }
+}
+
+impl MethodCurve {
+    /// The runs' final distances, or `None` when no run has one.
+    pub fn final_stat(&self) -> Option<FinalStat> {
+        FinalStat::of_runs(self.runs.iter())
     }
 
     /// Steps whose pick missed the rope and was snapped onto it, and steps run, over all runs.

@@ -8,7 +8,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use ropeline_eval::results::{EvalResults, wilson95};
+use ropeline_eval::results::{EvalResults, FinalStat, wilson95};
 use serde::{Deserialize, Serialize};
 
 use super::models::{TrainedModel, active_name};
@@ -175,18 +175,6 @@ fn empty_scores(method: &str) -> MethodScores {
     }
 }
 
-/// Mean and population standard deviation of the finite values.
-fn mean_std(xs: &[f64]) -> (f64, f64, usize) {
-    let xs: Vec<f64> = xs.iter().copied().filter(|x| x.is_finite()).collect();
-    if xs.is_empty() {
-        return (f64::NAN, f64::NAN, 0);
-    }
-    let n = xs.len() as f64;
-    let mean = xs.iter().sum::<f64>() / n;
-    let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
-    (mean, var.sqrt(), xs.len())
-}
-
 /// The method's final distances, pooling a shape's tuning and held-out demonstrations.
 fn final_distances(eval: &EvalResults, method: &str) -> Vec<FinalDistance> {
     let mut names: Vec<&str> = Vec::new();
@@ -198,24 +186,26 @@ fn final_distances(eval: &EvalResults, method: &str) -> Vec<FinalDistance> {
     names
         .into_iter()
         .map(|shape| {
-            let runs: Vec<_> = eval
+            let runs = eval
                 .shapes
                 .iter()
                 .filter(|s| s.shape == shape)
                 .flat_map(|s| s.curves.iter().filter(|c| c.method == method))
-                .flat_map(|c| c.runs.iter())
-                .collect();
-            let px: Vec<f64> = runs.iter().filter_map(|r| r.distances_px.last().copied()).collect();
-            let mm: Vec<f64> = runs.iter().filter_map(|r| r.distances_mm.last().copied()).collect();
-            let (mean_px, std_px, n) = mean_std(&px);
-            let (mean_mm, std_mm, _) = mean_std(&mm);
+                .flat_map(|c| c.runs.iter());
+            let stat = FinalStat::of_runs(runs).unwrap_or(FinalStat {
+                mean_px: f64::NAN,
+                std_px: f64::NAN,
+                mean_mm: f64::NAN,
+                std_mm: f64::NAN,
+                n: 0,
+            });
             FinalDistance {
                 shape: shape.to_owned(),
-                runs: n,
-                mean_px,
-                std_px,
-                mean_mm,
-                std_mm,
+                runs: stat.n,
+                mean_px: stat.mean_px,
+                std_px: stat.std_px,
+                mean_mm: stat.mean_mm,
+                std_mm: stat.std_mm,
             }
         })
         .collect()
