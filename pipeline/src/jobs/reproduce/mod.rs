@@ -30,7 +30,6 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use ropeline_schemas::Source;
-use ropeline_train::Card;
 use serde::{Deserialize, Serialize};
 
 use crate::Outcome;
@@ -375,7 +374,9 @@ fn active_round(job: &ReproduceJob, config: &Config, ctx: &JobContext) -> Result
     })?
     .report;
     let dir = done.dir.join("model");
-    let card = load_card(&dir)?;
+    let card = ropeline_train::checkpoint::ModelDir::open(&dir)
+        .and_then(|d| d.load_card())
+        .with_context(|| format!("reading the active model's card in {}", dir.display()))?;
     Ok(trained_model(
         active_name(plan),
         &dir,
@@ -383,12 +384,6 @@ fn active_round(job: &ReproduceJob, config: &Config, ctx: &JobContext) -> Result
         plan.active_parent,
         plan.active_actions,
     ))
-}
-
-fn load_card(dir: &Path) -> Result<Card> {
-    let path = dir.join("card.json");
-    let bytes = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
-    serde_json::from_slice(&bytes).with_context(|| format!("parsing {}", path.display()))
 }
 
 /// What the evaluation stage keeps: where its report is.
