@@ -389,3 +389,110 @@ fn render(size: ImageSize, rope_y: u32, seq: u32) -> Vec<u8> {
     }
     rgb
 }
+
+/// Where a log's records and messages are, read back from an intact file: what a damaged copy
+/// may lose is defined by it (a damaged chunk may cost the actions whose messages it holds).
+#[derive(Debug, Clone, Default)]
+pub struct LogLayout {
+    /// Every record of the file up to the footer: (offset, opcode, body length).
+    pub records: Vec<(u64, u8, u64)>,
+    /// For each action id, the chunk offsets holding its request, result, before and after frame.
+    pub action_chunks: std::collections::BTreeMap<u64, std::collections::BTreeSet<u64>>,
+}
+
+impl LogLayout {
+    /// Reads the layout of an intact synthetic log (frame ids are unique: no camera restart).
+    pub fn of(path: &Path) -> std::io::Result<Self> {
+        let mut topics = std::collections::HashMap::new();
+        let mut frames = std::collections::HashMap::new();
+        let mut parts: std::collections::BTreeMap<u64, Vec<Part>> = Default::default();
+        let limits = crate::reader::ReadLimits { max_record_bytes: 256 << 20 };
+        crate::reader::read_log(path, limits, &mut |event| match event {
+            crate::reader::LogEvent::Channel { channel, .. } => {
+                topics.insert(channel.id, McapTopic::from_name(&channel.topic));
+            }
+            crate::reader::LogEvent::Message { offset, header, data } => {
+                match topics.get(&header.channel_id).copied().flatten() {
+                    Some(McapTopic::Rgb) => {
+                        frames.insert(u64::from(header.sequence), offset);
+                    }
+                    Some(McapTopic::ActionRequest) => {
+                        if let Ok(r) = ActionRequest::from_json(&data) {
+                            parts.entry(r.action_id).or_default().push(Part::Chunk(offset));
+                        }
+                    }
+                    Some(McapTopic::ActionResult) => {
+                        if let Ok(r) = ActionResult::from_json(&data) {
+                            let p = parts.entry(r.action_id).or_default();
+                            p.extend([Part::Chunk(offset), Part::Frame(r.frame_before), Part::Frame(r.frame_after)]);
+                        }
+                    }
+                    _ => {}
+                }
+            }
+            _ => {}
+        })
+        .map_err(|e| std::io::Error::other(e.to_string()))?;
+        let action_chunks = parts
+            .into_iter()
+            .map(|(id, ps)| {
+                let chunks = ps
+                    .into_iter()
+                    .filter_map(|p| match p {
+                        Part::Chunk(c) => Some(c),
+                        Part::Frame(f) => frames.get(&f).copied(),
+                    })
+                    .collect();
+                (id, chunks)
+            })
+            .collect();
+        Ok(Self {
+            records: records(path)?,
+            action_chunks,
+        })
+    }
+
+    /// The record holding byte `at` of the file: (offset, opcode, body length).
+    pub fn record_at(&self, at: u64) -> Option<(u64, u8, u64)> {
+        self.records
+            .iter()
+            .copied()
+            .find(|&(o, _, len)| at >= o && at < o.saturating_add(9).saturating_add(len))
+    }
+
+    /// The actions a copy damaged at byte `at` may lose: those with a message in the chunk holding
+    /// that byte (none when the byte is in no chunk).
+    pub fn may_lose(&self, at: u64) -> std::collections::BTreeSet<u64> {
+        let chunk = self.record_at(at).filter(|r| r.1 == mcap::records::op::CHUNK).map(|r| r.0);
+        self.actions_in(|c| Some(c) == chunk)
+    }
+
+    /// The actions every message of which lies in a chunk that ends at or before byte `len`: what a
+    /// copy truncated to `len` bytes must keep.
+    pub fn kept_by_prefix(&self, len: u64) -> std::collections::BTreeSet<u64> {
+        let ends: std::collections::HashMap<u64, u64> = self
+            .records
+            .iter()
+            .filter(|r| r.1 == mcap::records::op::CHUNK)
+            .map(|&(o, _, n)| (o, o + 9 + n))
+            .collect();
+        self.action_chunks
+            .iter()
+            .filter(|(_, cs)| cs.iter().all(|c| ends.get(c).is_some_and(|&end| end <= len)))
+            .map(|(&id, _)| id)
+            .collect()
+    }
+
+    fn actions_in(&self, hit: impl Fn(u64) -> bool) -> std::collections::BTreeSet<u64> {
+        self.action_chunks
+            .iter()
+            .filter(|(_, cs)| cs.iter().any(|&c| hit(c)))
+            .map(|(&id, _)| id)
+            .collect()
+    }
+}
+
+enum Part {
+    Chunk(u64),
+    Frame(u64),
+}
