@@ -100,6 +100,7 @@ pub struct Cutter<'c> {
     schemas: HashMap<u16, String>,
     channels: HashMap<u16, ChannelUse>,
     channel_names: HashMap<u16, String>,
+    channel_schemas: HashMap<u16, u16>,
     topics: BTreeMap<McapTopic, u64>,
     last_log_time: u64,
     requests: HashMap<u64, (ActionRequest, u64)>,
@@ -129,6 +130,7 @@ impl<'c> Cutter<'c> {
             schemas: HashMap::new(),
             channels: HashMap::new(),
             channel_names: HashMap::new(),
+            channel_schemas: HashMap::new(),
             topics: BTreeMap::new(),
             last_log_time: 0,
             requests: HashMap::new(),
@@ -181,6 +183,12 @@ impl<'c> Cutter<'c> {
     }
 
     fn on_channel(&mut self, offset: u64, c: &mcap::records::Channel) {
+        // The summary repeats every channel the chunks declare; the second sight changes nothing
+        // and must not report its damage twice.
+        if self.channel_schemas.get(&c.id) == Some(&c.schema_id) && self.channel_names.get(&c.id) == Some(&c.topic) {
+            return;
+        }
+        self.channel_schemas.insert(c.id, c.schema_id);
         let use_ = match McapTopic::from_name(&c.topic) {
             None => ChannelUse::Ignored,
             Some(topic) => {

@@ -24,6 +24,7 @@ pub mod cut;
 pub mod discover;
 pub mod error;
 pub mod frames;
+pub mod parse;
 pub mod quality;
 pub mod reader;
 pub mod report;

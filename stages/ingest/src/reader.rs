@@ -7,10 +7,15 @@
 //! past the end of the file, disagreeing with the index, or running over a record the index places
 //! further on) is then reported and skipped, and reading resumes at the next record the index
 //! knows: the next chunk, an indexed metadata record, the summary or the footer. Without a readable
-//! summary (a truncated file) a corrupt length ends the read, which is reported.
+//! summary (a truncated file) a corrupt length ends the read, which is reported. The schemas and
+//! channels the summary repeats are handed out before the data, so a damaged chunk that declared
+//! them first costs only its own messages; a metadata record (the calibration) whose header is
+//! damaged is read with the length its index gives.
 //!
 //! Memory is bounded by the largest record allowed ([`ReadLimits::max_record_bytes`]): one chunk's
 //! compressed and decompressed bytes at a time (and the summary section, no larger than that).
+//! Records are parsed by [`crate::parse`], which checks every length against the bytes that hold
+//! it, and chunks are decompressed with an output limit, never to a size read from the file alone.
 
 use std::borrow::Cow;
 use std::collections::BTreeMap;
@@ -18,7 +23,9 @@ use std::fs::File;
 use std::io::{BufReader, Read, Seek, SeekFrom};
 use std::path::Path;
 
-use mcap::records::{self, Record, op};
+use mcap::records::{self, op};
+
+use crate::parse::{self, Parsed};
 
 use crate::report::{Damage, DamageKind};
 
@@ -100,6 +107,16 @@ pub struct ReadError {
 /// summary read are unaffected).
 pub const IO_ERROR_FAILPOINT: &str = "ingest.read.io_error";
 
+/// `ROPELINE_FAILPOINT=ingest.read.panic:<file name>` makes reading the file of that name panic,
+/// as a bug in a decoder would; for tests of the per-file panic boundary.
+pub const PANIC_FAILPOINT: &str = "ingest.read.panic";
+
+fn panic_failpoint(path: &Path) -> bool {
+    let value = std::env::var("ROPELINE_FAILPOINT").unwrap_or_default();
+    let name = value.strip_prefix(PANIC_FAILPOINT).and_then(|r| r.strip_prefix(':'));
+    name.is_some_and(|n| path.file_name().and_then(|f| f.to_str()) == Some(n))
+}
+
 fn failpoint_offset(path: &Path) -> Option<u64> {
     let value = std::env::var("ROPELINE_FAILPOINT").ok()?;
     let rest = value.strip_prefix(IO_ERROR_FAILPOINT)?.strip_prefix(':')?;
@@ -117,6 +134,9 @@ pub fn read_log(
     limits: ReadLimits,
     visit: &mut dyn FnMut(LogEvent<'_>),
 ) -> Result<ReadSummary, ReadError> {
+    if panic_failpoint(path) {
+        panic!("injected by ROPELINE_FAILPOINT={PANIC_FAILPOINT}");
+    }
     let at_start = |source| ReadError { offset: 0, source };
     let mut file = File::open(path).map_err(at_start)?;
     let len = file.metadata().map_err(at_start)?.len();
@@ -131,6 +151,9 @@ pub fn read_log(
             return Err(ReadError { offset, source });
         }
     };
+    if let Some(index) = &index {
+        declare(index, visit);
+    }
     file.seek(SeekFrom::Start(0)).map_err(at_start)?;
     let source = Source {
         file,
@@ -166,7 +189,7 @@ fn read_records(
             summary.complete = r.end_magic(visit)?;
             break;
         }
-        dispatch(at, opcode, &body, summary, visit);
+        dispatch(at, opcode, &body, limits, summary, visit);
     }
     Ok(())
 }
@@ -241,6 +264,53 @@ impl Known {
 #[derive(Debug)]
 struct Index {
     known: BTreeMap<u64, Known>,
+    /// The schemas and channels the summary repeats, with their offsets: they are handed out
+    /// before the data, so a damaged chunk that first declared them costs only its own messages.
+    declared: Placed<Declared>,
+}
+
+#[derive(Debug)]
+enum Declared {
+    Schema { id: u16, name: String, encoding: String },
+    Channel(records::Channel),
+}
+
+/// Records placed at file offsets.
+type Placed<T> = Vec<(u64, T)>;
+
+/// The summary section's records ingest uses: where the chunk and metadata indexes place
+/// records (offset, kind), and the schemas and channels it repeats. Framing stops at the first
+/// record that does not fit; a record that does not parse is left out.
+fn summary_records(summary: &[u8], base: u64) -> (Placed<Known>, Placed<Declared>) {
+    let (mut entries, mut declared) = (Vec::new(), Vec::new());
+    let mut p = 0usize;
+    while let Some(head) = summary.get(p..p + 9) {
+        let opcode = head[0];
+        let body_len = u64::from_le_bytes(head[1..9].try_into().unwrap_or_default());
+        let Some(body) = usize::try_from(body_len)
+            .ok()
+            .and_then(|n| (p + 9).checked_add(n))
+            .and_then(|end| summary.get(p + 9..end))
+        else {
+            break;
+        };
+        let at = base + p as u64;
+        match opcode {
+            op::CHUNK_INDEX => entries.extend(parse::chunk_index_location(body).map(|(o, n)| (o, Known::Chunk(n)))),
+            op::METADATA_INDEX => {
+                entries.extend(parse::metadata_index_location(body).map(|(o, n)| (o, Known::Metadata(n))))
+            }
+            _ => match parse::record(opcode, body) {
+                Ok(Parsed::Schema { id, name, encoding }) => declared.push((at, Declared::Schema { id, name, encoding })),
+                Ok(Parsed::Channel(c)) => declared.push((at, Declared::Channel(c))),
+                _ => {}
+            },
+        }
+        p += 9 + body.len();
+    }
+    // A channel names its schema by id, so every schema goes first.
+    declared.sort_by_key(|(_, d)| matches!(d, Declared::Channel(_)));
+    (entries, declared)
 }
 
 type Loaded = Result<Option<Index>, (u64, String)>;
@@ -286,28 +356,7 @@ impl Index {
                 "summary section fails its CRC: its indexes are not used to resynchronise after damage".to_string();
             return Ok(Err((summary_start, why)));
         }
-        let mut entries = Vec::new();
-        let mut p = 0usize;
-        while let Some(head) = summary.get(p..p + 9) {
-            let opcode = head[0];
-            let body_len = u64::from_le_bytes(head[1..9].try_into().unwrap_or_default());
-            let Some(body) = usize::try_from(body_len)
-                .ok()
-                .and_then(|n| (p + 9).checked_add(n))
-                .and_then(|end| summary.get(p + 9..end))
-            else {
-                break;
-            };
-            match opcode {
-                op::CHUNK_INDEX | op::METADATA_INDEX => match mcap::parse_record(opcode, body) {
-                    Ok(Record::ChunkIndex(c)) => entries.push((c.chunk_start_offset, Known::Chunk(c.chunk_length))),
-                    Ok(Record::MetadataIndex(m)) => entries.push((m.offset, Known::Metadata(m.length))),
-                    _ => {}
-                },
-                _ => {}
-            }
-            p += 9 + body.len();
-        }
+        let (mut entries, declared) = summary_records(&summary, summary_start);
         // Only records that fit the data section and do not overlap each other are trusted.
         entries.sort_by_key(|&(at, _)| at);
         let mut known = BTreeMap::new();
@@ -324,7 +373,7 @@ impl Index {
         }
         known.insert(summary_start, Known::Summary);
         known.insert(footer_at, Known::Footer);
-        Ok(Ok(Some(Index { known })))
+        Ok(Ok(Some(Index { known, declared })))
     }
 
     /// What is wrong with a record at `at` that declares `body_len` bytes, if the index says
@@ -382,7 +431,7 @@ impl Index {
 }
 
 /// CRC-32 (IEEE), as MCAP uses, continued from `crc`.
-fn crc32(crc: u32, bytes: &[u8]) -> u32 {
+pub(crate) fn crc32(crc: u32, bytes: &[u8]) -> u32 {
     const TABLE: [u32; 256] = {
         let mut table = [0u32; 256];
         let mut i = 0;
@@ -458,6 +507,30 @@ impl Framer {
         Ok(true)
     }
 
+    /// The body of the metadata record the index places at `at`, whose own header is damaged
+    /// (`why`), read with the index's length. The metadata record is the file's one copy of the
+    /// calibration, without which no message can be used, so it is worth trusting the index for.
+    fn metadata_by_index(
+        &mut self,
+        at: u64,
+        why: &str,
+        visit: &mut dyn FnMut(LogEvent<'_>),
+    ) -> std::io::Result<Option<Vec<u8>>> {
+        let Some(Known::Metadata(n)) = self.index.as_ref().and_then(|ix| ix.known.get(&at).copied()) else {
+            return Ok(None);
+        };
+        let mut body = vec![0u8; (n - 9) as usize];
+        if self.fill(&mut body)? != body.len() {
+            return Ok(None);
+        }
+        let msg = format!(
+            "{why}: the metadata record's header is corrupt; read it with the {} bytes the summary's metadata index gives",
+            n - 9
+        );
+        damage(visit, at, DamageKind::CorruptRecord, msg);
+        Ok(Some(body))
+    }
+
     fn magic(&mut self, visit: &mut dyn FnMut(LogEvent<'_>)) -> std::io::Result<bool> {
         let mut magic = [0u8; 8];
         let got = self.fill(&mut magic)?;
@@ -465,6 +538,13 @@ impl Framer {
             let msg = format!("file is {got} bytes, shorter than the 8-byte MCAP magic: truncated inside the header");
             damage(visit, 0, DamageKind::Truncated, msg);
             return Ok(false);
+        }
+        let flipped: u32 = magic.iter().zip(mcap::MAGIC).map(|(a, b)| (a ^ b).count_ones()).sum();
+        if (1..=2).contains(&flipped) {
+            // No other format starts a bit or two away from MCAP's magic: a damaged MCAP file.
+            let msg = format!("the opening MCAP magic has {flipped} flipped bit(s): read as an MCAP file");
+            damage(visit, 0, DamageKind::CorruptRecord, msg);
+            return Ok(true);
         }
         if magic != mcap::MAGIC {
             damage(
@@ -536,6 +616,9 @@ impl Framer {
                     self.index.as_ref().and_then(|ix| ix.check(at, opcode, body_len))
                 };
                 if let Some(why) = why {
+                    if let Some(body) = self.metadata_by_index(at, &why, visit)? {
+                        return Ok(Some((at, op::METADATA, body)));
+                    }
                     if self.resync(at, why.clone(), summary, visit)? {
                         continue;
                     }
@@ -577,14 +660,39 @@ impl Framer {
     }
 }
 
-fn dispatch(at: u64, opcode: u8, body: &[u8], summary: &mut ReadSummary, visit: &mut dyn FnMut(LogEvent<'_>)) {
-    match mcap::parse_record(opcode, body) {
-        Ok(Record::Chunk { header, data }) => {
-            summary.chunks += 1;
-            if !read_chunk(at, header, &data, visit) {
-                summary.chunks_skipped += 1;
-            }
+/// Hands out the schemas and channels the summary repeats.
+fn declare(index: &Index, visit: &mut dyn FnMut(LogEvent<'_>)) {
+    for (offset, d) in &index.declared {
+        visit(match d {
+            Declared::Schema { id, name, encoding } => LogEvent::Schema {
+                id: *id,
+                name: name.clone(),
+                encoding: encoding.clone(),
+            },
+            Declared::Channel(channel) => LogEvent::Channel {
+                offset: *offset,
+                channel: channel.clone(),
+            },
+        });
+    }
+}
+
+fn dispatch(
+    at: u64,
+    opcode: u8,
+    body: &[u8],
+    limits: ReadLimits,
+    summary: &mut ReadSummary,
+    visit: &mut dyn FnMut(LogEvent<'_>),
+) {
+    if opcode == op::CHUNK {
+        summary.chunks += 1;
+        if !read_chunk(at, body, limits, visit) {
+            summary.chunks_skipped += 1;
         }
+        return;
+    }
+    match parse::record(opcode, body) {
         Ok(record) => top_level(at, record, visit),
         Err(e) => {
             let msg = format!("record (opcode 0x{opcode:02x}) does not parse: {e}; skipped");
@@ -593,20 +701,22 @@ fn dispatch(at: u64, opcode: u8, body: &[u8], summary: &mut ReadSummary, visit: 
     }
 }
 
-/// Decompresses and checks the whole chunk before handing out any of its records, so a corrupt
-/// chunk contributes nothing half-read. Returns whether the chunk was read.
-fn read_chunk(at: u64, header: records::ChunkHeader, data: &[u8], visit: &mut dyn FnMut(LogEvent<'_>)) -> bool {
-    let records: Result<Vec<Record<'_>>, mcap::McapError> = match mcap::read::ChunkReader::new(header, data) {
-        Ok(reader) => reader.collect(),
-        Err(e) => Err(e),
-    };
-    match records {
-        Ok(records) => {
+/// Decompresses and checks the whole chunk, and parses all its records, before handing out any
+/// of them, so a corrupt chunk contributes nothing half-read. Returns whether the chunk was read.
+fn read_chunk(at: u64, body: &[u8], limits: ReadLimits, visit: &mut dyn FnMut(LogEvent<'_>)) -> bool {
+    let records = parse::chunk_records(body, limits.max_record_bytes).and_then(|bytes| {
+        let parsed: Result<Vec<Parsed<'_>>, String> = parse::split_records(&bytes)?
+            .into_iter()
+            .map(|(opcode, body)| parse::record(opcode, body))
+            .collect();
+        parsed.map(|records| {
             for record in records {
                 top_level(at, record, visit);
             }
-            true
-        }
+        })
+    });
+    match records {
+        Ok(()) => true,
         Err(e) => {
             let msg = format!("chunk does not read back ({e}): its messages are lost, the rest of the file is read");
             damage(visit, at, DamageKind::CorruptChunk, msg);
@@ -615,20 +725,16 @@ fn read_chunk(at: u64, header: records::ChunkHeader, data: &[u8], visit: &mut dy
     }
 }
 
-fn top_level(at: u64, record: Record<'_>, visit: &mut dyn FnMut(LogEvent<'_>)) {
+fn top_level(at: u64, record: Parsed<'_>, visit: &mut dyn FnMut(LogEvent<'_>)) {
     match record {
-        Record::Metadata(metadata) => visit(LogEvent::Metadata { offset: at, metadata }),
-        Record::Schema { header, .. } => visit(LogEvent::Schema {
-            id: header.id,
-            name: header.name,
-            encoding: header.encoding,
-        }),
-        Record::Channel(channel) => visit(LogEvent::Channel { offset: at, channel }),
-        Record::Message { header, data } => visit(LogEvent::Message {
+        Parsed::Metadata(metadata) => visit(LogEvent::Metadata { offset: at, metadata }),
+        Parsed::Schema { id, name, encoding } => visit(LogEvent::Schema { id, name, encoding }),
+        Parsed::Channel(channel) => visit(LogEvent::Channel { offset: at, channel }),
+        Parsed::Message { header, data } => visit(LogEvent::Message {
             offset: at,
             header,
-            data,
+            data: Cow::Borrowed(data),
         }),
-        _ => {}
+        Parsed::Other => {}
     }
 }

@@ -505,3 +505,21 @@ fn corrupt_lengths_anywhere_never_panic_and_keep_everything_before_them() {
         }
     }
 }
+
+#[test]
+fn a_lost_first_chunk_costs_only_its_own_messages_the_summary_declares_the_channels() {
+    use ropeline_ingest::synth::LogLayout;
+    let dir = tempfile::tempdir().unwrap();
+    let (spec, clean, chunks) = chunked(dir.path());
+    let layout = LogLayout::of(&clean).unwrap();
+    let lost = with_faults(dir.path(), "first.mcap", &spec, vec![Fault::ChunkCrc(0)]);
+    let (report, _) = ingest_one(dir.path(), &lost);
+    let f = &report.files[0];
+    assert_eq!(f.counts.chunks_skipped, 1, "{}", report.to_json());
+    let store = Store::open(dir.path().join("store-first").to_str().unwrap()).unwrap();
+    let kept: std::collections::BTreeSet<u64> = rows(&store).1.iter().map(|t| t.action_id).collect();
+    let may_lose = layout.may_lose(chunks[0].0);
+    let must_keep: std::collections::BTreeSet<u64> = (0..30).filter(|id| !may_lose.contains(id)).collect();
+    assert!(must_keep.len() >= 25, "the first chunk holds few actions: {may_lose:?}");
+    assert!(kept.is_superset(&must_keep), "kept {kept:?}, must keep {must_keep:?}");
+}
