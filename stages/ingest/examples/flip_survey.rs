@@ -11,9 +11,9 @@ use std::process::Command;
 
 use ropeline_ingest::synth::{LogLayout, SynthSpec, write_synthetic_log};
 use ropeline_ingest::{IngestConfig, IngestOptions, Progress, ingest};
-use ropeline_schemas::seeded::SplitMix64;
 use ropeline_schemas::Table;
 use ropeline_schemas::rows::TransitionRow;
+use ropeline_schemas::seeded::SplitMix64;
 use ropeline_store::{ScanOptions, Store};
 
 fn main() {
@@ -36,7 +36,12 @@ fn main() {
         Outcome::Done { ids, .. } => ids,
         other => panic!("the intact log does not ingest: {other:?}"),
     };
-    println!("intact: {} bytes, {} records, {} transitions", bytes.len(), layout.records.len(), all.len());
+    println!(
+        "intact: {} bytes, {} records, {} transitions",
+        bytes.len(),
+        layout.records.len(),
+        all.len()
+    );
     let mut rng = SplitMix64::new(18);
     let random: Vec<(u64, u8)> = (0..copies)
         .map(|_| (rng.next_u64() % bytes.len() as u64, (rng.next_u64() % 8) as u8))
@@ -124,7 +129,12 @@ fn run_child(path: &Path) -> Outcome {
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout).to_string();
     let stderr = String::from_utf8_lossy(&out.stderr);
-    let last_err = stderr.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("").to_string();
+    let last_err = stderr
+        .lines()
+        .rev()
+        .find(|l| !l.trim().is_empty())
+        .unwrap_or("")
+        .to_string();
     match out.status.code() {
         None => Outcome::Aborted(last_err),
         Some(0) => {
@@ -140,7 +150,13 @@ fn run_child(path: &Path) -> Outcome {
                 note: lines.next().unwrap_or("").to_string(),
             }
         }
-        Some(_) => Outcome::Panicked(stderr.lines().find(|l| l.contains("panicked")).unwrap_or(&last_err).to_string()),
+        Some(_) => Outcome::Panicked(
+            stderr
+                .lines()
+                .find(|l| l.contains("panicked"))
+                .unwrap_or(&last_err)
+                .to_string(),
+        ),
     }
 }
 

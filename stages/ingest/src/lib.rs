@@ -12,7 +12,9 @@
 //! file, the byte offset and what was wrong, and counted; nothing on any input panics. A file whose
 //! read fails with an I/O error part-way is reported `failed` with the offset: the rows read before
 //! it are committed, its `ingested/` annotation marks it `partial`, and the next run reads it whole
-//! and replaces them.
+//! and replaces them. A panic in reading or decoding a file is caught at the file's boundary and
+//! fails that file only; a file that panics the same way on two runs is `quarantined` and not read
+//! again without `--force` ([`failed_sources`] lists them).
 //!
 //! What it does not do: it does not talk to robots or Zenoh, does not re-encode images, does not
 //! train or index, and does not delete raw logs. It reads the topics and schemas of
@@ -35,4 +37,6 @@ pub use config::IngestConfig;
 pub use error::IngestError;
 pub use quality::{QualitySummary, quality_summary};
 pub use report::{Damage, DamageKind, FileReport, FileStatus, RunReport};
-pub use run::{INGESTED_PREFIX, IngestOptions, OPERATION, Progress, SOURCE_TAG, ingest, ingested_sources};
+pub use run::{
+    Failure, INGESTED_PREFIX, IngestOptions, OPERATION, Progress, SOURCE_TAG, failed_sources, ingest, ingested_sources,
+};

@@ -130,13 +130,23 @@ pub fn chunk_records(body: &[u8], max_bytes: u64) -> Result<Vec<u8>, String> {
         "" => 1,
         "lz4" => LZ4_MAX_RATIO,
         "zstd" => ZSTD_MAX_RATIO,
-        other => return Err(format!("chunk compression {other:?} is not supported (lz4, zstd or none)")),
+        other => {
+            return Err(format!(
+                "chunk compression {other:?} is not supported (lz4, zstd or none)"
+            ));
+        }
     };
-    let can_be = compressed.saturating_mul(ratio).saturating_add(if ratio == 1 { 0 } else { CODEC_SLACK });
+    let can_be = compressed
+        .saturating_mul(ratio)
+        .saturating_add(if ratio == 1 { 0 } else { CODEC_SLACK });
     if declared > can_be {
         return Err(format!(
             "chunk claims {declared} bytes uncompressed from {compressed} {} bytes, more than the codec can produce: the size field is corrupt",
-            if chunk.compression.is_empty() { "uncompressed" } else { &chunk.compression }
+            if chunk.compression.is_empty() {
+                "uncompressed"
+            } else {
+                &chunk.compression
+            }
         ));
     }
     let out = match chunk.compression.as_str() {
@@ -175,7 +185,9 @@ fn inflate(decoder: impl Read, declared: u64, codec: &str) -> Result<Vec<u8>, St
         } else {
             out.len().to_string()
         };
-        return Err(format!("{codec} data decompresses to {got} bytes, the chunk header says {declared}"));
+        return Err(format!(
+            "{codec} data decompresses to {got} bytes, the chunk header says {declared}"
+        ));
     }
     Ok(out)
 }
@@ -304,7 +316,10 @@ mod tests {
         std::io::Write::write_all(&mut enc, data).unwrap();
         let (frame, r) = enc.finish();
         r.unwrap();
-        assert_eq!(chunk_records(&chunk(data.len() as u64, "lz4", &frame), 1 << 20).unwrap(), data);
+        assert_eq!(
+            chunk_records(&chunk(data.len() as u64, "lz4", &frame), 1 << 20).unwrap(),
+            data
+        );
         for wrong in [data.len() as u64 - 1, data.len() as u64 + 1] {
             let err = chunk_records(&chunk(wrong, "lz4", &frame), 1 << 20).unwrap_err();
             assert!(err.contains("the chunk header says"), "{wrong}: {err}");

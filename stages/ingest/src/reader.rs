@@ -111,9 +111,10 @@ pub const IO_ERROR_FAILPOINT: &str = "ingest.read.io_error";
 /// as a bug in a decoder would; for tests of the per-file panic boundary.
 pub const PANIC_FAILPOINT: &str = "ingest.read.panic";
 
-fn panic_failpoint(path: &Path) -> bool {
+/// Whether `ROPELINE_FAILPOINT` is `<failpoint>:<file name of path>`.
+pub(crate) fn file_failpoint(failpoint: &str, path: &Path) -> bool {
     let value = std::env::var("ROPELINE_FAILPOINT").unwrap_or_default();
-    let name = value.strip_prefix(PANIC_FAILPOINT).and_then(|r| r.strip_prefix(':'));
+    let name = value.strip_prefix(failpoint).and_then(|r| r.strip_prefix(':'));
     name.is_some_and(|n| path.file_name().and_then(|f| f.to_str()) == Some(n))
 }
 
@@ -134,7 +135,7 @@ pub fn read_log(
     limits: ReadLimits,
     visit: &mut dyn FnMut(LogEvent<'_>),
 ) -> Result<ReadSummary, ReadError> {
-    if panic_failpoint(path) {
+    if file_failpoint(PANIC_FAILPOINT, path) {
         panic!("injected by ROPELINE_FAILPOINT={PANIC_FAILPOINT}");
     }
     let at_start = |source| ReadError { offset: 0, source };
@@ -301,7 +302,9 @@ fn summary_records(summary: &[u8], base: u64) -> (Placed<Known>, Placed<Declared
                 entries.extend(parse::metadata_index_location(body).map(|(o, n)| (o, Known::Metadata(n))))
             }
             _ => match parse::record(opcode, body) {
-                Ok(Parsed::Schema { id, name, encoding }) => declared.push((at, Declared::Schema { id, name, encoding })),
+                Ok(Parsed::Schema { id, name, encoding }) => {
+                    declared.push((at, Declared::Schema { id, name, encoding }))
+                }
                 Ok(Parsed::Channel(c)) => declared.push((at, Declared::Channel(c))),
                 _ => {}
             },

@@ -57,6 +57,9 @@ pub enum FileStatus {
     /// in which case the rows read before it are committed, the store marks the source partial,
     /// and the next run reads the whole file again and replaces them.
     Failed,
+    /// Reading or decoding it failed the same way (`failure`) on two runs, so it is not read again
+    /// (`--force` retries it). Rows read before the failure stay committed as partial rows.
+    Quarantined,
 }
 
 /// Rows and events counted for one file.
@@ -92,6 +95,11 @@ pub struct FileReport {
     /// Where reading failed with an I/O error part-way (status `failed`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub io_error_offset: Option<u64>,
+    /// What failed the file (status `failed` or `quarantined`): `io: ...` for an I/O error, which
+    /// is retried on every run, or `panic: ...` for a reader or decoder that panicked, which
+    /// quarantines the file when it happens again.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub failure: Option<String>,
     pub counts: FileCounts,
     /// Messages on topics ingest does not read, by topic (kept in the raw log, not an error).
     #[serde(skip_serializing_if = "BTreeMap::is_empty")]
@@ -116,6 +124,7 @@ impl FileReport {
             status,
             note: None,
             io_error_offset: None,
+            failure: None,
             counts: FileCounts::default(),
             foreign_topics: BTreeMap::new(),
             damage_counts: BTreeMap::new(),
@@ -152,6 +161,9 @@ pub struct Totals {
     pub skipped: u64,
     pub damaged: u64,
     pub failed: u64,
+    /// Files not read because they failed the same way twice; absent in reports written before it.
+    #[serde(default)]
+    pub quarantined: u64,
     pub bytes: u64,
     pub episodes: u64,
     pub transitions: u64,
@@ -171,6 +183,7 @@ impl RunReport {
                 FileStatus::Skipped => t.skipped += 1,
                 FileStatus::Damaged => t.damaged += 1,
                 FileStatus::Failed => t.failed += 1,
+                FileStatus::Quarantined => t.quarantined += 1,
             }
             t.bytes += f.bytes;
             t.episodes += f.counts.episodes;
@@ -182,20 +195,25 @@ impl RunReport {
         self.totals = t;
     }
 
-    /// Whether any file was damaged or failed.
+    /// Whether any file was damaged, failed or is quarantined (a quarantined file keeps the run
+    /// from being clean until it is fixed, removed or retried with `--force`).
     pub fn any_damage(&self) -> bool {
-        self.totals.damaged + self.totals.failed > 0
+        self.totals.damaged + self.totals.failed + self.totals.quarantined > 0
     }
 
     /// One line for people.
     pub fn human_summary(&self) -> String {
         let t = &self.totals;
+        let quarantined = match t.quarantined {
+            0 => String::new(),
+            n => format!(", {n} quarantined"),
+        };
         let snap = match self.snapshots.last() {
             Some(s) => format!("snapshot {s}"),
             None => "store unchanged".into(),
         };
         format!(
-            "ingest: {} files ({} ingested, {} skipped, {} damaged, {} failed), {:.1} MB, {} episodes, {} transitions ({} slipped), {} frames, {} problems; {snap}",
+            "ingest: {} files ({} ingested, {} skipped, {} damaged, {} failed{quarantined}), {:.1} MB, {} episodes, {} transitions ({} slipped), {} frames, {} problems; {snap}",
             self.files.len(),
             t.ingested,
             t.skipped,

@@ -2,6 +2,7 @@
 //! rows and commit one snapshot per group of files.
 
 use std::collections::{BTreeMap, HashMap};
+use std::panic::AssertUnwindSafe;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -49,6 +50,8 @@ struct Job {
     path: PathBuf,
     hash: String,
     bytes: u64,
+    /// How the previous run's read of this source failed, if it did.
+    previous_failure: Option<String>,
 }
 
 enum Msg {
@@ -80,6 +83,7 @@ pub fn ingest(
         ..Default::default()
     };
     let ingested = ingested_sources(store)?;
+    let failed = failed_sources(store)?;
     let mut reports: Vec<Option<FileReport>> = Vec::new();
     let mut jobs = Vec::new();
     let mut seen: HashMap<String, String> = HashMap::new();
@@ -102,14 +106,23 @@ pub fn ingest(
                     let mut r = FileReport::new(name, hash, bytes, FileStatus::Skipped);
                     r.note = Some("already in the store (same content hash); use --force to re-ingest".into());
                     reports.push(Some(r));
+                } else if let Some(Failure {
+                    quarantined: true,
+                    failure,
+                }) = failed.get(&hash).filter(|_| !opts.force)
+                {
+                    seen.insert(hash.clone(), name.clone());
+                    reports.push(Some(quarantined_report(name, hash, bytes, failure)));
                 } else {
                     seen.insert(hash.clone(), name.clone());
                     progress.total_bytes.fetch_add(bytes, Ordering::Relaxed);
+                    let previous_failure = failed.get(&hash).map(|f| f.failure.clone());
                     jobs.push(Job {
                         index,
                         path,
                         hash,
                         bytes,
+                        previous_failure,
                     });
                     reports.push(None);
                 }
@@ -152,6 +165,47 @@ pub fn ingested_sources(store: &Store) -> Result<BTreeMap<String, String>, Inges
         .filter(|(_, v)| !is_partial(v))
         .filter_map(|(k, v)| k.strip_prefix(INGESTED_PREFIX).map(|h| (h.to_string(), v.clone())))
         .collect())
+}
+
+/// How a source's last read failed, from its `ingested/` annotation.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Failure {
+    /// `io: ...` or `panic: ...` (see [`FileReport::failure`]).
+    pub failure: String,
+    /// It failed the same way twice and is not read again without `--force`.
+    pub quarantined: bool,
+}
+
+/// Sources of the latest snapshot whose last read failed, by content hash; the quarantined ones
+/// are what `store check` and the ingest report list as needing a person.
+pub fn failed_sources(store: &Store) -> Result<BTreeMap<String, Failure>, IngestError> {
+    let snapshot = store.latest_snapshot()?;
+    Ok(snapshot
+        .manifest()
+        .annotations
+        .iter()
+        .filter_map(|(k, v)| {
+            let hash = k.strip_prefix(INGESTED_PREFIX)?;
+            let v: serde_json::Value = serde_json::from_str(v).ok()?;
+            let failure = Failure {
+                failure: v.get("failure")?.as_str()?.to_string(),
+                quarantined: v
+                    .get("quarantined")
+                    .and_then(serde_json::Value::as_bool)
+                    .unwrap_or(false),
+            };
+            Some((hash.to_string(), failure))
+        })
+        .collect())
+}
+
+fn quarantined_report(name: String, hash: String, bytes: u64, failure: &str) -> FileReport {
+    let mut r = FileReport::new(name, hash, bytes, FileStatus::Quarantined);
+    r.note = Some(format!(
+        "quarantined: reading it failed the same way twice ({failure}); it is not read again: replace or remove the file, or use --force to retry it"
+    ));
+    r.failure = Some(failure.to_string());
+    r
 }
 
 /// Whether an `ingested/` annotation marks a source whose read failed part-way.
@@ -306,15 +360,104 @@ fn annotation(r: &FileReport) -> String {
         "slipped_transitions": r.counts.slipped_transitions,
         "damage": r.damage_total(),
     });
-    if r.status == FileStatus::Failed {
+    if matches!(r.status, FileStatus::Failed | FileStatus::Quarantined) {
         value["partial"] = serde_json::Value::Bool(true);
         value["io_error_offset"] = serde_json::json!(r.io_error_offset);
         value["note"] = serde_json::json!(r.note);
+        value["failure"] = serde_json::json!(r.failure);
+    }
+    if r.status == FileStatus::Quarantined {
+        value["quarantined"] = serde_json::Value::Bool(true);
     }
     value.to_string()
 }
 
+/// Reads and cuts one file. This is the per-file boundary: a panic anywhere in reading or
+/// decoding it becomes that file's failure, and the run goes on with the other files.
 fn cut_file(job: &Job, config: &IngestConfig, send: &Sender<Msg>, progress: &Progress) {
+    let caught = std::panic::catch_unwind(AssertUnwindSafe(|| read_and_cut(job, config, send, progress)));
+    let mut report = caught.unwrap_or_else(|payload| {
+        let mut r = FileReport::new(
+            job.path.display().to_string(),
+            job.hash.clone(),
+            job.bytes,
+            FileStatus::Failed,
+        );
+        fail(&mut r, Failed::Panic(panic_message(payload.as_ref())), None);
+        r
+    });
+    quarantine_if_repeated(&mut report, job.previous_failure.as_deref());
+    progress.files_done.fetch_add(1, Ordering::Relaxed);
+    let _ = send.send(Msg::Done {
+        index: job.index,
+        report,
+    });
+}
+
+/// How reading a file stopped part-way.
+enum Failed {
+    Io(ReadError),
+    Panic(String),
+}
+
+fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
+    payload
+        .downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| payload.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "a panic without a message".into())
+}
+
+/// Marks `r` failed. Rows cut before the failure are staged and committed like any others, but
+/// the source's annotation marks it partial, so the next run reads the whole file again and
+/// replaces them: nothing committed is lost, nothing is duplicated.
+fn fail(r: &mut FileReport, why: Failed, transitions: Option<u64>) {
+    let read = transitions.map_or_else(|| "the transitions".to_string(), |n| format!("the {n} transitions"));
+    r.status = FileStatus::Failed;
+    let (failure, note) = match why {
+        Failed::Io(e) => {
+            r.io_error_offset = Some(e.offset);
+            (
+                format!("io: {}", e.source),
+                format!(
+                    "failed: I/O error at offset {} ({}), will be retried: {read} read before it are committed as partial rows of this source and the next run replaces them with the whole file's",
+                    e.offset, e.source
+                ),
+            )
+        }
+        Failed::Panic(msg) => (
+            format!("panic: {msg}"),
+            format!(
+                "failed: reading or decoding it panicked ({msg}); this is a bug in ingest, please report it with the file. {read} read before it are committed as partial rows; the next run retries it once, and quarantines it if it fails the same way"
+            ),
+        ),
+    };
+    r.failure = Some(failure);
+    r.note = Some(note);
+}
+
+/// A panic is deterministic for the same bytes: the second identical one quarantines the file
+/// instead of failing it on every run. I/O errors may pass, so they are always retried.
+fn quarantine_if_repeated(r: &mut FileReport, previous: Option<&str>) {
+    let Some(failure) = r.failure.clone().filter(|f| f.starts_with("panic: ")) else {
+        return;
+    };
+    if r.status == FileStatus::Failed && previous == Some(failure.as_str()) {
+        let q = quarantined_report(r.path.clone(), r.hash.clone(), r.bytes, &failure);
+        r.status = q.status;
+        r.note = q.note;
+    }
+}
+
+/// `ROPELINE_FAILPOINT=ingest.cut.panic:<file name>` makes cutting the file of that name panic on
+/// the ingest worker (the reader thread's panic is [`crate::reader::PANIC_FAILPOINT`]); for tests
+/// of the per-file panic boundary.
+pub const CUT_PANIC_FAILPOINT: &str = "ingest.cut.panic";
+
+fn read_and_cut(job: &Job, config: &IngestConfig, send: &Sender<Msg>, progress: &Progress) -> FileReport {
+    if crate::reader::file_failpoint(CUT_PANIC_FAILPOINT, &job.path) {
+        panic!("injected by ROPELINE_FAILPOINT={CUT_PANIC_FAILPOINT}");
+    }
     let name = job.path.display().to_string();
     let file_name = job
         .path
@@ -332,6 +475,9 @@ fn cut_file(job: &Job, config: &IngestConfig, send: &Sender<Msg>, progress: &Pro
     let (events_in, events_out) = crossbeam_channel::bounded::<Vec<LogEvent<'static>>>(2);
     let read = std::thread::scope(|scope| {
         let reader = scope.spawn(move || read_in_batches(&job.path, limits, &events_in));
+        // Owned here, so that a panic below drops it and the reader's sends fail instead of
+        // blocking the scope's join for ever.
+        let events_out = events_out;
         for event in events_out.iter().flatten() {
             if let LogEvent::Message { offset, .. } = &event
                 && *offset > reported_bytes
@@ -355,12 +501,10 @@ fn cut_file(job: &Job, config: &IngestConfig, send: &Sender<Msg>, progress: &Pro
                 });
             }
         }
-        reader.join().unwrap_or_else(|_| {
-            Err(ReadError {
-                offset: reported_bytes,
-                source: std::io::Error::other("the reader thread panicked"),
-            })
-        })
+        match reader.join() {
+            Ok(read) => read.map_err(Failed::Io),
+            Err(payload) => Err(Failed::Panic(panic_message(payload.as_ref()))),
+        }
     });
     progress
         .bytes
@@ -372,16 +516,9 @@ fn cut_file(job: &Job, config: &IngestConfig, send: &Sender<Msg>, progress: &Pro
             report.counts.chunks = summary.chunks;
             report.counts.chunks_skipped = summary.chunks_skipped;
         }
-        Err(e) => {
-            // Rows cut before the error are staged and committed like any others, but the source's
-            // annotation marks it partial, so the next run reads the whole file again and replaces
-            // them: nothing committed is lost, nothing is duplicated.
-            report.status = FileStatus::Failed;
-            report.io_error_offset = Some(e.offset);
-            report.note = Some(format!(
-                "failed: I/O error at offset {} ({}), will be retried: the {} transitions read before it are committed as partial rows of this source and the next run replaces them with the whole file's",
-                e.offset, e.source, report.counts.transitions
-            ));
+        Err(why) => {
+            let n = report.counts.transitions;
+            fail(&mut report, why, Some(n));
         }
     }
     if report.status != FileStatus::Failed && report.damage_total() > 0 {
@@ -393,9 +530,5 @@ fn cut_file(job: &Job, config: &IngestConfig, send: &Sender<Msg>, progress: &Pro
         round,
         rows,
     });
-    progress.files_done.fetch_add(1, Ordering::Relaxed);
-    let _ = send.send(Msg::Done {
-        index: job.index,
-        report,
-    });
+    report
 }

@@ -406,7 +406,9 @@ impl LogLayout {
         let mut topics = std::collections::HashMap::new();
         let mut frames = std::collections::HashMap::new();
         let mut parts: std::collections::BTreeMap<u64, Vec<Part>> = Default::default();
-        let limits = crate::reader::ReadLimits { max_record_bytes: 256 << 20 };
+        let limits = crate::reader::ReadLimits {
+            max_record_bytes: 256 << 20,
+        };
         crate::reader::read_log(path, limits, &mut |event| match event {
             crate::reader::LogEvent::Channel { channel, .. } => {
                 topics.insert(channel.id, McapTopic::from_name(&channel.topic));
@@ -424,7 +426,11 @@ impl LogLayout {
                     Some(McapTopic::ActionResult) => {
                         if let Ok(r) = ActionResult::from_json(&data) {
                             let p = parts.entry(r.action_id).or_default();
-                            p.extend([Part::Chunk(offset), Part::Frame(r.frame_before), Part::Frame(r.frame_after)]);
+                            p.extend([
+                                Part::Chunk(offset),
+                                Part::Frame(r.frame_before),
+                                Part::Frame(r.frame_after),
+                            ]);
                         }
                     }
                     _ => {}
@@ -463,7 +469,10 @@ impl LogLayout {
     /// The actions a copy damaged at byte `at` may lose: those with a message in the chunk holding
     /// that byte (none when the byte is in no chunk).
     pub fn may_lose(&self, at: u64) -> std::collections::BTreeSet<u64> {
-        let chunk = self.record_at(at).filter(|r| r.1 == mcap::records::op::CHUNK).map(|r| r.0);
+        let chunk = self
+            .record_at(at)
+            .filter(|r| r.1 == mcap::records::op::CHUNK)
+            .map(|r| r.0);
         self.actions_in(|c| Some(c) == chunk)
     }
 
