@@ -77,11 +77,35 @@ pub fn record(opcode: u8, body: &[u8]) -> Result<Parsed<'_>, String> {
     Ok(parsed)
 }
 
-/// The fields of a chunk index (in the summary) that locate its chunk: (offset, record length).
-pub fn chunk_index_location(body: &[u8]) -> Result<(u64, u64), String> {
+/// What a chunk index (in the summary) says about where its records are.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ChunkLocation {
+    pub offset: u64,
+    /// The chunk record's length, opcode and length prefix included.
+    pub length: u64,
+    /// Where the chunk's message index records are.
+    pub message_indexes: Vec<u64>,
+}
+
+pub fn chunk_index_location(body: &[u8]) -> Result<ChunkLocation, String> {
     let mut c = Cursor { buf: body, pos: 0 };
     c.bytes(16, "chunk index times")?;
-    Ok((c.u64()?, c.u64()?))
+    let (offset, length) = (c.u64()?, c.u64()?);
+    let len = c.u32()?;
+    let mut map = Cursor {
+        buf: c.bytes(u64::from(len), "message index offsets")?,
+        pos: 0,
+    };
+    let mut message_indexes = Vec::new();
+    while map.pos < map.buf.len() {
+        map.u16()?;
+        message_indexes.push(map.u64()?);
+    }
+    Ok(ChunkLocation {
+        offset,
+        length,
+        message_indexes,
+    })
 }
 
 /// The fields of a metadata index that locate its record: (offset, record length).

@@ -10,7 +10,10 @@
 //! summary (a truncated file) a corrupt length ends the read, which is reported. The schemas and
 //! channels the summary repeats are handed out before the data, so a damaged chunk that declared
 //! them first costs only its own messages; a metadata record (the calibration) whose header is
-//! damaged is read with the length its index gives.
+//! damaged is read with the length its index gives. Top-level records carry no CRC, so a flipped
+//! opcode could turn one into a message: records after the data end are never read as data (the
+//! summary is used only through the CRC-checked index), nor is a record where the index places a
+//! message index, nor one other than the header right after the magic.
 //!
 //! Memory is bounded by the largest record allowed ([`ReadLimits::max_record_bytes`]): one chunk's
 //! compressed and decompressed bytes at a time (and the summary section, no larger than that).
@@ -18,7 +21,7 @@
 //! it, and chunks are decompressed with an output limit, never to a size read from the file alone.
 
 use std::borrow::Cow;
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::fs::File;
 use std::io::{BufReader, Read, Seek, SeekFrom};
 use std::path::Path;
@@ -185,12 +188,20 @@ fn read_records(
     if !r.magic(visit)? {
         return Ok(());
     }
+    let summary_start = r.index.as_ref().map(|ix| ix.summary_start);
+    let mut in_summary = false;
     while let Some((at, opcode, body)) = r.record(limits, summary, visit)? {
         if opcode == op::FOOTER {
             summary.complete = r.end_magic(visit)?;
             break;
         }
-        dispatch(at, opcode, &body, limits, summary, visit);
+        // The summary section is used only through the index, which its CRC checks: read as data,
+        // a record there whose opcode a flipped bit changed (a channel into a message) would
+        // invent data. It starts after the data end record, or where the footer says.
+        in_summary |= opcode == op::DATA_END || summary_start.is_some_and(|s| at >= s);
+        if !in_summary {
+            dispatch(at, opcode, &body, limits, summary, visit);
+        }
     }
     Ok(())
 }
@@ -268,6 +279,18 @@ struct Index {
     /// The schemas and channels the summary repeats, with their offsets: they are handed out
     /// before the data, so a damaged chunk that first declared them costs only its own messages.
     declared: Placed<Declared>,
+    /// Where the chunk indexes place message index records: a record there with another opcode
+    /// (a message, say) has a damaged opcode and must not be read as what it claims to be.
+    message_indexes: BTreeSet<u64>,
+    summary_start: u64,
+}
+
+/// What the summary section holds that reading uses.
+#[derive(Default)]
+struct SummaryRecords {
+    entries: Placed<Known>,
+    declared: Placed<Declared>,
+    message_indexes: BTreeSet<u64>,
 }
 
 #[derive(Debug)]
@@ -282,8 +305,8 @@ type Placed<T> = Vec<(u64, T)>;
 /// The summary section's records ingest uses: where the chunk and metadata indexes place
 /// records (offset, kind), and the schemas and channels it repeats. Framing stops at the first
 /// record that does not fit; a record that does not parse is left out.
-fn summary_records(summary: &[u8], base: u64) -> (Placed<Known>, Placed<Declared>) {
-    let (mut entries, mut declared) = (Vec::new(), Vec::new());
+fn summary_records(summary: &[u8], base: u64) -> SummaryRecords {
+    let mut out = SummaryRecords::default();
     let mut p = 0usize;
     while let Some(head) = summary.get(p..p + 9) {
         let opcode = head[0];
@@ -297,23 +320,28 @@ fn summary_records(summary: &[u8], base: u64) -> (Placed<Known>, Placed<Declared
         };
         let at = base + p as u64;
         match opcode {
-            op::CHUNK_INDEX => entries.extend(parse::chunk_index_location(body).map(|(o, n)| (o, Known::Chunk(n)))),
-            op::METADATA_INDEX => {
-                entries.extend(parse::metadata_index_location(body).map(|(o, n)| (o, Known::Metadata(n))))
+            op::CHUNK_INDEX => {
+                if let Ok(c) = parse::chunk_index_location(body) {
+                    out.entries.push((c.offset, Known::Chunk(c.length)));
+                    out.message_indexes.extend(c.message_indexes);
+                }
             }
+            op::METADATA_INDEX => out
+                .entries
+                .extend(parse::metadata_index_location(body).map(|(o, n)| (o, Known::Metadata(n)))),
             _ => match parse::record(opcode, body) {
                 Ok(Parsed::Schema { id, name, encoding }) => {
-                    declared.push((at, Declared::Schema { id, name, encoding }))
+                    out.declared.push((at, Declared::Schema { id, name, encoding }))
                 }
-                Ok(Parsed::Channel(c)) => declared.push((at, Declared::Channel(c))),
+                Ok(Parsed::Channel(c)) => out.declared.push((at, Declared::Channel(c))),
                 _ => {}
             },
         }
         p += 9 + body.len();
     }
     // A channel names its schema by id, so every schema goes first.
-    declared.sort_by_key(|(_, d)| matches!(d, Declared::Channel(_)));
-    (entries, declared)
+    out.declared.sort_by_key(|(_, d)| matches!(d, Declared::Channel(_)));
+    out
 }
 
 type Loaded = Result<Option<Index>, (u64, String)>;
@@ -359,7 +387,11 @@ impl Index {
                 "summary section fails its CRC: its indexes are not used to resynchronise after damage".to_string();
             return Ok(Err((summary_start, why)));
         }
-        let (mut entries, declared) = summary_records(&summary, summary_start);
+        let SummaryRecords {
+            mut entries,
+            declared,
+            message_indexes,
+        } = summary_records(&summary, summary_start);
         // Only records that fit the data section and do not overlap each other are trusted.
         entries.sort_by_key(|&(at, _)| at);
         let mut known = BTreeMap::new();
@@ -376,13 +408,23 @@ impl Index {
         }
         known.insert(summary_start, Known::Summary);
         known.insert(footer_at, Known::Footer);
-        Ok(Ok(Some(Index { known, declared })))
+        Ok(Ok(Some(Index {
+            known,
+            declared,
+            message_indexes,
+            summary_start,
+        })))
     }
 
     /// What is wrong with a record at `at` that declares `body_len` bytes, if the index says
     /// anything is.
     fn check(&self, at: u64, opcode: u8, body_len: u64) -> Option<String> {
         let end = at.saturating_add(9).saturating_add(body_len);
+        if self.message_indexes.contains(&at) && opcode != op::MESSAGE_INDEX {
+            return Some(format!(
+                "the summary places a message index here, but the record has opcode 0x{opcode:02x}"
+            ));
+        }
         match self.known.get(&at).copied() {
             Some(known @ (Known::Chunk(n) | Known::Metadata(n))) => {
                 let expected = if matches!(known, Known::Chunk(_)) {
@@ -435,26 +477,9 @@ impl Index {
 
 /// CRC-32 (IEEE), as MCAP uses, continued from `crc`.
 pub(crate) fn crc32(crc: u32, bytes: &[u8]) -> u32 {
-    const TABLE: [u32; 256] = {
-        let mut table = [0u32; 256];
-        let mut i = 0;
-        while i < 256 {
-            let mut c = i as u32;
-            let mut k = 0;
-            while k < 8 {
-                c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
-                k += 1;
-            }
-            table[i] = c;
-            i += 1;
-        }
-        table
-    };
-    let mut c = !crc;
-    for &b in bytes {
-        c = TABLE[((c ^ u32::from(b)) & 0xff) as usize] ^ (c >> 8);
-    }
-    !c
+    let mut hasher = crc32fast::Hasher::new_with_initial(crc);
+    hasher.update(bytes);
+    hasher.finalize()
 }
 
 struct Framer {
@@ -499,7 +524,7 @@ impl Framer {
         summary.chunks += lost;
         summary.chunks_skipped += lost;
         let msg = format!(
-            "{why}: the length is corrupt; skipped bytes {at}..{to} ({} bytes, {lost} indexed chunk{} lost) and resumed at the {} the summary places at offset {to}",
+            "{why}: the record header is corrupt; skipped bytes {at}..{to} ({} bytes, {lost} indexed chunk{} lost) and resumed at the {} the summary places at offset {to}",
             to - at,
             if lost == 1 { "" } else { "s" },
             kind.name()
@@ -626,7 +651,7 @@ impl Framer {
                         continue;
                     }
                     let msg = format!(
-                        "{why}: the length is corrupt and the summary knows no later record; the rest of the file is not read"
+                        "{why}: the record header is corrupt and the summary knows no later record; the rest of the file is not read"
                     );
                     damage(visit, at, DamageKind::CorruptRecord, msg);
                     return Ok(None);
@@ -657,6 +682,13 @@ impl Framer {
                     format!("file ends inside a record: {got} of {body_len} bytes"),
                 );
                 return Ok(None);
+            }
+            if at == 8 && opcode != op::HEADER {
+                let msg = format!(
+                    "the record after the magic must be the header (opcode 0x01), this one has opcode 0x{opcode:02x}: its opcode is damaged; skipped"
+                );
+                damage(visit, at, DamageKind::CorruptRecord, msg);
+                continue;
             }
             return Ok(Some((at, opcode, body)));
         }
