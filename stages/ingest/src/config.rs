@@ -10,7 +10,8 @@ use serde::{Deserialize, Serialize};
 pub struct IngestConfig {
     /// Worker threads reading files in parallel; 0 = one per core.
     pub threads: usize,
-    /// Largest MCAP record (chunk) accepted, MiB; a larger length is treated as corruption.
+    /// Largest MCAP record (chunk) accepted, MiB, and largest size a chunk may decompress to; a
+    /// larger length is treated as corruption, before anything is allocated for it.
     pub max_record_mb: u64,
     /// Rows of one file are staged as Parquet once their frames reach this many MiB.
     pub batch_mb: u64,

@@ -66,10 +66,11 @@ fn read_messages(path: &Path) -> Result<BTreeMap<Key, u64>, String> {
     read.unwrap_or_else(|_| Err("the reader panicked".into()))
 }
 
-fn intact(dir: &Path) -> Intact {
+fn intact(dir: &Path, compression: Option<mcap::Compression>) -> Intact {
     let path = dir.join("intact.mcap");
     let spec = SynthSpec {
         chunk_bytes: 64 << 10,
+        compression,
         ..Default::default()
     };
     write_synthetic_log(&path, &spec).unwrap();
@@ -139,18 +140,33 @@ fn damaged_chunk(intact: &Intact, at: u64) -> Option<u64> {
 
 #[test]
 fn no_flipped_header_bit_panics_the_reader_or_loses_more_than_its_chunk() {
-    let dir = tempfile::tempdir().unwrap();
-    let intact = intact(dir.path());
-    let flips = header_bits(&intact);
-    assert!(flips.len() > 5_000, "{} flips", flips.len());
-    let copy = dir.path().join("copy.mcap");
+    let mut failures = Vec::new();
+    for compression in [Some(mcap::Compression::Lz4), Some(mcap::Compression::Zstd), None] {
+        let dir = tempfile::tempdir().unwrap();
+        let intact = intact(dir.path(), compression);
+        let flips = header_bits(&intact);
+        assert!(flips.len() > 5_000, "{} flips", flips.len());
+        let found = read_flipped_copies(dir.path(), &intact, &flips);
+        failures.extend(found.iter().map(|f| format!("{compression:?}: {f}")));
+    }
+    assert!(
+        failures.is_empty(),
+        "{} flips:\n{}",
+        failures.len(),
+        failures[..failures.len().min(30)].join("\n")
+    );
+}
+
+/// Reads a copy of the log per flip; returns what went wrong with each that did.
+fn read_flipped_copies(dir: &Path, intact: &Intact, flips: &[(u64, u8)]) -> Vec<String> {
+    let copy = dir.join("copy.mcap");
     std::fs::write(&copy, &intact.bytes).unwrap();
     let file = std::fs::OpenOptions::new().write(true).open(&copy).unwrap();
     // One byte patched in place and put back: rewriting the whole copy per flip costs more than
     // reading it.
     let patch = |at: u64, byte: u8| std::os::unix::fs::FileExt::write_all_at(&file, &[byte], at).unwrap();
     let mut failures = Vec::new();
-    for &(at, bit) in &flips {
+    for &(at, bit) in flips {
         let original = intact.bytes[at as usize];
         patch(at, original ^ (1 << bit));
         let read = read_messages(&copy);
@@ -162,7 +178,7 @@ fn no_flipped_header_bit_panics_the_reader_or_loses_more_than_its_chunk() {
                 continue;
             }
         };
-        let damaged = damaged_chunk(&intact, at);
+        let damaged = damaged_chunk(intact, at);
         let lost = intact
             .messages
             .iter()
@@ -175,13 +191,7 @@ fn no_flipped_header_bit_panics_the_reader_or_loses_more_than_its_chunk() {
             ));
         }
     }
-    assert!(
-        failures.is_empty(),
-        "{} of {} flips:\n{}",
-        failures.len(),
-        flips.len(),
-        failures[..failures.len().min(30)].join("\n")
-    );
+    failures
 }
 
 /// One damaged copy to ingest, and the transitions it must keep.
@@ -308,7 +318,7 @@ impl StatusLine for ropeline_ingest::FileReport {
 #[test]
 fn flipped_and_truncated_copies_ingest_as_ok_or_damage_into_a_consistent_store() {
     let dir = tempfile::tempdir().unwrap();
-    let intact = intact(dir.path());
+    let intact = intact(dir.path(), Some(mcap::Compression::Lz4));
     let mut copies = flip_copies(&intact);
     copies.extend(truncated_copies(&intact));
     assert!(copies.len() > 500, "{} copies", copies.len());
@@ -325,4 +335,25 @@ fn flipped_and_truncated_copies_ingest_as_ok_or_damage_into_a_consistent_store()
         copies.len(),
         problems[..problems.len().min(30)].join("\n")
     );
+}
+
+#[test]
+fn every_flip_of_the_magic_or_the_metadata_header_keeps_every_transition() {
+    let dir = tempfile::tempdir().unwrap();
+    let intact = intact(dir.path(), Some(mcap::Compression::Lz4));
+    let (metadata, _, _) = *intact.layout.records.iter().find(|r| r.1 == op::METADATA).unwrap();
+    // The magic, and the header of the file's one copy of the calibration: losing either would
+    // lose every transition, so these are read through (a magic a bit or two off; the metadata
+    // index's length).
+    let copies: Vec<Copy> = (0..8)
+        .chain(metadata..metadata + 9)
+        .flat_map(|at| (0..8).map(move |bit| (at, bit)))
+        .map(|(at, bit)| Copy {
+            name: format!("flip-{at}-{bit}.mcap"),
+            bytes: flipped(&intact, (at, bit)),
+            must_keep: intact.transitions.clone(),
+        })
+        .collect();
+    let problems = ingest_copies(dir.path(), "store", &copies);
+    assert!(problems.is_empty(), "{}", problems.join("\n"));
 }
