@@ -8,7 +8,8 @@
 //! Two tiers keep this within about a minute: every flip of every header goes through the reader
 //! as ingest runs it (messages compared one by one), and a deterministic share of those flips,
 //! sampled payload bytes and the truncations go through the whole of `ingest` into stores
-//! (transitions compared, `store check` run).
+//! (`store check` run; the transitions kept compared with the intact log's by action id, and
+//! each kept one field by field, so damage can neither lose one silently nor change one).
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -239,8 +240,52 @@ fn truncated_copies(intact: &Intact) -> Vec<Copy> {
         .collect()
 }
 
-/// Ingests `copies` into a fresh store in one run; returns the problems found.
-fn ingest_copies(dir: &Path, store_name: &str, copies: &[Copy]) -> Vec<String> {
+/// What a transition says that does not depend on the file's hash (ids, split) or on the
+/// episodes around it (a lost reset merges two): the action, its frames, times and flags.
+fn content(t: &TransitionRow) -> String {
+    let frame = |id: &str| id.split_once('-').map_or(id.to_string(), |(_, seq)| seq.to_string());
+    format!(
+        "{} {} {} {} {} {} {} {} {} {} {} {} {} {} {} {}",
+        t.action_id,
+        frame(&t.before_frame_id),
+        frame(&t.after_frame_id),
+        t.pick_px_x,
+        t.pick_px_y,
+        t.drop_px_x,
+        t.drop_px_y,
+        t.theta_rad,
+        t.length_m,
+        t.pick_class,
+        t.started_at_ns,
+        t.settled_at_ns,
+        t.rope_displacement_px,
+        t.pick_missed_rope,
+        t.barely_moved,
+        t.slipped
+    )
+}
+
+/// The intact log's transitions by action id, ingested as the copies are.
+fn intact_transitions(dir: &Path, intact: &Intact) -> BTreeMap<u64, String> {
+    let copy = Copy {
+        name: "intact-copy.mcap".into(),
+        bytes: intact.bytes.clone(),
+        must_keep: intact.transitions.clone(),
+    };
+    let (problems, rows) = ingest_copies(dir, "intact-store", std::slice::from_ref(&copy), &BTreeMap::new());
+    assert!(problems.is_empty(), "{problems:?}");
+    assert_eq!(rows.len(), 20);
+    rows
+}
+
+/// Ingests `copies` into a fresh store in one run; returns the problems found and, for the last
+/// copy, its transitions' content by action id. A stored transition must equal `expected`'s.
+fn ingest_copies(
+    dir: &Path,
+    store_name: &str,
+    copies: &[Copy],
+    expected: &BTreeMap<u64, String>,
+) -> (Vec<String>, BTreeMap<u64, String>) {
     let inputs: Vec<PathBuf> = copies
         .iter()
         .map(|c| {
@@ -263,15 +308,18 @@ fn ingest_copies(dir: &Path, store_name: &str, copies: &[Copy]) -> Vec<String> {
     let snapshot = store.latest_snapshot().unwrap();
     let check = store.check(snapshot.id()).unwrap();
     let mut problems: Vec<String> = check.problems.iter().map(|p| format!("store check: {p}")).collect();
-    let mut kept: BTreeMap<String, BTreeSet<u64>> = BTreeMap::new();
+    let mut kept: BTreeMap<String, BTreeMap<u64, String>> = BTreeMap::new();
     for batch in snapshot
         .read_table(Table::Transitions, &ScanOptions::default())
         .unwrap()
     {
         for t in TransitionRow::from_batch(&batch).unwrap() {
-            kept.entry(t.source_file_hash).or_default().insert(t.action_id);
+            kept.entry(t.source_file_hash.clone())
+                .or_default()
+                .insert(t.action_id, content(&t));
         }
     }
+    let mut last = BTreeMap::new();
     let by_path: BTreeMap<&str, &ropeline_ingest::FileReport> =
         report.files.iter().map(|f| (f.path.as_str(), f)).collect();
     for (copy, path) in copies.iter().zip(&inputs) {
@@ -280,8 +328,20 @@ fn ingest_copies(dir: &Path, store_name: &str, copies: &[Copy]) -> Vec<String> {
             problems.push(format!("{}: status {:?}: {:?}", copy.name, file.status, file.note));
             continue;
         }
-        let got = kept.remove(&file.hash).unwrap_or_default();
+        let rows = kept.remove(&file.hash).unwrap_or_default();
+        let got: BTreeSet<u64> = rows.keys().copied().collect();
         let lost: Vec<&u64> = copy.must_keep.difference(&got).collect();
+        let changed: Vec<&u64> = rows
+            .iter()
+            .filter(|(id, row)| expected.get(id).is_some_and(|e| e != *row))
+            .map(|(id, _)| id)
+            .collect();
+        if !changed.is_empty() {
+            problems.push(format!(
+                "{}: transitions {changed:?} differ from the intact log's",
+                copy.name
+            ));
+        }
         if !lost.is_empty() {
             problems.push(format!(
                 "{}: lost transitions {lost:?} ({})",
@@ -296,8 +356,9 @@ fn ingest_copies(dir: &Path, store_name: &str, copies: &[Copy]) -> Vec<String> {
                 got.len()
             ));
         }
+        last = rows;
     }
-    problems
+    (problems, last)
 }
 
 trait StatusLine {
@@ -322,11 +383,12 @@ fn flipped_and_truncated_copies_ingest_as_ok_or_damage_into_a_consistent_store()
     let mut copies = flip_copies(&intact);
     copies.extend(truncated_copies(&intact));
     assert!(copies.len() > 500, "{} copies", copies.len());
+    let expected = intact_transitions(dir.path(), &intact);
     let mut problems = Vec::new();
     for (i, group) in copies.chunks(COPIES_PER_STORE).enumerate() {
         let sub = dir.path().join(format!("g{i}"));
         std::fs::create_dir(&sub).unwrap();
-        problems.extend(ingest_copies(&sub, "store", group));
+        problems.extend(ingest_copies(&sub, "store", group, &expected).0);
     }
     assert!(
         problems.is_empty(),
@@ -354,6 +416,7 @@ fn every_flip_of_the_magic_or_the_metadata_header_keeps_every_transition() {
             must_keep: intact.transitions.clone(),
         })
         .collect();
-    let problems = ingest_copies(dir.path(), "store", &copies);
+    let expected = intact_transitions(dir.path(), &intact);
+    let (problems, _) = ingest_copies(dir.path(), "store", &copies, &expected);
     assert!(problems.is_empty(), "{}", problems.join("\n"));
 }
