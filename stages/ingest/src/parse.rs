@@ -18,7 +18,10 @@ const LZ4_MAX_RATIO: u64 = 256;
 const ZSTD_MAX_RATIO: u64 = 32 * 1024;
 /// Frame headers and trailers the ratios above do not cover.
 const CODEC_SLACK: u64 = 64 << 10;
-/// Output reserved before decompressing, at most; the rest grows with what the codec produces.
+/// Output reserved before decompressing: the declared size where it is within this many times the
+/// compressed size (true of camera images), else this much; the rest grows with what the codec
+/// actually produces, so a size field that lies costs no memory.
+const LIKELY_RATIO: u64 = 8;
 const INITIAL_OUTPUT: u64 = 1 << 20;
 
 /// A record ingest uses, borrowing from the bytes it was parsed from.
@@ -177,12 +180,12 @@ pub fn chunk_records(body: &[u8], max_bytes: u64) -> Result<Vec<u8>, String> {
         "" => chunk.data.to_vec(),
         "lz4" => {
             let decoder = lz4::Decoder::new(chunk.data).map_err(|e| format!("lz4 frame does not start: {e}"))?;
-            inflate(decoder, declared, "lz4")?
+            inflate(decoder, declared, compressed, "lz4")?
         }
         _ => {
             let decoder =
                 zstd::stream::read::Decoder::with_buffer(chunk.data).map_err(|e| format!("zstd decoder: {e}"))?;
-            inflate(decoder, declared, "zstd")?
+            inflate(decoder, declared, compressed, "zstd")?
         }
     };
     let crc = crate::reader::crc32(0, &out);
@@ -197,8 +200,10 @@ pub fn chunk_records(body: &[u8], max_bytes: u64) -> Result<Vec<u8>, String> {
 
 /// Reads at most `declared + 1` bytes out of `decoder`, so a stream longer than its header says
 /// is caught without decoding all of it.
-fn inflate(decoder: impl Read, declared: u64, codec: &str) -> Result<Vec<u8>, String> {
-    let mut out = Vec::with_capacity(declared.min(INITIAL_OUTPUT) as usize);
+fn inflate(decoder: impl Read, declared: u64, compressed: u64, codec: &str) -> Result<Vec<u8>, String> {
+    let likely = compressed.saturating_mul(LIKELY_RATIO).max(INITIAL_OUTPUT);
+    // One byte more than declared, so that reading past the end does not reallocate.
+    let mut out = Vec::with_capacity(declared.saturating_add(1).min(likely) as usize);
     decoder
         .take(declared.saturating_add(1))
         .read_to_end(&mut out)
