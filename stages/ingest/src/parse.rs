@@ -24,6 +24,55 @@ const CODEC_SLACK: u64 = 64 << 10;
 const LIKELY_RATIO: u64 = 8;
 const INITIAL_OUTPUT: u64 = 1 << 20;
 
+/// Why a record or chunk cannot be read. The reader reports it as damage at the record's offset
+/// in the file, saying what is lost and that the rest is read.
+#[derive(Debug, thiserror::Error)]
+pub enum ParseError {
+    #[error("{what} claims {claims} bytes, {left} are left")]
+    TooLong {
+        what: &'static str,
+        claims: u64,
+        left: usize,
+    },
+    #[error("{what} is not UTF-8")]
+    NotUtf8 { what: &'static str },
+    #[error("{what} has a key twice")]
+    DuplicateKey { what: &'static str },
+    #[error(
+        "chunk claims {declared} bytes uncompressed, over the {limit} byte limit (raise [ingest] max_record_mb if the file is sound)"
+    )]
+    OverLimit { declared: u64, limit: u64 },
+    #[error("chunk compression {0:?} is not supported (lz4, zstd or none)")]
+    UnsupportedCompression(String),
+    #[error(
+        "chunk claims {declared} bytes uncompressed from {compressed} {codec} bytes, more than the codec can produce: the size field is corrupt"
+    )]
+    BeyondCodec {
+        declared: u64,
+        compressed: u64,
+        codec: String,
+    },
+    #[error("{codec} data does not decompress: {source}")]
+    Decompress {
+        codec: &'static str,
+        source: std::io::Error,
+    },
+    #[error("{codec} data decompresses to {got} bytes, the chunk header says {declared}")]
+    SizeMismatch {
+        codec: &'static str,
+        got: String,
+        declared: u64,
+    },
+    #[error("chunk fails its CRC (saved {saved:#010x}, computed {computed:#010x})")]
+    Crc { saved: u32, computed: u32 },
+    #[error("record at byte {at} of the chunk (opcode 0x{opcode:02x}): {source}")]
+    InChunk {
+        at: usize,
+        opcode: u8,
+        source: Box<ParseError>,
+    },
+}
+
 /// A record ingest uses, borrowing from the bytes it was parsed from.
 #[derive(Debug)]
 pub enum Parsed<'a> {
@@ -44,7 +93,7 @@ pub enum Parsed<'a> {
 
 /// Parses a record body of one of the kinds ingest reads; other opcodes are not parsed at all.
 /// The error says what does not fit.
-pub fn record(opcode: u8, body: &[u8]) -> Result<Parsed<'_>, String> {
+pub fn record(opcode: u8, body: &[u8]) -> Result<Parsed<'_>, ParseError> {
     let mut c = Cursor { buf: body, pos: 0 };
     let parsed = match opcode {
         op::SCHEMA => {
@@ -90,7 +139,7 @@ pub struct ChunkLocation {
     pub message_indexes: Vec<u64>,
 }
 
-pub fn chunk_index_location(body: &[u8]) -> Result<ChunkLocation, String> {
+pub fn chunk_index_location(body: &[u8]) -> Result<ChunkLocation, ParseError> {
     let mut c = Cursor { buf: body, pos: 0 };
     c.bytes(16, "chunk index times")?;
     let (offset, length) = (c.u64()?, c.u64()?);
@@ -112,7 +161,7 @@ pub fn chunk_index_location(body: &[u8]) -> Result<ChunkLocation, String> {
 }
 
 /// The fields of a metadata index that locate its record: (offset, record length).
-pub fn metadata_index_location(body: &[u8]) -> Result<(u64, u64), String> {
+pub fn metadata_index_location(body: &[u8]) -> Result<(u64, u64), ParseError> {
     let mut c = Cursor { buf: body, pos: 0 };
     Ok((c.u64()?, c.u64()?))
 }
@@ -125,7 +174,7 @@ struct ChunkBody<'a> {
     data: &'a [u8],
 }
 
-fn chunk_body(body: &[u8]) -> Result<ChunkBody<'_>, String> {
+fn chunk_body(body: &[u8]) -> Result<ChunkBody<'_>, ParseError> {
     let mut c = Cursor { buf: body, pos: 0 };
     c.bytes(16, "chunk start and end times")?;
     let uncompressed_size = c.u64()?;
@@ -144,95 +193,94 @@ fn chunk_body(body: &[u8]) -> Result<ChunkBody<'_>, String> {
 /// Decompresses a chunk record's body and checks its CRC: its records' bytes, or why the chunk
 /// cannot be read. Never allocates more than the chunk's declared size, which must be within
 /// `max_bytes` and within what its codec can make of its compressed bytes.
-pub fn chunk_records(body: &[u8], max_bytes: u64) -> Result<Vec<u8>, String> {
+pub fn chunk_records(body: &[u8], max_bytes: u64) -> Result<Vec<u8>, ParseError> {
     let chunk = chunk_body(body)?;
     let declared = chunk.uncompressed_size;
     let compressed = chunk.data.len() as u64;
     if declared > max_bytes {
-        return Err(format!(
-            "chunk claims {declared} bytes uncompressed, over the {max_bytes} byte limit (raise [ingest] max_record_mb if the file is sound)"
-        ));
+        return Err(ParseError::OverLimit {
+            declared,
+            limit: max_bytes,
+        });
     }
     let ratio = match chunk.compression.as_str() {
         "" => 1,
         "lz4" => LZ4_MAX_RATIO,
         "zstd" => ZSTD_MAX_RATIO,
-        other => {
-            return Err(format!(
-                "chunk compression {other:?} is not supported (lz4, zstd or none)"
-            ));
-        }
+        other => return Err(ParseError::UnsupportedCompression(other.to_string())),
     };
     let can_be = compressed
         .saturating_mul(ratio)
         .saturating_add(if ratio == 1 { 0 } else { CODEC_SLACK });
     if declared > can_be {
-        return Err(format!(
-            "chunk claims {declared} bytes uncompressed from {compressed} {} bytes, more than the codec can produce: the size field is corrupt",
-            if chunk.compression.is_empty() {
-                "uncompressed"
-            } else {
-                &chunk.compression
-            }
-        ));
+        let codec = match chunk.compression.as_str() {
+            "" => "uncompressed".to_string(),
+            c => c.to_string(),
+        };
+        return Err(ParseError::BeyondCodec {
+            declared,
+            compressed,
+            codec,
+        });
     }
     let out = match chunk.compression.as_str() {
         "" => chunk.data.to_vec(),
         "lz4" => {
-            let decoder = lz4::Decoder::new(chunk.data).map_err(|e| format!("lz4 frame does not start: {e}"))?;
+            let decoder =
+                lz4::Decoder::new(chunk.data).map_err(|source| ParseError::Decompress { codec: "lz4", source })?;
             inflate(decoder, declared, compressed, "lz4")?
         }
         _ => {
-            let decoder =
-                zstd::stream::read::Decoder::with_buffer(chunk.data).map_err(|e| format!("zstd decoder: {e}"))?;
+            let decoder = zstd::stream::read::Decoder::with_buffer(chunk.data)
+                .map_err(|source| ParseError::Decompress { codec: "zstd", source })?;
             inflate(decoder, declared, compressed, "zstd")?
         }
     };
     let crc = crate::reader::crc32(0, &out);
     if chunk.crc != 0 && crc != chunk.crc {
-        return Err(format!(
-            "chunk fails its CRC (saved {:#010x}, computed {crc:#010x})",
-            chunk.crc
-        ));
+        return Err(ParseError::Crc {
+            saved: chunk.crc,
+            computed: crc,
+        });
     }
     Ok(out)
 }
 
 /// Reads at most `declared + 1` bytes out of `decoder`, so a stream longer than its header says
 /// is caught without decoding all of it.
-fn inflate(decoder: impl Read, declared: u64, compressed: u64, codec: &str) -> Result<Vec<u8>, String> {
+fn inflate(decoder: impl Read, declared: u64, compressed: u64, codec: &'static str) -> Result<Vec<u8>, ParseError> {
     let likely = compressed.saturating_mul(LIKELY_RATIO).max(INITIAL_OUTPUT);
     // One byte more than declared, so that reading past the end does not reallocate.
     let mut out = Vec::with_capacity(declared.saturating_add(1).min(likely) as usize);
     decoder
         .take(declared.saturating_add(1))
         .read_to_end(&mut out)
-        .map_err(|e| format!("{codec} data does not decompress: {e}"))?;
+        .map_err(|source| ParseError::Decompress { codec, source })?;
     if out.len() as u64 != declared {
         let got = if out.len() as u64 > declared {
             format!("more than {declared}")
         } else {
             out.len().to_string()
         };
-        return Err(format!(
-            "{codec} data decompresses to {got} bytes, the chunk header says {declared}"
-        ));
+        return Err(ParseError::SizeMismatch { codec, got, declared });
     }
     Ok(out)
 }
 
 /// Splits a chunk's decompressed bytes into (opcode, body) records; the error names the offset
 /// inside the chunk where framing fails.
-pub fn split_records(buf: &[u8]) -> Result<Vec<(u8, &[u8])>, String> {
+pub fn split_records(buf: &[u8]) -> Result<Vec<(u8, &[u8])>, ParseError> {
     let mut out = Vec::new();
     let mut c = Cursor { buf, pos: 0 };
     while c.pos < buf.len() {
         let at = c.pos;
         let opcode = c.bytes(1, "record opcode")?[0];
         let len = c.u64()?;
-        let body = c
-            .bytes(len, "record body")
-            .map_err(|e| format!("record at byte {at} of the chunk (opcode 0x{opcode:02x}): {e}"))?;
+        let body = c.bytes(len, "record body").map_err(|e| ParseError::InChunk {
+            at,
+            opcode,
+            source: Box::new(e),
+        })?;
         out.push((opcode, body));
     }
     Ok(out)
@@ -245,41 +293,41 @@ struct Cursor<'a> {
 }
 
 impl<'a> Cursor<'a> {
-    fn bytes(&mut self, n: u64, what: &str) -> Result<&'a [u8], String> {
+    fn bytes(&mut self, n: u64, what: &'static str) -> Result<&'a [u8], ParseError> {
         let left = self.buf.len() - self.pos;
         let n = usize::try_from(n)
             .ok()
             .filter(|&n| n <= left)
-            .ok_or_else(|| format!("{what} claims {n} bytes, {left} are left"))?;
+            .ok_or(ParseError::TooLong { what, claims: n, left })?;
         let out = &self.buf[self.pos..self.pos + n];
         self.pos += n;
         Ok(out)
     }
 
-    fn array<const N: usize>(&mut self) -> Result<[u8; N], String> {
+    fn array<const N: usize>(&mut self) -> Result<[u8; N], ParseError> {
         let b = self.bytes(N as u64, "a fixed-size field")?;
         Ok(b.try_into().unwrap_or([0; N]))
     }
 
-    fn u16(&mut self) -> Result<u16, String> {
+    fn u16(&mut self) -> Result<u16, ParseError> {
         self.array().map(u16::from_le_bytes)
     }
 
-    fn u32(&mut self) -> Result<u32, String> {
+    fn u32(&mut self) -> Result<u32, ParseError> {
         self.array().map(u32::from_le_bytes)
     }
 
-    fn u64(&mut self) -> Result<u64, String> {
+    fn u64(&mut self) -> Result<u64, ParseError> {
         self.array().map(u64::from_le_bytes)
     }
 
-    fn string(&mut self, what: &str) -> Result<String, String> {
+    fn string(&mut self, what: &'static str) -> Result<String, ParseError> {
         let len = self.u32()?;
         let b = self.bytes(u64::from(len), what)?;
-        String::from_utf8(b.to_vec()).map_err(|_| format!("{what} is not UTF-8"))
+        String::from_utf8(b.to_vec()).map_err(|_| ParseError::NotUtf8 { what })
     }
 
-    fn string_map(&mut self, what: &str) -> Result<BTreeMap<String, String>, String> {
+    fn string_map(&mut self, what: &'static str) -> Result<BTreeMap<String, String>, ParseError> {
         let len = self.u32()?;
         let mut c = Cursor {
             buf: self.bytes(u64::from(len), what)?,
@@ -290,7 +338,7 @@ impl<'a> Cursor<'a> {
             let k = c.string(what)?;
             let v = c.string(what)?;
             if map.insert(k, v).is_some() {
-                return Err(format!("{what} has a key twice"));
+                return Err(ParseError::DuplicateKey { what });
             }
         }
         Ok(map)
@@ -321,11 +369,15 @@ mod tests {
     #[test]
     fn an_impossible_uncompressed_size_is_refused_before_any_allocation() {
         let lz4_frame = [0x04, 0x22, 0x4d, 0x18, 0x60, 0x40, 0x82, 0, 0, 0, 0];
-        let err = chunk_records(&chunk(1 << 40, "lz4", &lz4_frame), u64::MAX).unwrap_err();
+        let err = chunk_records(&chunk(1 << 40, "lz4", &lz4_frame), u64::MAX)
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("more than the codec can produce"), "{err}");
-        let err = chunk_records(&chunk(1 << 40, "lz4", &lz4_frame), 1 << 20).unwrap_err();
+        let err = chunk_records(&chunk(1 << 40, "lz4", &lz4_frame), 1 << 20)
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("over the 1048576 byte limit"), "{err}");
-        let err = chunk_records(&chunk(4, "", b"abc"), 1 << 20).unwrap_err();
+        let err = chunk_records(&chunk(4, "", b"abc"), 1 << 20).unwrap_err().to_string();
         assert!(err.contains("more than the codec"), "{err}");
     }
 
@@ -334,7 +386,7 @@ mod tests {
         let mut body = 7u16.to_le_bytes().to_vec();
         body.extend(u32::MAX.to_le_bytes());
         body.extend(b"abc");
-        let err = record(op::SCHEMA, &body).unwrap_err();
+        let err = record(op::SCHEMA, &body).unwrap_err().to_string();
         assert!(err.contains("schema name claims 4294967295 bytes, 3 are left"), "{err}");
     }
 
@@ -350,7 +402,9 @@ mod tests {
             data
         );
         for wrong in [data.len() as u64 - 1, data.len() as u64 + 1] {
-            let err = chunk_records(&chunk(wrong, "lz4", &frame), 1 << 20).unwrap_err();
+            let err = chunk_records(&chunk(wrong, "lz4", &frame), 1 << 20)
+                .unwrap_err()
+                .to_string();
             assert!(err.contains("the chunk header says"), "{wrong}: {err}");
         }
     }

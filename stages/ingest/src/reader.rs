@@ -740,7 +740,7 @@ fn dispatch(
 /// of them, so a corrupt chunk contributes nothing half-read. Returns whether the chunk was read.
 fn read_chunk(at: u64, body: &[u8], limits: ReadLimits, visit: &mut dyn FnMut(LogEvent<'_>)) -> bool {
     let records = parse::chunk_records(body, limits.max_record_bytes).and_then(|bytes| {
-        let parsed: Result<Vec<Parsed<'_>>, String> = parse::split_records(&bytes)?
+        let parsed: Result<Vec<Parsed<'_>>, parse::ParseError> = parse::split_records(&bytes)?
             .into_iter()
             .map(|(opcode, body)| parse::record(opcode, body))
             .collect();
