@@ -390,6 +390,25 @@ mod tests {
         assert!(err.contains("schema name claims 4294967295 bytes, 3 are left"), "{err}");
     }
 
+    /// The ratio bounds must never refuse a real chunk: zeros are as compressible as data gets.
+    #[test]
+    fn the_most_compressible_chunks_are_within_the_codec_bounds() {
+        let zeros = vec![0u8; 8 << 20];
+        let mut enc = lz4::EncoderBuilder::new().build(Vec::new()).unwrap();
+        std::io::Write::write_all(&mut enc, &zeros).unwrap();
+        let (lz4_frame, r) = enc.finish();
+        r.unwrap();
+        let zstd_frame = zstd::encode_all(&zeros[..], 19).unwrap();
+        for (codec, frame) in [("lz4", lz4_frame), ("zstd", zstd_frame)] {
+            let out = chunk_records(&chunk(zeros.len() as u64, codec, &frame), 256 << 20);
+            assert_eq!(
+                out.map(|o| o.len()).map_err(|e| e.to_string()),
+                Ok(zeros.len()),
+                "{codec}"
+            );
+        }
+    }
+
     #[test]
     fn a_chunk_that_decompresses_to_a_different_size_is_refused() {
         let data = b"hello world, hello world";
