@@ -236,7 +236,7 @@ pub fn chunk_records(body: &[u8], max_bytes: u64) -> Result<Vec<u8>, ParseError>
             inflate(decoder, declared, compressed, "zstd")?
         }
     };
-    let crc = crate::reader::crc32(0, &out);
+    let crc = crc32(0, &out);
     if chunk.crc != 0 && crc != chunk.crc {
         return Err(ParseError::Crc {
             saved: chunk.crc,
@@ -265,6 +265,13 @@ fn inflate(decoder: impl Read, declared: u64, compressed: u64, codec: &'static s
         return Err(ParseError::SizeMismatch { codec, got, declared });
     }
     Ok(out)
+}
+
+/// CRC-32 (IEEE), as MCAP uses, continued from `crc`.
+pub fn crc32(crc: u32, bytes: &[u8]) -> u32 {
+    let mut hasher = crc32fast::Hasher::new_with_initial(crc);
+    hasher.update(bytes);
+    hasher.finalize()
 }
 
 /// Splits a chunk's decompressed bytes into (opcode, body) records; the error names the offset

@@ -382,7 +382,7 @@ impl Index {
         let mut summary = vec![0u8; summary_len as usize];
         file.seek(SeekFrom::Start(summary_start))?;
         file.read_exact(&mut summary)?;
-        if crc != 0 && crc32(crc32(0, &summary), &footer[..25]) != crc {
+        if crc != 0 && parse::crc32(parse::crc32(0, &summary), &footer[..25]) != crc {
             let why =
                 "summary section fails its CRC: its indexes are not used to resynchronise after damage".to_string();
             return Ok(Err((summary_start, why)));
@@ -473,13 +473,6 @@ impl Index {
             .filter(|(_, k)| matches!(k, Known::Chunk(_)))
             .count() as u64
     }
-}
-
-/// CRC-32 (IEEE), as MCAP uses, continued from `crc`.
-pub(crate) fn crc32(crc: u32, bytes: &[u8]) -> u32 {
-    let mut hasher = crc32fast::Hasher::new_with_initial(crc);
-    hasher.update(bytes);
-    hasher.finalize()
 }
 
 struct Framer {
