@@ -242,3 +242,33 @@ fn bad_input_gives_a_one_line_error() {
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("invalid configuration"));
 }
+
+#[test]
+fn check_lists_a_source_ingest_quarantined_and_exits_non_zero() {
+    use ropeline_ingest::synth::{SynthSpec, write_synthetic_log};
+    let dir = tempfile::tempdir().unwrap();
+    let store = dir.path().join("store");
+    let log = dir.path().join("bad.mcap");
+    let spec = SynthSpec {
+        actions: 4,
+        ..Default::default()
+    };
+    write_synthetic_log(&log, &spec).unwrap();
+    // The same panic on two runs quarantines the file.
+    let panic_on = [("ROPELINE_FAILPOINT", "ingest.read.panic:bad.mcap")];
+    for _ in 0..2 {
+        let out = ropeline_env(&store, &["ingest", log.to_str().unwrap()], &panic_on);
+        assert_eq!(out.status.code(), Some(3), "{}", String::from_utf8_lossy(&out.stderr));
+    }
+    let out = ropeline(&store, &["store", "check"]);
+    assert_eq!(out.status.code(), Some(3));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("quarantined source bad.mcap") && text.contains("panic: injected") && text.contains("--force"),
+        "{text}"
+    );
+    let json = ropeline(&store, &["store", "check", "--json"]);
+    let json: serde_json::Value = serde_json::from_slice(&json.stdout).unwrap();
+    assert_eq!(json["quarantined_sources"].as_array().unwrap().len(), 1, "{json}");
+    assert!(json["problems"].as_array().unwrap().is_empty(), "the store's files are sound: {json}");
+}

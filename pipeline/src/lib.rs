@@ -21,6 +21,15 @@ pub enum Outcome {
 }
 
 impl Outcome {
+    /// `Success` when nothing was found wrong, else `ProblemsFound`.
+    pub fn clean_if(clean: bool) -> Self {
+        if clean {
+            Outcome::Success
+        } else {
+            Outcome::ProblemsFound
+        }
+    }
+
     pub fn exit_code(self) -> u8 {
         match self {
             Outcome::Success => 0,

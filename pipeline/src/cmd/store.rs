@@ -227,8 +227,12 @@ fn check(store: &Store, snapshot: Option<u64>, json: bool) -> Result<Outcome> {
     let report = store
         .check(id)
         .with_context(|| format!("checking snapshot {id} of {}", store.root()))?;
+    // Sources ingest gave up on are no damage to the store's files, but they need a person.
+    let quarantined = ropeline_ingest::quarantine_lines(&store.snapshot(id)?);
     if json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        let mut value = serde_json::to_value(&report)?;
+        value["quarantined_sources"] = serde_json::json!(quarantined);
+        println!("{}", serde_json::to_string_pretty(&value)?);
     } else if report.is_ok() {
         println!(
             "snapshot {id}: {} files, {} verified: hashes, sizes, schemas and row counts match the manifest",
@@ -246,11 +250,8 @@ fn check(store: &Store, snapshot: Option<u64>, json: bool) -> Result<Outcome> {
         }
         println!("restore the listed files from a backup, or re-run the job that wrote them with --force");
     }
-    Ok(if report.is_ok() {
-        Outcome::Success
-    } else {
-        Outcome::ProblemsFound
-    })
+    quarantined.iter().filter(|_| !json).for_each(|line| println!("{line}"));
+    Ok(Outcome::clean_if(report.is_ok() && quarantined.is_empty()))
 }
 
 fn snapshots(store: &Store, json: bool) -> Result<Outcome> {

@@ -39,4 +39,5 @@ pub use quality::{QualitySummary, quality_summary};
 pub use report::{Damage, DamageKind, FileReport, FileStatus, RunReport};
 pub use run::{
     Failure, INGESTED_PREFIX, IngestOptions, OPERATION, Progress, SOURCE_TAG, failed_sources, ingest, ingested_sources,
+    quarantine_lines,
 };

@@ -10,7 +10,7 @@ use crossbeam_channel::{Receiver, Sender};
 use rayon::prelude::*;
 use ropeline_schemas::Table;
 use ropeline_schemas::rows::{EpisodeRow, FrameRow, TransitionRow};
-use ropeline_store::{Store, Transaction};
+use ropeline_store::{Snapshot, Store, Transaction};
 
 use crate::config::IngestConfig;
 use crate::cut::{Cutter, Rows};
@@ -109,6 +109,7 @@ pub fn ingest(
                 } else if let Some(Failure {
                     quarantined: true,
                     failure,
+                    ..
                 }) = failed.get(&hash).filter(|_| !opts.force)
                 {
                     seen.insert(hash.clone(), name.clone());
@@ -170,6 +171,8 @@ pub fn ingested_sources(store: &Store) -> Result<BTreeMap<String, String>, Inges
 /// How a source's last read failed, from its `ingested/` annotation.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Failure {
+    /// The source's file name when it was read.
+    pub file_name: String,
     /// `io: ...` or `panic: ...` (see [`FileReport::failure`]).
     pub failure: String,
     /// It failed the same way twice and is not read again without `--force`.
@@ -179,8 +182,26 @@ pub struct Failure {
 /// Sources of the latest snapshot whose last read failed, by content hash; the quarantined ones
 /// are what `store check` and the ingest report list as needing a person.
 pub fn failed_sources(store: &Store) -> Result<BTreeMap<String, Failure>, IngestError> {
-    let snapshot = store.latest_snapshot()?;
-    Ok(snapshot
+    Ok(failures_in(&store.latest_snapshot()?))
+}
+
+/// One line per source of `snapshot` that ingest quarantined, saying what to do about it; for
+/// `store check`.
+pub fn quarantine_lines(snapshot: &Snapshot) -> Vec<String> {
+    failures_in(snapshot)
+        .into_iter()
+        .filter(|(_, f)| f.quarantined)
+        .map(|(hash, f)| {
+            format!(
+                "quarantined source {} (BLAKE3 {hash}): {}; ingest does not read it again: replace or remove the file, or re-ingest it with --force",
+                f.file_name, f.failure
+            )
+        })
+        .collect()
+}
+
+fn failures_in(snapshot: &Snapshot) -> BTreeMap<String, Failure> {
+    snapshot
         .manifest()
         .annotations
         .iter()
@@ -188,6 +209,11 @@ pub fn failed_sources(store: &Store) -> Result<BTreeMap<String, Failure>, Ingest
             let hash = k.strip_prefix(INGESTED_PREFIX)?;
             let v: serde_json::Value = serde_json::from_str(v).ok()?;
             let failure = Failure {
+                file_name: v
+                    .get("file_name")
+                    .and_then(serde_json::Value::as_str)
+                    .unwrap_or("")
+                    .to_string(),
                 failure: v.get("failure")?.as_str()?.to_string(),
                 quarantined: v
                     .get("quarantined")
@@ -196,7 +222,7 @@ pub fn failed_sources(store: &Store) -> Result<BTreeMap<String, Failure>, Ingest
             };
             Some((hash.to_string(), failure))
         })
-        .collect())
+        .collect()
 }
 
 fn quarantined_report(name: String, hash: String, bytes: u64, failure: &str) -> FileReport {
