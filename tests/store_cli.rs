@@ -255,9 +255,14 @@ fn check_lists_a_source_ingest_quarantined_and_exits_non_zero() {
     };
     write_synthetic_log(&log, &spec).unwrap();
     // The same panic on two runs quarantines the file.
-    let panic_on = [("ROPELINE_FAILPOINT", "ingest.read.panic:bad.mcap")];
+    // Job logs and locks away from the checkout (the default is relative to the working folder).
+    let jobs = dir.path().join("jobs");
+    let env = [
+        ("ROPELINE_FAILPOINT", "ingest.read.panic:bad.mcap"),
+        ("ROPELINE_JOBS_DIR", jobs.to_str().unwrap()),
+    ];
     for _ in 0..2 {
-        let out = ropeline_env(&store, &["ingest", log.to_str().unwrap()], &panic_on);
+        let out = ropeline_env(&store, &["ingest", "--no-progress", log.to_str().unwrap()], &env);
         assert_eq!(out.status.code(), Some(3), "{}", String::from_utf8_lossy(&out.stderr));
     }
     let out = ropeline(&store, &["store", "check"]);
