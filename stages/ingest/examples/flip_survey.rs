@@ -2,8 +2,9 @@
 //! flipped each, ingests every copy in a child process of its own (so an abort is seen, not
 //! suffered) and counts the copies that abort, panic, or lose more than the damaged chunk.
 //!
-//! `cargo run -p ropeline-ingest --example flip_survey -- <dir> [copies]`: `copies` flips at
-//! seeded random places (200 by default), then every 7th bit of the record and chunk headers.
+//! `cargo run -p ropeline-ingest --example flip_survey -- <dir> [copies] [log]`: `copies` flips at
+//! seeded random places (200 by default), then every 7th bit of the record and chunk headers. With
+//! `log` (a collector's log, say), that log is surveyed instead, at random places only.
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
@@ -29,7 +30,11 @@ fn main() {
         chunk_bytes: 64 << 10,
         ..Default::default()
     };
-    write_synthetic_log(&intact, &spec).unwrap();
+    let given = args.get(3).map(PathBuf::from);
+    match &given {
+        Some(log) => drop(std::fs::copy(log, &intact).unwrap()),
+        None => drop(write_synthetic_log(&intact, &spec).unwrap()),
+    }
     let layout = LogLayout::of(&intact).unwrap();
     let bytes = std::fs::read(&intact).unwrap();
     let all = match run_child(&intact) {
@@ -47,7 +52,9 @@ fn main() {
         .map(|_| (rng.next_u64() % bytes.len() as u64, (rng.next_u64() % 8) as u8))
         .collect();
     survey("random places", &random, &dir, &bytes, &layout, &all);
-    survey("header bits", &header_bits(&layout), &dir, &bytes, &layout, &all);
+    if given.is_none() {
+        survey("header bits", &header_bits(&layout), &dir, &bytes, &layout, &all);
+    }
 }
 
 /// Every bit of the magic, of each record's opcode and length, and of each chunk's header fields.
