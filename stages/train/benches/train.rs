@@ -7,7 +7,7 @@
 use std::time::Instant;
 
 use burn::nn::loss::CrossEntropyLossConfig;
-use burn::optim::{AdamConfig, GradientsParams};
+use burn::optim::AdamConfig;
 use burn::tensor::{Device, Distribution, Int, Tensor};
 use ropeline_schemas::ImageSize;
 use ropeline_schemas::policy::Observation;
@@ -43,11 +43,11 @@ fn train_samples_per_s(cfg: &ModelConfig, batch: usize, steps: usize) -> f64 {
     let (b, a) = (img(), img());
     let (p, t, l) = (labels(400), labels(36), labels(10));
     let mut step = |net: InverseNet| {
-        let logits = net.forward_teacher(b.clone(), a.clone(), p.clone(), t.clone());
+        let (logits, tape) = net.forward_teacher(b.clone(), a.clone(), p.clone(), t.clone());
         let loss = loss_fn.forward(logits.pick, p.clone())
             + loss_fn.forward(logits.theta, t.clone())
             + loss_fn.forward(logits.length, l.clone());
-        let grads = GradientsParams::from_grads(loss.backward(), &net);
+        let grads = tape.gradients(loss, &net).expect("the stream's gradients");
         optim.step(1e-4, net, grads)
     };
     net = step(net); // warm-up

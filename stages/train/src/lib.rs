@@ -9,6 +9,7 @@
 pub mod card;
 pub mod checkpoint;
 pub mod config;
+pub mod conv_stack;
 pub mod inference;
 pub mod input;
 pub mod metrics;
@@ -39,6 +40,9 @@ pub enum TrainError {
     /// A card, checkpoint state or weights file could not be replaced.
     #[error(transparent)]
     Write(#[from] ropeline_store::fsutil::AtomicWriteError),
+    /// The stream's convolutions and their gradient disagree on a size: a bug, not bad input.
+    #[error("the stream's convolutions: {0}; this is a bug in ropeline-train, please report it")]
+    Convolution(#[from] conv_stack::StackError),
 }
 
 pub type Result<T> = std::result::Result<T, TrainError>;

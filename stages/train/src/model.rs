@@ -11,10 +11,13 @@ use burn::module::Module;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
 use burn::nn::{Linear, LinearConfig, PaddingConfig2d};
+use burn::optim::GradientsParams;
 use burn::tensor::activation::elu;
-use burn::tensor::{Device, Int, Tensor};
+use burn::tensor::{Device, Int, Tensor, TensorData};
 use ropeline_schemas::action::{LENGTH_BINS, PICK_CLASSES, THETA_BINS};
 use serde::{Deserialize, Serialize};
+
+use crate::conv_stack::{ConvStack, LayerParams, LayerShape, Tape};
 
 /// ELU's α, as in the paper's reference implementation.
 const ELU_ALPHA: f64 = 1.0;
@@ -174,8 +177,38 @@ impl Stream {
         Self { convs, pools, fc }
     }
 
-    /// `[batch, 3, side, side]` → `[batch, feature_dim]`.
-    fn forward(&self, mut x: Tensor<4>) -> Tensor<2> {
+    /// `[batch, 3, side, side]` → `[batch, feature_dim]`, without a tape (inference).
+    fn forward(&self, x: Tensor<4>) -> Tensor<2> {
+        self.forward_taped(x, false).0
+    }
+
+    /// The features, and the convolutions' tape when `train` and the stream is trainable.
+    ///
+    /// The convolutions run in [`ConvStack`]; an input the stack cannot take (another side than
+    /// the model was built for) goes through burn's `Conv2d` instead, autodiff and all.
+    fn forward_taped(&self, x: Tensor<4>, train: bool) -> (Tensor<2>, Option<ConvTape>) {
+        let [images, _, side, _] = x.dims();
+        let Some(stack) = self.conv_stack(side) else {
+            return (self.forward_reference(x), None);
+        };
+        let keep_tape = train && self.convs.iter().all(|c| c.weight.is_require_grad());
+        let device = x.device();
+        let input = to_f32_vec(x.into_data());
+        let Ok((maps, tape)) = stack.forward(images, &input, keep_tape) else {
+            let x = Tensor::<4>::from_data(TensorData::new(input, [images, 3, side, side]), &device);
+            return (self.forward_reference(x), None);
+        };
+        let width = stack.output_len();
+        let maps = Tensor::<2>::from_data(TensorData::new(maps, [images, width]), &device);
+        let maps = if keep_tape { maps.require_grad() } else { maps };
+        let features = elu(self.fc.forward(maps.clone()), ELU_ALPHA);
+        let tape = tape.map(|tape| ConvTape { stack, tape, maps });
+        (features, tape)
+    }
+
+    /// The same function through burn's `Conv2d` and `MaxPool2d` modules: the reference the
+    /// [`ConvStack`] is tested against, and the path for inputs it does not take.
+    pub fn forward_reference(&self, mut x: Tensor<4>) -> Tensor<2> {
         for (conv, pool) in self.convs.iter().zip(&self.pools) {
             x = elu(conv.forward(x), ELU_ALPHA);
             if let Some(pool) = pool {
@@ -183,6 +216,113 @@ impl Stream {
             }
         }
         elu(self.fc.forward(x.flatten(1, 3)), ELU_ALPHA)
+    }
+
+    /// The convolutions as a [`ConvStack`] for `side × side` inputs with the current weights, or
+    /// `None` where a layer is not one the stack runs (asymmetric padding, dilation, groups).
+    fn conv_stack(&self, side: usize) -> Option<ConvStack> {
+        let mut shapes = Vec::with_capacity(self.convs.len());
+        let mut params = Vec::with_capacity(self.convs.len());
+        let mut side_in = side;
+        for (conv, pool) in self.convs.iter().zip(&self.pools) {
+            let [cout, cin, ky, kx] = conv.weight.dims();
+            let PaddingConfig2d::Explicit(top, left, bottom, right) = conv.padding else {
+                return None;
+            };
+            let symmetric = [left, bottom, right].iter().all(|&p| p == top);
+            let plain = conv.stride[0] == conv.stride[1] && conv.dilation == [1, 1] && conv.groups == 1;
+            let pool_ok = pool.as_ref().is_none_or(is_alexnet_pool);
+            if ky != kx || !symmetric || !plain || !pool_ok {
+                return None;
+            }
+            let shape = LayerShape {
+                cin,
+                cout,
+                kernel: ky,
+                stride: conv.stride[0],
+                padding: top,
+                side_in,
+                max_pool: pool.is_some(),
+            };
+            if side_in + 2 * top < ky || (shape.max_pool && shape.side_conv() < 3) {
+                return None;
+            }
+            side_in = shape.side_out();
+            shapes.push(shape);
+            params.push(LayerParams {
+                weight: to_f32_vec(conv.weight.val().into_data()),
+                bias: conv
+                    .bias
+                    .as_ref()
+                    .map_or_else(|| vec![0.0; cout], |b| to_f32_vec(b.val().into_data())),
+            });
+        }
+        ConvStack::new(&shapes, &params).ok()
+    }
+}
+
+/// burn's pool as the stack runs it: 3×3, stride 2, no padding, floor.
+fn is_alexnet_pool(pool: &MaxPool2d) -> bool {
+    pool.kernel_size == [3, 3]
+        && pool.stride == [2, 2]
+        && pool.dilation == [1, 1]
+        && !pool.ceil_mode
+        && matches!(
+            pool.padding,
+            PaddingConfig2d::Valid | PaddingConfig2d::Explicit(0, 0, 0, 0)
+        )
+}
+
+fn to_f32_vec(data: TensorData) -> Vec<f32> {
+    data.convert::<f32>().try_into_vec::<f32>().unwrap_or_default()
+}
+
+/// The stream convolutions' part of a training step's backward pass: their output entered
+/// burn's graph as a leaf (`maps`), so burn stops there and [`ConvStack::backward`] goes on.
+#[derive(Debug)]
+struct ConvTape {
+    stack: ConvStack,
+    tape: Tape,
+    maps: Tensor<2>,
+}
+
+/// What a training forward pass leaves for [`StreamTape::gradients`].
+#[derive(Debug)]
+pub struct StreamTape {
+    conv: Option<ConvTape>,
+}
+
+impl StreamTape {
+    /// Every trainable parameter's gradient of `loss`: burn's autodiff down to the stream's
+    /// convolutions, then the convolutions' own backward pass.
+    pub fn gradients(
+        self,
+        loss: Tensor<1>,
+        net: &InverseNet,
+    ) -> Result<GradientsParams, crate::conv_stack::StackError> {
+        let mut grads = loss.backward();
+        let mut params = GradientsParams::from_module(&mut grads, net);
+        let Some(ConvTape { stack, tape, maps }) = self.conv else {
+            return Ok(params);
+        };
+        let Some(grad_maps) = maps.grad(&grads) else {
+            return Ok(params);
+        };
+        let device = grad_maps.device();
+        let layer_grads = stack.backward(tape, &to_f32_vec(grad_maps.into_data()))?;
+        for (conv, g) in net.stream.convs.iter().zip(layer_grads) {
+            params.register(
+                conv.weight.id,
+                Tensor::<4>::from_data(TensorData::new(g.weight, conv.weight.dims()), &device),
+            );
+            if let Some(bias) = &conv.bias {
+                params.register(
+                    bias.id,
+                    Tensor::<1>::from_data(TensorData::new(g.bias, bias.dims()), &device),
+                );
+            }
+        }
+        Ok(params)
     }
 }
 
@@ -246,9 +386,22 @@ impl InverseNet {
 
     /// The joint feature of a batch of (before, after) pairs, each `[batch, 3, side, side]`.
     pub fn joint_features(&self, before: Tensor<4>, after: Tensor<4>) -> Tensor<2> {
+        self.joint_features_taped(before, after, false).0
+    }
+
+    fn joint_features_taped(&self, before: Tensor<4>, after: Tensor<4>, train: bool) -> (Tensor<2>, StreamTape) {
         let batch = before.dims()[0];
         // One pass of the stream over both images keeps the weights tied by construction.
-        let both = self.stream.forward(Tensor::cat(vec![before, after], 0));
+        let (both, conv) = self.stream.forward_taped(Tensor::cat(vec![before, after], 0), train);
+        let a = both.clone().narrow(0, 0, batch);
+        let b = both.narrow(0, batch, batch);
+        (self.joint_only(a, b), StreamTape { conv })
+    }
+
+    /// The joint feature through burn's own convolution modules ([`Stream::forward_reference`]).
+    pub fn joint_features_reference(&self, before: Tensor<4>, after: Tensor<4>) -> Tensor<2> {
+        let batch = before.dims()[0];
+        let both = self.stream.forward_reference(Tensor::cat(vec![before, after], 0));
         let a = both.clone().narrow(0, 0, batch);
         let b = both.narrow(0, batch, batch);
         self.joint_only(a, b)
@@ -280,15 +433,34 @@ impl InverseNet {
             .forward(Tensor::cat(vec![joint, pick_one_hot, theta_one_hot], 1))
     }
 
-    /// Training: the later heads see the true earlier bins.
+    /// Training: the later heads see the true earlier bins. The gradients of a loss of these
+    /// logits come from [`StreamTape::gradients`], not from `loss.backward()` alone, which would
+    /// miss the stream's convolutions.
     pub fn forward_teacher(
         &self,
         before: Tensor<4>,
         after: Tensor<4>,
         pick: Tensor<1, Int>,
         theta: Tensor<1, Int>,
+    ) -> (Logits, StreamTape) {
+        let (joint, tape) = self.joint_features_taped(before, after, true);
+        (self.teacher_heads(joint, pick, theta), tape)
+    }
+
+    /// [`Self::forward_teacher`] through burn's own convolution modules: `loss.backward()` alone
+    /// gives every gradient. The reference the fast path is tested against.
+    pub fn forward_teacher_reference(
+        &self,
+        before: Tensor<4>,
+        after: Tensor<4>,
+        pick: Tensor<1, Int>,
+        theta: Tensor<1, Int>,
     ) -> Logits {
-        let joint = self.joint_features(before, after);
+        let joint = self.joint_features_reference(before, after);
+        self.teacher_heads(joint, pick, theta)
+    }
+
+    fn teacher_heads(&self, joint: Tensor<2>, pick: Tensor<1, Int>, theta: Tensor<1, Int>) -> Logits {
         let pick_oh = pick.one_hot::<2>(PICK_CLASSES as usize).float();
         let theta_oh = theta.one_hot::<2>(THETA_BINS as usize).float();
         Logits {
@@ -323,5 +495,150 @@ impl InverseNet {
     pub fn set_stream_trainable(mut self, trainable: bool) -> Self {
         self.stream = self.stream.set_require_grad(trainable);
         self
+    }
+}
+
+#[cfg(test)]
+mod conv_stack_tests {
+    //! The fast path ([`ConvStack`]) against burn's own modules: the same features, and the same
+    //! gradient for every parameter, on the `cpu` preset and on a pooled stream like the paper's.
+    use burn::nn::loss::CrossEntropyLossConfig;
+    use burn::tensor::Distribution;
+
+    use super::*;
+
+    fn pooled() -> ModelConfig {
+        let c = ConvSpec::new;
+        ModelConfig {
+            name: "pooled".into(),
+            input_size: 27,
+            convs: vec![c(6, 5, 2, 1).pooled(), c(8, 3, 1, 1)],
+            feature_dim: 16,
+            hidden_dim: 24,
+        }
+    }
+
+    fn values(t: Tensor<2>) -> Vec<f32> {
+        to_f32_vec(t.into_data())
+    }
+
+    fn assert_close(what: &str, fast: &[f32], reference: &[f32]) {
+        assert_eq!(fast.len(), reference.len(), "{what}: lengths differ");
+        let scale = reference.iter().fold(0f32, |m, v| m.max(v.abs())).max(1e-6);
+        let worst = fast
+            .iter()
+            .zip(reference)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0f32, f32::max);
+        assert!(
+            worst <= 1e-4 * scale,
+            "{what}: fast and reference differ by {worst} (largest value {scale})"
+        );
+        assert!(scale > 1e-6, "{what}: all zero, the comparison says nothing");
+    }
+
+    fn images(cfg: &ModelConfig, batch: usize, device: &Device) -> Tensor<4> {
+        let side = cfg.input_size as usize;
+        Tensor::<4>::random([batch, 3, side, side], Distribution::Uniform(-0.5, 0.5), device)
+    }
+
+    #[test]
+    fn the_stack_gives_burns_features() {
+        let device = Device::flex();
+        for cfg in [ModelConfig::cpu(), pooled()] {
+            device.seed(3);
+            let net = InverseNet::new(&cfg, &device);
+            assert!(
+                net.stream.conv_stack(cfg.input_size as usize).is_some(),
+                "{}: not on the fast path",
+                cfg.name
+            );
+            let x = images(&cfg, 5, &device);
+            let fast = values(net.image_features(x.clone()));
+            let reference = values(net.stream.forward_reference(x));
+            assert_close(&cfg.name, &fast, &reference);
+        }
+    }
+
+    #[test]
+    fn the_stack_gives_burns_gradients_for_every_parameter() {
+        let device = Device::flex().autodiff();
+        for cfg in [ModelConfig::cpu(), pooled()] {
+            device.seed(5);
+            let net = InverseNet::new(&cfg, &device);
+            let batch = 4;
+            let (b, a) = (images(&cfg, batch, &device), images(&cfg, batch, &device));
+            let ints = |k: i64| {
+                Tensor::<1, Int>::from_data(
+                    TensorData::new((0..batch as i64).map(|i| (i * 7) % k).collect(), [batch]),
+                    &device,
+                )
+            };
+            let (pick, theta, length) = (ints(400), ints(36), ints(10));
+            let loss_fn = CrossEntropyLossConfig::new().init(&device);
+            let loss_of = |l: Logits| {
+                loss_fn.forward(l.pick, pick.clone())
+                    + loss_fn.forward(l.theta, theta.clone())
+                    + loss_fn.forward(l.length, length.clone())
+            };
+
+            let (logits, tape) = net.forward_teacher(b.clone(), a.clone(), pick.clone(), theta.clone());
+            assert!(tape.conv.is_some(), "{}: training did not take the fast path", cfg.name);
+            let fast = tape.gradients(loss_of(logits), &net).unwrap();
+            let logits = net.forward_teacher_reference(b, a, pick.clone(), theta.clone());
+            let reference = GradientsParams::from_grads(loss_of(logits).backward(), &net);
+
+            for (i, conv) in net.stream.convs.iter().enumerate() {
+                let (f, r) = (
+                    fast.get::<4>(conv.weight.id).unwrap(),
+                    reference.get::<4>(conv.weight.id).unwrap(),
+                );
+                assert_close(
+                    &format!("{} conv {i} weight", cfg.name),
+                    &to_f32_vec(f.into_data()),
+                    &to_f32_vec(r.into_data()),
+                );
+                let bias = conv.bias.as_ref().unwrap();
+                let (f, r) = (fast.get::<1>(bias.id).unwrap(), reference.get::<1>(bias.id).unwrap());
+                assert_close(
+                    &format!("{} conv {i} bias", cfg.name),
+                    &to_f32_vec(f.into_data()),
+                    &to_f32_vec(r.into_data()),
+                );
+            }
+            for (name, linear) in [
+                ("stream fc", &net.stream.fc),
+                ("joint1", &net.joint1),
+                ("pick", &net.pick),
+            ] {
+                let (f, r) = (
+                    fast.get::<2>(linear.weight.id).unwrap(),
+                    reference.get::<2>(linear.weight.id).unwrap(),
+                );
+                assert_close(&format!("{} {name}", cfg.name), &values(f), &values(r));
+            }
+            assert_eq!(
+                fast.len(),
+                reference.len(),
+                "{}: not every parameter has a gradient",
+                cfg.name
+            );
+        }
+    }
+
+    #[test]
+    fn a_frozen_stream_gets_no_convolution_gradients() {
+        let device = Device::flex().autodiff();
+        let cfg = ModelConfig::cpu();
+        device.seed(1);
+        let net = InverseNet::new(&cfg, &device).set_stream_trainable(false);
+        let (b, a) = (images(&cfg, 2, &device), images(&cfg, 2, &device));
+        let zeros = Tensor::<1, Int>::zeros([2], &device);
+        let (logits, tape) = net.forward_teacher(b, a, zeros.clone(), zeros.clone());
+        assert!(tape.conv.is_none());
+        let loss = CrossEntropyLossConfig::new().init(&device).forward(logits.pick, zeros);
+        let grads = tape.gradients(loss, &net).unwrap();
+        assert!(grads.get::<4>(net.stream.convs[0].weight.id).is_none());
+        assert!(grads.get::<2>(net.pick.weight.id).is_some());
     }
 }

@@ -10,7 +10,7 @@ use std::time::Instant;
 
 use burn::module::Module;
 use burn::nn::loss::CrossEntropyLossConfig;
-use burn::optim::{AdamConfig, GradientsParams};
+use burn::optim::AdamConfig;
 use burn::tensor::{Device, Tensor};
 use ropeline_schemas::action::{PICK_CLASSES, THETA_BINS};
 use ropeline_schemas::{DiscreteAction, LengthBin, PickClass, Split, ThetaBin};
@@ -120,7 +120,7 @@ pub fn train(
                 net = net.set_stream_trainable(state.global_step == cfg.freeze_stream_steps);
             }
             let (b, a, pick, theta, length) = batch.tensors(side, &device);
-            let logits = net.forward_teacher(b, a, pick.clone(), theta.clone());
+            let (logits, tape) = net.forward_teacher(b, a, pick.clone(), theta.clone());
             let lp = loss_fn.forward(logits.pick, pick);
             let lt = loss_fn.forward(logits.theta, theta);
             let ll = loss_fn.forward(logits.length, length);
@@ -130,7 +130,7 @@ pub fn train(
                 length: scalar(&ll),
             };
             let loss = lp + lt + ll;
-            let grads = GradientsParams::from_grads(loss.backward(), &net);
+            let grads = tape.gradients(loss, &net)?;
             net = optim.step(cfg.learning_rate, net, grads);
 
             state.step_in_epoch += 1;
