@@ -7,7 +7,7 @@
 use std::time::Instant;
 
 use burn::nn::loss::CrossEntropyLossConfig;
-use burn::optim::AdamConfig;
+use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, Distribution, Int, Tensor};
 use ropeline_schemas::ImageSize;
 use ropeline_schemas::policy::Observation;
@@ -26,7 +26,29 @@ fn matmul_gflops(device: &Device, n: usize) -> f64 {
     2.0 * (n * n * n) as f64 * reps as f64 / t.elapsed().as_secs_f64() / 1e9
 }
 
-fn train_samples_per_s(cfg: &ModelConfig, batch: usize, steps: usize) -> f64 {
+/// How a training step runs the stream's convolutions.
+#[derive(Clone, Copy)]
+enum Convolutions {
+    /// `ConvStack`, as `ropeline train` runs them.
+    Stack,
+    /// burn's `Conv2d` modules and autodiff (`forward_teacher_reference`), the same function.
+    Burn,
+}
+
+/// This process's CPU time so far (user + system, every thread), from `/proc/self/stat`; `None`
+/// off Linux. Samples per CPU-second compare two code paths fairly on a machine shared with
+/// other work, where wall time also counts the other work's share of the cores.
+fn cpu_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the parenthesised command name; utime and stime are the 14th and 15th.
+    let rest = stat.rsplit_once(')')?.1;
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: f64 = fields.get(11)?.parse::<f64>().ok()? + fields.get(12)?.parse::<f64>().ok()?;
+    Some(ticks / 100.0)
+}
+
+/// Training throughput: samples per wall-clock second and per CPU-second.
+fn train_samples_per_s(cfg: &ModelConfig, batch: usize, steps: usize, convs: Convolutions) -> (f64, Option<f64>) {
     let device = Device::flex().autodiff();
     device.seed(0);
     let mut net = InverseNet::new(cfg, &device);
@@ -43,20 +65,32 @@ fn train_samples_per_s(cfg: &ModelConfig, batch: usize, steps: usize) -> f64 {
     let (b, a) = (img(), img());
     let (p, t, l) = (labels(400), labels(36), labels(10));
     let mut step = |net: InverseNet| {
-        let (logits, tape) = net.forward_teacher(b.clone(), a.clone(), p.clone(), t.clone());
-        let loss = loss_fn.forward(logits.pick, p.clone())
-            + loss_fn.forward(logits.theta, t.clone())
-            + loss_fn.forward(logits.length, l.clone());
-        let grads = tape.gradients(loss, &net).expect("the stream's gradients");
+        let loss_of = |logits: ropeline_train::model::Logits| {
+            loss_fn.forward(logits.pick, p.clone())
+                + loss_fn.forward(logits.theta, t.clone())
+                + loss_fn.forward(logits.length, l.clone())
+        };
+        let grads = match convs {
+            Convolutions::Stack => {
+                let (logits, tape) = net.forward_teacher(b.clone(), a.clone(), p.clone(), t.clone());
+                tape.gradients(loss_of(logits), &net).expect("the stream's gradients")
+            }
+            Convolutions::Burn => {
+                let logits = net.forward_teacher_reference(b.clone(), a.clone(), p.clone(), t.clone());
+                GradientsParams::from_grads(loss_of(logits).backward(), &net)
+            }
+        };
         optim.step(1e-4, net, grads)
     };
     net = step(net); // warm-up
-    let start = Instant::now();
+    let (start, cpu_start) = (Instant::now(), cpu_seconds());
     for _ in 0..steps {
         net = step(net);
     }
     drop(net);
-    (steps * batch) as f64 / start.elapsed().as_secs_f64()
+    let samples = (steps * batch) as f64;
+    let per_cpu_s = cpu_start.zip(cpu_seconds()).map(|(a, b)| samples / (b - a).max(1e-3));
+    (samples / start.elapsed().as_secs_f64(), per_cpu_s)
 }
 
 fn predictions_per_s(cfg: &ModelConfig, batch: usize, reps: usize) -> f64 {
@@ -83,7 +117,7 @@ fn main() {
         (ModelConfig::cpu(), 128, 4),
         (ModelConfig::paper(), 8, 2),
     ] {
-        let rate = train_samples_per_s(&cfg, batch, steps);
+        let (rate, _) = train_samples_per_s(&cfg, batch, steps, Convolutions::Stack);
         // A training step costs about three forward passes (forward, and backward's two products).
         let gflops = rate * 3.0 * 2.0 * cfg.forward_macs_per_pair() as f64 / 1e9;
         println!(
@@ -94,7 +128,20 @@ fn main() {
             gflops / peak
         );
     }
+    // The same steps with burn's own convolutions: what the hand-written stack buys, same run.
     let cpu = ModelConfig::cpu();
+    let (stack, stack_cpu) = train_samples_per_s(&cpu, 32, 12, Convolutions::Stack);
+    let (burn, burn_cpu) = train_samples_per_s(&cpu, 32, 12, Convolutions::Burn);
+    println!(
+        "train `cpu` batch 32, convolutions through burn's Conv2d: {burn:.1} samples/s; through ConvStack: {stack:.1} samples/s = {:.2}×",
+        stack / burn
+    );
+    if let (Some(s), Some(b)) = (stack_cpu, burn_cpu) {
+        println!(
+            "  per CPU-second (fair on a shared machine): burn {b:.1}, ConvStack {s:.1} samples = {:.2}×",
+            s / b
+        );
+    }
     for batch in [1, 32] {
         let rate = predictions_per_s(&cpu, batch, if batch == 1 { 50 } else { 10 });
         let gflops = rate * 2.0 * cpu.forward_macs_per_pair() as f64 / 1e9;

@@ -114,7 +114,9 @@ pub struct Tape {
 
 #[derive(Debug)]
 struct LayerTape {
-    columns: Vec<f32>,
+    /// The layer's input, channels-last; the backward pass rebuilds the columns from it, which
+    /// costs less than keeping them (a 3×3, stride-2 layer has 2.25 times as many).
+    input: Vec<f32>,
     /// The activation after ELU, before the pool.
     activation: Vec<f32>,
     /// For each pooled value, the index of its maximum in `activation`.
@@ -213,11 +215,9 @@ impl ConvStack {
         let mut x = channels_first_to_last(input, images, first.cin, first.side_in);
         let mut tapes = Vec::with_capacity(self.layers.len());
         for layer in &self.layers {
-            let (out, tape) = layer.forward(images, &x);
+            let (out, tape) = layer.forward(images, x, keep_tape);
             x = out;
-            if keep_tape {
-                tapes.push(tape);
-            }
+            tapes.extend(tape);
         }
         let last = self.layers[self.layers.len() - 1].shape;
         let out = channels_last_to_first(&x, images, last.cout, last.side_out());
@@ -252,23 +252,27 @@ impl ConvStack {
 }
 
 impl Layer {
-    fn forward(&self, images: usize, input: &[f32]) -> (Vec<f32>, LayerTape) {
-        let s = self.shape;
-        let taps = s.taps();
-        let mut columns = vec![0.0f32; images * s.rows_per_image() * taps];
-        columns
-            .par_chunks_mut(s.rows_per_image() * taps)
-            .zip(input.par_chunks(s.side_in * s.side_in * s.cin))
-            .for_each(|(cols, img)| image_to_columns(&s, img, cols));
+    /// Images per block of work: about [`ROW_BLOCK`] output pixels, at least one image.
+    fn images_per_block(&self) -> usize {
+        (ROW_BLOCK / self.shape.rows_per_image()).max(1)
+    }
 
-        let mut activation = vec![0.0f32; images * s.rows_per_image() * s.cout];
+    /// One parallel pass over blocks of images: columns, product, bias and ELU, block by block,
+    /// so that a block's columns are still in cache for its product.
+    fn forward(&self, images: usize, input: Vec<f32>, keep_tape: bool) -> (Vec<f32>, Option<LayerTape>) {
+        let s = self.shape;
+        let per_block = self.images_per_block();
+        let in_image = s.side_in * s.side_in * s.cin;
+        let out_image = s.rows_per_image() * s.cout;
+        let mut activation = vec![0.0f32; images * out_image];
         activation
-            .par_chunks_mut(ROW_BLOCK * s.cout)
-            .zip(columns.par_chunks(ROW_BLOCK * taps))
-            .for_each(|(out, cols)| {
-                let rows = cols.len() / taps;
-                let lhs = MatRef::from_row_major_slice(cols, rows, taps);
-                let rhs = MatRef::from_row_major_slice(&self.weight_matrix, taps, s.cout);
+            .par_chunks_mut(per_block * out_image)
+            .zip(input.par_chunks(per_block * in_image))
+            .for_each(|(out, block)| {
+                let columns = self.columns(block);
+                let rows = out.len() / s.cout;
+                let lhs = MatRef::from_row_major_slice(&columns, rows, s.taps());
+                let rhs = MatRef::from_row_major_slice(&self.weight_matrix, s.taps(), s.cout);
                 matmul(
                     MatMut::from_row_major_slice_mut(out, rows, s.cout),
                     Accum::Replace,
@@ -283,30 +287,37 @@ impl Layer {
                     }
                 }
             });
-
-        if !s.max_pool {
-            let out = activation.clone();
-            return (
-                out,
-                LayerTape {
-                    columns,
-                    activation,
-                    pool_argmax: None,
-                },
-            );
-        }
-        let (pooled, argmax) = max_pool_forward(&s, images, &activation);
-        (
-            pooled,
-            LayerTape {
-                columns,
-                activation,
-                pool_argmax: Some(argmax),
-            },
-        )
+        let (output, pool_argmax) = match (s.max_pool, keep_tape) {
+            (true, _) => {
+                let (pooled, argmax) = max_pool_forward(&s, images, &activation);
+                (pooled, Some(argmax))
+            }
+            (false, true) => (activation.clone(), None),
+            (false, false) => return (activation, None),
+        };
+        let tape = keep_tape.then_some(LayerTape {
+            input,
+            activation,
+            pool_argmax,
+        });
+        (output, tape)
     }
 
-    /// This layer's gradients and, when asked, the gradient with respect to its input.
+    /// The columns of a block of images (one row of taps per output pixel).
+    fn columns(&self, block: &[f32]) -> Vec<f32> {
+        let s = &self.shape;
+        let in_image = s.side_in * s.side_in * s.cin;
+        let row_len = s.rows_per_image() * s.taps();
+        let mut columns = vec![0.0f32; block.len() / in_image * row_len];
+        for (cols, image) in columns.chunks_exact_mut(row_len).zip(block.chunks_exact(in_image)) {
+            image_to_columns(s, image, cols);
+        }
+        columns
+    }
+
+    /// This layer's gradients and, when asked, the gradient with respect to its input: one
+    /// parallel pass over the forward pass's blocks; the blocks' weight gradients are summed in
+    /// block order.
     fn backward(
         &self,
         images: usize,
@@ -316,48 +327,70 @@ impl Layer {
     ) -> (LayerGrads, Option<Vec<f32>>) {
         let s = self.shape;
         let taps = s.taps();
+        let per_block = self.images_per_block();
+        let in_image = s.side_in * s.side_in * s.cin;
+        let out_image = s.rows_per_image() * s.cout;
         let LayerTape {
-            mut columns,
+            input,
             activation,
             pool_argmax,
         } = tape;
-        let mut grad_act = match pool_argmax {
+        let mut grad_z = match pool_argmax {
             Some(argmax) => max_pool_backward(&s, images, &argmax, &grad_out),
             None => grad_out,
         };
-        // ELU′(z) is 1 for z > 0 and e^z = ELU(z) + 1 otherwise.
-        grad_act
-            .par_chunks_mut(ROW_BLOCK * s.cout)
-            .zip(activation.par_chunks(ROW_BLOCK * s.cout))
-            .for_each(|(g, a)| {
-                for (g, a) in g.iter_mut().zip(a) {
+        let mut grad_in = vec![0.0f32; if want_input { images * in_image } else { 0 }];
+        let grad_in_blocks: Vec<&mut [f32]> = if want_input {
+            grad_in.chunks_mut(per_block * in_image).collect()
+        } else {
+            Vec::new()
+        };
+        let mut grad_in_blocks: Vec<Option<&mut [f32]>> = grad_in_blocks.into_iter().map(Some).collect();
+        grad_in_blocks.resize_with(images.div_ceil(per_block), || None);
+
+        let partials: Vec<(Vec<f32>, Vec<f32>)> = grad_z
+            .par_chunks_mut(per_block * out_image)
+            .zip(activation.par_chunks(per_block * out_image))
+            .zip(input.par_chunks(per_block * in_image))
+            .zip(grad_in_blocks.into_par_iter())
+            .map(|(((gz, act), block), grad_in_block)| {
+                // ELU′(z) is 1 for z > 0 and e^z = ELU(z) + 1 otherwise.
+                for (g, a) in gz.iter_mut().zip(act) {
                     if *a <= 0.0 {
                         *g *= a + 1.0;
                     }
                 }
-            });
-        let grad_z = grad_act;
-
-        let partials: Vec<(Vec<f32>, Vec<f32>)> = columns
-            .par_chunks(ROW_BLOCK * taps)
-            .zip(grad_z.par_chunks(ROW_BLOCK * s.cout))
-            .map(|(cols, gz)| {
-                let rows = cols.len() / taps;
+                let rows = gz.len() / s.cout;
+                let mut columns = self.columns(block);
                 let mut gw = vec![0.0f32; taps * s.cout];
-                let lhs = MatRef::from_row_major_slice(cols, rows, taps).transpose();
-                let rhs = MatRef::from_row_major_slice(gz, rows, s.cout);
+                let lhs = MatRef::from_row_major_slice(&columns, rows, taps).transpose();
+                let grad = MatRef::from_row_major_slice(gz, rows, s.cout);
                 matmul(
                     MatMut::from_row_major_slice_mut(&mut gw, taps, s.cout),
                     Accum::Replace,
                     lhs,
-                    rhs,
+                    grad,
                     1.0,
                     Par::Seq,
                 );
                 let mut gb = vec![0.0f32; s.cout];
                 for row in gz.chunks_exact(s.cout) {
-                    for (b, g) in gb.iter_mut().zip(row) {
-                        *b += g;
+                    add_into(&mut gb, row);
+                }
+                if let Some(gi) = grad_in_block {
+                    // The block's columns are spent: their buffer takes the columns' gradient.
+                    let rhs = MatRef::from_row_major_slice(&self.weight_matrix, taps, s.cout).transpose();
+                    matmul(
+                        MatMut::from_row_major_slice_mut(&mut columns, rows, taps),
+                        Accum::Replace,
+                        grad,
+                        rhs,
+                        1.0,
+                        Par::Seq,
+                    );
+                    let row_len = s.rows_per_image() * taps;
+                    for (image, cols) in gi.chunks_exact_mut(in_image).zip(columns.chunks_exact(row_len)) {
+                        columns_to_image(&s, cols, image);
                     }
                 }
                 (gw, gb)
@@ -373,38 +406,13 @@ impl Layer {
             weight: from_weight_matrix(&s, &grad_matrix),
             bias: grad_bias,
         };
-        if !want_input {
-            return (grads, None);
-        }
-
-        // The columns are spent: their buffer takes the columns' gradient.
-        columns
-            .par_chunks_mut(ROW_BLOCK * taps)
-            .zip(grad_z.par_chunks(ROW_BLOCK * s.cout))
-            .for_each(|(gc, gz)| {
-                let rows = gz.len() / s.cout;
-                let lhs = MatRef::from_row_major_slice(gz, rows, s.cout);
-                let rhs = MatRef::from_row_major_slice(&self.weight_matrix, taps, s.cout).transpose();
-                matmul(
-                    MatMut::from_row_major_slice_mut(gc, rows, taps),
-                    Accum::Replace,
-                    lhs,
-                    rhs,
-                    1.0,
-                    Par::Seq,
-                );
-            });
-        let mut grad_in = vec![0.0f32; images * s.side_in * s.side_in * s.cin];
-        grad_in
-            .par_chunks_mut(s.side_in * s.side_in * s.cin)
-            .zip(columns.par_chunks(s.rows_per_image() * taps))
-            .for_each(|(gi, gc)| columns_to_image(&s, gc, gi));
-        (grads, Some(grad_in))
+        (grads, want_input.then_some(grad_in))
     }
 }
 
+/// burn's formula (`exp(z) − 1`, not `exp_m1`), which is also the faster of the two in libm.
 fn elu(z: f32) -> f32 {
-    if z > 0.0 { z } else { z.exp_m1() }
+    if z > 0.0 { z } else { z.exp() - 1.0 }
 }
 
 fn add_into(acc: &mut [f32], x: &[f32]) {
