@@ -242,3 +242,71 @@ fn bad_input_gives_a_one_line_error() {
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("invalid configuration"));
 }
+
+#[test]
+fn files_lists_the_live_files_and_vacuum_deletes_only_unnamed_ones() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = dir.path().join("store");
+    ok(&synth(&store, 1));
+    ok(&synth(&store, 2));
+    let manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(store.join("_snapshots/00000000000000000002.json")).unwrap()).unwrap();
+    let mut named: Vec<PathBuf> = manifest["files"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| store.join(f["path"].as_str().unwrap()))
+        .collect();
+    named.sort();
+
+    let mut listed: Vec<PathBuf> = ok(&ropeline(&store, &["store", "files"]))
+        .lines()
+        .map(PathBuf::from)
+        .collect();
+    listed.sort();
+    assert_eq!(listed, named, "`store files` names exactly the manifest's files");
+    assert!(listed.iter().all(|p| p.is_file()));
+    let transitions = ok(&ropeline(
+        &store,
+        &["store", "files", "--table", "transitions", "--json"],
+    ));
+    let transitions: serde_json::Value = serde_json::from_str(&transitions).unwrap();
+    let rows: u64 = transitions
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f["rows"].as_u64().unwrap())
+        .sum();
+    assert_eq!(rows, 20, "two synth writes of 10 transitions");
+    let first = ok(&ropeline(&store, &["store", "files", "--snapshot", "1"]));
+    assert_eq!(first.lines().count() * 2, named.len(), "snapshot 1 has half the files");
+
+    // A file no snapshot names (as a forgotten snapshot's would be).
+    let orphan = named[0].with_file_name("part-0000orphan.parquet");
+    std::fs::copy(&named[0], &orphan).unwrap();
+    let dry = ok(&ropeline(
+        &store,
+        &["store", "vacuum", "--keep", "1", "--dry-run", "--json"],
+    ));
+    let dry: serde_json::Value = serde_json::from_str(&dry).unwrap();
+    assert_eq!(dry["forgotten_snapshots"].as_array().unwrap().len(), 2);
+    assert_eq!(dry["deleted_files"].as_array().unwrap().len(), 1);
+    assert!(orphan.is_file(), "a dry run deletes nothing");
+    let text = ok(&ropeline(&store, &["store", "vacuum", "--keep", "1"]));
+    assert!(text.contains("deleted 1 file(s)"), "{text}");
+    assert!(!orphan.exists());
+    assert!(named.iter().all(|p| p.is_file()), "every named file stays");
+    assert_eq!(ok(&ropeline(&store, &["store", "snapshots"])).lines().count(), 1);
+    assert!(ok(&ropeline(&store, &["store", "check"])).contains("match the manifest"));
+
+    for bad in [
+        &["store", "vacuum", "--keep", "0"][..],
+        &["store", "files", "--table", "nope"][..],
+        &["store", "files", "--snapshot", "1"][..],
+    ] {
+        let out = ropeline(&store, bad);
+        assert_eq!(out.status.code(), Some(1), "{bad:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(err.trim().lines().count(), 1, "{bad:?}: {err}");
+    }
+}

@@ -1,6 +1,9 @@
 //! Synthetic episodes with the shapes and sizes of real ones, for trying the store and for its
 //! benchmark before any robot has run. Deterministic: the same seed gives the same bytes.
 
+use std::collections::BTreeMap;
+
+use ropeline_schemas::Table;
 use ropeline_schemas::rows::{EpisodeRow, FrameRow, TransitionRow};
 use ropeline_schemas::tables::THUMBNAIL_BYTES;
 use ropeline_schemas::{Action, ActionGrid, CameraCalibration, ImageSize, PixelPoint, Split};
@@ -189,6 +192,41 @@ fn transition(
         frozen_frame: false,
         slipped: false,
     })
+}
+
+/// Writes the rows of all three tables as one snapshot, one file per table.
+pub fn write_rows(
+    store: &ropeline_store::Store,
+    round: u32,
+    rows: &SynthRows,
+    operation: &str,
+    retries: u32,
+) -> anyhow::Result<ropeline_store::SnapshotId> {
+    let mut txn = store.begin(operation)?;
+    let bar = crate::progress::bar(3, "writing tables");
+    txn.write(
+        Table::Episodes,
+        round,
+        &[EpisodeRow::to_batch(&rows.episodes)?],
+        BTreeMap::new(),
+    )?;
+    bar.inc(1);
+    txn.write(
+        Table::Transitions,
+        round,
+        &[TransitionRow::to_batch(&rows.transitions)?],
+        BTreeMap::new(),
+    )?;
+    bar.inc(1);
+    // Frames in batches, so one batch never holds more than a few hundred images.
+    let batches = rows
+        .frames
+        .chunks(256)
+        .map(FrameRow::to_batch)
+        .collect::<Result<Vec<_>, _>>()?;
+    txn.write(Table::Frames, round, &batches, BTreeMap::new())?;
+    bar.finish_and_clear();
+    Ok(txn.commit_with_retries(retries)?)
 }
 
 #[cfg(test)]

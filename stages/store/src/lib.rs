@@ -24,6 +24,7 @@ pub mod parquet_io;
 mod root;
 mod snapshot_id;
 mod store;
+mod vacuum;
 
 pub use check::{CheckReport, Problem, ProblemKind};
 pub use error::{Result, StoreError};
@@ -31,3 +32,4 @@ pub use layout::{SideFolder, StoreLayout};
 pub use manifest::{FileEntry, Manifest, PendingMove, SnapshotId};
 pub use parquet_io::{ScanOptions, WriteOptions};
 pub use store::{Snapshot, Store, Transaction};
+pub use vacuum::{VACUUM_DIR, VacuumReport};

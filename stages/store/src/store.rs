@@ -16,6 +16,14 @@ use crate::manifest::{FileEntry, MANIFEST_FORMAT, Manifest, PendingMove, SNAPSHO
 use crate::parquet_io::{self, ScanOptions, WriteOptions};
 use crate::root::{self, CreateDir};
 
+/// What [`Store::rename_unless_present`] did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Renamed {
+    Moved,
+    TargetPresent,
+    SourceMissing,
+}
+
 /// An opened episode store. All methods block; call them from plain threads, not from inside an
 /// async runtime (wrap them in `spawn_blocking` there).
 pub struct Store {
@@ -240,13 +248,30 @@ impl Store {
                 // Another process finished this move first.
                 Err(object_store::Error::AlreadyExists { .. }) => self.delete_if_present(&mv.staged_path)?,
                 Err(object_store::Error::NotFound { .. }) if self.exists(&mv.path)?.is_some() => {}
+                // The target was in place when its writer dropped the staged copy, and a vacuum
+                // has since parked it: take it back (see `vacuum`).
+                Err(object_store::Error::NotFound { .. }) if self.reclaim_parked(&mv.path)? => {}
                 Err(e) => return Err(self.os_err(e)),
             }
         }
         Ok(())
     }
 
-    fn delete_if_present(&self, rel: &str) -> Result<()> {
+    /// Moves a copy a vacuum parked back to `path`; `Ok(false)` when there is none and `path`
+    /// is still missing.
+    fn reclaim_parked(&self, path: &str) -> Result<bool> {
+        let Some(parked) = self.parked_copy(path)? else {
+            return Ok(self.exists(path)?.is_some());
+        };
+        match self.rename_unless_present(&parked, path)? {
+            Renamed::Moved => Ok(true),
+            Renamed::TargetPresent => self.delete_if_present(&parked).map(|()| true),
+            // The vacuum put it back first.
+            Renamed::SourceMissing => Ok(self.exists(path)?.is_some()),
+        }
+    }
+
+    pub(crate) fn delete_if_present(&self, rel: &str) -> Result<()> {
         match self.rt.block_on(self.os.delete(&self.path(rel))) {
             Ok(()) | Err(object_store::Error::NotFound { .. }) => Ok(()),
             Err(e) => Err(self.os_err(e)),
@@ -290,6 +315,41 @@ impl Store {
             .block_on(self.os.put_opts(&self.path(&rel), PutPayload::from(bytes), opts))
             .map_err(|e| self.os_err(e))?;
         Ok(rel)
+    }
+
+    /// Renames `from` to `to` unless `to` exists.
+    pub(crate) fn rename_unless_present(&self, from: &str, to: &str) -> Result<Renamed> {
+        let opts = RenameOptions {
+            target_mode: RenameTargetMode::Create,
+            ..Default::default()
+        };
+        match self
+            .rt
+            .block_on(self.os.rename_opts(&self.path(from), &self.path(to), opts))
+        {
+            Ok(()) => Ok(Renamed::Moved),
+            Err(object_store::Error::AlreadyExists { .. }) => Ok(Renamed::TargetPresent),
+            Err(object_store::Error::NotFound { .. }) => Ok(Renamed::SourceMissing),
+            Err(e) => Err(self.os_err(e)),
+        }
+    }
+
+    /// Relative path and size of every object under `dir`.
+    pub(crate) fn list_with_sizes(&self, dir: &str) -> Result<Vec<(String, u64)>> {
+        let base = self.path(dir);
+        let objects: Vec<object_store::ObjectMeta> = self
+            .rt
+            .block_on(self.os.list(Some(&base)).try_collect())
+            .map_err(|e| self.os_err(e))?;
+        let strip = if self.prefix.as_ref().is_empty() {
+            String::new()
+        } else {
+            format!("{}/", self.prefix)
+        };
+        Ok(objects
+            .into_iter()
+            .map(|o| (o.location.as_ref().trim_start_matches(&strip).to_string(), o.size))
+            .collect())
     }
 
     /// Relative paths of every object under `dir` (for checks and tests).
@@ -339,6 +399,27 @@ impl Snapshot<'_> {
         &self.manifest
     }
 
+    /// Where each live file of `table` (every table when `None`) can be read now, as the root
+    /// joined with its path: the staged copy while its move is pending. For engines that read
+    /// a snapshot without ropeline (DuckDB, Polars, Spark, Trino).
+    pub fn file_locations(&self, table: Option<Table>) -> Result<Vec<(&FileEntry, String)>> {
+        let mut out = Vec::new();
+        for entry in self
+            .manifest
+            .files
+            .iter()
+            .filter(|f| table.is_none_or(|t| f.table == t))
+        {
+            let pending = self.manifest.pending_moves.iter().find(|m| m.path == entry.path);
+            let rel = match pending {
+                Some(mv) if self.store.exists(&entry.path)?.is_none() => &mv.staged_path,
+                _ => &entry.path,
+            };
+            out.push((entry, format!("{}/{rel}", self.store.root().trim_end_matches('/'))));
+        }
+        Ok(out)
+    }
+
     /// The bytes of one live file (from staging if its move is still pending).
     pub fn read_file_bytes(&self, entry: &FileEntry) -> Result<Bytes> {
         match self.store.get(&entry.path) {
@@ -353,6 +434,21 @@ impl Snapshot<'_> {
             match self.store.get(&mv.staged_path) {
                 Ok(b) => return Ok(b),
                 // Moved between our two reads: it is in place now.
+                Err(StoreError::ObjectStore {
+                    source: object_store::Error::NotFound { .. },
+                    ..
+                }) => {
+                    if let Ok(b) = self.store.get(&entry.path) {
+                        return Ok(b);
+                    }
+                }
+                Err(e) => return Err(e),
+            }
+        }
+        // A vacuum may have parked it for a moment (see `vacuum`); the bytes are the same.
+        if let Some(parked) = self.store.parked_copy(&entry.path)? {
+            match self.store.get(&parked) {
+                Ok(b) => return Ok(b),
                 Err(StoreError::ObjectStore {
                     source: object_store::Error::NotFound { .. },
                     ..

@@ -1,15 +1,14 @@
 //! `ropeline store init|info|check|snapshots|gc|synth`.
 
-use std::collections::BTreeMap;
-
 use anyhow::{Context, Result};
-use ropeline_schemas::rows::{EpisodeRow, FrameRow, TransitionRow};
 use ropeline_schemas::{ImageSize, Table};
 use ropeline_store::{SnapshotId, Store};
 
+mod files;
+
 use crate::config::Config;
 use crate::synth::{self, SynthSpec};
-use crate::{Outcome, progress};
+use crate::Outcome;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -38,6 +37,29 @@ pub enum StoreCommand {
     },
     /// List every committed snapshot.
     Snapshots {
+        #[arg(long)]
+        json: bool,
+    },
+    /// The live Parquet files of a snapshot (the latest by default), one location per line, for
+    /// engines that read the store without ropeline: DuckDB, Polars, Spark, Trino.
+    Files {
+        /// Only this table: episodes, transitions or frames.
+        #[arg(long)]
+        table: Option<String>,
+        #[arg(long)]
+        snapshot: Option<u64>,
+        /// Print JSON (table, location, rows, bytes per file) instead of locations.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Forget all but the newest KEEP snapshots and delete the table files none of them names.
+    /// Safe while other jobs write; readers pinned to a forgotten snapshot lose it.
+    Vacuum {
+        #[arg(long)]
+        keep: usize,
+        /// Report what would be deleted, delete nothing.
+        #[arg(long)]
+        dry_run: bool,
         #[arg(long)]
         json: bool,
     },
@@ -79,6 +101,8 @@ pub fn run(args: Args, config: &Config) -> Result<Outcome> {
         StoreCommand::Info { snapshot, json } => info(&open(config)?, snapshot, json),
         StoreCommand::Check { snapshot, json } => check(&open(config)?, snapshot, json),
         StoreCommand::Snapshots { json } => snapshots(&open(config)?, json),
+        StoreCommand::Files { table, snapshot, json } => files::files(&open(config)?, table.as_deref(), snapshot, json),
+        StoreCommand::Vacuum { keep, dry_run, json } => files::vacuum(&open(config)?, keep, dry_run, json),
         StoreCommand::Gc { min_age_secs } => {
             let removed = open(config)?.gc_staging(std::time::Duration::from_secs(min_age_secs))?;
             println!("removed {removed} staged file(s) left by writers that never committed");
@@ -101,7 +125,7 @@ pub fn run(args: Args, config: &Config) -> Result<Outcome> {
                 round,
             };
             let rows = synth::generate(spec);
-            let id = write_rows(&store, round, &rows, "synth", config.store.commit_retries)?;
+            let id = synth::write_rows(&store, round, &rows, "synth", config.store.commit_retries)?;
             println!(
                 "snapshot {id}: {} episodes, {} transitions, {} frames written to {}",
                 rows.episodes.len(),
@@ -118,46 +142,11 @@ pub fn open(config: &Config) -> Result<Store> {
     Ok(Store::open(&config.store.root)?.with_write_options(config.store.write_options()))
 }
 
-fn pick(store: &Store, snapshot: Option<u64>) -> Result<SnapshotId> {
+pub(super) fn pick(store: &Store, snapshot: Option<u64>) -> Result<SnapshotId> {
     Ok(match snapshot {
         Some(s) => SnapshotId(s),
         None => store.latest()?,
     })
-}
-
-/// Writes the rows of all three tables as one snapshot, one file per table.
-pub fn write_rows(
-    store: &Store,
-    round: u32,
-    rows: &synth::SynthRows,
-    operation: &str,
-    retries: u32,
-) -> Result<SnapshotId> {
-    let mut txn = store.begin(operation)?;
-    let bar = progress::bar(3, "writing tables");
-    txn.write(
-        Table::Episodes,
-        round,
-        &[EpisodeRow::to_batch(&rows.episodes)?],
-        BTreeMap::new(),
-    )?;
-    bar.inc(1);
-    txn.write(
-        Table::Transitions,
-        round,
-        &[TransitionRow::to_batch(&rows.transitions)?],
-        BTreeMap::new(),
-    )?;
-    bar.inc(1);
-    // Frames in batches, so one batch never holds more than a few hundred images.
-    let batches = rows
-        .frames
-        .chunks(256)
-        .map(FrameRow::to_batch)
-        .collect::<Result<Vec<_>, _>>()?;
-    txn.write(Table::Frames, round, &batches, BTreeMap::new())?;
-    bar.finish_and_clear();
-    Ok(txn.commit_with_retries(retries)?)
 }
 
 #[derive(serde::Serialize)]
