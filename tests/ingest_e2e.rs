@@ -450,3 +450,102 @@ fn an_io_error_part_way_through_a_file_fails_it_and_the_rerun_completes_it() {
         "the rerun ends where a clean run does"
     );
 }
+
+#[test]
+fn four_partitions_ingesting_side_by_side_write_what_one_ingest_writes() {
+    let dir = tempfile::tempdir().unwrap();
+    let raw = dir.path().join("raw");
+    std::fs::create_dir_all(&raw).unwrap();
+    for i in 0..8 {
+        let spec = SynthSpec {
+            seed: 40 + i,
+            actions: 8,
+            ..Default::default()
+        };
+        write_synthetic_log(&raw.join(format!("log{i}.mcap")), &spec).unwrap();
+    }
+    let raw_arg = raw.to_str().unwrap();
+    let single = dir.path().join("single");
+    assert_eq!(ingest(&single, &[raw_arg], None).status.code(), Some(0));
+
+    let parted = dir.path().join("parted");
+    let init = Command::new(BIN)
+        .arg("--store")
+        .arg(&parted)
+        .args(["store", "init"])
+        .output()
+        .unwrap();
+    assert!(init.status.success());
+    let parts: Vec<_> = (0..4)
+        .map(|k| {
+            Command::new(BIN)
+                .env("ROPELINE_JOBS_DIR", concat!(env!("CARGO_TARGET_TMPDIR"), "/jobs"))
+                .arg("--store")
+                .arg(&parted)
+                .args(["ingest", "--no-progress", "--partition", &format!("{k}/4"), raw_arg])
+                .stdout(std::process::Stdio::piped())
+                .stderr(std::process::Stdio::piped())
+                .spawn()
+                .unwrap()
+        })
+        .collect();
+    let mut shares = 0;
+    for p in parts {
+        let out = p.wait_with_output().unwrap();
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert_eq!(
+            out.status.code(),
+            Some(0),
+            "{stdout}\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        // "partition 2/4: 3 of the 8 log(s)"
+        let line = stdout.lines().find(|l| l.starts_with("partition ")).unwrap();
+        shares += line
+            .split(": ")
+            .nth(1)
+            .unwrap()
+            .split(' ')
+            .next()
+            .unwrap()
+            .parse::<usize>()
+            .unwrap();
+    }
+    assert_eq!(shares, 8, "every log falls in exactly one part");
+
+    let sorted = |store: &Path| {
+        let (mut e, mut t, mut f) = rows(store);
+        e.sort_by(|a, b| a.episode_id.cmp(&b.episode_id));
+        t.sort_by(|a, b| a.transition_id.cmp(&b.transition_id));
+        f.sort_by(|a, b| a.frame_id.cmp(&b.frame_id));
+        (e, t, f)
+    };
+    let (one, four) = (sorted(&single), sorted(&parted));
+    assert_eq!(one.1.len(), 64);
+    assert!(
+        one == four,
+        "the four parts together differ from one ingest of all the logs"
+    );
+    assert_eq!(
+        content(&parted).1,
+        content(&single).1,
+        "the same sources are recorded as ingested"
+    );
+
+    // A part run again finds its logs in the store; a part that does not exist is refused.
+    let again = ingest(&parted, &["--partition", "1/4", raw_arg], None);
+    assert_eq!(again.status.code(), Some(0));
+    let snapshots = Store::open(parted.to_str().unwrap()).unwrap().snapshots().unwrap();
+    for bad in ["5/4", "4/4", "1/0", "one/4"] {
+        let out = ingest(&parted, &["--partition", bad, raw_arg], None);
+        assert_eq!(out.status.code(), Some(2), "{bad}");
+        assert!(
+            String::from_utf8_lossy(&out.stderr).contains(&format!("`{bad}")),
+            "{bad}"
+        );
+    }
+    assert_eq!(
+        Store::open(parted.to_str().unwrap()).unwrap().snapshots().unwrap(),
+        snapshots
+    );
+}

@@ -92,7 +92,12 @@ fn run(cli: Cli) -> anyhow::Result<Outcome> {
             }
             Ok(Outcome::Success)
         }
-        Command::Ingest(args) => scheduled("ingest", config, options, |c| jobs::ingest::run(&args.job(), config, c)),
+        Command::Ingest(args) => {
+            let job = args.job();
+            scheduled(&job.lock_name(), config, options, |c| {
+                jobs::ingest::run(&job, config, c)
+            })
+        }
         Command::Index(args) => match args.command {
             cmd::index::IndexCommand::Build { incremental } => {
                 let job = args.build_job(incremental);

@@ -28,6 +28,10 @@ pub struct Args {
     /// Hide the progress bar.
     #[arg(long)]
     pub no_progress: bool,
+    /// Ingest only part I of N of the logs (0-based, by content hash), so that N processes, on
+    /// one machine or many, ingest into one store side by side: `--partition 0/4` … `3/4`.
+    #[arg(long, value_name = "I/N")]
+    pub partition: Option<ropeline_ingest::Partition>,
 }
 
 impl Args {
@@ -37,6 +41,7 @@ impl Args {
             force: self.force,
             report: self.report.clone(),
             progress: !self.no_progress,
+            partition: self.partition,
         }
     }
 }

@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
-use ropeline_ingest::{IngestOptions, Progress, RunReport, ingest};
+use ropeline_ingest::{IngestOptions, Partition, Progress, RunReport, ingest};
 use ropeline_store::Store;
 
 use crate::Outcome;
@@ -21,6 +21,19 @@ pub struct IngestJob {
     /// Where to write the machine-readable JSON report.
     pub report: Option<PathBuf>,
     pub progress: bool,
+    /// Only the files whose content hash falls in this part (`--partition i/n`).
+    pub partition: Option<Partition>,
+}
+
+impl IngestJob {
+    /// The job's lock name: each part has its own, so the parts of one partitioned ingest run
+    /// side by side while a second run of the same part is refused.
+    pub fn lock_name(&self) -> String {
+        match self.partition {
+            None => "ingest".into(),
+            Some(p) => format!("ingest-part-{}-of-{}", p.index(), p.count()),
+        }
+    }
 }
 
 /// The ingest run's report; damage is [`Outcome::ProblemsFound`] (exit 3).
@@ -55,6 +68,23 @@ pub fn run(job: &IngestJob, config: &Config, ctx: &JobContext) -> Result<IngestO
     // Remote logs are copied to a local spool first: ingest streams local files.
     let spool = tempfile::tempdir().context("creating a spool directory for remote logs")?;
     let inputs = local_inputs(&job.inputs, spool.path())?;
+    let inputs = match job.partition {
+        None => inputs,
+        Some(part) => {
+            let (mine, all) = files_of_part(&inputs, part)?;
+            ctx.say(format!("partition {part}: {} of the {all} log(s)", mine.len()));
+            if mine.is_empty() {
+                return Ok(IngestOutput {
+                    snapshot: store.latest()?.0,
+                    report: RunReport {
+                        store: store.root().to_string(),
+                        ..RunReport::default()
+                    },
+                });
+            }
+            mine
+        }
+    };
     let counters = Progress::default();
     let report = progress::ingest_bar(&counters, job.progress, || ingest(&store, &inputs, &opts, &counters))?;
     if let Some(path) = &job.report {
@@ -66,6 +96,19 @@ pub fn run(job: &IngestJob, config: &Config, ctx: &JobContext) -> Result<IngestO
         snapshot: store.latest_snapshot()?.id().0,
         report,
     })
+}
+
+/// The logs under `inputs` whose content hash falls in `part`, and how many logs there are.
+fn files_of_part(inputs: &[PathBuf], part: Partition) -> Result<(Vec<PathBuf>, usize)> {
+    let files = ropeline_ingest::discover::discover(inputs)?;
+    let mut mine = Vec::new();
+    for f in &files {
+        let hash = ropeline_ingest::discover::hash_file(f).with_context(|| format!("hashing {}", f.display()))?;
+        if part.contains(&hash) {
+            mine.push(f.clone());
+        }
+    }
+    Ok((mine, files.len()))
 }
 
 fn local_inputs(inputs: &[String], spool: &Path) -> Result<Vec<PathBuf>> {

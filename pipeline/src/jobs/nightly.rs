@@ -58,6 +58,7 @@ pub fn run(job: &NightlyJob, config: &Config, ctx: &JobContext) -> Result<Nightl
         force: false,
         report: None,
         progress: false,
+        partition: None,
     };
     let ingested = run_within(ctx, "ingest", config, opts, |c| jobs::ingest::run(&ingest, config, c))?.report;
     let index = IndexBuildJob {

@@ -24,6 +24,7 @@ pub mod cut;
 pub mod discover;
 pub mod error;
 pub mod frames;
+pub mod partition;
 pub mod quality;
 pub mod reader;
 pub mod report;
@@ -32,6 +33,7 @@ pub mod synth;
 
 pub use config::IngestConfig;
 pub use error::IngestError;
+pub use partition::{Partition, PartitionError};
 pub use quality::{QualitySummary, quality_summary};
 pub use report::{Damage, DamageKind, FileReport, FileStatus, RunReport};
 pub use run::{INGESTED_PREFIX, IngestOptions, OPERATION, Progress, SOURCE_TAG, ingest, ingested_sources};

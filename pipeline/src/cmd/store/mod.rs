@@ -6,9 +6,9 @@ use ropeline_store::{SnapshotId, Store};
 
 mod files;
 
+use crate::Outcome;
 use crate::config::Config;
 use crate::synth::{self, SynthSpec};
-use crate::Outcome;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {

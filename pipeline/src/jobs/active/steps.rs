@@ -243,6 +243,7 @@ pub(super) fn ingest(dir: &Path, config: &Config, progress: bool, ctx: &JobConte
         force: false,
         report: Some(dir.join("ingest-report.json")),
         progress,
+        partition: None,
     };
     let out = jobs::ingest::run(&job, config, ctx)?;
     if out.outcome() != Outcome::Success {

@@ -264,6 +264,7 @@ fn ingest_random(
         force: false,
         report: Some(job.out.join("stages").join("ingest-random-report.json")),
         progress: job.progress,
+        partition: None,
     };
     let out = jobs::run_within(ctx, "ingest", config, jobs::RunOptions::default(), |c| {
         jobs::ingest::run(&ingest, config, c)
