@@ -27,6 +27,7 @@ pub mod discover;
 pub mod error;
 pub mod frames;
 pub mod parse;
+pub mod partition;
 pub mod quality;
 pub mod reader;
 pub mod report;
@@ -35,6 +36,7 @@ pub mod synth;
 
 pub use config::IngestConfig;
 pub use error::IngestError;
+pub use partition::{Partition, PartitionError};
 pub use quality::{QualitySummary, quality_summary};
 pub use report::{Damage, DamageKind, FileReport, FileStatus, RunReport};
 pub use run::{
