@@ -353,19 +353,31 @@ fn an_ingest_killed_at_its_commit_leaves_the_last_snapshot_and_reruns_to_the_sam
     );
 }
 
+/// `count` synthetic logs `raw/log<i>.mcap`, log `i` seeded `first_seed + i`, otherwise `spec`.
+fn synthetic_logs(raw: &Path, count: u64, first_seed: u64, spec: SynthSpec) {
+    std::fs::create_dir_all(raw).unwrap();
+    for i in 0..count {
+        let spec = SynthSpec {
+            seed: first_seed + i,
+            ..spec.clone()
+        };
+        write_synthetic_log(&raw.join(format!("log{i}.mcap")), &spec).unwrap();
+    }
+}
+
 #[test]
 fn logs_given_as_a_url_ingest_like_the_same_files_given_as_paths() {
     let dir = tempfile::tempdir().unwrap();
     let raw = dir.path().join("raw");
-    std::fs::create_dir_all(&raw).unwrap();
-    for i in 0..2 {
-        let spec = SynthSpec {
-            seed: 10 + i,
+    synthetic_logs(
+        &raw,
+        2,
+        10,
+        SynthSpec {
             actions: 12,
             ..Default::default()
-        };
-        write_synthetic_log(&raw.join(format!("log{i}.mcap")), &spec).unwrap();
-    }
+        },
+    );
     let (by_path, by_url) = (dir.path().join("by-path"), dir.path().join("by-url"));
     assert_eq!(ingest(&by_path, &[raw.to_str().unwrap()], None).status.code(), Some(0));
     let url = format!("file://{}", raw.display());
@@ -382,16 +394,16 @@ fn logs_given_as_a_url_ingest_like_the_same_files_given_as_paths() {
 fn an_io_error_part_way_through_a_file_fails_it_and_the_rerun_completes_it() {
     let dir = tempfile::tempdir().unwrap();
     let raw = dir.path().join("raw");
-    std::fs::create_dir_all(&raw).unwrap();
-    for i in 0..3 {
-        let spec = SynthSpec {
-            seed: 20 + i,
+    synthetic_logs(
+        &raw,
+        3,
+        20,
+        SynthSpec {
             actions: 30,
             chunk_bytes: 64 << 10,
             ..Default::default()
-        };
-        write_synthetic_log(&raw.join(format!("log{i}.mcap")), &spec).unwrap();
-    }
+        },
+    );
     let failing = raw.join("log1.mcap");
     let half = std::fs::metadata(&failing).unwrap().len() / 2;
     let fault = format!("ingest.read.io_error:log1.mcap:{half}");
@@ -455,15 +467,15 @@ fn an_io_error_part_way_through_a_file_fails_it_and_the_rerun_completes_it() {
 fn four_partitions_ingesting_side_by_side_write_what_one_ingest_writes() {
     let dir = tempfile::tempdir().unwrap();
     let raw = dir.path().join("raw");
-    std::fs::create_dir_all(&raw).unwrap();
-    for i in 0..8 {
-        let spec = SynthSpec {
-            seed: 40 + i,
+    synthetic_logs(
+        &raw,
+        8,
+        40,
+        SynthSpec {
             actions: 8,
             ..Default::default()
-        };
-        write_synthetic_log(&raw.join(format!("log{i}.mcap")), &spec).unwrap();
-    }
+        },
+    );
     let raw_arg = raw.to_str().unwrap();
     let single = dir.path().join("single");
     assert_eq!(ingest(&single, &[raw_arg], None).status.code(), Some(0));

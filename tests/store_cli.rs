@@ -275,8 +275,13 @@ fn check_lists_a_source_ingest_quarantined_and_exits_non_zero() {
     let json = ropeline(&store, &["store", "check", "--json"]);
     let json: serde_json::Value = serde_json::from_slice(&json.stdout).unwrap();
     assert_eq!(json["quarantined_sources"].as_array().unwrap().len(), 1, "{json}");
-    assert!(json["problems"].as_array().unwrap().is_empty(), "the store's files are sound: {json}");
+    assert!(
+        json["problems"].as_array().unwrap().is_empty(),
+        "the store's files are sound: {json}"
+    );
+}
 
+#[test]
 fn files_lists_the_live_files_and_vacuum_deletes_only_unnamed_ones() {
     let dir = tempfile::tempdir().unwrap();
     let store = dir.path().join("store");

@@ -354,20 +354,7 @@ impl Store {
 
     /// Relative paths of every object under `dir` (for checks and tests).
     pub fn list_objects(&self, dir: &str) -> Result<Vec<String>> {
-        let base = self.path(dir);
-        let objects: Vec<object_store::ObjectMeta> = self
-            .rt
-            .block_on(self.os.list(Some(&base)).try_collect())
-            .map_err(|e| self.os_err(e))?;
-        let strip = if self.prefix.as_ref().is_empty() {
-            String::new()
-        } else {
-            format!("{}/", self.prefix)
-        };
-        Ok(objects
-            .into_iter()
-            .map(|o| o.location.as_ref().trim_start_matches(&strip).to_string())
-            .collect())
+        Ok(self.list_with_sizes(dir)?.into_iter().map(|(path, _)| path).collect())
     }
 }
 
