@@ -74,12 +74,14 @@ pub fn run(job: &IngestJob, config: &Config, ctx: &JobContext) -> Result<IngestO
             let (mine, all) = files_of_part(&inputs, part)?;
             ctx.say(format!("partition {part}: {} of the {all} log(s)", mine.len()));
             if mine.is_empty() {
+                let report = RunReport {
+                    store: store.root().to_string(),
+                    ..RunReport::default()
+                };
+                write_report(job, &report)?;
                 return Ok(IngestOutput {
                     snapshot: store.latest()?.0,
-                    report: RunReport {
-                        store: store.root().to_string(),
-                        ..RunReport::default()
-                    },
+                    report,
                 });
             }
             mine
@@ -87,9 +89,7 @@ pub fn run(job: &IngestJob, config: &Config, ctx: &JobContext) -> Result<IngestO
     };
     let counters = Progress::default();
     let report = progress::ingest_bar(&counters, job.progress, || ingest(&store, &inputs, &opts, &counters))?;
-    if let Some(path) = &job.report {
-        std::fs::write(path, report.to_json()).with_context(|| format!("writing the report to {}", path.display()))?;
-    }
+    write_report(job, &report)?;
     print_problems(&report);
     ctx.say(report.human_summary());
     Ok(IngestOutput {
@@ -98,13 +98,24 @@ pub fn run(job: &IngestJob, config: &Config, ctx: &JobContext) -> Result<IngestO
     })
 }
 
-/// The logs under `inputs` whose content hash falls in `part`, and how many logs there are.
+fn write_report(job: &IngestJob, report: &RunReport) -> Result<()> {
+    if let Some(path) = &job.report {
+        std::fs::write(path, report.to_json()).with_context(|| format!("writing the report to {}", path.display()))?;
+    }
+    Ok(())
+}
+
+/// The logs under `inputs` whose content hash falls in `part`, and how many logs there are. A
+/// log that cannot be read to hash it goes to part 0, whose ingest reports it as failed (once).
 fn files_of_part(inputs: &[PathBuf], part: Partition) -> Result<(Vec<PathBuf>, usize)> {
     let files = ropeline_ingest::discover::discover(inputs)?;
     let mut mine = Vec::new();
     for f in &files {
-        let hash = ropeline_ingest::discover::hash_file(f).with_context(|| format!("hashing {}", f.display()))?;
-        if part.contains(&hash) {
+        let in_part = match ropeline_ingest::discover::hash_file(f) {
+            Ok(hash) => part.contains(&hash),
+            Err(_) => part.index() == 0,
+        };
+        if in_part {
             mine.push(f.clone());
         }
     }
