@@ -417,40 +417,34 @@ impl Snapshot<'_> {
             }) => {}
             Err(e) => return Err(e),
         }
-        if let Some(mv) = self.manifest.pending_moves.iter().find(|m| m.path == entry.path) {
-            match self.store.get(&mv.staged_path) {
-                Ok(b) => return Ok(b),
-                // Moved between our two reads: it is in place now.
-                Err(StoreError::ObjectStore {
-                    source: object_store::Error::NotFound { .. },
-                    ..
-                }) => {
-                    if let Ok(b) = self.store.get(&entry.path) {
-                        return Ok(b);
-                    }
-                }
-                Err(e) => return Err(e),
-            }
+        if let Some(mv) = self.manifest.pending_moves.iter().find(|m| m.path == entry.path)
+            && let Some(b) = self.read_other_copy(&mv.staged_path, &entry.path)?
+        {
+            return Ok(b);
         }
         // A vacuum may have parked it for a moment (see `vacuum`); the bytes are the same.
-        if let Some(parked) = self.store.parked_copy(&entry.path)? {
-            match self.store.get(&parked) {
-                Ok(b) => return Ok(b),
-                Err(StoreError::ObjectStore {
-                    source: object_store::Error::NotFound { .. },
-                    ..
-                }) => {
-                    if let Ok(b) = self.store.get(&entry.path) {
-                        return Ok(b);
-                    }
-                }
-                Err(e) => return Err(e),
-            }
+        if let Some(parked) = self.store.parked_copy(&entry.path)?
+            && let Some(b) = self.read_other_copy(&parked, &entry.path)?
+        {
+            return Ok(b);
         }
         Err(StoreError::MissingFile {
             snapshot: self.manifest.id,
             path: entry.path.clone(),
         })
+    }
+
+    /// The bytes at `copy`, a staged or parked copy of the file at `path`; when the copy is gone
+    /// it was just moved into place, so `path` is read again. `None`: neither is there.
+    fn read_other_copy(&self, copy: &str, path: &str) -> Result<Option<Bytes>> {
+        match self.store.get(copy) {
+            Ok(b) => Ok(Some(b)),
+            Err(StoreError::ObjectStore {
+                source: object_store::Error::NotFound { .. },
+                ..
+            }) => Ok(self.store.get(path).ok()),
+            Err(e) => Err(e),
+        }
     }
 
     /// Reads one file as record batches in the table's logical schema (partition columns back).

@@ -467,34 +467,31 @@ fn columns_to_image(s: &LayerShape, columns: &[f32], image: &mut [f32]) {
     }
 }
 
+/// Every weight's index in burn's `[cout][cin][ky][kx]` layout and in the `[(ky, kx, cin)][cout]`
+/// matrix the products use, in that order.
+fn weight_indices(s: &LayerShape) -> impl Iterator<Item = (usize, usize)> + '_ {
+    let (k, cin, cout) = (s.kernel, s.cin, s.cout);
+    (0..cout).flat_map(move |co| {
+        (0..cin).flat_map(move |ci| {
+            (0..k * k).map(move |tap| ((co * cin + ci) * k * k + tap, (tap * cin + ci) * cout + co))
+        })
+    })
+}
+
 /// burn's `[cout][cin][ky][kx]` → `[(ky, kx, cin)][cout]`.
 fn to_weight_matrix(s: &LayerShape, weight: &[f32]) -> Vec<f32> {
-    let (k, cin, cout) = (s.kernel, s.cin, s.cout);
-    let mut m = vec![0.0f32; s.taps() * cout];
-    for co in 0..cout {
-        for ci in 0..cin {
-            for ky in 0..k {
-                for kx in 0..k {
-                    m[((ky * k + kx) * cin + ci) * cout + co] = weight[((co * cin + ci) * k + ky) * k + kx];
-                }
-            }
-        }
+    let mut m = vec![0.0f32; s.taps() * s.cout];
+    for (burn, matrix) in weight_indices(s) {
+        m[matrix] = weight[burn];
     }
     m
 }
 
 /// The inverse of [`to_weight_matrix`].
 fn from_weight_matrix(s: &LayerShape, m: &[f32]) -> Vec<f32> {
-    let (k, cin, cout) = (s.kernel, s.cin, s.cout);
-    let mut w = vec![0.0f32; s.taps() * cout];
-    for co in 0..cout {
-        for ci in 0..cin {
-            for ky in 0..k {
-                for kx in 0..k {
-                    w[((co * cin + ci) * k + ky) * k + kx] = m[((ky * k + kx) * cin + ci) * cout + co];
-                }
-            }
-        }
+    let mut w = vec![0.0f32; s.taps() * s.cout];
+    for (burn, matrix) in weight_indices(s) {
+        w[burn] = m[matrix];
     }
     w
 }
