@@ -40,6 +40,7 @@
 //! [`crate::points`]) and has no randomness: the same inputs give the same result on the same
 //! machine (the vectorised paths are chosen by the CPU, and may round differently on another).
 
+mod kernels;
 mod soft_assign;
 mod tps_fit;
 
@@ -567,8 +568,7 @@ pub fn rope_distance(a: &[PixelPoint], b: &[PixelPoint], cfg: &TpsRpmConfig) -> 
     Ok(0.5 * (ab.mean_deformation() + back))
 }
 
-/// The instruction set the soft-assign step runs with on this CPU ("avx512f", "avx2" or
-/// "portable"), chosen at run time; for benches and reports.
+/// The instruction set the soft-assign step runs with on this CPU ("avx2+fma" or "portable"), chosen at run time; for benches and reports.
 pub fn simd_path() -> &'static str {
     soft_assign::simd_path()
 }

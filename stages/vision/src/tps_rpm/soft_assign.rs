@@ -14,13 +14,10 @@
 //! shift, so the matrix is unchanged). The outlier row's `o = exp(-δ²/2T)` is floored at the
 //! smallest normal f32; it only matters for a column far from every point.
 //!
-//! The loops are written so that the compiler vectorises them (fixed-width accumulators, a
-//! polynomial `exp` made of multiplies, adds and integer bit operations); [`SoftAssign::assign`]
-//! runs them compiled for AVX-512 or AVX2 when the CPU has it (detected at run time, never required
-//! at build time) and for the baseline target otherwise.
+//! The loops over rows are [`Kernels`]: AVX2 and FMA intrinsics when the CPU has them (detected at
+//! run time, never required at build time), plain loops otherwise.
 
-/// Lanes of the fixed-width accumulators: two AVX2 vectors or one AVX-512 vector of f32.
-const LANES: usize = 16;
+use super::kernels::{Kernels, Portable};
 
 /// Points in normalised units.
 pub(super) type Points<'a> = &'a [[f64; 2]];
@@ -49,6 +46,7 @@ pub(super) struct SinkhornPlan {
 
 /// Buffers of the soft-assign of an N×K problem, allocated once per registration.
 pub(super) struct SoftAssign {
+    isa: Isa,
     rows: usize,
     cols: usize,
     /// `g_ij`, rows × cols, row-major.
@@ -81,6 +79,7 @@ impl SoftAssign {
     pub(super) fn new(rows: usize, cols: usize, bidirectional: bool) -> Self {
         let extra = |n: usize| if bidirectional { vec![0.0; n] } else { Vec::new() };
         Self {
+            isa: Isa::detect(),
             rows,
             cols,
             gibbs: vec![0.0; rows * cols],
@@ -109,20 +108,11 @@ impl SoftAssign {
         self.start_scales(t, plan.warm_start);
         let inv2t = 1.0 / (2.0 * t);
         self.col_outlier = ((-delta2 * inv2t).exp() as f32).max(f32::MIN_POSITIVE);
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                // SAFETY: the CPU supports AVX-512F, checked just above.
-                unsafe { self.assign_avx512(inv2t, delta2, plan) };
-                return;
-            }
-            if std::arch::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU supports AVX2, checked just above.
-                unsafe { self.assign_avx2(inv2t, delta2, plan) };
-                return;
-            }
+        match self.isa {
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2Fma(k) => self.assign_with(k, inv2t, delta2, plan),
+            Isa::Portable => self.assign_with(Portable, inv2t, delta2, plan),
         }
-        self.assign_portable(inv2t, delta2, plan);
     }
 
     /// Sinkhorn iterations run so far by this soft-assign's calls.
@@ -155,64 +145,40 @@ impl SoftAssign {
         }
     }
 
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f")]
-    fn assign_avx512(&mut self, inv2t: f64, delta2: f64, plan: &SinkhornPlan) {
-        self.assign_portable(inv2t, delta2, plan);
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    fn assign_avx2(&mut self, inv2t: f64, delta2: f64, plan: &SinkhornPlan) {
-        self.assign_portable(inv2t, delta2, plan);
-    }
-
-    #[inline(always)]
-    fn assign_portable(&mut self, inv2t: f64, delta2: f64, plan: &SinkhornPlan) {
+    fn assign_with<K: Kernels>(&mut self, k: K, inv2t: f64, delta2: f64, plan: &SinkhornPlan) {
+        let scale = inv2t as f32;
         for i in 0..self.rows {
-            let shift = self.fill_costs(i).min(delta2 as f32);
-            let row = &mut self.gibbs[i * self.cols..(i + 1) * self.cols];
-            let scale = inv2t as f32;
-            for g in row.iter_mut() {
-                *g = exp_non_positive((shift - *g) * scale);
-            }
+            let shift = self.fill_costs(k, i).min(delta2 as f32);
+            k.gibbs(&mut self.gibbs[i * self.cols..(i + 1) * self.cols], shift, scale);
             self.row_outlier[i] = ((f64::from(shift) - delta2) * inv2t).exp() as f32;
         }
         for _ in 0..plan.max_iters {
             self.iterations += 1;
-            if self.sinkhorn_iteration() <= plan.tolerance {
+            if self.sinkhorn_iteration(k) <= plan.tolerance {
                 break;
             }
         }
     }
 
     /// Writes row `i`'s pair costs into its row of `gibbs`; returns their minimum.
-    #[inline(always)]
-    fn fill_costs(&mut self, i: usize) -> f32 {
+    fn fill_costs<K: Kernels>(&mut self, k: K, i: usize) -> f32 {
         let row = &mut self.gibbs[i * self.cols..(i + 1) * self.cols];
-        let (px, py) = (self.row_x[i], self.row_y[i]);
-        for ((c, &qx), &qy) in row.iter_mut().zip(&self.col_x).zip(&self.col_y) {
-            *c = (px - qx) * (px - qx) + (py - qy) * (py - qy);
+        let lowest = k.costs([self.row_x[i], self.row_y[i]], &self.col_x, &self.col_y, row);
+        if self.row2_x.is_empty() {
+            return lowest;
         }
-        if !self.row2_x.is_empty() {
-            let (ax, ay) = (self.row2_x[i], self.row2_y[i]);
-            for ((c, &gx), &gy) in row.iter_mut().zip(&self.col2_x).zip(&self.col2_y) {
-                *c = 0.5 * (*c + (ax - gx) * (ax - gx) + (ay - gy) * (ay - gy));
-            }
-        }
-        minimum(row)
+        k.mean_costs([self.row2_x[i], self.row2_y[i]], &self.col2_x, &self.col2_y, row)
     }
 
     /// One row normalisation of every row, then one column normalisation of every column, in a
     /// single pass over `gibbs`; returns the largest relative change of a column scale.
-    #[inline(always)]
-    fn sinkhorn_iteration(&mut self) -> f32 {
+    fn sinkhorn_iteration<K: Kernels>(&mut self, k: K) -> f32 {
         let [col_sum, _, _] = &mut self.col_acc;
         col_sum.fill(0.0);
         for (i, row) in self.gibbs.chunks_exact(self.cols).enumerate() {
-            let u = reciprocal(dot(row, &self.v) + self.row_outlier[i]);
+            let u = reciprocal(k.dot(row, &self.v) + self.row_outlier[i]);
             self.u[i] = u;
-            axpy(u, row, col_sum);
+            k.axpy(u, row, col_sum);
         }
         let mut change = 0.0f32;
         for (v, &s) in self.v.iter_mut().zip(col_sum.iter()) {
@@ -227,6 +193,14 @@ impl SoftAssign {
     /// The target of each row: `(Σ_j m_ij b_j + m_i,out f(a_i)) / (Σ_j m_ij + m_i,out)`, the mass a
     /// point sends to the outlier column voting for "stay where you are".
     pub(super) fn row_targets(&mut self, warped_a: &[[f64; 2]], out: &mut [[f64; 2]]) {
+        match self.isa {
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2Fma(k) => self.row_targets_with(k, warped_a, out),
+            Isa::Portable => self.row_targets_with(Portable, warped_a, out),
+        }
+    }
+
+    fn row_targets_with<K: Kernels>(&mut self, k: K, warped_a: &[[f64; 2]], out: &mut [[f64; 2]]) {
         let [vx, vy, _] = &mut self.col_acc;
         for (((wx, wy), &v), (&x, &y)) in vx
             .iter_mut()
@@ -239,9 +213,9 @@ impl SoftAssign {
         }
         for (i, row) in self.gibbs.chunks_exact(self.cols).enumerate() {
             let o = f64::from(self.row_outlier[i]);
-            let mass = f64::from(dot(row, &self.v)) + o;
-            let sx = f64::from(dot(row, vx)) + o * warped_a[i][0];
-            let sy = f64::from(dot(row, vy)) + o * warped_a[i][1];
+            let mass = f64::from(k.dot(row, &self.v)) + o;
+            let sx = f64::from(k.dot(row, vx)) + o * warped_a[i][0];
+            let sy = f64::from(k.dot(row, vy)) + o * warped_a[i][1];
             out[i] = if mass > 1e-30 {
                 [sx / mass, sy / mass]
             } else {
@@ -253,15 +227,23 @@ impl SoftAssign {
     /// Bidirectional only: the target of each column, from the transposed matrix, the outlier
     /// row's mass voting for the column's current inverse-warped position `g(b_j)`.
     pub(super) fn col_targets(&mut self, a: &[[f64; 2]], warped_b: &[[f64; 2]], out: &mut [[f64; 2]]) {
+        match self.isa {
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2Fma(k) => self.col_targets_with(k, a, warped_b, out),
+            Isa::Portable => self.col_targets_with(Portable, a, warped_b, out),
+        }
+    }
+
+    fn col_targets_with<K: Kernels>(&mut self, k: K, a: &[[f64; 2]], warped_b: &[[f64; 2]], out: &mut [[f64; 2]]) {
         let [mass, sx, sy] = &mut self.col_acc;
         mass.fill(0.0);
         sx.fill(0.0);
         sy.fill(0.0);
         for (i, row) in self.gibbs.chunks_exact(self.cols).enumerate() {
             let u = self.u[i];
-            axpy(u, row, mass);
-            axpy(u * a[i][0] as f32, row, sx);
-            axpy(u * a[i][1] as f32, row, sy);
+            k.axpy(u, row, mass);
+            k.axpy(u * a[i][0] as f32, row, sx);
+            k.axpy(u * a[i][1] as f32, row, sy);
         }
         let o = f64::from(self.col_outlier);
         for (j, target) in out.iter_mut().enumerate() {
@@ -286,18 +268,31 @@ impl SoftAssign {
     }
 }
 
-/// The instruction set the soft-assign runs with on this CPU: "avx512f", "avx2" or "portable".
-pub(super) fn simd_path() -> &'static str {
+/// The instruction set of the soft-assign's row loops, chosen once per registration.
+#[derive(Debug, Clone, Copy)]
+enum Isa {
     #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            return "avx512f";
+    Avx2Fma(super::kernels::Avx2Fma),
+    Portable,
+}
+
+impl Isa {
+    fn detect() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(k) = super::kernels::Avx2Fma::detect() {
+            return Self::Avx2Fma(k);
         }
-        if std::arch::is_x86_feature_detected!("avx2") {
-            return "avx2";
-        }
+        Self::Portable
     }
-    "portable"
+}
+
+/// The instruction set the soft-assign runs with on this CPU: "avx2+fma" or "portable".
+pub(super) fn simd_path() -> &'static str {
+    match Isa::detect() {
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2Fma(_) => "avx2+fma",
+        Isa::Portable => "portable",
+    }
 }
 
 fn split(points: &[[f64; 2]], x: &mut [f32], y: &mut [f32]) {
@@ -313,84 +308,9 @@ fn reciprocal(s: f32) -> f32 {
     if s > 0.0 { 1.0 / s } else { 1.0 }
 }
 
-#[inline(always)]
-fn dot(a: &[f32], b: &[f32]) -> f32 {
-    let (a_chunks, a_tail) = a.as_chunks::<LANES>();
-    let (b_chunks, b_tail) = b.as_chunks::<LANES>();
-    let mut acc = [0.0f32; LANES];
-    for (x, y) in a_chunks.iter().zip(b_chunks) {
-        for l in 0..LANES {
-            acc[l] += x[l] * y[l];
-        }
-    }
-    let tail: f32 = a_tail.iter().zip(b_tail).map(|(x, y)| x * y).sum();
-    acc.iter().sum::<f32>() + tail
-}
-
-/// `y += alpha · x`.
-#[inline(always)]
-fn axpy(alpha: f32, x: &[f32], y: &mut [f32]) {
-    for (y, &x) in y.iter_mut().zip(x) {
-        *y += alpha * x;
-    }
-}
-
-#[inline(always)]
-fn minimum(values: &[f32]) -> f32 {
-    let (chunks, tail) = values.as_chunks::<LANES>();
-    let mut acc = [f32::INFINITY; LANES];
-    for chunk in chunks {
-        for l in 0..LANES {
-            acc[l] = if chunk[l] < acc[l] { chunk[l] } else { acc[l] };
-        }
-    }
-    acc.iter()
-        .chain(tail)
-        .fold(f32::INFINITY, |m, &v| if v < m { v } else { m })
-}
-
-/// `exp(x)` for `x ≤ 0` to within 2 ulp (Cephes' `expf` polynomial), 0 below −87 where the result
-/// would no longer be a normal f32. Only multiplies, adds, compares and integer bit operations, so
-/// loops over it vectorise.
-#[inline(always)]
-pub(super) fn exp_non_positive(x: f32) -> f32 {
-    const LOG2E: f32 = std::f32::consts::LOG2_E;
-    const LN2_HI: f32 = 0.693_359_4;
-    const LN2_LO: f32 = -2.121_944_4e-4;
-    // Adding 1.5·2^23 rounds to an integer, which then sits in the low mantissa bits.
-    const ROUND: f32 = 12_582_912.0;
-    let clamped = if x < -87.0 { -87.0 } else { x };
-    let shifted = clamped * LOG2E + ROUND;
-    let n = shifted - ROUND;
-    let exponent = (shifted.to_bits() as i32).wrapping_sub(ROUND.to_bits() as i32);
-    let r = clamped - n * LN2_HI - n * LN2_LO;
-    let p = ((((1.987_569_1e-4 * r + 1.398_199_9e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r + 1.666_666_5e-1)
-        * r
-        + 0.5;
-    let e_r = p * r * r + r + 1.0;
-    let two_n = f32::from_bits(((exponent + 127) << 23) as u32);
-    if x < -87.0 { 0.0 } else { e_r * two_n }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn exp_matches_std_to_a_few_ulp() {
-        let mut worst = 0.0f64;
-        let mut x = -87.0f32;
-        while x <= 0.0 {
-            let got = f64::from(exp_non_positive(x));
-            let want = f64::from(x).exp();
-            worst = worst.max((got - want).abs() / want);
-            x += 0.001_3;
-        }
-        assert!(worst < 3e-7, "relative error {worst}");
-        assert_eq!(exp_non_positive(0.0), 1.0);
-        assert_eq!(exp_non_positive(-90.0), 0.0);
-        assert_eq!(exp_non_positive(f32::NEG_INFINITY), 0.0);
-    }
 
     #[test]
     fn sinkhorn_normalises_rows_and_columns() {
