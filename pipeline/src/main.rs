@@ -59,6 +59,8 @@ enum Command {
     /// The paper's experiment at its scale (or 1/--scale): collect, ingest, learning curve, active
     /// round, evaluation and report, as resumable stages.
     Reproduce(cmd::reproduce::Args),
+    /// A snapshot in another tool's format: `export lerobot` writes a LeRobot v3.0 dataset.
+    Export(cmd::export::Args),
 }
 
 fn main() -> ExitCode {
@@ -84,6 +86,7 @@ fn run(cli: Cli) -> anyhow::Result<Outcome> {
     let shown = JobContext::detached();
     match cli.command {
         Command::Store(args) => cmd::store::run(args, config),
+        Command::Export(args) => cmd::export::run(args, config),
         Command::Sim(args) => cmd::sim::run(args).map(|()| Outcome::Success),
         Command::Collect(args) => {
             let summary = jobs::collect::run(&cmd::collect::job(&args)?)?;

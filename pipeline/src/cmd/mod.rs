@@ -4,6 +4,7 @@
 pub mod active;
 pub mod collect;
 pub mod eval;
+pub mod export;
 pub mod index;
 pub mod ingest;
 pub mod nightly;
