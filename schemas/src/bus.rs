@@ -114,9 +114,14 @@ pub enum BusCodecError {
 /// The default endpoint a robot node listens on.
 pub const DEFAULT_ENDPOINT: &str = "tcp/127.0.0.1:7447";
 
+/// The largest message a ropeline session reassembles: a 4K RGB image and its depth image fit
+/// with room to spare; Zenoh's own default (1 GiB) would let one peer make another allocate that
+/// much for a single message.
+pub const MAX_BUS_MESSAGE_BYTES: usize = 64 << 20;
+
 /// The Zenoh configuration (JSON5) of every ropeline session: peer mode, multicast scouting and
 /// gossip off, so the session only talks to the endpoints it is given; connections that fail or
-/// drop are retried in the background.
+/// drop are retried in the background; messages are reassembled up to [`MAX_BUS_MESSAGE_BYTES`].
 pub fn zenoh_config_json5(listen: &[String], connect: &[String]) -> String {
     let listen = serde_json::to_string(listen).unwrap_or_else(|_| "[]".into());
     let connect = serde_json::to_string(connect).unwrap_or_else(|_| "[]".into());
@@ -126,6 +131,7 @@ pub fn zenoh_config_json5(listen: &[String], connect: &[String]) -> String {
   listen: {{ endpoints: {listen} }},
   connect: {{ endpoints: {connect}, timeout_ms: 0, exit_on_failure: false, retry: {{ period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 2 }} }},
   scouting: {{ multicast: {{ enabled: false }}, gossip: {{ enabled: false }} }},
+  transport: {{ link: {{ rx: {{ max_message_size: {MAX_BUS_MESSAGE_BYTES} }} }} }},
 }}"#
     )
 }
@@ -759,8 +765,9 @@ impl JsonMessage for RobotEvent {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct BusError {
-    /// `malformed` (payload not the expected JSON), `invalid` (values out of range), `busy`, or
-    /// `unavailable` (the robot cannot act now).
+    /// `malformed` (payload not the expected JSON), `invalid` (values out of range), `too_large`
+    /// (a payload over the node's limit), `busy` (the node's queue is full: retry), `unavailable`
+    /// (the robot cannot do this), or `internal` (a fault of the node's own).
     pub kind: String,
     /// What was wrong and what to do.
     pub message: String,
@@ -768,7 +775,7 @@ pub struct BusError {
 
 impl JsonMessage for BusError {
     const SCHEMA_NAME: &'static str = "ropeline.BusError";
-    const JSON_SCHEMA: &'static str = r#"{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"ropeline.BusError","type":"object","required":["kind","message"],"properties":{"kind":{"enum":["malformed","invalid","busy","unavailable"]},"message":{"type":"string"}}}"#;
+    const JSON_SCHEMA: &'static str = r#"{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"ropeline.BusError","type":"object","required":["kind","message"],"properties":{"kind":{"enum":["malformed","invalid","too_large","busy","unavailable","internal"]},"message":{"type":"string"}}}"#;
 }
 
 /// What a robot is: answered by `info`.

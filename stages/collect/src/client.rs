@@ -483,7 +483,7 @@ impl RobotClient {
     }
 
     /// Sends a query and returns its first reply's bytes, retrying while nothing answers yet (the
-    /// session is still connecting) for up to [`Self::timeout`]. A repeated `execute` is safe: the
+    /// session is still connecting) or the node answers `busy` for up to [`Self::timeout`]. A repeated `execute` is safe: the
     /// node caches results by id. RGB frames arriving meanwhile are held for [`Self::wait_frame`].
     fn request(&mut self, key: String, payload: Option<Vec<u8>>) -> Result<Vec<u8>, ClientError> {
         let started = Instant::now();
@@ -496,6 +496,12 @@ impl RobotClient {
             });
             match decode_outcome(&pending, outcome) {
                 Err(ClientError::NoRobot { .. }) if started.elapsed() <= self.timeout => {
+                    std::thread::sleep(RETRY_PAUSE)
+                }
+                // The node's queue was full (another client floods it): it has not run the request.
+                Err(ClientError::Refused { error, .. })
+                    if error.kind == "busy" && started.elapsed() <= self.timeout =>
+                {
                     std::thread::sleep(RETRY_PAUSE)
                 }
                 other => return other,

@@ -4,18 +4,22 @@
 //! It publishes camera frames (RGB and depth) at a rate of robot time plus one frame just before
 //! and one just after every action, robot state at a higher rate, and events; it answers
 //! `execute`, `reset`, `capture` and `info` queries one at a time, refusing bad requests with an
-//! error reply that says what is wrong and serving on. All publications use
+//! error reply that says what is wrong and serving on. Requests are checked as they arrive, before
+//! they are queued, and the queue is bounded (`admission`), so a client sending malformed requests
+//! or flooding the node costs it bounded memory and does not starve other clients. All publications use
 //! `CongestionControl::Block`: a slow subscriber slows the robot down rather than losing data.
 //!
 //! It does not choose actions, record logs or segment images (that is the collector), and knows
 //! nothing of the simulator's internals beyond `ropeline_sim`'s public API.
 
+pub mod admission;
 pub mod local;
 pub mod node;
 pub mod schedule;
 pub mod scripted;
 pub mod world;
 
+pub use admission::{MAX_REQUEST_BYTES, QUEUE_CAPACITY};
 pub use local::{LocalNode, free_loopback_port};
 pub use node::{NodeConfig, RobotError, RobotNode};
 pub use scripted::ScriptedWorld;

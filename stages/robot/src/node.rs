@@ -17,6 +17,7 @@ use zenoh::pubsub::Publisher;
 use zenoh::qos::CongestionControl;
 use zenoh::query::{Query, Queryable};
 
+use crate::admission::{Admitted, Endpoint, Gate, Inbox, Rejection, error as bus_error, reply_error};
 use crate::schedule::{Instants, Tick, merge_ticks};
 use crate::world::{SetStateError, World, WorldFrame};
 
@@ -87,16 +88,6 @@ impl NodeConfig {
     }
 }
 
-/// Which queryable a query arrived on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Endpoint {
-    Execute,
-    Reset,
-    Capture,
-    Info,
-    TrueState,
-}
-
 /// A rendered frame, cached until the world changes, and its CDR encodings.
 struct Rendered {
     rgb_cdr: Vec<u8>,
@@ -118,7 +109,7 @@ pub struct RobotNode<W: World> {
     session_id: u64,
     session: zenoh::Session,
     pubs: Publishers,
-    queries: crossbeam_channel::Receiver<(Endpoint, Query)>,
+    inbox: Inbox,
     _queryables: Vec<Queryable<()>>,
     frames: Instants,
     states: Instants,
@@ -139,7 +130,7 @@ impl<W: World> RobotNode<W> {
             state: declare_publisher(&session, keys.state())?,
             events: declare_publisher(&session, keys.events())?,
         };
-        let (tx, queries) = crossbeam_channel::unbounded();
+        let (gate, inbox) = Gate::new(world.calibration().image);
         let mut queryables = Vec::new();
         for (endpoint, key) in [
             (Endpoint::Execute, keys.execute()),
@@ -148,12 +139,10 @@ impl<W: World> RobotNode<W> {
             (Endpoint::Info, keys.info()),
             (Endpoint::TrueState, keys.true_state()),
         ] {
-            let tx = tx.clone();
+            let gate = gate.clone();
             let q = session
                 .declare_queryable(key)
-                .callback(move |query| {
-                    let _ = tx.send((endpoint, query));
-                })
+                .callback(move |query| gate.admit(endpoint, query))
                 .wait()
                 .map_err(zenoh_err)?;
             queryables.push(q);
@@ -168,7 +157,7 @@ impl<W: World> RobotNode<W> {
             session_id: session_id(),
             session,
             pubs,
-            queries,
+            inbox,
             _queryables: queryables,
             next_frame_id: 0,
             rendered: None,
@@ -182,8 +171,9 @@ impl<W: World> RobotNode<W> {
         self.publish_event(now, EventKind::NodeStarted);
         tracing::info!(robot = %self.config.robot, listen = ?self.config.listen, "robot node serving");
         while !stop.load(Ordering::Relaxed) {
-            match self.queries.recv_timeout(Duration::from_millis(100)) {
-                Ok((endpoint, query)) => self.answer(endpoint, &query),
+            self.publish_rejections();
+            match self.inbox.requests.recv_timeout(Duration::from_millis(100)) {
+                Ok((request, query)) => self.answer(request, &query),
                 Err(crossbeam_channel::RecvTimeoutError::Timeout) => {}
                 Err(crossbeam_channel::RecvTimeoutError::Disconnected) => break,
             }
@@ -192,45 +182,59 @@ impl<W: World> RobotNode<W> {
         self.session.close().wait().map_err(zenoh_err)
     }
 
-    fn answer(&mut self, endpoint: Endpoint, query: &Query) {
-        let payload = query.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
-        let reply = match endpoint {
-            Endpoint::Execute => self.on_execute(&payload),
-            Endpoint::Reset => self.on_reset(&payload),
-            Endpoint::Capture => Ok(self.on_capture().to_json()),
-            Endpoint::Info => Ok(self.info().to_json()),
-            Endpoint::TrueState => self.on_true_state(),
+    fn answer(&mut self, request: Admitted, query: &Query) {
+        let reply = match request {
+            Admitted::Execute(request, action) => Ok(self.on_execute(request, &action)),
+            Admitted::Reset(request) => self.on_reset(&request),
+            Admitted::Capture => Ok(self.on_capture().to_json()),
+            Admitted::Info => Ok(self.info().to_json()),
+            Admitted::TrueState => self.on_true_state(),
         };
-        let sent = match reply {
-            Ok(bytes) => query.reply(query.key_expr().clone(), bytes).wait(),
-            Err(err) => {
-                let now = self.world.robot_time_ns();
-                let key = query.key_expr().to_string();
-                tracing::warn!(%key, kind = %err.kind, "rejected request: {}", err.message);
-                self.publish_event(
-                    now,
-                    EventKind::RequestRejected {
-                        key,
-                        message: err.message.clone(),
-                    },
-                );
-                query.reply_err(err.to_json()).wait()
+        match reply {
+            Ok(bytes) => {
+                if let Err(e) = query.reply(query.key_expr().clone(), bytes).wait() {
+                    tracing::warn!("could not send a reply: {e}");
+                }
             }
-        };
-        if let Err(e) = sent {
-            tracing::warn!("could not send a reply: {e}");
+            Err(err) => {
+                self.reject(query.key_expr().to_string(), &err.message);
+                reply_error(query, &err);
+            }
         }
     }
 
-    fn on_execute(&mut self, payload: &[u8]) -> Result<Vec<u8>, BusError> {
-        let request = ActionRequest::from_json(payload).map_err(|e| bus_error("malformed", e))?;
-        if let Some((_, cached)) = self.results.iter().find(|(r, _)| *r == request) {
-            return Ok(cached.to_json());
+    /// Publishes the rejections the gate refused since the last look, and says how many a flood
+    /// left out.
+    fn publish_rejections(&mut self) {
+        while let Ok(Rejection { key, message }) = self.inbox.rejections.try_recv() {
+            self.reject(key, &message);
         }
-        let action = request.validate(self.image).map_err(|e| bus_error("invalid", e))?;
-        let result = self.run_action(&request, &action);
-        self.remember(request, result.clone());
-        Ok(result.to_json())
+        let unreported = self.inbox.unreported.swap(0, Ordering::Relaxed);
+        if unreported > 0 {
+            tracing::warn!("{unreported} more requests were rejected than the node publishes events for (a flood?)");
+        }
+    }
+
+    fn reject(&mut self, key: String, message: &str) {
+        tracing::warn!(%key, "rejected request: {message}");
+        let now = self.world.robot_time_ns();
+        self.publish_event(
+            now,
+            EventKind::RequestRejected {
+                key,
+                message: message.to_owned(),
+            },
+        );
+    }
+
+    fn on_execute(&mut self, request: ActionRequest, action: &ropeline_schemas::Action) -> Vec<u8> {
+        if let Some((_, cached)) = self.results.iter().find(|(r, _)| *r == request) {
+            return cached.to_json();
+        }
+        let result = self.run_action(&request, action);
+        let reply = result.to_json();
+        self.remember(request, result);
+        reply
     }
 
     fn remember(&mut self, request: ActionRequest, result: ActionResult) {
@@ -303,8 +307,7 @@ impl<W: World> RobotNode<W> {
         result
     }
 
-    fn on_reset(&mut self, payload: &[u8]) -> Result<Vec<u8>, BusError> {
-        let request = ResetRequest::from_json(payload).map_err(|e| bus_error("malformed", e))?;
+    fn on_reset(&mut self, request: &ResetRequest) -> Result<Vec<u8>, BusError> {
         let id = request.reset_id;
         let t0 = self.world.robot_time_ns();
         let frame_before = self.publish_frame(t0);
@@ -477,13 +480,6 @@ fn declare_publisher(session: &zenoh::Session, key: String) -> Result<Publisher<
         .congestion_control(CongestionControl::Block)
         .wait()
         .map_err(zenoh_err)
-}
-
-fn bus_error(kind: &str, e: impl std::fmt::Display) -> BusError {
-    BusError {
-        kind: kind.to_owned(),
-        message: e.to_string(),
-    }
 }
 
 fn session_id() -> u64 {

@@ -41,6 +41,8 @@
 //! machine (the vectorised paths are chosen by the CPU, and may round differently on another).
 
 mod kernels;
+#[cfg(target_arch = "x86_64")]
+mod kernels_avx2;
 mod soft_assign;
 mod tps_fit;
 

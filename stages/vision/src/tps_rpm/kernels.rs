@@ -1,10 +1,11 @@
 //! The soft-assign's inner loops over rows of f32 (dot products, `y += αx`, minima, the Gibbs
-//! exponentials), once written plainly for any CPU and once with AVX2 and FMA intrinsics.
+//! exponentials), written plainly for any CPU; `kernels_avx2` has them with AVX2 and FMA
+//! intrinsics.
 //!
 //! The plain versions rely on the compiler to vectorise them; measured in dev and release builds,
 //! it did so unreliably (a change to a reduction turned 8-lane loops into 2-lane ones), so the
 //! x86-64 path spells its vectors out. Which one runs is decided once per soft-assign by
-//! [`Avx2Fma::detect`]; the two may round differently (fused multiply-adds), never by more than the
+//! `Avx2Fma::detect`; the two may round differently (fused multiply-adds), never by more than the
 //! f32 arithmetic itself.
 
 /// The row operations the soft-assign needs. An implementation is a token: holding one means its
@@ -75,9 +76,9 @@ pub(super) fn exp_non_positive(x: f32) -> f32 {
     polynomial(r) * two_n
 }
 
-const LN2_HI: f32 = 0.693_359_4;
-const LN2_LO: f32 = -2.121_944_4e-4;
-const EXP_COEFFICIENTS: [f32; 6] = [
+pub(super) const LN2_HI: f32 = 0.693_359_4;
+pub(super) const LN2_LO: f32 = -2.121_944_4e-4;
+pub(super) const EXP_COEFFICIENTS: [f32; 6] = [
     1.987_569_1e-4,
     1.398_199_9e-3,
     8.333_452e-3,
@@ -92,198 +93,9 @@ fn polynomial(r: f32) -> f32 {
     p * r * r + r + 1.0
 }
 
-/// AVX2 and FMA, 8 lanes of f32.
-#[cfg(target_arch = "x86_64")]
-#[derive(Debug, Clone, Copy)]
-pub(super) struct Avx2Fma(());
-
-#[cfg(target_arch = "x86_64")]
-impl Avx2Fma {
-    /// The token, where this CPU has AVX2 and FMA.
-    pub(super) fn detect() -> Option<Self> {
-        (std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")).then_some(Self(()))
-    }
-}
-
-#[cfg(target_arch = "x86_64")]
-impl Kernels for Avx2Fma {
-    fn dot(self, a: &[f32], b: &[f32]) -> f32 {
-        // SAFETY: the token exists only where the CPU has AVX2 and FMA.
-        unsafe { avx2::dot(a, b) }
-    }
-
-    fn axpy(self, alpha: f32, x: &[f32], y: &mut [f32]) {
-        // SAFETY: as in `dot`.
-        unsafe { avx2::axpy(alpha, x, y) }
-    }
-
-    fn costs(self, p: [f32; 2], qx: &[f32], qy: &[f32], out: &mut [f32]) -> f32 {
-        // SAFETY: as in `dot`.
-        unsafe { avx2::costs::<false>(p, qx, qy, out) }
-    }
-
-    fn mean_costs(self, p: [f32; 2], qx: &[f32], qy: &[f32], out: &mut [f32]) -> f32 {
-        // SAFETY: as in `dot`.
-        unsafe { avx2::costs::<true>(p, qx, qy, out) }
-    }
-
-    fn gibbs(self, row: &mut [f32], shift: f32, scale: f32) {
-        // SAFETY: as in `dot`.
-        unsafe { avx2::gibbs(row, shift, scale) }
-    }
-}
-
-#[cfg(target_arch = "x86_64")]
-mod avx2 {
-    use std::arch::x86_64::*;
-
-    use super::{EXP_COEFFICIENTS, LN2_HI, LN2_LO, Portable};
-    use crate::tps_rpm::kernels::Kernels;
-
-    const W: usize = 8;
-
-    #[target_feature(enable = "avx2,fma")]
-    fn sum(v: __m256) -> f32 {
-        let half = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps::<1>(v));
-        let quarter = _mm_add_ps(half, _mm_movehl_ps(half, half));
-        _mm_cvtss_f32(_mm_add_ss(quarter, _mm_movehdup_ps(quarter)))
-    }
-
-    #[target_feature(enable = "avx2,fma")]
-    fn min(v: __m256) -> f32 {
-        let half = _mm_min_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps::<1>(v));
-        let quarter = _mm_min_ps(half, _mm_movehl_ps(half, half));
-        _mm_cvtss_f32(_mm_min_ss(quarter, _mm_movehdup_ps(quarter)))
-    }
-
-    /// Four independent accumulators, to hide the fused multiply-adds' latency.
-    #[target_feature(enable = "avx2,fma")]
-    pub(super) unsafe fn dot(a: &[f32], b: &[f32]) -> f32 {
-        let n = a.len().min(b.len());
-        let (pa, pb) = (a.as_ptr(), b.as_ptr());
-        let mut acc = [_mm256_setzero_ps(); 4];
-        let mut i = 0;
-        // SAFETY: every load reads lanes i..i+W with i + W <= n, inside both slices.
-        unsafe {
-            while i + 4 * W <= n {
-                for (k, acc) in acc.iter_mut().enumerate() {
-                    let j = i + k * W;
-                    *acc = _mm256_fmadd_ps(_mm256_loadu_ps(pa.add(j)), _mm256_loadu_ps(pb.add(j)), *acc);
-                }
-                i += 4 * W;
-            }
-            while i + W <= n {
-                acc[0] = _mm256_fmadd_ps(_mm256_loadu_ps(pa.add(i)), _mm256_loadu_ps(pb.add(i)), acc[0]);
-                i += W;
-            }
-        }
-        let total = _mm256_add_ps(_mm256_add_ps(acc[0], acc[1]), _mm256_add_ps(acc[2], acc[3]));
-        sum(total) + Portable.dot(&a[i..n], &b[i..n])
-    }
-
-    #[target_feature(enable = "avx2,fma")]
-    pub(super) unsafe fn axpy(alpha: f32, x: &[f32], y: &mut [f32]) {
-        let n = x.len().min(y.len());
-        let (px, py) = (x.as_ptr(), y.as_mut_ptr());
-        let a = _mm256_set1_ps(alpha);
-        let mut i = 0;
-        // SAFETY: every access covers lanes i..i+W with i + W <= n, inside both slices.
-        unsafe {
-            while i + W <= n {
-                let sum = _mm256_fmadd_ps(a, _mm256_loadu_ps(px.add(i)), _mm256_loadu_ps(py.add(i)));
-                _mm256_storeu_ps(py.add(i), sum);
-                i += W;
-            }
-        }
-        Portable.axpy(alpha, &x[i..n], &mut y[i..n]);
-    }
-
-    /// The pair costs of one row (with `MEAN`, averaged with what `out` already holds); their minimum.
-    #[target_feature(enable = "avx2,fma")]
-    pub(super) unsafe fn costs<const MEAN: bool>(p: [f32; 2], qx: &[f32], qy: &[f32], out: &mut [f32]) -> f32 {
-        let n = out.len().min(qx.len()).min(qy.len());
-        let (px, py) = (_mm256_set1_ps(p[0]), _mm256_set1_ps(p[1]));
-        let half = _mm256_set1_ps(0.5);
-        let mut lowest = _mm256_set1_ps(f32::INFINITY);
-        let (qxp, qyp, outp) = (qx.as_ptr(), qy.as_ptr(), out.as_mut_ptr());
-        let mut i = 0;
-        // SAFETY: every access covers lanes i..i+W with i + W <= n, inside all three slices.
-        unsafe {
-            while i + W <= n {
-                let dx = _mm256_sub_ps(px, _mm256_loadu_ps(qxp.add(i)));
-                let dy = _mm256_sub_ps(py, _mm256_loadu_ps(qyp.add(i)));
-                let mut c = _mm256_fmadd_ps(dy, dy, _mm256_mul_ps(dx, dx));
-                if MEAN {
-                    c = _mm256_mul_ps(half, _mm256_add_ps(c, _mm256_loadu_ps(outp.add(i))));
-                }
-                _mm256_storeu_ps(outp.add(i), c);
-                lowest = _mm256_min_ps(lowest, c);
-                i += W;
-            }
-        }
-        let tail = if MEAN {
-            Portable.mean_costs(p, &qx[i..n], &qy[i..n], &mut out[i..n])
-        } else {
-            Portable.costs(p, &qx[i..n], &qy[i..n], &mut out[i..n])
-        };
-        min(lowest).min(tail)
-    }
-
-    #[target_feature(enable = "avx2,fma")]
-    pub(super) unsafe fn gibbs(row: &mut [f32], shift: f32, scale: f32) {
-        let n = row.len();
-        let p = row.as_mut_ptr();
-        let (shift_v, scale_v) = (_mm256_set1_ps(shift), _mm256_set1_ps(scale));
-        let mut i = 0;
-        // SAFETY: every access covers lanes i..i+W with i + W <= n, inside `row`.
-        unsafe {
-            while i + W <= n {
-                let x = _mm256_mul_ps(_mm256_sub_ps(shift_v, _mm256_loadu_ps(p.add(i))), scale_v);
-                _mm256_storeu_ps(p.add(i), exp_non_positive(x));
-                i += W;
-            }
-        }
-        Portable.gibbs(&mut row[i..], shift, scale);
-    }
-
-    /// The portable `exp_non_positive`, 8 lanes at a time.
-    #[target_feature(enable = "avx2,fma")]
-    fn exp_non_positive(x: __m256) -> __m256 {
-        let floor = _mm256_set1_ps(-87.0);
-        // Ordered compare: NaN lanes are "below" and become 0, like the portable version.
-        let keep = _mm256_cmp_ps::<_CMP_GE_OQ>(x, floor);
-        let x = _mm256_max_ps(x, floor);
-        let n = _mm256_round_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(_mm256_mul_ps(
-            x,
-            _mm256_set1_ps(std::f32::consts::LOG2_E),
-        ));
-        let r = _mm256_fnmadd_ps(
-            n,
-            _mm256_set1_ps(LN2_LO),
-            _mm256_fnmadd_ps(n, _mm256_set1_ps(LN2_HI), x),
-        );
-        let mut poly = _mm256_setzero_ps();
-        for c in EXP_COEFFICIENTS {
-            poly = _mm256_fmadd_ps(poly, r, _mm256_set1_ps(c));
-        }
-        let e_r = _mm256_add_ps(_mm256_fmadd_ps(_mm256_mul_ps(poly, r), r, r), _mm256_set1_ps(1.0));
-        let exponent = _mm256_slli_epi32::<23>(_mm256_add_epi32(_mm256_cvtps_epi32(n), _mm256_set1_epi32(127)));
-        let value = _mm256_mul_ps(e_r, _mm256_castsi256_ps(exponent));
-        _mm256_and_ps(value, keep)
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn rows(seed: u32) -> (Vec<f32>, Vec<f32>) {
-        // Lengths that leave every kind of tail.
-        let n = 61 + seed as usize;
-        let a = (0..n).map(|i| ((i as f32 + 0.3) * 0.7).sin()).collect();
-        let b = (0..n).map(|i| ((i as f32) * 1.3 + 0.1).cos()).collect();
-        (a, b)
-    }
 
     #[test]
     fn exp_matches_std_to_a_few_ulp() {
@@ -300,51 +112,5 @@ mod tests {
         assert_eq!(exp_non_positive(-90.0), 0.0);
         assert_eq!(exp_non_positive(f32::NEG_INFINITY), 0.0);
         assert_eq!(exp_non_positive(f32::NAN), 0.0);
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[test]
-    fn avx2_kernels_agree_with_the_portable_ones() {
-        let Some(simd) = Avx2Fma::detect() else {
-            eprintln!("this CPU has no AVX2+FMA; only the portable kernels run here");
-            return;
-        };
-        for seed in 0..40 {
-            let (a, b) = rows(seed);
-            let (want, got) = (Portable.dot(&a, &b), simd.dot(&a, &b));
-            assert!((want - got).abs() < 1e-4, "dot {want} vs {got} at length {}", a.len());
-
-            let (mut y_plain, mut y_simd) = (b.clone(), b.clone());
-            Portable.axpy(0.37, &a, &mut y_plain);
-            simd.axpy(0.37, &a, &mut y_simd);
-            for (p, s) in y_plain.iter().zip(&y_simd) {
-                assert!((p - s).abs() < 1e-6);
-            }
-
-            let (mut c_plain, mut c_simd) = (vec![0.0; a.len()], vec![0.0; a.len()]);
-            let m_plain = Portable.costs([0.2, -0.1], &a, &b, &mut c_plain);
-            let m_simd = simd.costs([0.2, -0.1], &a, &b, &mut c_simd);
-            assert!((m_plain - m_simd).abs() < 1e-6);
-            let m_plain = Portable.mean_costs([-0.4, 0.3], &b, &a, &mut c_plain);
-            let m_simd = simd.mean_costs([-0.4, 0.3], &b, &a, &mut c_simd);
-            assert!((m_plain - m_simd).abs() < 1e-6);
-            for (p, s) in c_plain.iter().zip(&c_simd) {
-                assert!((p - s).abs() < 1e-6);
-            }
-
-            // The same costs into both exponentials: only the exponentials are compared here.
-            c_simd.copy_from_slice(&c_plain);
-            let shift = m_plain;
-            Portable.gibbs(&mut c_plain, shift, 3.0 + seed as f32 * 2.0);
-            simd.gibbs(&mut c_simd, shift, 3.0 + seed as f32 * 2.0);
-            for (p, s) in c_plain.iter().zip(&c_simd) {
-                assert!((p - s).abs() <= 4e-7 * p.abs().max(f32::MIN_POSITIVE), "exp {p} vs {s}");
-            }
-        }
-        let mut edge = vec![0.0, 1.0, 87.5, 200.0, f32::INFINITY, f32::NAN, 3.0, 0.5, 2.0];
-        simd.gibbs(&mut edge, 0.0, 1.0);
-        assert_eq!(edge[0], 1.0);
-        assert!((edge[1] - (-1.0f32).exp()).abs() < 1e-7);
-        assert_eq!(edge[2..6], [0.0; 4]);
     }
 }

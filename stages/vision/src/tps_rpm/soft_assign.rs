@@ -272,14 +272,14 @@ impl SoftAssign {
 #[derive(Debug, Clone, Copy)]
 enum Isa {
     #[cfg(target_arch = "x86_64")]
-    Avx2Fma(super::kernels::Avx2Fma),
+    Avx2Fma(super::kernels_avx2::Avx2Fma),
     Portable,
 }
 
 impl Isa {
     fn detect() -> Self {
         #[cfg(target_arch = "x86_64")]
-        if let Some(k) = super::kernels::Avx2Fma::detect() {
+        if let Some(k) = super::kernels_avx2::Avx2Fma::detect() {
             return Self::Avx2Fma(k);
         }
         Self::Portable
