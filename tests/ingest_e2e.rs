@@ -12,6 +12,8 @@ use ropeline_schemas::rows::{EpisodeRow, FrameRow, TransitionRow};
 use ropeline_schemas::{Action, ActionGrid, CameraCalibration, Split, Table};
 use ropeline_store::{ScanOptions, Store};
 
+mod common;
+
 const BIN: &str = env!("CARGO_BIN_EXE_ropeline");
 
 struct Collected {
@@ -559,5 +561,70 @@ fn four_partitions_ingesting_side_by_side_write_what_one_ingest_writes() {
     assert_eq!(
         Store::open(parted.to_str().unwrap()).unwrap().snapshots().unwrap(),
         snapshots
+    );
+}
+
+fn store_check(store: &Path) -> Output {
+    Command::new(BIN)
+        .env("ROPELINE_JOBS_DIR", concat!(env!("CARGO_TARGET_TMPDIR"), "/jobs"))
+        .arg("--store")
+        .arg(store)
+        .args(["store", "check"])
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn a_full_disk_mid_ingest_fails_clearly_and_the_rerun_after_freeing_space_completes() {
+    let dir = tempfile::tempdir().unwrap();
+    let raw = dir.path().join("raw");
+    synthetic_logs(
+        &raw,
+        4,
+        40,
+        SynthSpec {
+            actions: 30,
+            ..Default::default()
+        },
+    );
+    let clean = dir.path().join("clean");
+    assert_eq!(ingest(&clean, &[raw.to_str().unwrap()], None).status.code(), Some(0));
+    let needed = common::folder_bytes(&clean);
+
+    // Room for about half of what the ingest writes: it fills up part way.
+    let disk = common::SmallDisk::mount(&dir.path().join("disk"), (needed / 2).max(64 << 10));
+    let store = disk.at.join("store");
+    let o = ingest(&store, &[raw.to_str().unwrap()], None);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_ne!(
+        o.status.code(),
+        Some(0),
+        "an ingest onto a full disk cannot succeed: {stderr}"
+    );
+    assert!(
+        stderr.contains("No space left on device"),
+        "the error says the disk is full: {stderr}"
+    );
+    assert!(
+        stderr.contains("could not write "),
+        "the error names what could not be written: {stderr}"
+    );
+    let check = store_check(&store);
+    assert_eq!(
+        check.status.code(),
+        Some(0),
+        "what was committed before the disk filled is intact: {}{}",
+        String::from_utf8_lossy(&check.stdout),
+        String::from_utf8_lossy(&check.stderr)
+    );
+
+    disk.resize(needed * 4);
+    let o = ingest(&store, &[raw.to_str().unwrap()], None);
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(store_check(&store).status.code(), Some(0));
+    assert_eq!(
+        content(&store),
+        content(&clean),
+        "the rerun ends where an ingest with room would"
     );
 }

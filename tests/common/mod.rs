@@ -3,7 +3,7 @@
 
 #![allow(dead_code)] // each test binary uses its own part
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 pub const BIN: &str = env!("CARGO_BIN_EXE_ropeline");
@@ -62,4 +62,56 @@ pub fn synthetic_store(store: &Path) {
         "2",
     ];
     ok(ropeline(&synth).output().unwrap());
+}
+
+/// A tmpfs mounted over a folder for as long as it lives: the full disk of the tests below. Mounting
+/// needs root (CAP_SYS_ADMIN), which CI's machine gives; elsewhere the test fails saying so.
+pub struct SmallDisk {
+    pub at: PathBuf,
+}
+
+impl SmallDisk {
+    pub fn mount(at: &Path, bytes: u64) -> Self {
+        std::fs::create_dir_all(at).unwrap();
+        let o = Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={bytes}"), "tmpfs"])
+            .arg(at)
+            .output()
+            .expect("run mount");
+        assert!(
+            o.status.success(),
+            "this test mounts a small tmpfs to fill it and needs root: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        Self { at: at.to_owned() }
+    }
+
+    pub fn resize(&self, bytes: u64) {
+        let o = Command::new("mount")
+            .args(["-o", &format!("remount,size={bytes}")])
+            .arg(&self.at)
+            .output()
+            .expect("run mount");
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+}
+
+impl Drop for SmallDisk {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg("-l").arg(&self.at).status();
+    }
+}
+
+/// The bytes of every file under `dir`.
+pub fn folder_bytes(dir: &Path) -> u64 {
+    let mut total = 0;
+    for entry in std::fs::read_dir(dir).unwrap().flatten() {
+        let meta = entry.metadata().unwrap();
+        total += if meta.is_dir() {
+            folder_bytes(&entry.path())
+        } else {
+            meta.len()
+        };
+    }
+    total
 }

@@ -53,6 +53,16 @@ pub enum StoreError {
     MissingFile { snapshot: SnapshotId, path: String },
     #[error("file {path} is not valid Parquet: {reason}")]
     BadParquet { path: String, reason: String },
+    #[error(
+        "could not write {path} in the store at {root}: {source}; nothing committed is lost \
+         (if the disk is full, free space and run the command again)"
+    )]
+    WriteFailed {
+        root: String,
+        path: String,
+        #[source]
+        source: object_store::Error,
+    },
     #[error("object store error at {root}: {source}")]
     ObjectStore {
         root: String,

@@ -120,6 +120,15 @@ impl Store {
         }
     }
 
+    /// A failed write of `rel`, named, so a full disk or a denied write says what was lost.
+    fn write_err(&self, rel: &str, source: object_store::Error) -> StoreError {
+        StoreError::WriteFailed {
+            root: self.display.clone(),
+            path: rel.to_owned(),
+            source,
+        }
+    }
+
     /// Every committed snapshot, oldest first.
     pub fn snapshots(&self) -> Result<Vec<SnapshotId>> {
         let dir = self.path(SNAPSHOT_DIR);
@@ -207,7 +216,7 @@ impl Store {
         self.rt
             .block_on(self.os.put(&self.path(rel), PutPayload::from(data)))
             .map(|_| ())
-            .map_err(|e| self.os_err(e))
+            .map_err(|e| self.write_err(rel, e))
     }
 
     /// The atomic commit point: the manifest appears whole or not at all, and only once.
@@ -226,7 +235,7 @@ impl Store {
                 base: m.parent.unwrap_or(SnapshotId(0)),
                 winner: m.id,
             }),
-            Err(e) => Err(self.os_err(e)),
+            Err(e) => Err(self.write_err(&m.id.manifest_path(), e)),
         }
     }
 
@@ -313,7 +322,7 @@ impl Store {
         };
         self.rt
             .block_on(self.os.put_opts(&self.path(&rel), PutPayload::from(bytes), opts))
-            .map_err(|e| self.os_err(e))?;
+            .map_err(|e| self.write_err(&rel, e))?;
         Ok(rel)
     }
 
