@@ -7,7 +7,7 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 mod common;
-use common::{ok, synthetic_store};
+use common::{SmallDisk, folder_bytes, ok, synthetic_store};
 
 /// A checkpoint every step, so a kill always has one to resume from.
 fn ropeline(args: &[&str]) -> Command {
@@ -184,4 +184,63 @@ fn train_at_another_input_size_builds_its_own_shards_and_predicts() {
     .output()
     .unwrap());
     assert!(p.starts_with("pick ("), "{p}");
+}
+
+#[test]
+fn a_full_disk_mid_training_fails_clearly_and_the_rerun_after_freeing_space_completes() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = dir.path().join("store");
+    let s = store.to_str().unwrap();
+    synthetic_store(&store);
+    let train = |model: &Path| {
+        ropeline(&[
+            "--store",
+            s,
+            "train",
+            "--model-dir",
+            model.to_str().unwrap(),
+            "--max-epochs",
+            "2",
+            "--batch-size",
+            "8",
+        ])
+        .output()
+        .unwrap()
+    };
+    let roomy = dir.path().join("roomy");
+    ok(train(&roomy));
+    let needed = folder_bytes(&roomy);
+
+    // Room for about half of what training writes (checkpoints, weights, card).
+    let disk = SmallDisk::mount(&dir.path().join("disk"), needed / 2);
+    let model = disk.at.join("model");
+    let full = train(&model);
+    let stderr = String::from_utf8_lossy(&full.stderr);
+    assert_ne!(
+        full.status.code(),
+        Some(0),
+        "training onto a full disk cannot succeed: {stderr}"
+    );
+    assert!(
+        stderr.contains("No space left on device"),
+        "the error says the disk is full: {stderr}"
+    );
+    assert!(
+        stderr.contains(&disk.at.display().to_string()),
+        "the error names what it could not write: {stderr}"
+    );
+    assert!(
+        !model.join("card.json").exists(),
+        "no card for a model that did not finish"
+    );
+
+    disk.resize(needed * 4);
+    ok(train(&model));
+    let card: serde_json::Value = serde_json::from_slice(&std::fs::read(model.join("card.json")).unwrap()).unwrap();
+    assert_eq!(card["epochs"].as_array().unwrap().len(), 2, "{card}");
+    let weights = |d: &Path| std::fs::read(d.join("model.safetensors")).unwrap();
+    assert!(
+        weights(&roomy) == weights(&model),
+        "the rerun trains the same model as a run with room"
+    );
 }
