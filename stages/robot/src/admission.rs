@@ -59,6 +59,8 @@ pub(crate) struct Inbox {
     pub rejections: Receiver<Rejection>,
     /// Rejections that did not fit in the event queue since the loop last looked.
     pub unreported: Arc<AtomicU64>,
+    /// Requests answered `busy` since the loop last looked.
+    pub shed: Arc<AtomicU64>,
 }
 
 /// The checks, run by every queryable's callback.
@@ -68,6 +70,7 @@ pub(crate) struct Gate {
     requests: Sender<(Admitted, Query)>,
     rejections: Sender<Rejection>,
     unreported: Arc<AtomicU64>,
+    shed: Arc<AtomicU64>,
 }
 
 impl Gate {
@@ -75,11 +78,12 @@ impl Gate {
     pub(crate) fn new(image: ImageSize) -> (Self, Inbox) {
         let (requests, requests_rx) = crossbeam_channel::bounded(QUEUE_CAPACITY);
         let (rejections, rejections_rx) = crossbeam_channel::bounded(REJECTION_EVENTS);
-        let unreported = Arc::new(AtomicU64::new(0));
+        let (unreported, shed) = (Arc::new(AtomicU64::new(0)), Arc::new(AtomicU64::new(0)));
         let inbox = Inbox {
             requests: requests_rx,
             rejections: rejections_rx,
             unreported: Arc::clone(&unreported),
+            shed: Arc::clone(&shed),
         };
         (
             Self {
@@ -87,6 +91,7 @@ impl Gate {
                 requests,
                 rejections,
                 unreported,
+                shed,
             },
             inbox,
         )
@@ -104,13 +109,18 @@ impl Gate {
         };
         match self.requests.try_send((admitted, query)) {
             Ok(()) => {}
-            Err(TrySendError::Full((_, query))) => reply_error(
-                &query,
-                &BusError {
-                    kind: "busy".into(),
-                    message: format!("the robot node already has {QUEUE_CAPACITY} requests waiting; retry in a moment"),
-                },
-            ),
+            Err(TrySendError::Full((_, query))) => {
+                self.shed.fetch_add(1, Ordering::Relaxed);
+                reply_error(
+                    &query,
+                    &BusError {
+                        kind: "busy".into(),
+                        message: format!(
+                            "the robot node already has {QUEUE_CAPACITY} requests waiting; retry in a moment"
+                        ),
+                    },
+                );
+            }
             // The node is stopping; the querier times out.
             Err(TrySendError::Disconnected(_)) => {}
         }

@@ -17,7 +17,7 @@ use zenoh::pubsub::Publisher;
 use zenoh::qos::CongestionControl;
 use zenoh::query::{Query, Queryable};
 
-use crate::admission::{Admitted, Endpoint, Gate, Inbox, Rejection, error as bus_error, reply_error};
+use crate::admission::{Admitted, Endpoint, Gate, Inbox, QUEUE_CAPACITY, Rejection, error as bus_error, reply_error};
 use crate::schedule::{Instants, Tick, merge_ticks};
 use crate::world::{SetStateError, World, WorldFrame};
 
@@ -212,6 +212,10 @@ impl<W: World> RobotNode<W> {
         let unreported = self.inbox.unreported.swap(0, Ordering::Relaxed);
         if unreported > 0 {
             tracing::warn!("{unreported} more requests were rejected than the node publishes events for (a flood?)");
+        }
+        let shed = self.inbox.shed.swap(0, Ordering::Relaxed);
+        if shed > 0 {
+            tracing::warn!("{shed} requests were answered busy: the queue of {QUEUE_CAPACITY} was full");
         }
     }
 

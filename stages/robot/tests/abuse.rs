@@ -210,14 +210,9 @@ fn ask(session: &zenoh::Session, key: &str, payload: Option<Vec<u8>>) -> Vec<u8>
     }
 }
 
-/// One query's error reply, if it gets one within 10 s.
-fn ask_once(session: &zenoh::Session, key: &str, payload: Vec<u8>) -> Option<BusError> {
-    let replies = session
-        .get(key)
-        .payload(payload)
-        .timeout(Duration::from_secs(10))
-        .wait()
-        .unwrap();
+/// One query's error reply, if it gets one within `timeout`.
+fn ask_once(session: &zenoh::Session, key: &str, payload: Vec<u8>, timeout: Duration) -> Option<BusError> {
+    let replies = session.get(key).payload(payload).timeout(timeout).wait().unwrap();
     let reply = replies.recv().ok()?;
     reply
         .result()
@@ -330,6 +325,31 @@ fn malformed_requests_and_a_flood_leave_the_node_serving_a_good_client() {
         "the process grew by {} MB during the flood",
         grown >> 20
     );
+
+    // A message over the bus limit is dropped by Zenoh before it is reassembled: no reply at all.
+    let started = Instant::now();
+    let over = ask_once(
+        &bad,
+        &keys.execute(),
+        vec![b' '; MAX_BUS_MESSAGE_BYTES + 1],
+        Duration::from_secs(3),
+    );
+    assert!(
+        over.is_none(),
+        "a message over the bus limit reached the node: {over:?}"
+    );
+    assert!(
+        started.elapsed() >= Duration::from_secs(2),
+        "the query ended without waiting for a reply"
+    );
+    // Just under it, the node's own check answers.
+    let under = ask_once(
+        &bad,
+        &keys.execute(),
+        vec![b' '; MAX_BUS_MESSAGE_BYTES - 4096],
+        Duration::from_secs(20),
+    );
+    assert_eq!(under.map(|e| e.kind), Some("too_large".to_owned()));
 
     assert_eq!(
         worker.join().unwrap(),
