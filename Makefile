@@ -18,7 +18,10 @@ SEED ?= 0
 ROPE ?= red
 TABLE ?= green
 
-.PHONY: build test lint fmt demo bench collect ingest index shard train eval active-experiment reproduce nightly release clean help
+# FUZZ_SECONDS: how long `make fuzz` runs each target.
+FUZZ_SECONDS ?= 60
+
+.PHONY: fuzz fuzz-seeds build test lint fmt demo bench collect ingest index shard train eval active-experiment reproduce nightly release clean help
 
 help:
 	@echo "make demo     collect with the simulator, ingest, check the store, build the index"
@@ -34,6 +37,7 @@ help:
 	@echo "make reproduce  the paper's experiment at 1/SCALE=$(SCALE) of its size: learning curve, active round, evaluation, report in OUT=$(GENERATED)/reproduce"
 	@echo "make nightly  ingest -> index (incremental) -> shard -> train on whatever is new (cron-safe)"
 	@echo "make bench    print throughput figures beside same-run baselines"
+	@echo "make fuzz     fuzz every decoder of outside input for FUZZ_SECONDS each (cargo-fuzz, stable)"
 	@echo "make lint     clippy (warnings are errors) and rustfmt --check"
 
 build:
@@ -131,6 +135,25 @@ demo: release
 	$(BIN) --store $(STORE) store info
 	$(BIN) --store $(STORE) store check
 	$(BIN) --store $(STORE) index build
+
+# Fuzzing on stable Rust (cargo-fuzz without sanitizers): each target for FUZZ_SECONDS, starting
+# from the committed corpus under fuzz/corpus/<target>/. The inputs libFuzzer finds go to
+# fuzz/work/ (not committed); crashes land in fuzz/artifacts/<target>/ and are copied into the
+# committed corpus, so that `make test` replays them. Exits non-zero if any target crashed.
+fuzz:
+	@command -v cargo-fuzz >/dev/null || $(CARGO) install cargo-fuzz --locked
+	@status=0; for t in mcap_log bus_message store_manifest shard_file image; do \
+	  echo "fuzz: $$t for $(FUZZ_SECONDS) s"; \
+	  mkdir -p fuzz/work/$$t; \
+	  (cd fuzz && $(CARGO) fuzz run --sanitizer none $$t work/$$t corpus/$$t -- -max_total_time=$(FUZZ_SECONDS) -rss_limit_mb=2048) || status=1; \
+	  for f in fuzz/artifacts/$$t/crash-* fuzz/artifacts/$$t/oom-* fuzz/artifacts/$$t/timeout-*; do \
+	    [ -e "$$f" ] && cp "$$f" fuzz/corpus/$$t/ && echo "fuzz: kept $$f in fuzz/corpus/$$t"; \
+	  done; \
+	done; exit $$status
+
+# Writes the seed inputs of every fuzz target into fuzz/corpus/.
+fuzz-seeds:
+	$(CARGO) test -p ropeline-fuzz-targets --test corpus -- --ignored write_seeds
 
 bench:
 	$(CARGO) bench -p ropeline --bench store

@@ -138,6 +138,13 @@ pub(crate) fn label_bytes(label: &DiscreteAction) -> [u8; 4] {
 }
 
 /// Parses a whole shard file, checking it against its manifest entry.
+/// The samples of one shard file's bytes, its layout checked as [`crate::ShardSet`] checks a file
+/// it loads, without a set manifest to hold its size, hash and sample count against: for tools and
+/// the fuzz targets.
+pub fn parse_shard_bytes(path: &Path, data: &[u8], input_size: u32) -> Result<Vec<Sample>> {
+    parse_layout(path, data, input_size, None)
+}
+
 pub(crate) fn parse_shard(path: &Path, data: &[u8], entry: &ShardFileEntry, input_size: u32) -> Result<Vec<Sample>> {
     let corrupt = |reason: String| ShardError::CorruptShard {
         path: path.to_path_buf(),
@@ -157,6 +164,16 @@ pub(crate) fn parse_shard(path: &Path, data: &[u8], entry: &ShardFileEntry, inpu
             entry.blake3
         )));
     }
+    parse_layout(path, data, input_size, Some(entry.samples as usize))
+}
+
+/// The samples of a shard file whose size and hash were checked (or are not known): the magic, the
+/// header, and `expected` samples where the manifest says how many.
+fn parse_layout(path: &Path, data: &[u8], input_size: u32, expected: Option<usize>) -> Result<Vec<Sample>> {
+    let corrupt = |reason: String| ShardError::CorruptShard {
+        path: path.to_path_buf(),
+        reason,
+    };
     if data.len() < 16 || &data[..8] != MAGIC {
         return Err(corrupt("no RLSHARD1 magic".into()));
     }
@@ -174,10 +191,9 @@ pub(crate) fn parse_shard(path: &Path, data: &[u8], entry: &ShardFileEntry, inpu
         )));
     }
     let n = header.transition_ids.len();
-    if n != entry.samples as usize {
+    if let Some(expected) = expected.filter(|&e| e != n) {
         return Err(corrupt(format!(
-            "{n} transition ids in the header, the manifest says {}",
-            entry.samples
+            "{n} transition ids in the header, the manifest says {expected}"
         )));
     }
     let rec = record_bytes(input_size);

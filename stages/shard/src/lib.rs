@@ -30,6 +30,6 @@ pub use config::ShardConfig;
 pub use error::{Result, ShardError};
 pub use format::{
     FORMAT_VERSION, FilterCounts, MAGIC, MANIFEST_FILE, Sample, ShardFileEntry, ShardHeader, ShardManifest,
-    SkippedTransition, SplitIndex, image_bytes, record_bytes, shard_file_name,
+    SkippedTransition, SplitIndex, image_bytes, parse_shard_bytes, record_bytes, shard_file_name,
 };
 pub use set::{ReadOptions, ShardReader, ShardSet};

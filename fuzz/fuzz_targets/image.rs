@@ -1,0 +1,4 @@
+//! libFuzzer driver of `ropeline_fuzz_targets::image`.
+#![no_main]
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| ropeline_fuzz_targets::image(data));
