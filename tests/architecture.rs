@@ -320,7 +320,12 @@ fn source_code_lines() -> Vec<(PathBuf, Vec<(usize, String)>)> {
 /// or answer Zenoh queries.
 #[test]
 fn only_the_robot_client_speaks_the_robot_protocol() {
-    let allowed = |p: &Path| p.starts_with("stages/robot") || p == Path::new("stages/collect/src/client.rs");
+    // `schemas/src/link.rs` only names Zenoh's message kinds in access-control rules it writes.
+    let allowed = |p: &Path| {
+        p.starts_with("stages/robot")
+            || p == Path::new("stages/collect/src/client.rs")
+            || p == Path::new("schemas/src/link.rs")
+    };
     let mut offenders = Vec::new();
     for (path, lines) in source_code_lines() {
         if allowed(&path) {

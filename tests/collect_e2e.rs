@@ -7,9 +7,11 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use ropeline_collect::{LoggedMessage, read_log};
+use ropeline_robot::test_ca::TestCa;
 use ropeline_schemas::bus::{
     ActionRequest, ActionResult, CameraImage, CollectorEvent, JsonMessage, McapTopic, ResetResult,
 };
+use ropeline_schemas::link::TlsFiles;
 
 const BIN: &str = env!("CARGO_BIN_EXE_ropeline");
 /// Small images keep the test quick; the protocol is the same at any size.
@@ -54,6 +56,11 @@ fn sim_serve(endpoint: &str, seed: u64) -> Proc {
 }
 
 fn collect_cmd(out: &Path, actions: u64, seed: u64) -> Command {
+    collect_waiting(out, actions, seed, "60")
+}
+
+/// A collector that gives up on a silent robot after `robot_wait_s` seconds.
+fn collect_waiting(out: &Path, actions: u64, seed: u64, robot_wait_s: &str) -> Command {
     let mut cmd = Command::new(BIN);
     cmd.args([
         "collect",
@@ -73,7 +80,7 @@ fn collect_cmd(out: &Path, actions: u64, seed: u64) -> Command {
         "--reply-timeout-s",
         "5",
         "--robot-wait-s",
-        "60",
+        robot_wait_s,
     ]);
     cmd
 }
@@ -386,4 +393,79 @@ fn a_spawned_robot_node_stops_when_its_collector_is_killed() {
         );
         std::thread::sleep(Duration::from_millis(100));
     }
+}
+
+fn tls_flags(files: &TlsFiles) -> Vec<std::ffi::OsString> {
+    vec![
+        "--tls-ca".into(),
+        files.ca.clone().into(),
+        "--tls-cert".into(),
+        files.certificate.clone().into(),
+        "--tls-key".into(),
+        files.private_key.clone().into(),
+    ]
+}
+
+#[test]
+fn a_tls_robot_with_an_allow_list_serves_only_the_allowed_collector() {
+    let certs = tempfile::tempdir().unwrap();
+    let lab = TestCa::new(certs.path(), "lab").unwrap();
+    let port = free_port();
+    let endpoint = format!("tls/127.0.0.1:{port}");
+    let robot = lab.issue("robot", None).unwrap();
+    let child = Command::new(BIN)
+        .args(["sim", "serve", "--listen", &endpoint, "--width", SIZE, "--height", SIZE])
+        .args(tls_flags(&robot))
+        .args(["--allow-client", "collector"])
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let _sim = Proc(child);
+
+    let out = tempfile::tempdir().unwrap();
+    let status = collect_cmd(out.path(), 3, 1)
+        .args(["--connect", &endpoint])
+        .args(tls_flags(&lab.issue("collector", None).unwrap()))
+        .status()
+        .unwrap();
+    assert!(status.success(), "the allowed collector collects");
+    let (actions, _) = check_complete(&read_all(out.path(), true));
+    assert_eq!(actions, 3);
+
+    // Same CA, another name: the robot never answers it.
+    let refused = tempfile::tempdir().unwrap();
+    let intruder = collect_waiting(refused.path(), 1, 2, "3")
+        .args(["--connect", &endpoint])
+        .args(tls_flags(&lab.issue("intruder", None).unwrap()))
+        .output()
+        .unwrap();
+    assert!(
+        !intruder.status.success(),
+        "a certificate name outside --allow-client is refused"
+    );
+    let said = String::from_utf8_lossy(&intruder.stderr);
+    assert!(
+        said.contains("no robot answers"),
+        "refused by silence, not by a setup error: {said}"
+    );
+    // Plain TCP to the TLS port: no link at all.
+    let plain = collect_waiting(refused.path(), 1, 3, "3")
+        .args(["--connect", &format!("tcp/127.0.0.1:{port}")])
+        .output()
+        .unwrap();
+    assert!(!plain.status.success(), "a plain client cannot reach a TLS robot");
+    let said = String::from_utf8_lossy(&plain.stderr);
+    assert!(
+        said.contains("no robot answers"),
+        "refused by silence, not by a setup error: {said}"
+    );
+
+    // Half a TLS configuration is a usage error, before anything connects.
+    let half = Command::new(BIN)
+        .args(["collect", "--connect", &endpoint, "--tls-ca"])
+        .arg(&lab.ca_file())
+        .output()
+        .unwrap();
+    assert_eq!(half.status.code(), Some(2), "{}", String::from_utf8_lossy(&half.stderr));
+    assert!(String::from_utf8_lossy(&half.stderr).contains("--tls-cert"));
 }

@@ -7,6 +7,7 @@
 pub mod cmd;
 pub mod config;
 pub mod jobs;
+pub mod link_args;
 pub mod progress;
 pub mod simnode;
 pub mod synth;

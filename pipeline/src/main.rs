@@ -126,7 +126,7 @@ fn run(cli: Cli) -> anyhow::Result<Outcome> {
             scheduled("nightly", config, options, |c| jobs::nightly::run(&job, config, c))
         }
         Command::Demo(args) => jobs::demo::run(&args.job()?, &shown).map(|r| r.outcome()),
-        Command::Imitate(args) => jobs::imitate::run(&args.job(config), config, &shown).map(|r| r.outcome()),
+        Command::Imitate(args) => jobs::imitate::run(&args.job(config)?, config, &shown).map(|r| r.outcome()),
         Command::Eval(args) => jobs::eval::run(&args.job(config)?, config, &shown).map(|r| r.outcome()),
         Command::Reproduce(args) => {
             let job = args.job();

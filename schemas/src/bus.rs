@@ -36,10 +36,8 @@
 //! # Deploying beyond loopback
 //!
 //! Tests and the default configuration only use `tcp/127.0.0.1:PORT` with multicast scouting and
-//! gossip off. A real deployment changes the endpoints (`--listen`/`--connect`, e.g.
-//! `tls/robot.lab:7447`), enables Zenoh's `transport_tls` feature with `transport.link.tls`
-//! certificates, and restricts keys with Zenoh's `access_control` section (allow `put` on
-//! `ropeline/v1/<robot>/**` to the robot only, `query` on `execute`/`reset` to the collector only).
+//! gossip off. A real deployment listens on `tls/HOST:PORT` with certificates and access control
+//! ([`crate::link`]: `--tls-ca`, `--tls-cert`, `--tls-key`, `--allow-client`, `--acl`).
 
 use serde::{Deserialize, Serialize};
 
@@ -109,31 +107,6 @@ pub enum BusCodecError {
     Json { what: &'static str, message: String },
     #[error("invalid action request {action_id}: {source}")]
     InvalidAction { action_id: u64, source: ActionError },
-}
-
-/// The default endpoint a robot node listens on.
-pub const DEFAULT_ENDPOINT: &str = "tcp/127.0.0.1:7447";
-
-/// The largest message a ropeline session reassembles: a 4K RGB image and its depth image fit
-/// with room to spare; Zenoh's own default (1 GiB) would let one peer make another allocate that
-/// much for a single message.
-pub const MAX_BUS_MESSAGE_BYTES: usize = 64 << 20;
-
-/// The Zenoh configuration (JSON5) of every ropeline session: peer mode, multicast scouting and
-/// gossip off, so the session only talks to the endpoints it is given; connections that fail or
-/// drop are retried in the background; messages are reassembled up to [`MAX_BUS_MESSAGE_BYTES`].
-pub fn zenoh_config_json5(listen: &[String], connect: &[String]) -> String {
-    let listen = serde_json::to_string(listen).unwrap_or_else(|_| "[]".into());
-    let connect = serde_json::to_string(connect).unwrap_or_else(|_| "[]".into());
-    format!(
-        r#"{{
-  mode: "peer",
-  listen: {{ endpoints: {listen} }},
-  connect: {{ endpoints: {connect}, timeout_ms: 0, exit_on_failure: false, retry: {{ period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 2 }} }},
-  scouting: {{ multicast: {{ enabled: false }}, gossip: {{ enabled: false }} }},
-  transport: {{ link: {{ rx: {{ max_message_size: {MAX_BUS_MESSAGE_BYTES} }} }} }},
-}}"#
-    )
 }
 
 /// The keys of one robot.

@@ -9,6 +9,7 @@ pub mod action;
 pub mod bus;
 pub mod calibration;
 pub mod geometry;
+pub mod link;
 pub mod policy;
 pub mod rows;
 pub mod seeded;

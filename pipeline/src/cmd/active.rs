@@ -9,6 +9,8 @@ use ropeline_schemas::bus::DEFAULT_ROBOT;
 use crate::config::{Config, TrainKnobs};
 use crate::jobs::active::{ActiveRoundJob, GoalsFrom, RoundOptions, Target, TrainMode, TrainOptions};
 
+use crate::link_args::TlsArgs;
+
 #[derive(Debug, Clone, clap::Args)]
 pub struct Args {
     /// Round to run or resume (default: the one after the highest finished round).
@@ -44,6 +46,9 @@ pub struct Args {
     /// Zenoh endpoint of a real robot (repeatable); without it the simulator's node is started.
     #[arg(long)]
     pub connect: Vec<String>,
+    /// Certificates for a robot behind TLS (--connect tls/HOST:PORT).
+    #[command(flatten)]
+    pub tls: TlsArgs,
     #[arg(long, default_value = DEFAULT_ROBOT)]
     pub robot: String,
     /// Rope preset of the simulator: red, white_jute, black_cotton.
@@ -82,6 +87,7 @@ fn round_options(args: &Args) -> Result<RoundOptions> {
     } else {
         Target::Robot {
             connect: args.connect.clone(),
+            tls: args.tls.files()?,
         }
     };
     let goals = match &args.goals {

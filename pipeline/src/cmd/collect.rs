@@ -4,17 +4,23 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use ropeline_collect::{CollectConfig, Compression, RecorderConfig};
-use ropeline_schemas::bus::{DEFAULT_ENDPOINT, DEFAULT_ROBOT};
+use ropeline_schemas::bus::DEFAULT_ROBOT;
+use ropeline_schemas::link::DEFAULT_ENDPOINT;
 use ropeline_vision::{SegmentConfig, TableColour};
 
 use crate::jobs::collect::{CollectJob, PolicyKind, RobotTarget};
 use crate::simnode::SimNodeSpec;
+
+use crate::link_args::TlsArgs;
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct Args {
     /// Zenoh endpoint of the robot (repeatable). Ignored with --spawn-sim.
     #[arg(long, default_value = DEFAULT_ENDPOINT)]
     pub connect: Vec<String>,
+    /// Certificates for a robot behind TLS (--connect tls/HOST:PORT).
+    #[command(flatten)]
+    pub tls: TlsArgs,
     #[arg(long, default_value = DEFAULT_ROBOT)]
     pub robot: String,
     /// Actions to complete.
@@ -100,6 +106,9 @@ fn collect_config(args: &Args, connect: Vec<String>) -> anyhow::Result<CollectCo
     recorder.rotate_bytes = Some(args.rotate_mb.max(1) << 20);
     recorder.rotate_log_ns = args.rotate_robot_hours.map(|h| (h * 3.6e12) as u64);
     let mut config = CollectConfig::new(connect, &args.robot, recorder);
+    if !args.spawn_sim {
+        config.tls = args.tls.files()?;
+    }
     config.actions = args.actions;
     config.seed = args.seed;
     config.reset_every = args.reset_every.max(1);

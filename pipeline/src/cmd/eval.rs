@@ -10,6 +10,8 @@ use crate::jobs::demo::{DemoJob, parse_shape};
 use crate::jobs::eval::EvalJob;
 use crate::jobs::imitate::ImitateJob;
 use crate::jobs::policies::METHODS;
+
+use crate::link_args::TlsArgs;
 use ropeline_eval::CEILINGS;
 use ropeline_vision::PickDecoding;
 
@@ -88,6 +90,9 @@ pub struct ImitateArgs {
     /// A robot's Zenoh endpoint; without it the simulator's robot node is started on loopback.
     #[arg(long)]
     pub connect: Option<String>,
+    /// Certificates for a robot behind TLS (--connect tls/HOST:PORT).
+    #[command(flatten)]
+    pub tls: TlsArgs,
     #[arg(long, default_value = ropeline_schemas::bus::DEFAULT_ROBOT)]
     pub robot: String,
     /// How the model's pick class becomes a pick: `on_rope` or `argmax` (see `ropeline eval`).
@@ -178,16 +183,17 @@ impl EvalArgs {
 }
 
 impl ImitateArgs {
-    pub fn job(&self, config: &Config) -> ImitateJob {
-        ImitateJob {
+    pub fn job(&self, config: &Config) -> Result<ImitateJob> {
+        Ok(ImitateJob {
             demo: self.demo.clone(),
             policy: self.policy.clone(),
             model_dir: model_dir(&self.model_dir, config),
             out: self.out.clone(),
             connect: self.connect.clone(),
+            tls: self.tls.files()?,
             robot: self.robot.clone(),
             decoding: self.decode,
-        }
+        })
     }
 }
 

@@ -6,8 +6,11 @@ use std::sync::atomic::AtomicBool;
 
 use anyhow::Context;
 use ropeline_robot::{NodeConfig, RobotNode};
-use ropeline_schemas::bus::{DEFAULT_ENDPOINT, DEFAULT_ROBOT};
+use ropeline_schemas::bus::DEFAULT_ROBOT;
+use ropeline_schemas::link::{AccessControl, DEFAULT_ENDPOINT};
 use ropeline_sim::{RopePreset, RopeWorld, SimConfig, TablePreset};
+
+use crate::link_args::{TlsArgs, read_acl_file};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -24,9 +27,18 @@ pub enum SimCommand {
 #[derive(Debug, Clone, clap::Args)]
 pub struct ServeArgs {
     /// Zenoh endpoint to listen on (repeatable). Keep it on loopback unless TLS and access control
-    /// are configured.
+    /// are configured (then tls/HOST:PORT); a plain endpoint off loopback is warned about.
     #[arg(long, default_value = DEFAULT_ENDPOINT)]
     pub listen: Vec<String>,
+    #[command(flatten)]
+    pub tls: TlsArgs,
+    /// Only peers whose TLS certificate has this common name may use the robot (repeatable; needs
+    /// the --tls-* flags). Everyone else's messages are dropped.
+    #[arg(long, conflicts_with = "acl")]
+    pub allow_client: Vec<String>,
+    /// Zenoh's own access-control rules, a JSON5 file holding its `access_control` section.
+    #[arg(long)]
+    pub acl: Option<PathBuf>,
     /// Robot name: the `<robot>` chunk of every key.
     #[arg(long, default_value = DEFAULT_ROBOT)]
     pub robot: String,
@@ -66,6 +78,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
 }
 
+fn access_control(args: &ServeArgs) -> anyhow::Result<AccessControl> {
+    if let Some(path) = &args.acl {
+        return read_acl_file(path);
+    }
+    if args.allow_client.is_empty() {
+        Ok(AccessControl::Open)
+    } else {
+        Ok(AccessControl::AllowClients(args.allow_client.clone()))
+    }
+}
+
 fn sim_config(args: &ServeArgs) -> anyhow::Result<SimConfig> {
     let mut config = match &args.sim_config {
         Some(path) => {
@@ -96,6 +119,8 @@ pub fn run_serve(args: ServeArgs) -> anyhow::Result<()> {
         robot: args.robot.clone(),
         listen: args.listen.clone(),
         connect: Vec::new(),
+        tls: args.tls.files()?,
+        access: access_control(&args)?,
         frame_rate_hz: args.frame_rate_hz,
         state_rate_hz: args.state_rate_hz,
         rope: args.rope.clone(),

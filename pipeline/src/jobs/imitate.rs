@@ -10,6 +10,7 @@ use ropeline_eval::DemoConfig;
 use ropeline_eval::demonstrate;
 use ropeline_eval::evaluate::MethodActor;
 use ropeline_eval::imitate::Actor;
+use ropeline_schemas::link::{LinkConfig, TlsFiles};
 use ropeline_sim::SimConfig;
 use ropeline_vision::PickDecoding;
 
@@ -33,6 +34,8 @@ pub struct ImitateJob {
     pub out: PathBuf,
     /// A robot's Zenoh endpoint; `None` starts the simulator's node on loopback.
     pub connect: Option<String>,
+    /// This client's certificates, for a robot behind TLS.
+    pub tls: Option<TlsFiles>,
     pub robot: String,
     /// How the model's pick classes become pick points.
     pub decoding: PickDecoding,
@@ -63,7 +66,11 @@ pub fn run(job: &ImitateJob, config: &Config, ctx: &JobContext) -> Result<Imitat
         }
     };
     let run_dir = job.out.join(format!("{id}-{}", job.policy));
-    let mut robot = RobotClient::open(&[endpoint], &job.robot)?;
+    let link = LinkConfig {
+        tls: job.tls.clone(),
+        ..LinkConfig::plain(&[], &[endpoint])
+    };
+    let mut robot = RobotClient::open_link(&link, &job.robot)?;
     robot.record_to(RecorderConfig::new(&run_dir, "imitate"), 0)?;
     let info = robot.info()?;
     let segment = robot.segment_config()?;

@@ -3,8 +3,8 @@
 //! the imitation loop, the evaluation and active rounds all talk to a robot through
 //! [`RobotClient`].
 //!
-//! One Zenoh session connects only to the given endpoints (multicast scouting and gossip off, see
-//! [`zenoh_config_json5`]). Samples the robot publishes and the replies to queries arrive on one
+//! One Zenoh session connects only to the given endpoints (multicast scouting and gossip off, TLS
+//! with a client certificate where configured; see [`LinkConfig`]). Samples the robot publishes and the replies to queries arrive on one
 //! channel, in the order the session delivered them, so a recording of them keeps the robot's
 //! order. The client is used in one of two ways:
 //!
@@ -29,8 +29,9 @@ use std::time::{Duration, Instant};
 use crossbeam_channel::{Receiver, Sender};
 use ropeline_schemas::bus::{
     ActionRequest, ActionResult, BusError, CameraImage, CaptureResult, FrameHeader, JsonMessage, LogMetadata,
-    McapTopic, PixelEncoding, ResetRequest, ResetResult, RobotInfo, RobotKeys, zenoh_config_json5,
+    McapTopic, PixelEncoding, ResetRequest, ResetResult, RobotInfo, RobotKeys,
 };
+use ropeline_schemas::link::{LinkConfig, LinkConfigError};
 use ropeline_schemas::{Action, Source};
 use ropeline_vision::{RopeColour, SegmentConfig, TableColour};
 use zenoh::Wait;
@@ -58,6 +59,8 @@ pub enum ClientError {
     Zenoh(String),
     #[error("{0}")]
     BadRobotName(String),
+    #[error("bus configuration: {0}")]
+    Link(#[from] LinkConfigError),
     #[error("robot did not answer {key} within {timeout:?}")]
     Timeout { key: String, timeout: Duration },
     #[error("no robot answers {key}; is the robot node running?")]
@@ -78,10 +81,10 @@ fn zenoh_err(e: impl std::fmt::Display) -> ClientError {
     ClientError::Zenoh(e.to_string())
 }
 
-/// Opens a Zenoh session that connects to `connect` (retrying in the background) with ropeline's
-/// bus settings: no listening, no multicast or gossip scouting.
-pub fn open_session(connect: &[String]) -> Result<zenoh::Session, ClientError> {
-    let config = zenoh::Config::from_json5(&zenoh_config_json5(&[], connect)).map_err(zenoh_err)?;
+/// Opens a Zenoh session with `link`'s endpoints and security (connections retried in the
+/// background) and ropeline's bus settings: no multicast or gossip scouting.
+pub fn open_session(link: &LinkConfig) -> Result<zenoh::Session, ClientError> {
+    let config = zenoh::Config::from_json5(&link.zenoh_json5()?).map_err(zenoh_err)?;
     zenoh::open(config).wait().map_err(zenoh_err)
 }
 
@@ -220,19 +223,24 @@ impl RobotClient {
     /// subscribes to the RGB frames of `robot`. Nothing is asked of the robot until the first
     /// request.
     pub fn open(connect: &[String], robot: &str) -> Result<Self, ClientError> {
-        Self::connect(connect, robot, Listen::Frames)
+        Self::connect(&LinkConfig::plain(&[], connect), robot, Listen::Frames)
+    }
+
+    /// [`Self::open`] over `link`'s endpoints and security (TLS with a client certificate).
+    pub fn open_link(link: &LinkConfig, robot: &str) -> Result<Self, ClientError> {
+        Self::connect(link, robot, Listen::Frames)
     }
 
     /// A streaming client: connects to `connect` (retrying in the background until the robot is
     /// up) and subscribes to every key of `robot`. The caller must keep handling samples
     /// ([`Self::await_reply`], [`Self::handle_samples_until`]): a full channel holds the robot up.
-    pub fn open_streaming(connect: &[String], robot: &str) -> Result<Self, ClientError> {
-        Self::connect(connect, robot, Listen::Everything)
+    pub fn open_streaming(link: &LinkConfig, robot: &str) -> Result<Self, ClientError> {
+        Self::connect(link, robot, Listen::Everything)
     }
 
-    fn connect(connect: &[String], robot: &str, listen: Listen) -> Result<Self, ClientError> {
+    fn connect(link: &LinkConfig, robot: &str, listen: Listen) -> Result<Self, ClientError> {
         let keys = RobotKeys::new(robot).map_err(|e| ClientError::BadRobotName(e.to_string()))?;
-        let session = open_session(connect)?;
+        let session = open_session(link)?;
         let (tx, rx) = match listen {
             Listen::Frames => crossbeam_channel::unbounded(),
             Listen::Everything => crossbeam_channel::bounded(STREAMING_CAPACITY),

@@ -10,6 +10,7 @@ use ropeline_schemas::bus::{
     ActionRequest, ActionResult, CameraImage, CollectorEvent, EventKind, JsonMessage, LogMetadata, McapTopic,
     ResetRequest, RobotEvent, RobotInfo, RobotKeys, RobotState,
 };
+use ropeline_schemas::link::{LinkConfig, TlsFiles};
 use ropeline_vision::{SegmentConfig, reset_threshold_pixels, segment};
 
 use crate::client::{BusSample, ClientError, Pending, RobotClient, open_session, segment_config_for};
@@ -31,8 +32,10 @@ pub enum CollectError {
 /// Everything the collector is configured with.
 #[derive(Debug, Clone)]
 pub struct CollectConfig {
-    /// Zenoh endpoints of the robot, e.g. `tcp/127.0.0.1:7447`.
+    /// Zenoh endpoints of the robot, e.g. `tcp/127.0.0.1:7447` (`tls/HOST:PORT` with `tls`).
     pub connect: Vec<String>,
+    /// This client's certificates, for a robot behind TLS.
+    pub tls: Option<TlsFiles>,
     pub robot: String,
     /// Actions to complete (refused and dropped actions do not count).
     pub actions: u64,
@@ -59,6 +62,7 @@ impl CollectConfig {
     pub fn new(connect: Vec<String>, robot: impl Into<String>, recorder: RecorderConfig) -> Self {
         Self {
             connect,
+            tls: None,
             robot: robot.into(),
             actions: 100,
             seed: 0,
@@ -70,6 +74,14 @@ impl CollectConfig {
             robot_wait: Duration::from_secs(300),
             progress: false,
             round: 0,
+        }
+    }
+
+    /// The collector's links to the robot: connecting only, with its certificates if any.
+    pub fn link(&self) -> LinkConfig {
+        LinkConfig {
+            tls: self.tls.clone(),
+            ..LinkConfig::plain(&[], &self.connect)
         }
     }
 }
@@ -157,7 +169,7 @@ pub fn collect(
     stop: &AtomicBool,
 ) -> Result<CollectSummary, CollectError> {
     RobotKeys::new(&config.robot).map_err(|e| CollectError::Config(e.to_string()))?;
-    let client = RobotClient::open_streaming(&config.connect, &config.robot)?;
+    let client = RobotClient::open_streaming(&config.link(), &config.robot)?;
     let mut c = Collector {
         config,
         client,
@@ -186,7 +198,7 @@ pub fn collect_with<P: Controller>(
 ) -> Result<CollectSummary, CollectError> {
     // A separate session for the policy keeps the robot client's incoming queue for robot data only.
     let keys = RobotKeys::new(&config.robot).map_err(|e| CollectError::Config(e.to_string()))?;
-    let session = open_session(&config.connect)?;
+    let session = open_session(&config.link())?;
     let mut policy = make_policy(&session, &keys)?;
     let out = collect(config, &mut policy, stop);
     drop(policy);
@@ -342,7 +354,7 @@ impl Collector<'_> {
     /// Replaces the Zenoh session; samples still queued on the old one are recorded first.
     fn reopen_client(&mut self) -> Result<(), CollectError> {
         self.drain_for(Duration::from_millis(1))?;
-        let fresh = RobotClient::open_streaming(&self.config.connect, &self.config.robot)?;
+        let fresh = RobotClient::open_streaming(&self.config.link(), &self.config.robot)?;
         let old = std::mem::replace(&mut self.client, fresh);
         let _ = old.close();
         Ok(())

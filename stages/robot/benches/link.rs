@@ -9,7 +9,8 @@ use std::net::{TcpListener, TcpStream};
 use std::time::{Duration, Instant};
 
 use ropeline_schemas::ImageSize;
-use ropeline_schemas::bus::{CameraImage, FrameHeader, zenoh_config_json5};
+use ropeline_schemas::bus::{CameraImage, FrameHeader};
+use ropeline_schemas::link::zenoh_config_json5;
 use zenoh::Wait;
 use zenoh::qos::CongestionControl;
 

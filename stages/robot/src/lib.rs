@@ -17,6 +17,8 @@ pub mod local;
 pub mod node;
 pub mod schedule;
 pub mod scripted;
+#[cfg(feature = "test-ca")]
+pub mod test_ca;
 pub mod world;
 
 pub use admission::{MAX_REQUEST_BYTES, QUEUE_CAPACITY};

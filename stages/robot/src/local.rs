@@ -18,7 +18,7 @@ pub fn free_loopback_port() -> std::io::Result<u16> {
 pub struct LocalNode {
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<Result<(), RobotError>>>,
-    /// Where it listens, `tcp/127.0.0.1:<port>`.
+    /// Where it listens, `tcp/127.0.0.1:<port>` (`tls/…` when the config has certificates).
     pub endpoint: String,
 }
 
@@ -27,7 +27,8 @@ impl LocalNode {
     /// `config.connect` are replaced).
     pub fn serve<W: World + 'static>(world: W, mut config: NodeConfig) -> Result<Self, RobotError> {
         let port = free_loopback_port().map_err(|e| RobotError::Zenoh(format!("finding a free loopback port: {e}")))?;
-        let endpoint = format!("tcp/127.0.0.1:{port}");
+        let scheme = if config.tls.is_some() { "tls" } else { "tcp" };
+        let endpoint = format!("{scheme}/127.0.0.1:{port}");
         config.listen = vec![endpoint.clone()];
         config.connect = Vec::new();
         let node = RobotNode::open(world, config)?;

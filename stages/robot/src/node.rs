@@ -8,10 +8,10 @@ use std::time::Duration;
 
 use ropeline_schemas::ImageSize;
 use ropeline_schemas::bus::{
-    ActionRequest, ActionResult, BUS_VERSION, BusError, CameraImage, CaptureResult, DEFAULT_ENDPOINT, DEFAULT_ROBOT,
-    EventKind, FrameHeader, JsonMessage, ResetRequest, ResetResult, RobotEvent, RobotInfo, RobotKeys, RobotState,
-    zenoh_config_json5,
+    ActionRequest, ActionResult, BUS_VERSION, BusError, CameraImage, CaptureResult, DEFAULT_ROBOT, EventKind,
+    FrameHeader, JsonMessage, ResetRequest, ResetResult, RobotEvent, RobotInfo, RobotKeys, RobotState,
 };
+use ropeline_schemas::link::{AccessControl, DEFAULT_ENDPOINT, LinkConfig, TlsFiles};
 use zenoh::Wait;
 use zenoh::pubsub::Publisher;
 use zenoh::qos::CongestionControl;
@@ -47,6 +47,10 @@ pub struct NodeConfig {
     pub listen: Vec<String>,
     /// Endpoints to connect to (e.g. a Zenoh router), usually none.
     pub connect: Vec<String>,
+    /// Certificates for TLS links with client certificates; endpoints are then `tls/HOST:PORT`.
+    pub tls: Option<TlsFiles>,
+    /// Who may exchange messages with the node (by TLS certificate name, or Zenoh's own rules).
+    pub access: AccessControl,
     /// Camera frames per second of robot time (0: only the frames before and after each action).
     pub frame_rate_hz: f64,
     /// Robot state messages per second of robot time.
@@ -66,6 +70,8 @@ impl Default for NodeConfig {
             robot: DEFAULT_ROBOT.to_owned(),
             listen: vec![DEFAULT_ENDPOINT.to_owned()],
             connect: Vec::new(),
+            tls: None,
+            access: AccessControl::Open,
             frame_rate_hz: 1.0,
             state_rate_hz: 10.0,
             rope: "red".into(),
@@ -85,6 +91,16 @@ impl NodeConfig {
             }
         }
         RobotKeys::new(&self.robot).map_err(|e| RobotError::Config(e.to_string()))
+    }
+
+    /// The node's links, as its Zenoh session is configured.
+    pub fn link(&self) -> LinkConfig {
+        LinkConfig {
+            listen: self.listen.clone(),
+            connect: self.connect.clone(),
+            tls: self.tls.clone(),
+            access: self.access.clone(),
+        }
     }
 }
 
@@ -122,7 +138,15 @@ impl<W: World> RobotNode<W> {
     /// Opens the Zenoh session and declares every key. The node serves nothing until [`Self::serve`].
     pub fn open(world: W, config: NodeConfig) -> Result<Self, RobotError> {
         let keys = config.validate()?;
-        let zc = zenoh::Config::from_json5(&zenoh_config_json5(&config.listen, &config.connect)).map_err(zenoh_err)?;
+        let link = config.link();
+        for endpoint in link.exposed_plain_endpoints() {
+            tracing::warn!(
+                "listening on {endpoint} without TLS: anyone who reaches it may drive the robot; \
+                 use tls/HOST:PORT with --tls-ca, --tls-cert, --tls-key (and --allow-client)"
+            );
+        }
+        let json = link.zenoh_json5().map_err(|e| RobotError::Config(e.to_string()))?;
+        let zc = zenoh::Config::from_json5(&json).map_err(zenoh_err)?;
         let session = zenoh::open(zc).wait().map_err(zenoh_err)?;
         let pubs = Publishers {
             rgb: declare_publisher(&session, keys.rgb())?,

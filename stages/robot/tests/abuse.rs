@@ -12,10 +12,8 @@ use std::time::{Duration, Instant};
 use ropeline_robot::{
     ActionDone, LocalNode, MAX_REQUEST_BYTES, NodeConfig, ResetDone, ScriptedWorld, World, WorldFailure, WorldFrame,
 };
-use ropeline_schemas::bus::{
-    ActionResult, BusError, CaptureResult, GripperPose, JsonMessage, MAX_BUS_MESSAGE_BYTES, RobotInfo, RobotKeys,
-    zenoh_config_json5,
-};
+use ropeline_schemas::bus::{ActionResult, BusError, CaptureResult, GripperPose, JsonMessage, RobotInfo, RobotKeys};
+use ropeline_schemas::link::{MAX_BUS_MESSAGE_BYTES, zenoh_config_json5};
 use ropeline_schemas::{Action, CameraCalibration, ImageSize};
 use zenoh::Wait;
 use zenoh::handlers::CallbackDrop;

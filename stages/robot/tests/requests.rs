@@ -7,8 +7,9 @@ use ropeline_robot::{LocalNode, NodeConfig, ScriptedWorld};
 use ropeline_schemas::ImageSize;
 use ropeline_schemas::bus::{
     ActionResult, BusError, CameraImage, EventKind, FrameHeader, JsonMessage, ResetRequest, ResetResult, RobotEvent,
-    RobotInfo, RobotKeys, zenoh_config_json5,
+    RobotInfo, RobotKeys,
 };
+use ropeline_schemas::link::zenoh_config_json5;
 use zenoh::Wait;
 
 const SECOND: i64 = 1_000_000_000;

@@ -6,7 +6,8 @@ use std::f64::consts::FRAC_PI_2;
 use std::time::Duration;
 
 use ropeline_robot::{LocalNode, NodeConfig, ScriptedWorld, World};
-use ropeline_schemas::bus::{ActionRequest, ActionResult, JsonMessage, RobotKeys, zenoh_config_json5};
+use ropeline_schemas::bus::{ActionRequest, ActionResult, JsonMessage, RobotKeys};
+use ropeline_schemas::link::zenoh_config_json5;
 use ropeline_schemas::{Action, ImageSize, Source};
 use ropeline_sim::{RopeWorld, SimConfig};
 use zenoh::Wait;

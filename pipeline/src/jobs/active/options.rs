@@ -1,5 +1,6 @@
 //! The options that decide what an active round computes; a resumed round must be given the same.
 
+use ropeline_schemas::link::TlsFiles;
 use serde::{Deserialize, Serialize};
 
 use crate::config::TrainKnobs;
@@ -25,8 +26,12 @@ pub enum Target {
         width: u32,
         height: u32,
     },
-    /// A robot already on the bus.
-    Robot { connect: Vec<String> },
+    /// A robot already on the bus, behind TLS when `tls` is given.
+    Robot {
+        connect: Vec<String>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        tls: Option<TlsFiles>,
+    },
 }
 
 /// Where the goals come from.

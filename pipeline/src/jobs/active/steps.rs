@@ -176,6 +176,9 @@ pub(super) fn collect(state: &RoundState, dir: &Path, progress: bool, ctx: &JobC
     cc.reset_every = o.reset_every;
     cc.round = plan.round;
     cc.progress = progress;
+    if let Target::Robot { tls, .. } = &o.target {
+        cc.tls = tls.clone();
+    }
     let mut policy = Failpoint::new(GoalDirectedPolicy::new(model, goals, seed, o.actions_per_goal));
     let stop = stop_flag()?;
     let summary = ropeline_collect::collect(cc, &mut policy, &stop).context("collecting the round's actions")?;
@@ -207,7 +210,7 @@ pub(super) fn collect(state: &RoundState, dir: &Path, progress: bool, ctx: &JobC
 /// endpoints.
 fn robot(o: &RoundOptions, seed: u64) -> Result<(Option<simnode::SimNode>, Vec<String>)> {
     match &o.target {
-        Target::Robot { connect } => Ok((None, connect.clone())),
+        Target::Robot { connect, .. } => Ok((None, connect.clone())),
         Target::Simulator {
             rope,
             table,
