@@ -463,7 +463,7 @@ fn a_tls_robot_with_an_allow_list_serves_only_the_allowed_collector() {
     // Half a TLS configuration is a usage error, before anything connects.
     let half = Command::new(BIN)
         .args(["collect", "--connect", &endpoint, "--tls-ca"])
-        .arg(&lab.ca_file())
+        .arg(lab.ca_file())
         .output()
         .unwrap();
     assert_eq!(half.status.code(), Some(2), "{}", String::from_utf8_lossy(&half.stderr));
