@@ -49,6 +49,8 @@ fn resolve_url(root: &str, create: CreateDir) -> Result<ResolvedRoot> {
             store: memory_store(url.host_str().unwrap_or_default()),
             prefix: ObjectPath::from(url.path().trim_matches('/')),
         }),
+        #[cfg(feature = "s3")]
+        "s3" | "s3a" => resolve_s3(root, &url),
         _ => {
             let (store, prefix) = object_store::parse_url(&url).map_err(|e| {
                 bad(format!(
@@ -63,6 +65,34 @@ fn resolve_url(root: &str, create: CreateDir) -> Result<ResolvedRoot> {
             })
         }
     }
+}
+
+/// An S3 (or S3-compatible) bucket, configured from the usual `AWS_*` environment variables:
+/// `AWS_ACCESS_KEY_ID`, `AWS_SECRET_ACCESS_KEY`, `AWS_REGION`/`AWS_DEFAULT_REGION`, and for a
+/// server other than AWS `AWS_ENDPOINT` (with `AWS_ALLOW_HTTP=true` for plain HTTP). Commits need
+/// conditional writes (`If-None-Match: *`, on AWS since 2024, MinIO, R2, moto), which object_store
+/// uses for creating a manifest and, through multipart uploads, for moving a staged file.
+#[cfg(feature = "s3")]
+fn resolve_s3(root: &str, url: &url::Url) -> Result<ResolvedRoot> {
+    use object_store::aws::{AmazonS3Builder, S3CopyIfNotExists};
+    let bad = |reason: String| StoreError::BadRoot {
+        root: root.into(),
+        reason,
+    };
+    let mut builder = AmazonS3Builder::from_env().with_url(url.as_str());
+    if std::env::var_os("AWS_COPY_IF_NOT_EXISTS").is_none() {
+        builder = builder.with_copy_if_not_exists(S3CopyIfNotExists::Multipart);
+    }
+    let store = builder.build().map_err(|e| {
+        bad(format!(
+            "{e}; set AWS_ACCESS_KEY_ID, AWS_SECRET_ACCESS_KEY, AWS_REGION (and AWS_ENDPOINT for a server other than AWS)"
+        ))
+    })?;
+    Ok(ResolvedRoot {
+        display: root.into(),
+        store: Arc::new(store),
+        prefix: ObjectPath::from(url.path().trim_matches('/')),
+    })
 }
 
 fn resolve_local(path: &std::path::Path, display: &str, create: CreateDir) -> Result<ResolvedRoot> {

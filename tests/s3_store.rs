@@ -1,0 +1,228 @@
+//! The store on S3, against a real S3 server on 127.0.0.1 (moto's standalone server, from a Python
+//! environment the test sets up itself, `tests/s3/setup.sh`): init, ingest of a log read from the
+//! bucket, `store check` and `store files`, training from the store, and two writers committing
+//! at once. Credentials and the endpoint come from the usual `AWS_*` environment variables, as a
+//! user gives them; nothing leaves loopback.
+//!
+//! Set `ROPELINE_SKIP_PYTHON=1` to skip it on a machine with no package index.
+
+mod common;
+
+use std::net::TcpStream;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use common::{BIN, ok};
+
+const BUCKET: &str = "ropeline-test";
+
+/// moto's server on a free loopback port, stopped on drop.
+struct S3Server {
+    child: Child,
+    port: u16,
+    bin: PathBuf,
+}
+
+impl Drop for S3Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl S3Server {
+    /// `None` when the Python part is skipped.
+    fn start() -> Option<Self> {
+        if std::env::var_os("ROPELINE_SKIP_PYTHON").is_some_and(|v| v == "1") {
+            eprintln!("ROPELINE_SKIP_PYTHON=1: the S3 tests are skipped");
+            return None;
+        }
+        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/s3/setup.sh");
+        let o = Command::new("bash").arg(&script).output().expect("run bash");
+        assert!(
+            o.status.success(),
+            "the S3 server's Python environment could not be set up ({}): {}\n\
+             it needs python3 with the venv module and a package index for pip; \
+             set ROPELINE_SKIP_PYTHON=1 to skip this test",
+            script.display(),
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let bin = PathBuf::from(String::from_utf8_lossy(&o.stdout).trim());
+        let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+        let child = Command::new(bin.join("moto_server"))
+            .args(["-H", "127.0.0.1", "-p", &port.to_string()])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("start moto_server");
+        let server = Self { child, port, bin };
+        let started = Instant::now();
+        while TcpStream::connect(("127.0.0.1", port)).is_err() {
+            assert!(started.elapsed() < Duration::from_secs(60), "moto_server did not listen on {port}");
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        server.python(&format!("s3.create_bucket(Bucket='{BUCKET}')"));
+        Some(server)
+    }
+
+    fn endpoint(&self) -> String {
+        format!("http://127.0.0.1:{}", self.port)
+    }
+
+    /// Runs `statement` with `s3`, a boto3 client of this server.
+    fn python(&self, statement: &str) -> String {
+        let program = format!(
+            "import boto3\ns3 = boto3.client('s3', endpoint_url='{}', aws_access_key_id='testing', \
+             aws_secret_access_key='testing', region_name='us-east-1')\n{statement}\n",
+            self.endpoint()
+        );
+        let o = Command::new(self.bin.join("python")).args(["-c", &program]).output().unwrap();
+        assert!(o.status.success(), "{statement}: {}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    }
+
+    /// `ropeline <args>` with this server's endpoint and credentials in the environment.
+    fn ropeline(&self, args: &[&str]) -> Command {
+        let mut c = common::ropeline(args);
+        for (key, _) in std::env::vars_os() {
+            if key.to_str().is_some_and(|k| k.starts_with("AWS_")) {
+                c.env_remove(key);
+            }
+        }
+        c.env("AWS_ENDPOINT", self.endpoint())
+            .env("AWS_ALLOW_HTTP", "true")
+            .env("AWS_ACCESS_KEY_ID", "testing")
+            .env("AWS_SECRET_ACCESS_KEY", "testing")
+            .env("AWS_REGION", "us-east-1");
+        c
+    }
+
+    fn run(&self, args: &[&str]) -> Output {
+        self.ropeline(args).output().unwrap()
+    }
+}
+
+fn url(path: &str) -> String {
+    format!("s3://{BUCKET}/{path}")
+}
+
+/// A short simulated collection, logged to `dir` (about twenty seconds on two cores).
+fn collect_log(dir: &Path) -> PathBuf {
+    let o = Command::new(BIN)
+        .args(["collect", "--spawn-sim", "--actions", "12", "--seed", "4", "--width", "96", "--height", "96"])
+        .args(["--no-progress", "--reset-every", "6", "--out"])
+        .arg(dir)
+        .output()
+        .unwrap();
+    ok(o);
+    let mut logs: Vec<PathBuf> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .collect();
+    assert_eq!(logs.len(), 1, "{logs:?}");
+    logs.pop().unwrap()
+}
+
+fn synth(server: &S3Server, store: &str, seed: &str) -> Command {
+    server.ropeline(&[
+        "--store", store, "store", "synth", "--episodes", "20", "--steps", "2", "--width", "48", "--height", "40",
+        "--seed", seed,
+    ])
+}
+
+#[test]
+fn a_store_on_s3_is_initialised_ingested_checked_and_trained_from() {
+    let Some(server) = S3Server::start() else { return };
+    let local = tempfile::tempdir().unwrap();
+    let log = collect_log(&local.path().join("raw"));
+    server.python(&format!("s3.upload_file('{}', '{BUCKET}', 'raw/run-1.mcap')", log.display()));
+
+    let store = url("store");
+    ok(server.run(&["--store", &store, "store", "init"]));
+    let report = local.path().join("ingest.json");
+    ok(server.run(&["--store", &store, "ingest", &url("raw"), "--report", report.to_str().unwrap()]));
+    let report = common::json(&report);
+    assert_eq!(report["totals"]["transitions"], 12, "{report}");
+    // A second ingest finds the log already in the store.
+    let again = ok(server.run(&["--store", &store, "ingest", &url("raw")]));
+    assert!(again.contains("1 files (0 ingested, 1 skipped"), "{again}");
+    ok(server.run(&["--store", &store, "store", "check"]));
+
+    let files = ok(server.run(&["--store", &store, "store", "files", "--table", "transitions"]));
+    let files: Vec<&str> = files.lines().collect();
+    assert!(!files.is_empty() && files.iter().all(|f| f.starts_with(&format!("s3://{BUCKET}/store/transitions/"))), "{files:?}");
+    let listed = server.python(&format!(
+        "print('\\n'.join(o['Key'] for o in s3.list_objects_v2(Bucket='{BUCKET}', Prefix='store/transitions/')['Contents']))"
+    ));
+    for f in &files {
+        let key = f.trim_start_matches(&format!("s3://{BUCKET}/"));
+        assert!(listed.lines().any(|l| l == key), "{key} is not in the bucket: {listed}");
+    }
+
+    // Training reads the store from the bucket; its shards and model stay local.
+    ok(synth(&server, &store, "2").output().unwrap());
+    let model = local.path().join("model");
+    let shards = local.path().join("shards");
+    ok(server.run(&[
+        "--store",
+        &store,
+        "train",
+        "--model-dir",
+        model.to_str().unwrap(),
+        "--shard-dir",
+        shards.to_str().unwrap(),
+        "--max-epochs",
+        "1",
+        "--batch-size",
+        "8",
+        "--no-baseline",
+    ]));
+    let card = common::json(&model.join("card.json"));
+    assert!(card["train"]["train_pairs"].as_u64().unwrap_or(0) > 0 || card["shards"].is_object(), "{card}");
+}
+
+#[test]
+fn two_writers_committing_at_once_on_s3_both_survive() {
+    let Some(server) = S3Server::start() else { return };
+    let store = url("concurrent");
+    ok(server.run(&["--store", &store, "store", "init"]));
+    let info = |server: &S3Server| -> serde_json::Value {
+        serde_json::from_str(&ok(server.run(&["--store", &store, "store", "info", "--json"]))).unwrap()
+    };
+    let initial = info(&server)["snapshot"].as_u64().unwrap();
+    for round in 0..3 {
+        let a = synth(&server, &store, &format!("{}", 10 + round)).spawn().unwrap();
+        let b = synth(&server, &store, &format!("{}", 20 + round)).spawn().unwrap();
+        for child in [a, b] {
+            let out = child.wait_with_output().unwrap();
+            ok(out);
+        }
+    }
+    ok(server.run(&["--store", &store, "store", "check"]));
+    let info = info(&server);
+    // Six commits after init: none lost, none torn (store check read the latest manifest whole).
+    assert_eq!(info["snapshot"].as_u64(), Some(initial + 6), "{info}");
+    let episodes = info["tables"].as_array().unwrap().iter().find(|t| t["table"] == "episodes").unwrap();
+    assert_eq!(episodes["rows"], 6 * 20, "{info}");
+}
+
+#[test]
+fn an_unreachable_endpoint_and_a_missing_store_are_clear_errors() {
+    let Some(server) = S3Server::start() else { return };
+    let store = url("refused");
+    ok(server.run(&["--store", &store, "store", "init"]));
+    let down = server
+        .ropeline(&["--store", &store, "store", "info"])
+        .env("AWS_ENDPOINT", "http://127.0.0.1:9")
+        .output()
+        .unwrap();
+    assert!(!down.status.success());
+    let text = String::from_utf8_lossy(&down.stderr);
+    assert!(text.contains(&store), "the error names the store: {text}");
+    let missing = server.run(&["--store", &url("nowhere"), "store", "info"]);
+    assert!(!missing.status.success());
+    let text = String::from_utf8_lossy(&missing.stderr);
+    assert!(text.contains(&url("nowhere")) && text.contains("store init"), "the error names the store and the fix: {text}");
+}
