@@ -105,6 +105,15 @@ impl Store {
         &self.display
     }
 
+    /// A new connection to the store's root and the prefix of the store inside it, for a query
+    /// engine (DataFusion) that reads a snapshot's files on an async runtime of its own: the
+    /// store's own object store stays on the store's runtime (a cloud client's pooled connections
+    /// belong to the runtime that opened them). Pair it with [`Snapshot::live_objects`].
+    pub fn connect_for_engine(&self) -> Result<(Arc<dyn ObjectStore>, ObjectPath)> {
+        let resolved = root::resolve(&self.display, CreateDir::No)?;
+        Ok((resolved.store, resolved.prefix))
+    }
+
     fn path(&self, rel: &str) -> ObjectPath {
         if self.prefix.as_ref().is_empty() {
             ObjectPath::from(rel)
@@ -399,6 +408,27 @@ impl Snapshot<'_> {
     /// joined with its path: the staged copy while its move is pending. For engines that read
     /// a snapshot without ropeline (DuckDB, Polars, Spark, Trino).
     pub fn file_locations(&self, table: Option<Table>) -> Result<Vec<(&FileEntry, String)>> {
+        let root = self.store.root().trim_end_matches('/');
+        Ok(self
+            .live_paths(table)?
+            .into_iter()
+            .map(|(entry, rel)| (entry, format!("{root}/{rel}")))
+            .collect())
+    }
+
+    /// The object path of each live file of `table` (every table when `None`) inside the object
+    /// store of [`Store::connect_for_engine`] (its prefix included), chosen as
+    /// [`file_locations`](Self::file_locations) chooses: the staged copy while a move is pending.
+    pub fn live_objects(&self, table: Option<Table>) -> Result<Vec<(&FileEntry, ObjectPath)>> {
+        Ok(self
+            .live_paths(table)?
+            .into_iter()
+            .map(|(entry, rel)| (entry, self.store.path(rel)))
+            .collect())
+    }
+
+    /// Each live file of `table` with the path, relative to the root, where it can be read now.
+    fn live_paths(&self, table: Option<Table>) -> Result<Vec<(&FileEntry, &str)>> {
         let mut out = Vec::new();
         for entry in self
             .manifest
@@ -408,10 +438,10 @@ impl Snapshot<'_> {
         {
             let pending = self.manifest.pending_moves.iter().find(|m| m.path == entry.path);
             let rel = match pending {
-                Some(mv) if self.store.exists(&entry.path)?.is_none() => &mv.staged_path,
-                _ => &entry.path,
+                Some(mv) if self.store.exists(&entry.path)?.is_none() => mv.staged_path.as_str(),
+                _ => entry.path.as_str(),
             };
-            out.push((entry, format!("{}/{rel}", self.store.root().trim_end_matches('/'))));
+            out.push((entry, rel));
         }
         Ok(out)
     }
