@@ -10,6 +10,8 @@
 //!   `schemas` depends on no workspace crate;
 //! - no second speaker of the robot protocol: only `stages/collect/src/client.rs` (and the robot
 //!   node that serves it) sends or answers Zenoh queries;
+//! - no query engine outside `stages/sql`: only `ropeline-sql` depends on `datafusion`, so no
+//!   other crate pays its compile time or its API;
 //! - no side folder laid out by its writer: `_indexes`, `_shards`, `_rounds`, `_goal_buffers` and
 //!   `_evaluations` are named in `stages/store/src/layout.rs` only.
 //!
@@ -263,6 +265,23 @@ fn eval_and_active_do_not_depend_on_shard() {
     assert!(
         found.is_empty(),
         "only what reads shards may depend on ropeline-shard (image codecs live in ropeline-vision):\n{}",
+        found.join("\n")
+    );
+}
+
+#[test]
+fn only_the_sql_crate_depends_on_datafusion() {
+    let mut found = Vec::new();
+    for m in members() {
+        for (section, package) in m.dependencies() {
+            if package.starts_with("datafusion") && m.dir != Path::new("stages/sql") {
+                found.push(format!("  {}/Cargo.toml [{section}] {package}", m.dir.display()));
+            }
+        }
+    }
+    assert!(
+        found.is_empty(),
+        "DataFusion is ropeline-sql's alone (others reach SQL through its API):\n{}",
         found.join("\n")
     );
 }

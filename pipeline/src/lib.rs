@@ -39,9 +39,22 @@ impl Outcome {
     }
 }
 
+/// An error in what the user typed that clap cannot see (a malformed SQL query, an unknown
+/// table): reported on one line, exit 2 like clap's own usage errors.
+#[derive(Debug)]
+pub struct UsageError(pub String);
+
+impl std::fmt::Display for UsageError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for UsageError {}
+
 /// Exit status of a command that failed with an error (bad input, unusable store, ...).
 pub const EXIT_ERROR: u8 = 1;
-/// Exit status of a usage error (clap's own).
+/// Exit status of a usage error (clap's own, and [`UsageError`]).
 pub const EXIT_USAGE: u8 = 2;
 /// Exit status of a scheduled job (`ingest`, `index build`, `shard`, `train`, `active-round`) that
 /// did not start because another run of the same job holds its lock on the same store (see `jobs`).

@@ -4,7 +4,7 @@ use std::process::ExitCode;
 use clap::Parser;
 use ropeline::config::Config;
 use ropeline::jobs::{self, JobContext, JobReport, RunOptions};
-use ropeline::{EXIT_ERROR, EXIT_LOCKED, Outcome, cmd};
+use ropeline::{EXIT_ERROR, EXIT_LOCKED, EXIT_USAGE, Outcome, UsageError, cmd};
 
 /// ropeline: the data system for learning rope manipulation from a robot's own experience.
 #[derive(Debug, Parser)]
@@ -30,6 +30,8 @@ struct Cli {
 enum Command {
     /// The episode store: init, info, check, snapshots, gc, synth.
     Store(cmd::store::Args),
+    /// One read-only SQL query (DataFusion) over a snapshot's tables: episodes, transitions, frames.
+    Sql(cmd::sql::Args),
     /// The rope simulator: `sim serve` runs it as a robot over Zenoh.
     Sim(cmd::sim::Args),
     /// Record robot interactions into MCAP logs (`--spawn-sim` starts the simulator too).
@@ -70,8 +72,13 @@ fn main() -> ExitCode {
         Ok(outcome) => ExitCode::from(outcome.exit_code()),
         Err(e) => {
             eprintln!("error: {}", one_line(&e));
-            let locked = e.downcast_ref::<jobs::Locked>().is_some();
-            ExitCode::from(if locked { EXIT_LOCKED } else { EXIT_ERROR })
+            if e.downcast_ref::<jobs::Locked>().is_some() {
+                ExitCode::from(EXIT_LOCKED)
+            } else if e.downcast_ref::<UsageError>().is_some() {
+                ExitCode::from(EXIT_USAGE)
+            } else {
+                ExitCode::from(EXIT_ERROR)
+            }
         }
     }
 }
@@ -87,6 +94,7 @@ fn run(cli: Cli) -> anyhow::Result<Outcome> {
     match cli.command {
         Command::Store(args) => cmd::store::run(args, config),
         Command::Export(args) => cmd::export::run(args, config),
+        Command::Sql(args) => cmd::sql::run(args, config),
         Command::Sim(args) => cmd::sim::run(args).map(|()| Outcome::Success),
         Command::Collect(args) => {
             let summary = jobs::collect::run(&cmd::collect::job(&args)?)?;

@@ -11,6 +11,7 @@ pub mod nightly;
 pub mod reproduce;
 pub mod shard;
 pub mod sim;
+pub mod sql;
 pub mod store;
 pub mod train;
 
