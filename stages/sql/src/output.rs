@@ -35,7 +35,8 @@ pub(crate) enum ResultWriter<'w> {
         batches: Vec<RecordBatch>,
         out: &'w mut dyn Write,
     },
-    Csv(arrow::csv::Writer<&'w mut dyn Write>),
+    // Boxed: the CSV writer holds its formatting options inline (hundreds of bytes).
+    Csv(Box<arrow::csv::Writer<&'w mut dyn Write>>),
     Json(arrow::json::Writer<&'w mut dyn Write, arrow::json::writer::JsonArray>),
 }
 
@@ -58,7 +59,7 @@ impl<'w> ResultWriter<'w> {
                         ),
                     });
                 }
-                ResultWriter::Csv(arrow::csv::WriterBuilder::new().with_header(true).build(out))
+                ResultWriter::Csv(Box::new(arrow::csv::WriterBuilder::new().with_header(true).build(out)))
             }
             Format::Json => ResultWriter::Json(
                 arrow::json::WriterBuilder::new()
