@@ -387,7 +387,8 @@ fn logs_given_as_a_url_ingest_like_the_same_files_given_as_paths() {
     assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
     assert_eq!(content(&by_url), content(&by_path));
     assert_eq!(rows(&by_url).1.len(), 24);
-    let bad = ingest(&by_url, &["s3://bucket/logs"], None);
+    // S3 is built in (tests/s3_store.rs); the other clouds are not.
+    let bad = ingest(&by_url, &["gs://bucket/logs"], None);
     assert_eq!(bad.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("--features cloud"));
 }

@@ -17,6 +17,13 @@ use common::{BIN, ok};
 
 const BUCKET: &str = "ropeline-test";
 
+/// Whether the server checks credentials (moto accepts any by default).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Auth {
+    Open,
+    Checked,
+}
+
 /// moto's server on a free loopback port, stopped on drop.
 struct S3Server {
     child: Child,
@@ -34,6 +41,10 @@ impl Drop for S3Server {
 impl S3Server {
     /// `None` when the Python part is skipped.
     fn start() -> Option<Self> {
+        Self::start_with(Auth::Open)
+    }
+
+    fn start_with(auth: Auth) -> Option<Self> {
         if std::env::var_os("ROPELINE_SKIP_PYTHON").is_some_and(|v| v == "1") {
             eprintln!("ROPELINE_SKIP_PYTHON=1: the S3 tests are skipped");
             return None;
@@ -50,7 +61,13 @@ impl S3Server {
         );
         let bin = PathBuf::from(String::from_utf8_lossy(&o.stdout).trim());
         let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-        let child = Command::new(bin.join("moto_server"))
+        let mut server = Command::new(bin.join("moto_server"));
+        if auth == Auth::Checked {
+            // moto checks signatures after this many requests: the bucket is made unsigned, then
+            // only keys moto's IAM knows are served.
+            server.env("INITIAL_NO_AUTH_ACTION_COUNT", "1");
+        }
+        let child = server
             .args(["-H", "127.0.0.1", "-p", &port.to_string()])
             .stdout(Stdio::null())
             .stderr(Stdio::null())
@@ -225,4 +242,36 @@ fn an_unreachable_endpoint_and_a_missing_store_are_clear_errors() {
     assert!(!missing.status.success());
     let text = String::from_utf8_lossy(&missing.stderr);
     assert!(text.contains(&url("nowhere")) && text.contains("store init"), "the error names the store and the fix: {text}");
+}
+
+#[test]
+fn wrong_credentials_are_a_clear_error() {
+    let Some(server) = S3Server::start_with(Auth::Checked) else { return };
+    let store = url("guarded");
+    let refused = server
+        .ropeline(&["--store", &store, "store", "init"])
+        .env("AWS_ACCESS_KEY_ID", "not-a-key")
+        .env("AWS_SECRET_ACCESS_KEY", "not-a-secret")
+        .output()
+        .unwrap();
+    assert_eq!(refused.status.code(), Some(1), "{refused:?}");
+    let text = String::from_utf8_lossy(&refused.stderr);
+    assert!(text.contains(&store) && text.contains("InvalidAccessKeyId"), "the error names the store and why: {text}");
+}
+
+/// No credentials: refused before any request, so nothing asks the cloud's metadata address.
+#[test]
+fn an_s3_store_without_credentials_is_refused_before_any_request() {
+    let mut c = common::ropeline(&["--store", "s3://ropeline-test/store", "store", "info"]);
+    for (key, _) in std::env::vars_os() {
+        if key.to_str().is_some_and(|k| k.starts_with("AWS_")) {
+            c.env_remove(key);
+        }
+    }
+    let started = Instant::now();
+    let o = c.env("AWS_ENDPOINT", "http://127.0.0.1:9").output().unwrap();
+    assert_eq!(o.status.code(), Some(1), "{o:?}");
+    let text = String::from_utf8_lossy(&o.stderr);
+    assert!(text.contains("no S3 credentials") && text.contains("AWS_ACCESS_KEY_ID"), "{text}");
+    assert!(started.elapsed() < Duration::from_secs(30), "no request was retried");
 }

@@ -67,6 +67,18 @@ fn resolve_url(root: &str, create: CreateDir) -> Result<ResolvedRoot> {
     }
 }
 
+/// Where credentials may come from. With none of these set, the S3 client would ask the cloud's
+/// instance-metadata address on its own; that happens only when the user names it.
+#[cfg(feature = "s3")]
+const S3_CREDENTIAL_SOURCES: &[&str] = &[
+    "AWS_ACCESS_KEY_ID",
+    "AWS_WEB_IDENTITY_TOKEN_FILE",
+    "AWS_CONTAINER_CREDENTIALS_RELATIVE_URI",
+    "AWS_CONTAINER_CREDENTIALS_FULL_URI",
+    "AWS_SKIP_SIGNATURE",
+    "AWS_EC2_METADATA_ENDPOINT",
+];
+
 /// An S3 (or S3-compatible) bucket, configured from the usual `AWS_*` environment variables:
 /// `AWS_ACCESS_KEY_ID`, `AWS_SECRET_ACCESS_KEY`, `AWS_REGION`/`AWS_DEFAULT_REGION`, and for a
 /// server other than AWS `AWS_ENDPOINT` (with `AWS_ALLOW_HTTP=true` for plain HTTP). Commits need
@@ -79,6 +91,14 @@ fn resolve_s3(root: &str, url: &url::Url) -> Result<ResolvedRoot> {
         root: root.into(),
         reason,
     };
+    if !S3_CREDENTIAL_SOURCES.iter().any(|v| std::env::var_os(v).is_some()) {
+        return Err(bad(format!(
+            "no S3 credentials in the environment; set AWS_ACCESS_KEY_ID and AWS_SECRET_ACCESS_KEY (or \
+             AWS_WEB_IDENTITY_TOKEN_FILE, AWS_CONTAINER_CREDENTIALS_FULL_URI); on an EC2 instance, \
+             AWS_EC2_METADATA_ENDPOINT=http://169.254.169.254 uses its role. Looked for: {}",
+            S3_CREDENTIAL_SOURCES.join(", ")
+        )));
+    }
     let mut builder = AmazonS3Builder::from_env().with_url(url.as_str());
     if std::env::var_os("AWS_COPY_IF_NOT_EXISTS").is_none() {
         builder = builder.with_copy_if_not_exists(S3CopyIfNotExists::Multipart);
