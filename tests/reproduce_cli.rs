@@ -45,6 +45,24 @@ fn kill_when(jobs: &Path, out: &Path, what: &str, when: impl Fn() -> bool) {
     }
     child.kill().unwrap();
     child.wait().unwrap();
+    wait_for_job_locks(jobs);
+}
+
+/// Waits until no process holds a job lock under `jobs`. A child forked by the killed run (a
+/// simulator node starting) shares its open files until it execs, so on a loaded machine the
+/// lock can outlive the killed process by a moment.
+fn wait_for_job_locks(jobs: &Path) {
+    use std::os::fd::AsRawFd;
+    let Ok(entries) = std::fs::read_dir(jobs.join("locks")) else { return };
+    for entry in entries {
+        let file = std::fs::File::open(entry.unwrap().path()).unwrap();
+        let started = Instant::now();
+        // SAFETY: flock on a descriptor this function owns; dropping the file unlocks it.
+        while unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+            assert!(started.elapsed() < Duration::from_secs(30), "a job lock is still held 30 s after the kill");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
 }
 
 fn results(out: &Path) -> serde_json::Value {
