@@ -3,7 +3,6 @@
 //! connect; and with an allow-list of certificate names, a client of the right CA but another name
 //! gets no answer while the allowed one keeps working.
 
-use std::path::PathBuf;
 use std::time::Duration;
 
 use ropeline_robot::test_ca::TestCa;
@@ -13,11 +12,9 @@ use ropeline_schemas::bus::{JsonMessage, RobotInfo, RobotKeys};
 use ropeline_schemas::link::{AccessControl, LinkConfig, TlsFiles};
 use zenoh::Wait;
 
-fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("ropeline-tls-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+/// Removed when the test ends, whether it passes or panics.
+fn temp_dir(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new().prefix(&format!("ropeline-tls-{name}-")).tempdir().unwrap()
 }
 
 fn start_node(tls: TlsFiles, access: AccessControl) -> LocalNode {
@@ -64,9 +61,10 @@ const REFUSED: Duration = Duration::from_secs(4);
 
 #[test]
 fn only_clients_with_a_certificate_of_the_nodes_ca_are_served() {
-    let dir = temp_dir("ca");
-    let lab = TestCa::new(&dir, "lab").unwrap();
-    let rogue = TestCa::new(&dir, "rogue").unwrap();
+    let tmp = temp_dir("ca");
+    let dir = tmp.path();
+    let lab = TestCa::new(dir, "lab").unwrap();
+    let rogue = TestCa::new(dir, "rogue").unwrap();
     let node = start_node(lab.issue("robot", None).unwrap(), AccessControl::Open);
     assert!(node.endpoint.starts_with("tls/127.0.0.1:"), "{}", node.endpoint);
 
@@ -89,13 +87,13 @@ fn only_clients_with_a_certificate_of_the_nodes_ca_are_served() {
     assert!(info(&good, REFUSED).is_some(), "the good client still works");
     drop((good, impostor, plain));
     node.stop().unwrap();
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn access_control_serves_only_the_allowed_certificate_names() {
-    let dir = temp_dir("acl");
-    let lab = TestCa::new(&dir, "lab").unwrap();
+    let tmp = temp_dir("acl");
+    let dir = tmp.path();
+    let lab = TestCa::new(dir, "lab").unwrap();
     let node = start_node(
         lab.issue("robot", None).unwrap(),
         AccessControl::AllowClients(vec!["collector".into()]),
@@ -127,13 +125,13 @@ fn access_control_serves_only_the_allowed_certificate_names() {
     );
     drop((frames, collector, intruder));
     node.stop().unwrap();
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn zenoh_rules_from_a_file_apply() {
-    let dir = temp_dir("rules");
-    let lab = TestCa::new(&dir, "lab").unwrap();
+    let tmp = temp_dir("rules");
+    let dir = tmp.path();
+    let lab = TestCa::new(dir, "lab").unwrap();
     // Anyone of the lab may read `info`; nobody may reach `execute`.
     let rules = dir.join("acl.json5");
     std::fs::write(
@@ -163,5 +161,4 @@ fn zenoh_rules_from_a_file_apply() {
     assert!(replies.recv().is_err(), "execute is denied by the file's rule");
     drop(session);
     node.stop().unwrap();
-    std::fs::remove_dir_all(&dir).unwrap();
 }
