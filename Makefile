@@ -18,8 +18,9 @@ SEED ?= 0
 ROPE ?= red
 TABLE ?= green
 
-# FUZZ_SECONDS: how long `make fuzz` runs each target.
+# FUZZ_SECONDS: how long `make fuzz` runs each target; its instrumented build has a cache of its own.
 FUZZ_SECONDS ?= 60
+FUZZ_TARGET_DIR ?= $(HOME)/.cache/ropeline/target-fuzz
 
 .PHONY: fuzz fuzz-seeds build test lint fmt demo bench collect ingest index shard train eval active-experiment reproduce nightly release clean help
 
@@ -145,7 +146,7 @@ fuzz:
 	@status=0; for t in mcap_log bus_message store_manifest shard_file image; do \
 	  echo "fuzz: $$t for $(FUZZ_SECONDS) s"; \
 	  mkdir -p fuzz/work/$$t; \
-	  (cd fuzz && $(CARGO) fuzz run --sanitizer none $$t work/$$t corpus/$$t -- -max_total_time=$(FUZZ_SECONDS) -rss_limit_mb=2048) || status=1; \
+	  (cd fuzz && $(CARGO) fuzz run --sanitizer none --target-dir $(FUZZ_TARGET_DIR) $$t work/$$t corpus/$$t -- -max_total_time=$(FUZZ_SECONDS) -rss_limit_mb=2048) || status=1; \
 	  for f in fuzz/artifacts/$$t/crash-* fuzz/artifacts/$$t/oom-* fuzz/artifacts/$$t/timeout-*; do \
 	    [ -e "$$f" ] && cp "$$f" fuzz/corpus/$$t/ && echo "fuzz: kept $$f in fuzz/corpus/$$t"; \
 	  done; \
