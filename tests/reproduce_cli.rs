@@ -53,13 +53,18 @@ fn kill_when(jobs: &Path, out: &Path, what: &str, when: impl Fn() -> bool) {
 /// lock can outlive the killed process by a moment.
 fn wait_for_job_locks(jobs: &Path) {
     use std::os::fd::AsRawFd;
-    let Ok(entries) = std::fs::read_dir(jobs.join("locks")) else { return };
+    let Ok(entries) = std::fs::read_dir(jobs.join("locks")) else {
+        return;
+    };
     for entry in entries {
         let file = std::fs::File::open(entry.unwrap().path()).unwrap();
         let started = Instant::now();
         // SAFETY: flock on a descriptor this function owns; dropping the file unlocks it.
         while unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
-            assert!(started.elapsed() < Duration::from_secs(30), "a job lock is still held 30 s after the kill");
+            assert!(
+                started.elapsed() < Duration::from_secs(30),
+                "a job lock is still held 30 s after the kill"
+            );
             std::thread::sleep(Duration::from_millis(20));
         }
     }

@@ -60,7 +60,11 @@ impl S3Server {
             String::from_utf8_lossy(&o.stderr)
         );
         let bin = PathBuf::from(String::from_utf8_lossy(&o.stdout).trim());
-        let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
         let mut server = Command::new(bin.join("moto_server"));
         if auth == Auth::Checked {
             // moto checks signatures after this many requests: the bucket is made unsigned, then
@@ -76,7 +80,10 @@ impl S3Server {
         let server = Self { child, port, bin };
         let started = Instant::now();
         while TcpStream::connect(("127.0.0.1", port)).is_err() {
-            assert!(started.elapsed() < Duration::from_secs(60), "moto_server did not listen on {port}");
+            assert!(
+                started.elapsed() < Duration::from_secs(60),
+                "moto_server did not listen on {port}"
+            );
             std::thread::sleep(Duration::from_millis(100));
         }
         server.python(&format!("s3.create_bucket(Bucket='{BUCKET}')"));
@@ -94,8 +101,15 @@ impl S3Server {
              aws_secret_access_key='testing', region_name='us-east-1')\n{statement}\n",
             self.endpoint()
         );
-        let o = Command::new(self.bin.join("python")).args(["-c", &program]).output().unwrap();
-        assert!(o.status.success(), "{statement}: {}", String::from_utf8_lossy(&o.stderr));
+        let o = Command::new(self.bin.join("python"))
+            .args(["-c", &program])
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "{statement}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
         String::from_utf8_lossy(&o.stdout).into_owned()
     }
 
@@ -127,7 +141,18 @@ fn url(path: &str) -> String {
 /// A short simulated collection, logged to `dir` (about twenty seconds on two cores).
 fn collect_log(dir: &Path) -> PathBuf {
     let o = Command::new(BIN)
-        .args(["collect", "--spawn-sim", "--actions", "12", "--seed", "4", "--width", "96", "--height", "96"])
+        .args([
+            "collect",
+            "--spawn-sim",
+            "--actions",
+            "12",
+            "--seed",
+            "4",
+            "--width",
+            "96",
+            "--height",
+            "96",
+        ])
         .args(["--no-progress", "--reset-every", "6", "--out"])
         .arg(dir)
         .output()
@@ -144,8 +169,20 @@ fn collect_log(dir: &Path) -> PathBuf {
 
 fn synth(server: &S3Server, store: &str, seed: &str) -> Command {
     server.ropeline(&[
-        "--store", store, "store", "synth", "--episodes", "20", "--steps", "2", "--width", "48", "--height", "40",
-        "--seed", seed,
+        "--store",
+        store,
+        "store",
+        "synth",
+        "--episodes",
+        "20",
+        "--steps",
+        "2",
+        "--width",
+        "48",
+        "--height",
+        "40",
+        "--seed",
+        seed,
     ])
 }
 
@@ -154,12 +191,22 @@ fn a_store_on_s3_is_initialised_ingested_checked_and_trained_from() {
     let Some(server) = S3Server::start() else { return };
     let local = tempfile::tempdir().unwrap();
     let log = collect_log(&local.path().join("raw"));
-    server.python(&format!("s3.upload_file('{}', '{BUCKET}', 'raw/run-1.mcap')", log.display()));
+    server.python(&format!(
+        "s3.upload_file('{}', '{BUCKET}', 'raw/run-1.mcap')",
+        log.display()
+    ));
 
     let store = url("store");
     ok(server.run(&["--store", &store, "store", "init"]));
     let report = local.path().join("ingest.json");
-    ok(server.run(&["--store", &store, "ingest", &url("raw"), "--report", report.to_str().unwrap()]));
+    ok(server.run(&[
+        "--store",
+        &store,
+        "ingest",
+        &url("raw"),
+        "--report",
+        report.to_str().unwrap(),
+    ]));
     let report = common::json(&report);
     assert_eq!(report["totals"]["transitions"], 12, "{report}");
     // A second ingest finds the log already in the store.
@@ -169,7 +216,13 @@ fn a_store_on_s3_is_initialised_ingested_checked_and_trained_from() {
 
     let files = ok(server.run(&["--store", &store, "store", "files", "--table", "transitions"]));
     let files: Vec<&str> = files.lines().collect();
-    assert!(!files.is_empty() && files.iter().all(|f| f.starts_with(&format!("s3://{BUCKET}/store/transitions/"))), "{files:?}");
+    assert!(
+        !files.is_empty()
+            && files
+                .iter()
+                .all(|f| f.starts_with(&format!("s3://{BUCKET}/store/transitions/"))),
+        "{files:?}"
+    );
     let listed = server.python(&format!(
         "print('\\n'.join(o['Key'] for o in s3.list_objects_v2(Bucket='{BUCKET}', Prefix='store/transitions/')['Contents']))"
     ));
@@ -197,7 +250,10 @@ fn a_store_on_s3_is_initialised_ingested_checked_and_trained_from() {
         "--no-baseline",
     ]));
     let card = common::json(&model.join("card.json"));
-    assert!(card["train"]["train_pairs"].as_u64().unwrap_or(0) > 0 || card["shards"].is_object(), "{card}");
+    assert!(
+        card["train"]["train_pairs"].as_u64().unwrap_or(0) > 0 || card["shards"].is_object(),
+        "{card}"
+    );
 }
 
 #[test]
@@ -221,7 +277,12 @@ fn two_writers_committing_at_once_on_s3_both_survive() {
     let info = info(&server);
     // Six commits after init: none lost, none torn (store check read the latest manifest whole).
     assert_eq!(info["snapshot"].as_u64(), Some(initial + 6), "{info}");
-    let episodes = info["tables"].as_array().unwrap().iter().find(|t| t["table"] == "episodes").unwrap();
+    let episodes = info["tables"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|t| t["table"] == "episodes")
+        .unwrap();
     assert_eq!(episodes["rows"], 6 * 20, "{info}");
 }
 
@@ -241,12 +302,17 @@ fn an_unreachable_endpoint_and_a_missing_store_are_clear_errors() {
     let missing = server.run(&["--store", &url("nowhere"), "store", "info"]);
     assert!(!missing.status.success());
     let text = String::from_utf8_lossy(&missing.stderr);
-    assert!(text.contains(&url("nowhere")) && text.contains("store init"), "the error names the store and the fix: {text}");
+    assert!(
+        text.contains(&url("nowhere")) && text.contains("store init"),
+        "the error names the store and the fix: {text}"
+    );
 }
 
 #[test]
 fn wrong_credentials_are_a_clear_error() {
-    let Some(server) = S3Server::start_with(Auth::Checked) else { return };
+    let Some(server) = S3Server::start_with(Auth::Checked) else {
+        return;
+    };
     let store = url("guarded");
     let refused = server
         .ropeline(&["--store", &store, "store", "init"])
@@ -256,7 +322,10 @@ fn wrong_credentials_are_a_clear_error() {
         .unwrap();
     assert_eq!(refused.status.code(), Some(1), "{refused:?}");
     let text = String::from_utf8_lossy(&refused.stderr);
-    assert!(text.contains(&store) && text.contains("InvalidAccessKeyId"), "the error names the store and why: {text}");
+    assert!(
+        text.contains(&store) && text.contains("InvalidAccessKeyId"),
+        "the error names the store and why: {text}"
+    );
 }
 
 /// No credentials: refused before any request, so nothing asks the cloud's metadata address.
@@ -272,6 +341,9 @@ fn an_s3_store_without_credentials_is_refused_before_any_request() {
     let o = c.env("AWS_ENDPOINT", "http://127.0.0.1:9").output().unwrap();
     assert_eq!(o.status.code(), Some(1), "{o:?}");
     let text = String::from_utf8_lossy(&o.stderr);
-    assert!(text.contains("no S3 credentials") && text.contains("AWS_ACCESS_KEY_ID"), "{text}");
+    assert!(
+        text.contains("no S3 credentials") && text.contains("AWS_ACCESS_KEY_ID"),
+        "{text}"
+    );
     assert!(started.elapsed() < Duration::from_secs(30), "no request was retried");
 }

@@ -14,7 +14,10 @@ use zenoh::Wait;
 
 /// Removed when the test ends, whether it passes or panics.
 fn temp_dir(name: &str) -> tempfile::TempDir {
-    tempfile::Builder::new().prefix(&format!("ropeline-tls-{name}-")).tempdir().unwrap()
+    tempfile::Builder::new()
+        .prefix(&format!("ropeline-tls-{name}-"))
+        .tempdir()
+        .unwrap()
 }
 
 fn start_node(tls: TlsFiles, access: AccessControl) -> LocalNode {

@@ -21,7 +21,7 @@ fn transition(i: u32, round: u32, slipped: bool) -> TransitionRow {
         step: i,
         action_id: u64::from(i),
         source: "random".into(),
-        split: if i % 2 == 0 { "train" } else { "val" }.into(),
+        split: if i.is_multiple_of(2) { "train" } else { "val" }.into(),
         before_frame_id: format!("feed-f{i}"),
         after_frame_id: format!("feed-f{}", i + 1),
         image_width: 64,
