@@ -215,42 +215,24 @@ fn formats_parse_and_bad_input_is_a_clear_error() {
 
 /// The venv's python with DuckDB, made (and re-made when the requirements change) on first use.
 fn duckdb_python() -> PathBuf {
-    let requirements = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/sql/requirements.txt");
+    let tests = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests");
     let venv = std::env::var_os("ROPELINE_SQL_VENV").map_or_else(
         || PathBuf::from(std::env::var("HOME").expect("HOME")).join(".cache/ropeline/sql-venv"),
         PathBuf::from,
     );
-    let python = venv.join("bin/python");
-    let stamp = venv.join(".installed-requirements.txt");
-    let wanted = std::fs::read(&requirements).unwrap();
-    if python.is_file() && std::fs::read(&stamp).ok() == Some(wanted.clone()) {
-        return python;
-    }
-    let step = |what: &str, cmd: &mut Command| {
-        let out = cmd.output().unwrap_or_else(|e| {
-            panic!(
-                "{what}: {e}; the DuckDB comparison needs python3 with the venv module (apt-get install python3-venv)"
-            )
-        });
-        assert!(
-            out.status.success(),
-            "{what} failed, so DuckDB cannot be installed for the comparison (python3 with venv and a \
-             reachable pip index are needed):\n{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-    };
-    step(
-        "python3 -m venv",
-        Command::new("python3").arg("-m").arg("venv").arg(&venv),
+    let out = Command::new("bash")
+        .arg(tests.join("python-venv.sh"))
+        .arg(&venv)
+        .arg(tests.join("sql/requirements.txt"))
+        .output()
+        .unwrap_or_else(|e| panic!("bash tests/python-venv.sh: {e}"));
+    assert!(
+        out.status.success(),
+        "DuckDB could not be installed for the comparison (python3 with its venv module and a \
+         reachable pip index are needed; apt-get install python3-venv):\n{}",
+        String::from_utf8_lossy(&out.stderr)
     );
-    step(
-        "pip install -r tests/sql/requirements.txt",
-        Command::new(&python)
-            .args(["-m", "pip", "install", "--quiet", "--disable-pip-version-check", "-r"])
-            .arg(&requirements),
-    );
-    std::fs::write(&stamp, wanted).unwrap();
-    python
+    venv.join("bin/python")
 }
 
 /// DuckDB's answer to `query`, `$files` in it replaced by the list of `files`.

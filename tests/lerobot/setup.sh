@@ -9,12 +9,7 @@
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
 venv=${ROPELINE_LEROBOT_VENV:-$HOME/.cache/ropeline/lerobot-venv}
-stamp="$venv/.installed-requirements.txt"
-if [ ! -x "$venv/bin/python" ] || ! cmp -s "$here/requirements.txt" "$stamp"; then
-    python3 -m venv "$venv" >&2
-    "$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r "$here/requirements.txt" >&2
-    cp "$here/requirements.txt" "$stamp"
-fi
+"$here/../python-venv.sh" "$venv" "$here/requirements.txt"
 optional="$venv/.installed-requirements-datasets.txt"
 failed="$venv/.failed-requirements-datasets.txt"
 if ! cmp -s "$here/requirements-datasets.txt" "$optional" && ! cmp -s "$here/requirements-datasets.txt" "$failed"; then

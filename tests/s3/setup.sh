@@ -6,10 +6,5 @@
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
 venv=${ROPELINE_S3_VENV:-$HOME/.cache/ropeline/s3-venv}
-stamp="$venv/.installed-requirements.txt"
-if [ ! -x "$venv/bin/moto_server" ] || ! cmp -s "$here/requirements.txt" "$stamp"; then
-    python3 -m venv "$venv" >&2
-    "$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r "$here/requirements.txt" >&2
-    cp "$here/requirements.txt" "$stamp"
-fi
+"$here/../python-venv.sh" "$venv" "$here/requirements.txt"
 echo "$venv/bin"
