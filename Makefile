@@ -58,7 +58,8 @@ fmt:
 	$(CARGO) fmt --all
 
 collect: release
-	$(BIN) collect --spawn-sim --actions $(ACTIONS) --seed $(SEED) --rope $(ROPE) --table $(TABLE) --out $(OUT)
+	$(BIN) collect --spawn-sim --actions $(ACTIONS) --seed $(SEED) --rope $(ROPE) --table $(TABLE) --out $(OUT) \
+	  $(if $(ROBOTS),--robots $(ROBOTS))
 
 ingest: release
 	$(BIN) --store $(STORE) ingest $(RAW)
@@ -158,6 +159,7 @@ fuzz-seeds:
 
 bench:
 	$(CARGO) bench -p ropeline --bench store
+	$(CARGO) bench -p ropeline --bench collect
 	$(CARGO) bench -p ropeline-sim
 	$(CARGO) bench -p ropeline-robot
 	$(CARGO) bench -p ropeline-ingest

@@ -282,6 +282,65 @@ fn the_same_seed_gives_the_same_messages() {
     assert_eq!(a["/collector/action_result"].len(), 60);
 }
 
+/// Moves the logs of the robot with policy seed `seed` (`*-s<seed>-*.mcap`) into their own folder.
+fn logs_of_seed(dir: &Path, seed: u64) -> tempfile::TempDir {
+    let own = tempfile::tempdir().unwrap();
+    let tag = format!("-s{seed}-");
+    let mut moved = 0;
+    for f in mcap_files(dir) {
+        if f.file_name().unwrap().to_string_lossy().contains(&tag) {
+            std::fs::rename(&f, own.path().join(f.file_name().unwrap())).unwrap();
+            moved += 1;
+        }
+    }
+    assert!(moved > 0, "no logs of seed {seed} in {}", dir.display());
+    own
+}
+
+#[test]
+fn side_by_side_robots_each_log_what_one_robot_with_their_seed_logs() {
+    let both = tempfile::tempdir().unwrap();
+    let status = collect_cmd(both.path(), 21, 3)
+        .args(["--spawn-sim", "--robots", "2"])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    // 21 actions shared out: 11 for seed 3, 10 for seed 4.
+    for (seed, actions) in [(3, 11), (4, 10)] {
+        let own = logs_of_seed(both.path(), seed);
+        let alone = tempfile::tempdir().unwrap();
+        let status = collect_cmd(alone.path(), actions, seed)
+            .arg("--spawn-sim")
+            .status()
+            .unwrap();
+        assert!(status.success());
+        let (a, b) = (payloads(own.path()), payloads(alone.path()));
+        assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
+        for (topic, messages) in &a {
+            assert!(messages == &b[topic], "seed {seed}, {topic}: payloads differ");
+        }
+        assert_eq!(a["/collector/action_result"].len(), actions as usize);
+    }
+    assert!(
+        mcap_files(both.path()).is_empty(),
+        "every log belongs to one of the two robots"
+    );
+}
+
+#[test]
+fn side_by_side_robots_need_the_simulator() {
+    let out = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let got = collect_cmd(out.path(), 4, 0)
+        .args(["--robots", "2", "--connect", &format!("tcp/127.0.0.1:{port}")])
+        .output()
+        .unwrap();
+    assert!(!got.status.success());
+    let stderr = String::from_utf8_lossy(&got.stderr);
+    assert!(stderr.contains("--robots 2 needs --spawn-sim"), "{stderr}");
+    assert!(mcap_files(out.path()).is_empty());
+}
+
 #[test]
 fn sigterm_finishes_the_action_and_closes_the_file() {
     let out = tempfile::tempdir().unwrap();

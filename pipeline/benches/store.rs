@@ -2,6 +2,7 @@
 //! data, printed as ratios (the machine is shared and noisy; only ratios compare across runs).
 //!
 //! Throughput is of the Arrow data (its in-memory size), so both sides are measured alike.
+//! Figures go to `bench/results/store.json`.
 
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -10,9 +11,11 @@ use arrow::array::RecordBatch;
 use parquet::arrow::ArrowWriter;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use ropeline::synth::{SynthSpec, generate};
+use ropeline_benchkit::Results;
 use ropeline_schemas::rows::FrameRow;
 use ropeline_schemas::{ImageSize, Table};
 use ropeline_store::{ScanOptions, Store};
+use serde_json::json;
 
 const REPEATS: usize = 3;
 
@@ -85,14 +88,23 @@ fn main() {
         raw_read = raw_read.min(t.elapsed().as_secs_f64());
         assert_eq!(n, rows.frames.len());
     }
-    let line = |what: &str, ours: f64, base: f64| {
+    let mut results = Results::new("store");
+    results
+        .setting("frames", json!(rows.frames.len()))
+        .setting("arrow_mb", json!(mb));
+    for (what, ours, base) in [("write", store_write, raw_write), ("read", store_read, raw_read)] {
         println!(
             "{what:<12} store {:>8.1} MB/s   raw parquet {:>8.1} MB/s   ratio {:.2}",
             mb / ours,
             mb / base,
             base / ours
         );
-    };
-    line("write", store_write, raw_write);
-    line("read", store_read, raw_read);
+        results.row(json!({
+            "what": what,
+            "store_mb_s": mb / ours,
+            "raw_parquet_mb_s": mb / base,
+            "ratio": base / ours,
+        }));
+    }
+    results.write();
 }

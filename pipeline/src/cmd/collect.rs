@@ -67,6 +67,10 @@ pub struct Args {
     /// Start `ropeline sim serve` as a child process on a free loopback port, and stop it after.
     #[arg(long)]
     pub spawn_sim: bool,
+    /// With --spawn-sim: simulated robots side by side, one process each (robot i has seed
+    /// --seed + i and its own logs); --actions is shared out among them.
+    #[arg(long, default_value_t = 1)]
+    pub robots: usize,
     /// World seed for --spawn-sim (default: --seed).
     #[arg(long)]
     pub sim_seed: Option<u64>,

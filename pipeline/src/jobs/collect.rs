@@ -74,6 +74,69 @@ pub fn run(job: &CollectJob) -> Result<CollectSummary> {
     Ok(summary)
 }
 
+/// Collects with `robots` simulated robots side by side (one process each, so they scale with
+/// cores): robot `i` has world and policy seed `seed + i`, writes its own logs
+/// (`<robot>-s<seed + i>-*.mcap`), and does its share of the job's actions (the first robots one
+/// more where they do not divide evenly). One robot is exactly [`run`]. A robot's error is
+/// reported after the others have finished, so no log is left open.
+pub fn run_robots(job: &CollectJob, robots: usize) -> Result<CollectSummary> {
+    if robots <= 1 {
+        return run(job);
+    }
+    let RobotTarget::Spawn(spec) = &job.robot else {
+        anyhow::bail!("--robots {robots} needs --spawn-sim: side-by-side robots are simulated ones");
+    };
+    if job.policy != PolicyKind::Random {
+        // Every robot would take the same actions from the one topic.
+        anyhow::bail!("--robots {robots} works with --policy random only");
+    }
+    let jobs: Vec<CollectJob> = (0..robots as u64)
+        .map(|i| robot_job(job, spec, i, robots as u64))
+        .filter(|j| j.config.actions > 0)
+        .collect();
+    let results: Vec<Result<CollectSummary>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = jobs.iter().map(|j| scope.spawn(move || run(j))).collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err(anyhow::anyhow!("a collection thread panicked")))
+            })
+            .collect()
+    });
+    let mut total = CollectSummary::default();
+    for (j, r) in jobs.iter().zip(results) {
+        let s = r.with_context(|| format!("robot with seed {}", j.seed))?;
+        total.actions += s.actions;
+        total.resets += s.resets;
+        total.failed_actions += s.failed_actions;
+        total.dropped_actions += s.dropped_actions;
+        total.robot_time_ns += s.robot_time_ns;
+        total.files.extend(s.files);
+        total.stopped |= s.stopped;
+    }
+    Ok(total)
+}
+
+/// Robot `i` of `n`: its seeds, its log names and its share of the actions.
+fn robot_job(job: &CollectJob, spec: &SimNodeSpec, i: u64, n: u64) -> CollectJob {
+    let actions = job.config.actions / n + u64::from(i < job.config.actions % n);
+    let seed = job.seed + i;
+    let mut config = job.config.clone();
+    config.actions = actions;
+    config.seed = job.config.seed + i;
+    config.recorder.prefix = format!("{}-s{seed}", config.robot);
+    CollectJob {
+        config,
+        robot: RobotTarget::Spawn(SimNodeSpec {
+            seed: spec.seed + i,
+            ..spec.clone()
+        }),
+        policy: job.policy,
+        seed,
+    }
+}
+
 /// The summary for a person, line by line.
 pub fn lines(summary: &CollectSummary) -> Vec<String> {
     let mut out = vec![format!(

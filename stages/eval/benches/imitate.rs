@@ -3,16 +3,19 @@
 //! "L" demonstration, beside the same actions executed and rendered on a bare `RopeWorld` in the
 //! same run, the floor no evaluation can go below.
 //!
-//! `cargo bench -p ropeline-eval --bench imitate` (`REPEATS=` sets how often the demo is replayed).
+//! `cargo bench -p ropeline-eval --bench imitate` (`REPEATS=` sets how often the demo is replayed);
+//! figures go to `bench/results/imitate.json`.
 
 use std::time::Instant;
 
+use ropeline_benchkit::Results;
 use ropeline_collect::RobotClient;
 use ropeline_eval::demo::{DemoConfig, Shape};
 use ropeline_eval::demonstrate;
 use ropeline_eval::imitate::{Actor, ImitateConfig, ReplayPolicy, imitate};
 use ropeline_robot::{LocalNode, NodeConfig};
 use ropeline_sim::RopeWorld;
+use serde_json::json;
 
 fn main() {
     let repeats: usize = std::env::var("REPEATS").ok().and_then(|v| v.parse().ok()).unwrap_or(5);
@@ -64,4 +67,12 @@ fn main() {
         steps,
         looped / bare
     );
+    let mut results = Results::new("imitate");
+    results.setting("steps", json!(steps)).setting("shape", json!("L"));
+    results.row(json!({
+        "loop_steps_per_s": looped,
+        "bare_steps_per_s": bare,
+        "ratio": looped / bare,
+    }));
+    results.write();
 }

@@ -4,17 +4,20 @@
 //! The logs are synthetic but shaped like the collector's: 240×240 RGB + depth at 1 frame per
 //! second of robot time, ~30 s of robot time per action, lz4 chunks of 8 MiB. Prints MB/s of MCAP,
 //! transitions/s, peak memory (VmHWM, reset between phases through /proc/self/clear_refs) and the
-//! projected time to ingest 500 hours of such logs at the measured rate.
+//! projected time to ingest 500 hours of such logs at the measured rate. Figures go to
+//! `bench/results/ingest.json`.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use rayon::prelude::*;
+use ropeline_benchkit::Results;
 use ropeline_ingest::reader::{LogEvent, ReadLimits, read_log};
 use ropeline_ingest::synth::{SynthSpec, write_synthetic_log};
 use ropeline_ingest::{IngestConfig, IngestOptions, Progress, ingest};
 use ropeline_schemas::ImageSize;
 use ropeline_store::Store;
+use serde_json::json;
 
 const FILES: u64 = 4;
 const ACTIONS_PER_FILE: u64 = 30;
@@ -82,6 +85,23 @@ fn main() {
         500.0 * 3600.0 / robot_s * bytes as f64 / 1e9,
         500.0 * 3600.0 / robot_s * transitions as f64
     );
+    let mut results = Results::new("ingest");
+    results
+        .setting("files", json!(FILES))
+        .setting("mcap_mb", json!(mb))
+        .setting("robot_hours", json!(robot_s / 3600.0));
+    results.row(json!({
+        "ingest_mcap_mb_s": mb / ingest_s,
+        "ingest_decompressed_mb_s": raw_mb / ingest_s,
+        "transitions_per_s": transitions as f64 / ingest_s,
+        "ingest_peak_mb": ingest_peak,
+        "floor_mcap_mb_s": mb / floor_s,
+        "floor_decompressed_mb_s": raw_mb / floor_s,
+        "floor_peak_mb": floor_peak,
+        "ratio": floor_s / ingest_s,
+        "projected_hours_for_500_robot_hours": projected_h,
+    }));
+    results.write();
 }
 
 fn generate(dir: &Path) -> (Vec<PathBuf>, f64) {

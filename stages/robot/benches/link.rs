@@ -2,15 +2,18 @@
 //! session to another over loopback TCP, with `CongestionControl::Block`, beside a plain TCP
 //! loopback socket moving the same bytes in the same run.
 //!
-//! `cargo bench -p ropeline-robot --bench link` (`FRAMES=` sets the frame count).
+//! `cargo bench -p ropeline-robot --bench link` (`FRAMES=` sets the frame count); figures go to
+//! `bench/results/link.json`.
 
 use std::io::{Read, Write};
 use std::net::{TcpListener, TcpStream};
 use std::time::{Duration, Instant};
 
+use ropeline_benchkit::Results;
 use ropeline_schemas::ImageSize;
 use ropeline_schemas::bus::{CameraImage, FrameHeader};
 use ropeline_schemas::link::zenoh_config_json5;
+use serde_json::json;
 use zenoh::Wait;
 use zenoh::qos::CongestionControl;
 
@@ -141,4 +144,16 @@ fn main() {
     let z = report("zenoh (Block)", payload.len(), frames, zenoh_link(&payload, frames));
     let t = report("plain TCP socket", payload.len(), frames, tcp_link(&payload, frames));
     println!("zenoh / plain TCP      {:.2}x", z / t);
+    let mut results = Results::new("link");
+    results
+        .setting("frame_bytes", json!(payload.len()))
+        .setting("frames", json!(frames));
+    results.row(json!({
+        "zenoh_frames_per_s": z,
+        "zenoh_mb_s": z * payload.len() as f64 / 1e6,
+        "tcp_frames_per_s": t,
+        "tcp_mb_s": t * payload.len() as f64 / 1e6,
+        "ratio": z / t,
+    }));
+    results.write();
 }

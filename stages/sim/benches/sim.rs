@@ -1,6 +1,7 @@
 //! Throughput of the rope world: actions per second with rendering, physics steps per second, and
 //! render time per frame, against a bare rapier world of as many free capsules (no joints, no
-//! gripper) stepped in the same run. `cargo bench -p ropeline-sim`.
+//! gripper) stepped in the same run. `cargo bench -p ropeline-sim`; figures go to
+//! `bench/results/sim.json`.
 
 use std::f64::consts::TAU;
 use std::hint::black_box;
@@ -9,8 +10,10 @@ use std::time::Instant;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rapier3d::prelude::*;
+use ropeline_benchkit::Results;
 use ropeline_schemas::{Action, PixelPoint};
 use ropeline_sim::{RopeWorld, SimConfig};
+use serde_json::json;
 
 fn random_action(world: &RopeWorld, rng: &mut ChaCha8Rng) -> Action {
     let size = world.image_size();
@@ -118,4 +121,18 @@ fn main() {
         config.rope.segments,
         rope_steps_per_s / bare
     );
+    let mut results = Results::new("sim");
+    results
+        .setting("capsules", json!(config.rope.segments))
+        .setting("image", json!([config.camera.width_px, config.camera.height_px]));
+    results.row(json!({
+        "actions_per_s_physics_only": n as f64 / physics_s,
+        "actions_per_s_with_render": n as f64 / with_render_s,
+        "physics_steps_per_action": steps as f64 / n as f64,
+        "rope_steps_per_s": rope_steps_per_s,
+        "render_ms_per_frame": render_ms,
+        "bare_rapier_steps_per_s": bare,
+        "ratio": rope_steps_per_s / bare,
+    }));
+    results.write();
 }

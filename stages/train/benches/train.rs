@@ -2,16 +2,16 @@
 //! matrix-multiply rate measured in the same run (the ratio is the training efficiency).
 //!
 //! `cargo bench -p ropeline-train` (`make bench`). Batches are random images: the speed of the
-//! network does not depend on what the pixels show.
+//! network does not depend on what the pixels show. Figures go to `bench/results/train.json`.
 
 use std::time::Instant;
 
 use burn::nn::loss::CrossEntropyLossConfig;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, Distribution, Int, Tensor};
-use ropeline_schemas::ImageSize;
-use ropeline_schemas::policy::Observation;
+use ropeline_benchkit::Results;
 use ropeline_train::model::{InverseNet, ModelConfig};
+use serde_json::json;
 
 /// GFLOP/s of an n×n×n f32 matrix multiply through the same backend.
 fn matmul_gflops(device: &Device, n: usize) -> f64 {
@@ -112,6 +112,8 @@ fn main() {
     let device = Device::flex();
     let peak = matmul_gflops(&device, 1024);
     println!("f32 matmul 1024³ (same backend): {peak:.1} GFLOP/s");
+    let mut results = Results::new("train");
+    results.setting("matmul_gflops", json!(peak));
     for (cfg, batch, steps) in [
         (ModelConfig::cpu(), 32, 12),
         (ModelConfig::cpu(), 128, 4),
@@ -127,6 +129,14 @@ fn main() {
             cfg.input_size,
             gflops / peak
         );
+        results.row(json!({
+            "what": "train",
+            "preset": cfg.name,
+            "batch": batch,
+            "samples_per_s": rate,
+            "gflops": gflops,
+            "ratio_to_matmul": gflops / peak,
+        }));
     }
     // The same steps with burn's own convolutions: what the hand-written stack buys, same run.
     let cpu = ModelConfig::cpu();
@@ -136,6 +146,16 @@ fn main() {
         "train `cpu` batch 32, convolutions through burn's Conv2d: {burn:.1} samples/s; through ConvStack: {stack:.1} samples/s = {:.2}×",
         stack / burn
     );
+    results.row(json!({
+        "what": "train, ConvStack against burn's Conv2d",
+        "preset": "cpu",
+        "batch": 32,
+        "samples_per_s": stack,
+        "burn_conv2d_samples_per_s": burn,
+        "ratio": stack / burn,
+        "samples_per_cpu_s": stack_cpu,
+        "burn_conv2d_samples_per_cpu_s": burn_cpu,
+    }));
     if let (Some(s), Some(b)) = (stack_cpu, burn_cpu) {
         println!(
             "  per CPU-second (fair on a shared machine): burn {b:.1}, ConvStack {s:.1} samples = {:.2}×",
@@ -149,11 +169,14 @@ fn main() {
             "predict `cpu` batch {batch}: {rate:.0} predictions/s, {gflops:.1} GFLOP/s = {:.2}× the matmul rate",
             gflops / peak
         );
+        results.row(json!({
+            "what": "predict",
+            "preset": "cpu",
+            "batch": batch,
+            "predictions_per_s": rate,
+            "gflops": gflops,
+            "ratio_to_matmul": gflops / peak,
+        }));
     }
-    // The Policy path includes resizing the camera's 240×240 images to the input size.
-    let dir = tempfile::tempdir().expect("temp dir");
-    let cfg = ModelConfig::cpu();
-    let net = InverseNet::new(&cfg, &device);
-    ropeline_train::checkpoint::save_safetensors(&net, &dir.path().join("model.safetensors")).expect("save");
-    let _ = (ImageSize::new(240, 240), Observation::new);
+    results.write();
 }

@@ -10,15 +10,14 @@
 //! schedule study, see `ropeline_vision::tps_rpm`) and, like for like, with numpy's schedule
 //! (20 temperatures × 1 fit × 10 Sinkhorn iterations from cold, no early stop).
 //!
-//! The JSON goes to `$ROPELINE_BENCH_JSON` if set, else `bench/results/tps.json` in the workspace.
+//! The JSON goes to `bench/results/tps_rpm.json` (see `ropeline_benchkit::results_path`).
 //! With `ROPELINE_BENCH_KEEP_INPUT` set, the point sets handed to numpy are kept (their path is
 //! printed) so other implementations can be timed on the same sets.
 
 use std::hint::black_box;
-use std::path::{Path, PathBuf};
-use std::process::Command;
 use std::time::{Duration, Instant};
 
+use ropeline_benchkit::{Results, shown};
 use ropeline_schemas::{Action, PixelPoint};
 use ropeline_sim::{RenderedFrame, RopeWorld, SimConfig};
 use ropeline_vision::tps_rpm::{TpsRpmConfig, points_from_flat, register, simd_path};
@@ -26,10 +25,6 @@ use ropeline_vision::{RopeColour, SegmentConfig, TableColour, sample_points, seg
 use serde_json::{Value, json};
 
 const POINT_COUNTS: [usize; 3] = [100, 200, 400];
-
-fn workspace_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
 
 /// Two frames of a simulated rope: its seeded initial shape, and after one drag across it.
 fn rope_frames() -> (RenderedFrame, RenderedFrame) {
@@ -105,20 +100,8 @@ fn time_ropeline(pairs: &[(Vec<PixelPoint>, Vec<PixelPoint>)], cfg: &TpsRpmConfi
         .collect()
 }
 
-/// Runs `bench/setup.sh` and `bench/tps_rpm_ref.py` on the pairs; the script's JSON output.
+/// Runs `bench/tps_rpm_ref.py` on the pairs in the reference venv; the script's JSON output.
 fn run_numpy(pairs: &[(Vec<PixelPoint>, Vec<PixelPoint>)], cfg: &TpsRpmConfig) -> Result<Value, String> {
-    let bench = workspace_root().join("bench");
-    let setup = Command::new("bash")
-        .arg(bench.join("setup.sh"))
-        .output()
-        .map_err(|e| format!("cannot run bench/setup.sh: {e}"))?;
-    if !setup.status.success() {
-        return Err(format!(
-            "bench/setup.sh failed: {}",
-            String::from_utf8_lossy(&setup.stderr).trim()
-        ));
-    }
-    let python = String::from_utf8_lossy(&setup.stdout).trim().to_owned();
     let as_xy = |pts: &[PixelPoint]| pts.iter().map(|p| [p.x, p.y]).collect::<Vec<_>>();
     let input = json!({
         "config": {
@@ -136,29 +119,13 @@ fn run_numpy(pairs: &[(Vec<PixelPoint>, Vec<PixelPoint>)], cfg: &TpsRpmConfig) -
     });
     let path = std::env::temp_dir().join(format!("ropeline-tps-bench-{}.json", std::process::id()));
     std::fs::write(&path, input.to_string()).map_err(|e| format!("writing {}: {e}", path.display()))?;
-    let out = Command::new(&python)
-        .arg(bench.join("tps_rpm_ref.py"))
-        .arg(&path)
-        .output();
+    let out = ropeline_benchkit::run_reference("tps_rpm_ref.py", &[&path]);
     if std::env::var_os("ROPELINE_BENCH_KEEP_INPUT").is_some() {
         println!("tps_rpm: point sets kept in {}", path.display());
     } else {
         let _ = std::fs::remove_file(&path);
     }
-    let out = out.map_err(|e| format!("cannot run {python}: {e}"))?;
-    if !out.status.success() {
-        return Err(format!(
-            "bench/tps_rpm_ref.py failed: {}",
-            String::from_utf8_lossy(&out.stderr).trim()
-        ));
-    }
-    serde_json::from_slice(&out.stdout).map_err(|e| format!("unreadable output of bench/tps_rpm_ref.py: {e}"))
-}
-
-fn json_path() -> PathBuf {
-    std::env::var_os("ROPELINE_BENCH_JSON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| workspace_root().join("bench/results/tps.json"))
+    out
 }
 
 fn main() {
@@ -192,12 +159,11 @@ fn main() {
             vec![None; ours.len()]
         }
     };
-    let mut rows = Vec::new();
+    let mut results = Results::new("tps_rpm");
     for (row, reference) in ours.iter().zip(&reference) {
         let (numpy_ms, numpy_def) = reference.unzip();
         let ratio = numpy_ms.map(|ms| ms / row.ms);
         let ratio_same = numpy_ms.map(|ms| ms / row.numpy_schedule_ms);
-        let shown = |v: Option<f64>, unit: &str| v.map_or("n/a".to_owned(), |v| format!("{v:.1}{unit}"));
         println!(
             "tps_rpm: {:>3} points: ropeline {:>7.2} ms ({:>7.2} ms on numpy's schedule), numpy {:>8} -> {:>7} ({} like for like); \
              mean deformation {:.2} px (numpy {})",
@@ -210,7 +176,7 @@ fn main() {
             row.mean_deformation,
             shown(numpy_def, " px"),
         );
-        rows.push(json!({
+        results.row(json!({
             "points": row.points,
             "ropeline_ms": row.ms,
             "ropeline_numpy_schedule_ms": row.numpy_schedule_ms,
@@ -222,30 +188,25 @@ fn main() {
             "ratio_numpy_schedule": ratio_same,
         }));
     }
-    let report = json!({
-        "bench": "tps_rpm",
-        "ropeline": {
-            "temperatures": steps,
-            "iters_per_t": cfg.iters_per_t,
-            "sinkhorn_max_iters": cfg.sinkhorn_iters,
-            "sinkhorn_tolerance": cfg.sinkhorn_tolerance,
-            "sinkhorn_warm_start": cfg.sinkhorn_warm_start,
-            "soft_assign_simd": simd_path(),
-        },
-        "reference": {
-            "what": "bench/tps_rpm_ref.py: plain numpy TPS-RPM, 20 temperatures x 1 fit x 10 Sinkhorn",
-            "numpy": numpy.as_ref().ok().and_then(|v| v["numpy"].as_str().map(str::to_owned)),
-            "error": numpy.as_ref().err(),
-        },
-        "rows": rows,
-    });
-    let path = json_path();
-    let written = path
-        .parent()
-        .map_or(Ok(()), std::fs::create_dir_all)
-        .and_then(|()| std::fs::write(&path, format!("{report:#}\n")));
-    match written {
-        Ok(()) => println!("tps_rpm: figures written to {}", path.display()),
-        Err(e) => println!("tps_rpm: could not write {}: {e}", path.display()),
-    }
+    results
+        .setting(
+            "ropeline",
+            json!({
+                "temperatures": steps,
+                "iters_per_t": cfg.iters_per_t,
+                "sinkhorn_max_iters": cfg.sinkhorn_iters,
+                "sinkhorn_tolerance": cfg.sinkhorn_tolerance,
+                "sinkhorn_warm_start": cfg.sinkhorn_warm_start,
+                "soft_assign_simd": simd_path(),
+            }),
+        )
+        .setting(
+            "reference",
+            json!({
+                "what": "bench/tps_rpm_ref.py: plain numpy TPS-RPM, 20 temperatures x 1 fit x 10 Sinkhorn",
+                "numpy": numpy.as_ref().ok().and_then(|v| v["numpy"].as_str().map(str::to_owned)),
+                "error": numpy.as_ref().err(),
+            }),
+        );
+    results.write();
 }

@@ -1,0 +1,115 @@
+//! Collection end to end, as `make collect ROBOTS=n` runs it: `ropeline collect --spawn-sim
+//! --robots n` (robot nodes and collectors as separate processes over loopback Zenoh, the camera
+//! stream recorded into lz4 MCAP), for one robot and for one per core. The baseline, measured in
+//! the same run: the same random policy driving the bare simulator in this process (render,
+//! segment, decide, execute; a reset every 50 actions) with no bus, no camera stream and no log,
+//! on one thread, times the robots: what the cores could do if collecting cost nothing but the
+//! simulation. Figures go to `bench/results/collect.json`.
+
+use std::process::{Command, Stdio};
+use std::time::Instant;
+
+use ropeline_benchkit::Results;
+use ropeline_collect::{Controller, Decision, FrameView, RandomPolicy};
+use ropeline_sim::{RopeWorld, SimConfig};
+use ropeline_vision::{RopeColour, SegmentConfig, TableColour, segment};
+use serde_json::json;
+
+const BIN: &str = env!("CARGO_BIN_EXE_ropeline");
+const ACTIONS: u64 = 300;
+const RESET_EVERY: u64 = 50;
+
+/// Actions per second of the random policy on the bare simulator, one thread.
+fn bare_actions_per_s(actions: u64) -> f64 {
+    let mut world = RopeWorld::new(SimConfig::default(), 0).unwrap_or_else(|e| panic!("default world: {e}"));
+    let mut policy = RandomPolicy::new(0);
+    let seg = SegmentConfig::for_presets(RopeColour::Red, TableColour::Green);
+    let start = Instant::now();
+    let mut done = 0;
+    while done < actions {
+        let since_reset = done % RESET_EVERY;
+        if since_reset == 0 && done > 0 {
+            let _ = world.reset();
+        }
+        let frame = world.render();
+        let mask = segment(&frame.rgb, frame.size, &seg).unwrap_or_else(|e| panic!("segmenting: {e}"));
+        let view = FrameView {
+            frame_id: done,
+            size: frame.size,
+            rgb: &frame.rgb,
+            mask: &mask,
+            since_reset,
+        };
+        if let Decision::Act { action, .. } = policy.decide(&view) {
+            let _ = world.execute(&action);
+            done += 1;
+        }
+    }
+    actions as f64 / start.elapsed().as_secs_f64()
+}
+
+/// Actions per second of `ropeline collect --spawn-sim --robots <robots>`, and the log bytes.
+fn collect_actions_per_s(robots: usize, actions: u64) -> (f64, u64) {
+    let out = tempfile::tempdir().unwrap_or_else(|e| panic!("temp dir: {e}"));
+    let start = Instant::now();
+    let status = Command::new(BIN)
+        .args([
+            "collect",
+            "--spawn-sim",
+            "--no-progress",
+            "--robots",
+            &robots.to_string(),
+        ])
+        .args([
+            "--actions",
+            &actions.to_string(),
+            "--reset-every",
+            &RESET_EVERY.to_string(),
+        ])
+        .arg("--out")
+        .arg(out.path())
+        .stdout(Stdio::null())
+        .status()
+        .unwrap_or_else(|e| panic!("running {BIN}: {e}"));
+    let secs = start.elapsed().as_secs_f64();
+    assert!(status.success(), "ropeline collect failed: {status}");
+    let bytes = std::fs::read_dir(out.path())
+        .map(|d| d.flatten().filter_map(|e| e.metadata().ok()).map(|m| m.len()).sum())
+        .unwrap_or(0);
+    (actions as f64 / secs, bytes)
+}
+
+fn main() {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let bare = bare_actions_per_s(ACTIONS / 2);
+    println!("collect: bare simulator with the random policy, one thread: {bare:.1} actions/s");
+    let mut results = Results::new("collect");
+    results
+        .setting("actions", json!(ACTIONS))
+        .setting("reset_every", json!(RESET_EVERY))
+        .setting("bare_actions_per_s_one_thread", json!(bare));
+    let mut one_robot = None;
+    for robots in [1, cores.max(2)] {
+        let (rate, bytes) = collect_actions_per_s(robots, ACTIONS);
+        let limit = bare * robots.min(cores) as f64;
+        let scaling = one_robot.map(|one: f64| rate / one);
+        one_robot.get_or_insert(rate);
+        println!(
+            "collect: {robots} robot(s): {rate:.1} actions/s end to end ({:.0} kB of MCAP per action); \
+             bare simulator × {}: {limit:.1} actions/s; {:.2} of it{}",
+            bytes as f64 / ACTIONS as f64 / 1e3,
+            robots.min(cores),
+            rate / limit,
+            scaling.map_or(String::new(), |s| format!("; {s:.2}× one robot"))
+        );
+        results.row(json!({
+            "robots": robots,
+            "actions_per_s": rate,
+            "mcap_bytes_per_action": bytes as f64 / ACTIONS as f64,
+            "bare_limit_actions_per_s": limit,
+            "ratio_to_bare": rate / limit,
+            "scaling_over_one_robot": scaling,
+        }));
+    }
+    results.write();
+}
