@@ -1,8 +1,8 @@
 //! The distance kernel: squared L2 between two `u8` vectors with integer arithmetic.
 //!
 //! Each 64-byte chunk is widened to `i16`, differenced, and its squares summed in `i32`: the pattern
-//! LLVM turns into `pmaddwd` (SSE2, in every x86-64) or `vpmaddwd` (AVX2). On x86-64 an AVX2 copy of
-//! the same safe code is chosen at run time when the CPU has it. A chunk's sum is at most
+//! LLVM turns into `pmaddwd` (SSE2, in every x86-64). On x86-64 with AVX2 (checked at run time) a
+//! hand-written `vpmaddwd` kernel on `|a − b|` runs instead. A chunk's sum is at most
 //! 64 · 255² < 2³¹; chunks accumulate into `u64`.
 
 /// Bytes per chunk of the inner loop.
@@ -18,10 +18,46 @@ pub fn squared_l2(a: &[u8], b: &[u8]) -> u64 {
     squared_l2_portable(a, b)
 }
 
+/// 32-byte steps: `|a − b|` in `u8` (two saturating subtractions), widened to `i16` against zero
+/// and squared and pair-summed by `vpmaddwd`. The compiler's vectorisation of the portable loop
+/// widens both inputs before subtracting, one more instruction per 16 bytes on a path the
+/// batch-1 scan runs at memory speed.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn squared_l2_avx2(a: &[u8], b: &[u8]) -> u64 {
-    squared_l2_portable(a, b)
+    use std::arch::x86_64::{
+        __m256i, _mm256_add_epi32, _mm256_loadu_si256, _mm256_madd_epi16, _mm256_or_si256, _mm256_setzero_si256,
+        _mm256_storeu_si256, _mm256_subs_epu8, _mm256_unpackhi_epi8, _mm256_unpacklo_epi8,
+    };
+    // A step adds at most 4 · 255² to an i32 lane, so 4,096 steps stay below 2³¹.
+    const STEPS_PER_FLUSH: usize = 4096;
+    let n = a.len().min(b.len());
+    let (ca, ta) = a[..n].as_chunks::<32>();
+    let (cb, tb) = b[..n].as_chunks::<32>();
+    let zero = _mm256_setzero_si256();
+    let mut total = 0u64;
+    for (xa, xb) in ca.chunks(STEPS_PER_FLUSH).zip(cb.chunks(STEPS_PER_FLUSH)) {
+        let mut acc = zero;
+        for (x, y) in xa.iter().zip(xb) {
+            // SAFETY: each is a 32-byte array; the loads are unaligned.
+            let (x, y) = unsafe {
+                (
+                    _mm256_loadu_si256(x.as_ptr().cast::<__m256i>()),
+                    _mm256_loadu_si256(y.as_ptr().cast::<__m256i>()),
+                )
+            };
+            let d = _mm256_or_si256(_mm256_subs_epu8(x, y), _mm256_subs_epu8(y, x));
+            let (lo, hi) = (_mm256_unpacklo_epi8(d, zero), _mm256_unpackhi_epi8(d, zero));
+            acc = _mm256_add_epi32(acc, _mm256_madd_epi16(lo, lo));
+            acc = _mm256_add_epi32(acc, _mm256_madd_epi16(hi, hi));
+        }
+        let mut lanes = [0u32; 8];
+        // SAFETY: `lanes` is 32 bytes; the store is unaligned.
+        unsafe { _mm256_storeu_si256(lanes.as_mut_ptr().cast::<__m256i>(), acc) };
+        total += lanes.iter().map(|&l| u64::from(l)).sum::<u64>();
+    }
+    let tail: u64 = ta.iter().zip(tb).map(|(&x, &y)| u64::from(x.abs_diff(y)).pow(2)).sum();
+    total + tail
 }
 
 #[inline(always)]
@@ -154,8 +190,8 @@ mod tests {
 
     #[test]
     fn matches_a_plain_loop() {
-        let a: Vec<u8> = (0..3100u32).map(|i| (i * 37 % 256) as u8).collect();
-        let b: Vec<u8> = (0..3100u32).map(|i| (i * 91 % 256) as u8).collect();
+        let a: Vec<u8> = (0..6200u32).map(|i| (i * 37 % 256) as u8).collect();
+        let b: Vec<u8> = (0..6200u32).map(|i| (i * 91 % 256) as u8).collect();
         let plain: u64 = a
             .iter()
             .zip(&b)
@@ -166,6 +202,18 @@ mod tests {
         assert_eq!(squared_l2(&a[..100], &b), squared_l2(&a[..100], &b[..100]));
         assert_eq!(squared_l2(&a, &a), 0);
         assert_eq!(squared_l2(&[0; 3072], &[255; 3072]), 3072 * 255 * 255);
+        assert_eq!(squared_l2(&[255; 3072], &[0; 3072]), 3072 * 255 * 255);
+        // Past one flush of the AVX2 accumulators (4,096 steps of 32 bytes), at the largest values.
+        let long = 4096 * 32 * 2 + 7;
+        assert_eq!(squared_l2(&vec![0; long], &vec![255; long]), long as u64 * 255 * 255);
+        for n in [0usize, 1, 31, 32, 33, 63, 64, 65, 6144] {
+            let plain: u64 = a[..n]
+                .iter()
+                .zip(&b[..n])
+                .map(|(&x, &y)| u64::from(x.abs_diff(y)).pow(2))
+                .sum();
+            assert_eq!(squared_l2(&a[..n], &b[..n]), plain, "length {n}");
+        }
     }
 
     #[test]
