@@ -168,22 +168,7 @@ fn collect_log(dir: &Path) -> PathBuf {
 }
 
 fn synth(server: &S3Server, store: &str, seed: &str) -> Command {
-    server.ropeline(&[
-        "--store",
-        store,
-        "store",
-        "synth",
-        "--episodes",
-        "20",
-        "--steps",
-        "2",
-        "--width",
-        "48",
-        "--height",
-        "40",
-        "--seed",
-        seed,
-    ])
+    server.ropeline(&common::synth_args(store, "20", seed))
 }
 
 #[test]

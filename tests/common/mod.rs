@@ -45,13 +45,18 @@ pub fn json(path: &Path) -> serde_json::Value {
 pub fn synthetic_store(store: &Path) {
     let s = store.to_str().expect("a UTF-8 path");
     ok(ropeline(&["--store", s, "store", "init"]).output().unwrap());
-    let synth = [
+    ok(ropeline(&synth_args(s, "40", "2")).output().unwrap());
+}
+
+/// `ropeline --store <store> store synth` of `episodes` two-step episodes of small 48×40 frames.
+pub fn synth_args<'a>(store: &'a str, episodes: &'a str, seed: &'a str) -> [&'a str; 14] {
+    [
         "--store",
-        s,
+        store,
         "store",
         "synth",
         "--episodes",
-        "40",
+        episodes,
         "--steps",
         "2",
         "--width",
@@ -59,9 +64,8 @@ pub fn synthetic_store(store: &Path) {
         "--height",
         "40",
         "--seed",
-        "2",
-    ];
-    ok(ropeline(&synth).output().unwrap());
+        seed,
+    ]
 }
 
 /// A tmpfs mounted over a folder for as long as it lives: the full disk of the tests below. Mounting
