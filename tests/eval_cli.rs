@@ -167,9 +167,27 @@ fn eval_runs_every_method_and_writes_the_report() {
     );
     assert_eq!(json(&again.join("report.json")), report);
     assert!(again.join("fig5_L.png").is_file() && again.join("fig2_tsne.png").is_file());
-    // A rerun into the same folder replaces the runs' logs and measures the same numbers (the
-    // starts are seeded, the physics and the policies deterministic).
-    ok(ropeline(&args).output().unwrap());
+    // A rerun into the same folder with the same models and settings goes on from the journal:
+    // every run is kept there, so none runs again and nothing new is recorded.
+    let text = ok(ropeline(&args).output().unwrap());
+    let runs = 7 * (2 + 2);
+    assert!(
+        text.contains("red-green: resuming from") && text.contains(&format!("({runs} runs kept)")),
+        "{text}"
+    );
+    assert_eq!(std::fs::read_dir(out.join("runs/red-green")).unwrap().count(), 2);
+    let resumed = json(&out.join("report.json"));
+    assert_eq!(resumed["results"]["shapes"], report["results"]["shapes"]);
+    assert_eq!(resumed["results"]["knot"], report["results"]["knot"]);
+    // `--fresh` runs everything again, replacing the runs' logs, and measures the same numbers
+    // (the starts are seeded, the physics and the policies deterministic).
+    let mut fresh = args.to_vec();
+    fresh.push("--fresh");
+    let text = ok(ropeline(&fresh).output().unwrap());
+    assert!(
+        text.contains("--fresh: dropped the runs") && !text.contains("resuming"),
+        "{text}"
+    );
     assert_eq!(std::fs::read_dir(out.join("runs/red-green")).unwrap().count(), 2);
     let rerun = json(&out.join("report.json"));
     assert_eq!(rerun["results"]["shapes"], report["results"]["shapes"]);
@@ -178,7 +196,7 @@ fn eval_runs_every_method_and_writes_the_report() {
     let kept = std::fs::read_dir(Path::new(&store).join("_evaluations"))
         .unwrap()
         .count();
-    assert_eq!(kept, 2);
+    assert_eq!(kept, 3);
 }
 
 #[test]

@@ -1,7 +1,8 @@
 //! `ropeline reproduce` end to end at a tiny scale, as a user runs it: every stage once, a rerun
 //! that does nothing and leaves the report byte-identical, another plan refused on the same folder,
-//! and a run SIGKILLed during its collection, its training and its evaluation that, run again each
-//! time, reports exactly what the uninterrupted run reports.
+//! and a run SIGKILLed during its collection, its training and its evaluation (after a run is kept
+//! in the evaluation's journal) that, run again each time, goes on where it stopped and reports
+//! exactly what the uninterrupted run reports.
 
 use std::path::Path;
 use std::process::{Child, Command};
@@ -179,9 +180,17 @@ fn a_run_is_staged_reruns_as_a_no_op_and_resumes_after_kills_to_the_same_results
     kill_when(&jobs, &killed, "a training checkpoint", || {
         killed.join("models/random_30").is_dir() && !killed.join("stages/train-random-30.json").exists()
     });
-    kill_when(&jobs, &killed, "the evaluation", || killed.join("eval").is_dir());
+    let journal = killed.join("eval/journal/red-green.jsonl");
+    kill_when(&jobs, &killed, "a run kept in the evaluation's journal", || {
+        // The header, then one line per finished run.
+        std::fs::read(&journal).is_ok_and(|b| b.iter().filter(|&&c| c == b'\n').count() >= 2)
+    });
     let text = ok(reproduce(&jobs, &killed).output().unwrap());
     assert!(text.contains("eval: done in"), "{text}");
+    assert!(
+        text.contains("red-green: resuming from") && !text.contains("(0 runs kept)"),
+        "the evaluation must go on from its journal, not start again:\n{text}"
+    );
     assert_eq!(
         results(&killed),
         results(&whole),

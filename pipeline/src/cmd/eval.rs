@@ -67,6 +67,10 @@ pub struct EvalArgs {
     /// Validation images embedded in the t-SNE figure.
     #[arg(long, default_value_t = 300)]
     pub tsne_images: usize,
+    /// Run every run again, dropping those an earlier evaluation into OUT kept in its journal
+    /// (by default an evaluation made with the same models and settings goes on from them).
+    #[arg(long)]
+    pub fresh: bool,
     /// Hide the progress bar.
     #[arg(long)]
     pub no_progress: bool,
@@ -177,6 +181,7 @@ impl EvalArgs {
             perturb_mm: self.perturb_mm,
             generalisation_repeats: self.generalisation_repeats,
             tsne_images: self.tsne_images,
+            fresh: self.fresh,
             progress: !self.no_progress,
         })
     }

@@ -56,6 +56,25 @@ impl Learned {
         Ok(Self { model, nearest, extra })
     }
 
+    /// What identifies the loaded models (their training lineage and step, and which baselines
+    /// were loaded): the evaluation's run journal resumes only runs made with the same ones.
+    pub fn identity(&self) -> serde_json::Value {
+        let card = |m: &InverseModel| {
+            let c = m.card();
+            serde_json::json!({ "shards": c.shards.set_id, "snapshot": c.shards.snapshot, "step": c.global_step })
+        };
+        let extra: Vec<serde_json::Value> = self
+            .extra
+            .iter()
+            .map(|(name, m)| serde_json::json!({ "name": name, "model": card(m) }))
+            .collect();
+        serde_json::json!({
+            "model": card(&self.model),
+            "extra": extra,
+            "nearest_neighbour": self.nearest.is_some(),
+        })
+    }
+
     /// The policies of one world (its segmentation and calibration), with picks decoded by
     /// `decoding`, and the ceilings planned in `sim` (the robot's world).
     pub fn in_world(

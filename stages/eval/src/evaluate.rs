@@ -141,15 +141,16 @@ pub fn start_seed(demo: &Demonstration, repeat: usize) -> u64 {
     demo.seed.wrapping_mul(1_000_003).wrapping_add(repeat as u64 + 1)
 }
 
-/// Runs `specs` on the robots, one worker per robot; `on_done(finished, total)` after each run.
-/// Results come back in `specs` order.
+/// Runs `specs` on the robots, one worker per robot; `on_done(outcome, finished, total)` after
+/// each run, on the worker that ran it (the journal keeps it there). Results come back in `specs`
+/// order.
 pub fn run_all(
     robots: &mut [RobotClient],
     demos: &[Demonstration],
     methods: &[Method<'_>],
     specs: &[RunSpec],
     cfg: &EvalConfig,
-    on_done: &(dyn Fn(usize, usize) + Sync),
+    on_done: &(dyn Fn(&RunOutcome, usize, usize) + Sync),
 ) -> Vec<RunOutcome> {
     let next = AtomicUsize::new(0);
     let finished = AtomicUsize::new(0);
@@ -161,10 +162,11 @@ pub fn run_all(
                     let i = next.fetch_add(1, Ordering::Relaxed);
                     let Some(&spec) = specs.get(i) else { break };
                     let result = run_one(robot, demos, methods, spec, cfg).map_err(|e| e.to_string());
+                    let outcome = RunOutcome { spec, result };
+                    on_done(&outcome, finished.fetch_add(1, Ordering::Relaxed) + 1, specs.len());
                     if let Ok(mut slots) = slots.lock() {
-                        slots[i] = Some(RunOutcome { spec, result });
+                        slots[i] = Some(outcome);
                     }
-                    on_done(finished.fetch_add(1, Ordering::Relaxed) + 1, specs.len());
                 }
             });
         }

@@ -20,7 +20,8 @@
 //!   in image pixels and, on the simulator, against the demonstration's true states in mm.
 //! - [`evaluate`]: the protocol — runs planned over demonstrations × methods × repeats, spread
 //!   over several robot nodes, summarised into [`results`] (mean/std per step, knot success with
-//!   its 95 % interval, held-out demonstrations apart).
+//!   its 95 % interval, held-out demonstrations apart); [`journal`]: each finished run kept the
+//!   moment it ends, so an interrupted evaluation, started again, runs only what is missing.
 //! - [`knot`]: whether the true 3D rope state holds an overhand knot (projected crossings with
 //!   over/under, closed above, Reidemeister I/II, the knot determinant).
 //! - [`report`]: the figures (plotters, an embedded font), `report.json` and a self-contained HTML
@@ -48,6 +49,7 @@ pub mod demo;
 pub mod demonstrate;
 pub mod evaluate;
 pub mod imitate;
+pub mod journal;
 pub mod knot;
 pub mod knot_demo;
 pub mod knot_plan;

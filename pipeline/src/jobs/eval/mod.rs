@@ -59,6 +59,8 @@ pub struct EvalJob {
     pub generalisation_repeats: usize,
     /// Validation images embedded in the t-SNE figure.
     pub tsne_images: usize,
+    /// Drop the runs an earlier evaluation kept in `out`'s journal instead of going on from them.
+    pub fresh: bool,
     pub progress: bool,
 }
 
@@ -104,7 +106,7 @@ pub fn run(job: &EvalJob, config: &Config, ctx: &JobContext) -> Result<Evaluated
     let main = evaluate_world(
         &methods,
         &learned,
-        &world_plan(job, ("red", "green"), &shapes, cfg.clone()),
+        &world_plan(job, ("red", "green"), &shapes, cfg.clone(), ctx),
     )?;
     let mut generalisation = Vec::new();
     if job.generalisation_repeats > 0 {
@@ -122,6 +124,7 @@ pub fn run(job: &EvalJob, config: &Config, ctx: &JobContext) -> Result<Evaluated
                         knot_trials: 0,
                         ..cfg.clone()
                     },
+                    ctx,
                 ),
             )?;
             generalisation.push(GeneralisationResult {
@@ -177,6 +180,7 @@ fn world_plan<'a>(
     (rope, table): (&'a str, &'a str),
     shapes: &'a [Shape],
     cfg: EvalConfig,
+    ctx: &'a JobContext,
 ) -> WorldPlan<'a> {
     WorldPlan {
         rope,
@@ -188,6 +192,8 @@ fn world_plan<'a>(
         workers: job.workers,
         progress: job.progress,
         decoding: job.decoding,
+        fresh: job.fresh,
+        ctx,
     }
 }
 

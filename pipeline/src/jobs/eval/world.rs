@@ -2,11 +2,13 @@
 //! summaries.
 
 use std::path::Path;
+use std::sync::Mutex;
 
 use anyhow::{Context, Result};
 use ropeline_collect::RecorderConfig;
 use ropeline_collect::RobotClient;
-use ropeline_eval::evaluate::{self, EvalConfig, RunOutcome};
+use ropeline_eval::evaluate::{self, EvalConfig, RunOutcome, RunSpec};
+use ropeline_eval::journal::{JournalStart, RunJournal, RunKey};
 use ropeline_eval::results::{KnotResult, PickCoupling, ShapeResult};
 use ropeline_eval::{Demonstration, Shape, save_demo_folder};
 use ropeline_index::baselines::TpsRpmPolicy;
@@ -14,6 +16,7 @@ use ropeline_schemas::policy::{Observation, Policy};
 use ropeline_schemas::{ActionGrid, CameraCalibration};
 use ropeline_vision::PickDecoding;
 
+use crate::jobs::JobContext;
 use crate::jobs::demo::{make_demos, sim_config};
 use crate::jobs::policies::Learned;
 use crate::progress;
@@ -25,7 +28,9 @@ struct Robots {
     clients: Vec<RobotClient>,
 }
 
-fn start_robots(rope: &str, table: &str, workers: usize, runs_dir: &Path) -> Result<Robots> {
+/// `log_suffix` names a resumed attempt's logs apart from the earlier attempts' beside them;
+/// `log_suffix` is `None` when there is nothing to run, so nothing to record.
+fn start_robots(rope: &str, table: &str, workers: usize, runs_dir: &Path, log_suffix: Option<&str>) -> Result<Robots> {
     let mut nodes = Vec::new();
     let mut clients = Vec::new();
     for i in 0..workers.max(1) {
@@ -37,7 +42,9 @@ fn start_robots(rope: &str, table: &str, workers: usize, runs_dir: &Path) -> Res
         spec.frame_rate_hz = 0.0;
         let node = simnode::spawn(&spec)?;
         let mut client = RobotClient::open(std::slice::from_ref(&node.endpoint), &robot)?;
-        client.record_to(RecorderConfig::new(runs_dir, &robot), 0)?;
+        if let Some(suffix) = log_suffix {
+            client.record_to(RecorderConfig::new(runs_dir, format!("{robot}{suffix}")), 0)?;
+        }
         nodes.push(node);
         clients.push(client);
     }
@@ -66,20 +73,49 @@ pub(super) struct WorldPlan<'a> {
     pub workers: Option<usize>,
     pub progress: bool,
     pub decoding: PickDecoding,
+    /// Drop the journal's runs rather than go on from them.
+    pub fresh: bool,
+    pub ctx: &'a JobContext,
 }
 
-pub(super) fn evaluate_world(methods: &[String], learned: &Learned, plan: &WorldPlan<'_>) -> Result<WorldRun> {
+pub(super) fn evaluate_world(names: &[String], learned: &Learned, plan: &WorldPlan<'_>) -> Result<WorldRun> {
     let condition = format!("{}-{}", plan.rope, plan.table);
-    // A rerun replaces this condition's demonstrations and logs, so none of the last run's remain
-    // beside a report they no longer belong to.
-    for sub in ["demos", "runs"] {
-        let dir = plan.out.join(sub).join(&condition);
-        if dir.exists() {
-            std::fs::remove_dir_all(&dir).with_context(|| format!("clearing {}", dir.display()))?;
-        }
-    }
     let sim = sim_config(plan.rope, plan.table)?;
     let demos = make_demos(plan.shapes, plan.demos_per_shape as u64, &sim)?;
+    let journal_path = plan.out.join("journal").join(format!("{condition}.jsonl"));
+    if plan.fresh && journal_path.exists() {
+        std::fs::remove_file(&journal_path).with_context(|| format!("removing {}", journal_path.display()))?;
+        plan.ctx.say(format!(
+            "  {condition}: --fresh: dropped the runs kept in {}",
+            journal_path.display()
+        ));
+    }
+    let (journal, start) = RunJournal::open(&journal_path, &made_with(&condition, names, learned, plan, &demos))?;
+    let log_suffix = match &start {
+        JournalStart::Resumed { .. } => format!("-resumed-{}", unix_seconds()),
+        JournalStart::New | JournalStart::Replaced { .. } => {
+            // Not resuming: this condition's demonstrations and logs are replaced, so none of an
+            // earlier evaluation's remain beside a report they do not belong to.
+            for sub in ["demos", "runs"] {
+                let dir = plan.out.join(sub).join(&condition);
+                if dir.exists() {
+                    std::fs::remove_dir_all(&dir).with_context(|| format!("clearing {}", dir.display()))?;
+                }
+            }
+            String::new()
+        }
+    };
+    match &start {
+        JournalStart::Resumed { runs } => plan.ctx.say(format!(
+            "  {condition}: resuming from {} ({runs} runs kept)",
+            journal.path().display()
+        )),
+        JournalStart::Replaced { reason } => plan.ctx.say(format!(
+            "  {condition}: not resuming {} ({reason}); starting afresh",
+            journal.path().display()
+        )),
+        JournalStart::New => {}
+    }
     for demo in &demos {
         let dir = plan.out.join("demos").join(&condition).join(&demo.id);
         save_demo_folder(demo, &dir).with_context(|| format!("writing {}", dir.display()))?;
@@ -87,21 +123,55 @@ pub(super) fn evaluate_world(methods: &[String], learned: &Learned, plan: &World
     let workers = plan
         .workers
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()));
-    let mut robots = start_robots(plan.rope, plan.table, workers, &plan.out.join("runs").join(&condition))?;
+    let specs = evaluate::plan_runs(&demos, names.len(), &plan.cfg);
+    let todo: Vec<RunSpec> = specs
+        .iter()
+        .copied()
+        .filter(|&s| !journal.has(&RunKey::of(s, &demos, names)))
+        .collect();
+    let kept = specs.len() - todo.len();
+    let runs_dir = plan.out.join("runs").join(&condition);
+    let record = (!todo.is_empty()).then_some(log_suffix.as_str());
+    let mut robots = start_robots(plan.rope, plan.table, workers, &runs_dir, record)?;
     let info = robots.clients[0].info()?;
     let segment = robots.clients[0].segment_config()?;
     let policies = learned.in_world(segment, info.calibration.clone(), &sim, plan.decoding);
-    let methods = methods.iter().map(|m| policies.method(m)).collect::<Result<Vec<_>>>()?;
+    let methods = names.iter().map(|m| policies.method(m)).collect::<Result<Vec<_>>>()?;
     let coupling = pick_coupling(policies.tps_rpm(), &demos)?;
-    let specs = evaluate::plan_runs(&demos, methods.len(), &plan.cfg);
     let bar = progress::runs_bar(specs.len(), !plan.progress, &condition);
-    let outcomes = evaluate::run_all(&mut robots.clients, &demos, &methods, &specs, &plan.cfg, &|done, _| {
-        bar.set_position(done as u64)
-    });
+    bar.set_position(kept as u64);
+    let unkept = Mutex::new(Vec::new());
+    evaluate::run_all(
+        &mut robots.clients,
+        &demos,
+        &methods,
+        &todo,
+        &plan.cfg,
+        &|outcome, done, _| {
+            let key = RunKey::of(outcome.spec, &demos, names);
+            if let Err(e) = journal.append(&key, &outcome.result, demos[outcome.spec.demo].image_size) {
+                unkept.lock().unwrap_or_else(|p| p.into_inner()).push(e);
+            }
+            bar.set_position((kept + done) as u64)
+        },
+    );
     bar.finish_and_clear();
-    for client in &mut robots.clients {
-        client.finish_recording()?;
+    if record.is_some() {
+        for client in &mut robots.clients {
+            client.finish_recording()?;
+        }
     }
+    if let Some(e) = unkept
+        .into_inner()
+        .unwrap_or_else(|p| p.into_inner())
+        .into_iter()
+        .next()
+    {
+        return Err(e).context("keeping a finished run in the evaluation's journal (the runs kept before it stay)");
+    }
+    // Read back from the journal whether they ran now or before, so a resumed evaluation
+    // summarises exactly what an uninterrupted one would.
+    let outcomes = journal.outcomes(&specs, &demos, names)?;
     report_failures(&condition, &outcomes);
     Ok(WorldRun {
         shapes: evaluate::summarise(&demos, &methods, &outcomes),
@@ -111,6 +181,42 @@ pub(super) fn evaluate_world(methods: &[String], learned: &Learned, plan: &World
         calibration: info.calibration,
         coupling: Some(coupling),
     })
+}
+
+/// What one world's runs are made with: a journal made with anything else is not resumed.
+/// The demonstrations are identified by their content, so a change to the demonstrator or the
+/// simulator's world shows.
+fn made_with(
+    condition: &str,
+    methods: &[String],
+    learned: &Learned,
+    plan: &WorldPlan<'_>,
+    demos: &[Demonstration],
+) -> serde_json::Value {
+    let demos: Vec<serde_json::Value> = demos
+        .iter()
+        .map(|d| {
+            let mut hash = blake3::Hasher::new();
+            for image in &d.images {
+                hash.update(image);
+            }
+            serde_json::json!({ "id": d.id, "images": hash.finalize().to_hex().to_string() })
+        })
+        .collect();
+    serde_json::json!({
+        "condition": condition,
+        "methods": methods,
+        "models": learned.identity(),
+        "settings": format!("{:?}", plan.cfg),
+        "decoding": format!("{:?}", plan.decoding),
+        "demos": demos,
+    })
+}
+
+fn unix_seconds() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs())
 }
 
 /// The TPS-RPM baseline shown each demonstration step's own image pair, against what the

@@ -425,6 +425,8 @@ fn evaluate(
         perturb_mm: 5.0,
         generalisation_repeats: e.generalisation_repeats,
         tsne_images: 300 / job.plan.scale.clamp(1, 300) as usize,
+        // Interrupted, the evaluation goes on from the runs its journal kept.
+        fresh: false,
         progress: job.progress,
     };
     let done = jobs::eval::run(&eval, config, ctx)?;
