@@ -73,6 +73,8 @@ fn eval_runs_every_method_and_writes_the_report() {
         "2",
         "--tsne-images",
         "12",
+        "--ceilings",
+        "oracle,replay,discretised_replay,discretised_pick",
         "--no-progress",
     ];
     let text = ok(ropeline(&args).output().unwrap());
@@ -95,7 +97,8 @@ fn eval_runs_every_method_and_writes_the_report() {
             "tps_rpm",
             "oracle",
             "replay",
-            "discretised_replay"
+            "discretised_replay",
+            "discretised_pick"
         ]
     );
     let shapes: Vec<&str> = results["shapes"]
@@ -119,7 +122,8 @@ fn eval_runs_every_method_and_writes_the_report() {
             assert_eq!(px.len(), mm.len(), "{curve}");
             assert!(mm.iter().all(|d| d.as_f64().is_some_and(|d| d.is_finite() && d >= 0.0)));
         }
-        let is_ceiling = ["oracle", "replay", "discretised_replay"].contains(&curve["method"].as_str().unwrap());
+        let is_ceiling = curve["method"] == "oracle" || curve["method"].as_str().unwrap().contains("replay")
+            || curve["method"] == "discretised_pick";
         assert_eq!(curve["ceiling"].as_bool(), Some(is_ceiling), "{}", curve["method"]);
         // Each step's mean is the mean of the runs' distances at that step.
         let d0: Vec<f64> = runs.iter().map(|r| r["distances_px"][0].as_f64().unwrap()).collect();
@@ -127,7 +131,7 @@ fn eval_runs_every_method_and_writes_the_report() {
         assert!((steps[0]["mean_px"].as_f64().unwrap() - mean).abs() < 1e-9);
     }
     let knot = results["knot"].as_array().unwrap();
-    assert_eq!(knot.len(), 7);
+    assert_eq!(knot.len(), 8);
     assert!(knot.iter().all(|k| k["trials"] == 2));
     // The oracle is the knot planner closed loop: it ties the knot from a 5 mm perturbed start.
     let oracle = knot.iter().find(|k| k["method"] == "oracle").unwrap();
@@ -170,7 +174,7 @@ fn eval_runs_every_method_and_writes_the_report() {
     // A rerun into the same folder with the same models and settings goes on from the journal:
     // every run is kept there, so none runs again and nothing new is recorded.
     let text = ok(ropeline(&args).output().unwrap());
-    let runs = 7 * (2 + 2);
+    let runs = 8 * (2 + 2);
     assert!(
         text.contains("red-green: resuming from") && text.contains(&format!("({runs} runs kept)")),
         "{text}"

@@ -44,7 +44,8 @@ pub struct EvalArgs {
     )]
     pub methods: Vec<String>,
     /// Ceilings measured beside the methods (comma-separated, from oracle, replay,
-    /// discretised_replay; `none` for none).
+    /// discretised_replay, and its parts apart: discretised_pick, discretised_angle,
+    /// discretised_length; `none` for none).
     #[arg(long, value_delimiter = ',', default_value = "oracle,replay,discretised_replay")]
     pub ceilings: Vec<String>,
     /// How the model's pick class becomes a pick: `on_rope` (masked argmax over cells holding
@@ -153,7 +154,7 @@ fn parse_ceilings(names: &[String]) -> Result<Vec<String>> {
         .filter(|n| n != "none" && !n.is_empty())
         .collect();
     if let Some(bad) = names.iter().find(|n| !CEILINGS.contains(&n.as_str())) {
-        anyhow::bail!("unknown ceiling {bad:?}; use oracle, replay, discretised_replay or none");
+        anyhow::bail!("unknown ceiling {bad:?}; use {} or none", CEILINGS.join(", "));
     }
     Ok(names)
 }

@@ -8,7 +8,7 @@ use anyhow::{Context, Result, bail};
 use ropeline_eval::evaluate::Method;
 use ropeline_eval::imitate::GoalMode;
 use ropeline_eval::knot_plan::KnotPlanConfig;
-use ropeline_eval::{CEILINGS, DemoConfig, DiscretisedReplay, Oracle, Replay};
+use ropeline_eval::{CEILINGS, DemoConfig, Discretised, DiscretisedReplay, Oracle, Replay};
 use ropeline_index::baselines::{NearestNeighbourPolicy, TpsRpmPolicy};
 use ropeline_index::{Filter, KnnIndex};
 use ropeline_schemas::policy::Policy;
@@ -101,7 +101,7 @@ impl Learned {
                 // Closed loop: no hedging against perturbed copies (that is for open-loop replay).
                 knot: KnotPlanConfig::closed_loop(),
             },
-            discretised: DiscretisedReplay { decoding },
+            discretised: Discretised::ALL.map(|parts| DiscretisedReplay { decoding, parts }),
         }
     }
 }
@@ -113,12 +113,16 @@ pub struct WorldPolicies<'a> {
     model: DecodedModel<'a>,
     extra: Vec<(String, DecodedModel<'a>)>,
     oracle: Oracle,
-    discretised: DiscretisedReplay,
+    /// The discretised replay, whole and its parts apart, in [`Discretised::ALL`] order.
+    discretised: [DiscretisedReplay; 4],
 }
 
 impl WorldPolicies<'_> {
     /// Method or ceiling `name`.
     pub fn method(&self, name: &str) -> Result<Method<'_>> {
+        if let Some(replay) = self.discretised.iter().find(|d| d.parts.name() == name) {
+            return Ok(Method::ceiling(replay));
+        }
         let (policy, goal): (&(dyn Policy + Sync), GoalMode) = match name {
             "inverse_model" => (&self.model, GoalMode::EachStep),
             "no_imitation" => (&self.model, GoalMode::FinalOnly),
@@ -129,7 +133,6 @@ impl WorldPolicies<'_> {
             "tps_rpm" => (&self.tps, GoalMode::EachStep),
             "oracle" => return Ok(Method::ceiling(&self.oracle)),
             "replay" => return Ok(Method::ceiling(&Replay)),
-            "discretised_replay" => return Ok(Method::ceiling(&self.discretised)),
             other => match self.extra.iter().find(|(n, _)| n == other) {
                 Some((_, model)) => (model, GoalMode::EachStep),
                 None => bail!(

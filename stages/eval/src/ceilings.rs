@@ -11,7 +11,9 @@
 //!   demonstrator did, but cannot see that its start differs).
 //! - [`DiscretisedReplay`]: the same actions encoded into the model's 20×20 / 36 / 10 classes and
 //!   decoded the way a model's output is ([`ropeline_vision::on_rope`]), then snapped by the loop:
-//!   a model whose classes are always right.
+//!   a model whose classes are always right. Its parts apart (`discretised_pick`,
+//!   `discretised_angle`, `discretised_length`: one component through its classes, the others as
+//!   the demonstrator chose them) say which of the three discretisations costs what.
 //!
 //! This module does not run robots or score: the ceilings are [`Ceiling`]s and go through the same
 //! [`imitate`](crate::imitate()) loop as the methods.
@@ -25,8 +27,16 @@ use crate::demo::{DemoConfig, Demonstration, Shape, plan_shape_step};
 use crate::imitate::{Ceiling, StepView};
 use crate::knot_plan::{KnotPlanConfig, plan_next_action};
 
-/// The ceilings' report names, in report order.
-pub const CEILINGS: [&str; 3] = ["oracle", "replay", "discretised_replay"];
+/// The ceilings' report names, in report order: the three every evaluation measures, then the
+/// discretised replay's parts apart (asked for by name).
+pub const CEILINGS: [&str; 6] = [
+    "oracle",
+    "replay",
+    "discretised_replay",
+    "discretised_pick",
+    "discretised_angle",
+    "discretised_length",
+];
 
 /// The demonstrator's planner, closed loop on the true state.
 pub struct Oracle {
@@ -86,14 +96,43 @@ impl Ceiling for Replay {
     }
 }
 
-/// The demonstration's own actions through the model's classes and decoding.
+/// Which components of an action go through the model's classes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Discretised {
+    /// Pick, direction and length: what a model whose classes are always right does.
+    All,
+    /// The pick cell only (decoded as the model's picks are).
+    Pick,
+    /// The direction bin only.
+    Angle,
+    /// The length bin only.
+    Length,
+}
+
+impl Discretised {
+    pub const ALL: [Self; 4] = [Self::All, Self::Pick, Self::Angle, Self::Length];
+
+    /// The ceiling's report name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::All => "discretised_replay",
+            Self::Pick => "discretised_pick",
+            Self::Angle => "discretised_angle",
+            Self::Length => "discretised_length",
+        }
+    }
+}
+
+/// The demonstration's own actions through the model's classes and decoding (all of them, or
+/// one component).
 pub struct DiscretisedReplay {
     pub decoding: PickDecoding,
+    pub parts: Discretised,
 }
 
 impl Ceiling for DiscretisedReplay {
     fn name(&self) -> &str {
-        "discretised_replay"
+        self.parts.name()
     }
 
     fn act(&self, demo: &Demonstration, view: &StepView<'_>) -> Result<Option<Action>, PolicyError> {
@@ -101,10 +140,20 @@ impl Ceiling for DiscretisedReplay {
             return Ok(None);
         };
         let grid = ActionGrid::new(view.current.size);
-        let classes = grid
-            .encode(action)
-            .map_err(|e| PolicyError::NoAction(format!("encoding the demonstration's action: {e}")))?;
-        Ok(Some(decode(&grid, &classes, view.mask, self.decoding)))
+        let fail = |what: &str, e: ropeline_schemas::ActionError| {
+            PolicyError::NoAction(format!("{what} the demonstration's action: {e}"))
+        };
+        let classes = grid.encode(action).map_err(|e| fail("encoding", e))?;
+        let decoded = decode(&grid, &classes, view.mask, self.decoding);
+        let (pick, theta, length) = match self.parts {
+            Discretised::All => return Ok(Some(decoded)),
+            Discretised::Pick => (decoded.pick(), action.theta(), action.length_m()),
+            Discretised::Angle => (action.pick(), decoded.theta(), action.length_m()),
+            Discretised::Length => (action.pick(), action.theta(), decoded.length_m()),
+        };
+        Action::new(view.current.size, pick, theta, length)
+            .map(Some)
+            .map_err(|e| fail("rebuilding", e))
     }
 }
 
@@ -166,15 +215,31 @@ mod tests {
         assert_eq!(Replay.act(&demo, &view(1)).unwrap(), None);
         // Through the classes: the pick moves to the rope pixel of its cell nearest the centre,
         // the direction and length to their bins' centres.
-        let on_rope = DiscretisedReplay {
+        let replay = |parts| DiscretisedReplay {
             decoding: PickDecoding::OnRope,
+            parts,
         };
-        let decoded = on_rope.act(&demo, &view(0)).unwrap().unwrap();
+        let decoded = replay(Discretised::All).act(&demo, &view(0)).unwrap().unwrap();
         assert_eq!(decoded.pick(), PixelPoint::new(65.5, 101.5));
         assert!((decoded.theta() - action.theta()).abs() < std::f64::consts::TAU / 36.0);
         assert!((decoded.length_m() - action.length_m()).abs() < 0.014 / 2.0 + 1e-9);
+        assert!(decoded.theta() != action.theta() && decoded.length_m() != action.length_m());
+        // Each part apart takes that component from the classes and keeps the others.
+        let pick = replay(Discretised::Pick).act(&demo, &view(0)).unwrap().unwrap();
+        assert_eq!((pick.pick(), pick.theta(), pick.length_m()), (decoded.pick(), action.theta(), action.length_m()));
+        let angle = replay(Discretised::Angle).act(&demo, &view(0)).unwrap().unwrap();
+        assert_eq!((angle.pick(), angle.theta(), angle.length_m()), (action.pick(), decoded.theta(), action.length_m()));
+        let length = replay(Discretised::Length).act(&demo, &view(0)).unwrap().unwrap();
+        assert_eq!(
+            (length.pick(), length.theta(), length.length_m()),
+            (action.pick(), action.theta(), decoded.length_m())
+        );
+        assert_eq!(replay(Discretised::Length).act(&demo, &view(1)).unwrap(), None);
+        let names: Vec<&str> = Discretised::ALL.iter().map(|d| d.name()).collect();
+        assert!(names.iter().all(|n| CEILINGS.contains(n)), "{names:?}");
         let centre = DiscretisedReplay {
             decoding: PickDecoding::CellCentre,
+            parts: Discretised::All,
         };
         assert_eq!(
             centre.act(&demo, &view(0)).unwrap().unwrap().pick(),

@@ -58,7 +58,7 @@ pub mod results;
 pub mod saved;
 pub mod snap;
 
-pub use ceilings::{CEILINGS, DiscretisedReplay, Oracle, Replay};
+pub use ceilings::{CEILINGS, Discretised, DiscretisedReplay, Oracle, Replay};
 pub use demo::{CandidateGrid, DemoConfig, DemoError, Demonstration, Shape, load_image_folder, save_demo_folder};
 pub use demonstrate::{demonstrate, demonstrate_overhand_knot};
 pub use imitate::{
