@@ -122,7 +122,8 @@ fn eval_runs_every_method_and_writes_the_report() {
             assert_eq!(px.len(), mm.len(), "{curve}");
             assert!(mm.iter().all(|d| d.as_f64().is_some_and(|d| d.is_finite() && d >= 0.0)));
         }
-        let is_ceiling = curve["method"] == "oracle" || curve["method"].as_str().unwrap().contains("replay")
+        let is_ceiling = curve["method"] == "oracle"
+            || curve["method"].as_str().unwrap().contains("replay")
             || curve["method"] == "discretised_pick";
         assert_eq!(curve["ceiling"].as_bool(), Some(is_ceiling), "{}", curve["method"]);
         // Each step's mean is the mean of the runs' distances at that step.

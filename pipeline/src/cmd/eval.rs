@@ -12,7 +12,7 @@ use crate::jobs::imitate::ImitateJob;
 use crate::jobs::policies::METHODS;
 
 use crate::link_args::TlsArgs;
-use ropeline_eval::CEILINGS;
+use ropeline_eval::{CEILINGS, DiscretisedReplay};
 use ropeline_vision::PickDecoding;
 
 #[derive(Debug, Clone, clap::Args)]
@@ -45,7 +45,8 @@ pub struct EvalArgs {
     pub methods: Vec<String>,
     /// Ceilings measured beside the methods (comma-separated, from oracle, replay,
     /// discretised_replay, and its parts apart: discretised_pick, discretised_angle,
-    /// discretised_length; `none` for none).
+    /// discretised_length; any discretised one through other classes as NAME@CELLS/DIRECTIONS/LENGTHS,
+    /// e.g. discretised_replay@40/72/10; `none` for none).
     #[arg(long, value_delimiter = ',', default_value = "oracle,replay,discretised_replay")]
     pub ceilings: Vec<String>,
     /// How the model's pick class becomes a pick: `on_rope` (masked argmax over cells holding
@@ -153,8 +154,15 @@ fn parse_ceilings(names: &[String]) -> Result<Vec<String>> {
         .map(|n| n.trim().to_owned())
         .filter(|n| n != "none" && !n.is_empty())
         .collect();
-    if let Some(bad) = names.iter().find(|n| !CEILINGS.contains(&n.as_str())) {
-        anyhow::bail!("unknown ceiling {bad:?}; use {} or none", CEILINGS.join(", "));
+    let known = |n: &str| {
+        CEILINGS.contains(&n) || (n.contains('@') && DiscretisedReplay::parse(n, PickDecoding::OnRope).is_some())
+    };
+    if let Some(bad) = names.iter().find(|n| !known(n)) {
+        anyhow::bail!(
+            "unknown ceiling {bad:?}; use {} or none (a discretised one through other classes as NAME@CELLS/DIRECTIONS/LENGTHS, \
+             e.g. discretised_replay@40/72/10)",
+            CEILINGS.join(", ")
+        );
     }
     Ok(names)
 }

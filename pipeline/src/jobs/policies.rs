@@ -101,7 +101,9 @@ impl Learned {
                 // Closed loop: no hedging against perturbed copies (that is for open-loop replay).
                 knot: KnotPlanConfig::closed_loop(),
             },
-            discretised: Discretised::ALL.map(|parts| DiscretisedReplay { decoding, parts }),
+            discretised: Discretised::ALL.map(|parts| DiscretisedReplay::model(decoding, parts)),
+            other_classes: Vec::new(),
+            decoding,
         }
     }
 }
@@ -115,12 +117,31 @@ pub struct WorldPolicies<'a> {
     oracle: Oracle,
     /// The discretised replay, whole and its parts apart, in [`Discretised::ALL`] order.
     discretised: [DiscretisedReplay; 4],
+    /// Discretised replays through other classes (`NAME@C/T/L`), made by [`Self::with_ceilings`].
+    other_classes: Vec<DiscretisedReplay>,
+    decoding: PickDecoding,
 }
 
 impl WorldPolicies<'_> {
+    /// Makes the discretised replays through other classes among `names` (`NAME@C/T/L`), so that
+    /// [`Self::method`] finds them.
+    pub fn with_ceilings(mut self, names: &[String]) -> Self {
+        for name in names.iter().filter(|n| n.contains('@')) {
+            if let Some(replay) = DiscretisedReplay::parse(name, self.decoding) {
+                self.other_classes.push(replay);
+            }
+        }
+        self
+    }
+
     /// Method or ceiling `name`.
     pub fn method(&self, name: &str) -> Result<Method<'_>> {
-        if let Some(replay) = self.discretised.iter().find(|d| d.parts.name() == name) {
+        if let Some(replay) = self
+            .discretised
+            .iter()
+            .chain(&self.other_classes)
+            .find(|d| d.name == name)
+        {
             return Ok(Method::ceiling(replay));
         }
         let (policy, goal): (&(dyn Policy + Sync), GoalMode) = match name {

@@ -18,9 +18,13 @@
 //! This module does not run robots or score: the ceilings are [`Ceiling`]s and go through the same
 //! [`imitate`](crate::imitate()) loop as the methods.
 
+use std::f64::consts::TAU;
+
+use ropeline_schemas::action::{LENGTH_BINS, MAX_LENGTH_M, MIN_LENGTH_M, PICK_GRID, THETA_BINS};
 use ropeline_schemas::policy::PolicyError;
-use ropeline_schemas::{Action, ActionGrid};
+use ropeline_schemas::{Action, ActionError, ActionGrid, ImageSize, PixelPoint};
 use ropeline_sim::RopeWorld;
+use ropeline_vision::RopeMask;
 use ropeline_vision::on_rope::{PickDecoding, decode};
 
 use crate::demo::{DemoConfig, Demonstration, Shape, plan_shape_step};
@@ -28,7 +32,8 @@ use crate::imitate::{Ceiling, StepView};
 use crate::knot_plan::{KnotPlanConfig, plan_next_action};
 
 /// The ceilings' report names, in report order: the three every evaluation measures, then the
-/// discretised replay's parts apart (asked for by name).
+/// discretised replay's parts apart (asked for by name). Any discretised one may also be asked for
+/// through other classes, `NAME@C/T/L` ([`DiscretisedReplay::parse`]).
 pub const CEILINGS: [&str; 6] = [
     "oracle",
     "replay",
@@ -123,28 +128,142 @@ impl Discretised {
     }
 }
 
+/// Action classes other than the model's, to measure what they would buy before a model is built
+/// for them: `cells`×`cells` pick cells over the image, `theta_bins` directions over a turn,
+/// `length_bins` lengths over the action's range, decoded as the model's are (the pick at the
+/// cell's rope pixel nearest its centre, or at the centre; the bins at their centres).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Classes {
+    pub cells: u32,
+    pub theta_bins: u32,
+    pub length_bins: u32,
+}
+
+impl Classes {
+    /// The model's classes (`ActionGrid`).
+    pub const MODEL: Self = Self {
+        cells: PICK_GRID,
+        theta_bins: THETA_BINS,
+        length_bins: LENGTH_BINS,
+    };
+
+    /// The number of classes of each kind is bounded so that a name cannot ask for a table
+    /// larger than the image has pixels to fill.
+    const MAX: u32 = 4096;
+
+    /// `"C/T/L"` (e.g. `40/72/10`); `None` unless all three are whole numbers in 1..=4096.
+    pub fn parse(text: &str) -> Option<Self> {
+        let mut parts = text
+            .split('/')
+            .map(|p| p.parse::<u32>().ok().filter(|n| (1..=Self::MAX).contains(n)));
+        let classes = Self {
+            cells: parts.next()??,
+            theta_bins: parts.next()??,
+            length_bins: parts.next()??,
+        };
+        parts.next().is_none().then_some(classes)
+    }
+
+    /// `action` through these classes and back.
+    fn quantise(
+        self,
+        action: &Action,
+        size: ImageSize,
+        mask: &RopeMask,
+        decoding: PickDecoding,
+    ) -> Result<Action, ActionError> {
+        let cell =
+            |v: f64, extent: u32| ((v * f64::from(self.cells) / f64::from(extent)).floor() as u32).min(self.cells - 1);
+        let (col, row) = (cell(action.pick().x, size.width), cell(action.pick().y, size.height));
+        let (cw, ch) = (
+            f64::from(size.width) / f64::from(self.cells),
+            f64::from(size.height) / f64::from(self.cells),
+        );
+        let centre = PixelPoint::new((f64::from(col) + 0.5) * cw, (f64::from(row) + 0.5) * ch);
+        let pick = match decoding {
+            PickDecoding::CellCentre => centre,
+            PickDecoding::OnRope => mask
+                .pixels()
+                .map(|(x, y)| PixelPoint::new(f64::from(x) + 0.5, f64::from(y) + 0.5))
+                .filter(|p| cell(p.x, size.width) == col && cell(p.y, size.height) == row)
+                .map(|p| ((p.x - centre.x).powi(2) + (p.y - centre.y).powi(2), p))
+                .fold(None, |best: Option<(f64, PixelPoint)>, (d2, p)| match best {
+                    Some((b, _)) if b <= d2 => best,
+                    _ => Some((d2, p)),
+                })
+                .map_or(centre, |(_, p)| p),
+        };
+        let bin = |v: f64, lo: f64, hi: f64, bins: u32| {
+            let width = (hi - lo) / f64::from(bins);
+            let k = (((v - lo) / width).floor() as u32).min(bins - 1);
+            lo + (f64::from(k) + 0.5) * width
+        };
+        let theta = bin(action.theta(), 0.0, TAU, self.theta_bins);
+        let length = bin(action.length_m(), MIN_LENGTH_M, MAX_LENGTH_M, self.length_bins);
+        Action::new(size, pick, theta, length)
+    }
+}
+
 /// The demonstration's own actions through the model's classes and decoding (all of them, or
-/// one component).
+/// one component), or through other [`Classes`] to measure what they would buy.
 pub struct DiscretisedReplay {
     pub decoding: PickDecoding,
     pub parts: Discretised,
+    /// `None`: the model's classes, through the model's own `ActionGrid` and decoding.
+    pub classes: Option<Classes>,
+    /// The report name: the part's, with `@C/T/L` for other classes.
+    pub name: String,
+}
+
+impl DiscretisedReplay {
+    /// Through the model's classes.
+    pub fn model(decoding: PickDecoding, parts: Discretised) -> Self {
+        Self {
+            decoding,
+            parts,
+            classes: None,
+            name: parts.name().to_owned(),
+        }
+    }
+
+    /// The ceiling a name asks for: a part's name (`discretised_replay`, `discretised_pick`, …),
+    /// optionally followed by `@C/T/L` for other classes (e.g. `discretised_replay@40/72/10`).
+    pub fn parse(name: &str, decoding: PickDecoding) -> Option<Self> {
+        let (part, classes) = match name.split_once('@') {
+            Some((part, classes)) => (part, Some(Classes::parse(classes)?)),
+            None => (name, None),
+        };
+        let parts = Discretised::ALL.into_iter().find(|d| d.name() == part)?;
+        Some(Self {
+            decoding,
+            parts,
+            classes,
+            name: name.to_owned(),
+        })
+    }
 }
 
 impl Ceiling for DiscretisedReplay {
     fn name(&self) -> &str {
-        self.parts.name()
+        &self.name
     }
 
     fn act(&self, demo: &Demonstration, view: &StepView<'_>) -> Result<Option<Action>, PolicyError> {
         let Some(action) = demo.actions.get(view.step) else {
             return Ok(None);
         };
-        let grid = ActionGrid::new(view.current.size);
-        let fail = |what: &str, e: ropeline_schemas::ActionError| {
-            PolicyError::NoAction(format!("{what} the demonstration's action: {e}"))
+        let fail =
+            |what: &str, e: ActionError| PolicyError::NoAction(format!("{what} the demonstration's action: {e}"));
+        let decoded = match self.classes {
+            Some(classes) => classes
+                .quantise(action, view.current.size, view.mask, self.decoding)
+                .map_err(|e| fail("quantising", e))?,
+            None => {
+                let grid = ActionGrid::new(view.current.size);
+                let classes = grid.encode(action).map_err(|e| fail("encoding", e))?;
+                decode(&grid, &classes, view.mask, self.decoding)
+            }
         };
-        let classes = grid.encode(action).map_err(|e| fail("encoding", e))?;
-        let decoded = decode(&grid, &classes, view.mask, self.decoding);
         let (pick, theta, length) = match self.parts {
             Discretised::All => return Ok(Some(decoded)),
             Discretised::Pick => (decoded.pick(), action.theta(), action.length_m()),
@@ -215,10 +334,7 @@ mod tests {
         assert_eq!(Replay.act(&demo, &view(1)).unwrap(), None);
         // Through the classes: the pick moves to the rope pixel of its cell nearest the centre,
         // the direction and length to their bins' centres.
-        let replay = |parts| DiscretisedReplay {
-            decoding: PickDecoding::OnRope,
-            parts,
-        };
+        let replay = |parts| DiscretisedReplay::model(PickDecoding::OnRope, parts);
         let decoded = replay(Discretised::All).act(&demo, &view(0)).unwrap().unwrap();
         assert_eq!(decoded.pick(), PixelPoint::new(65.5, 101.5));
         assert!((decoded.theta() - action.theta()).abs() < std::f64::consts::TAU / 36.0);
@@ -226,9 +342,15 @@ mod tests {
         assert!(decoded.theta() != action.theta() && decoded.length_m() != action.length_m());
         // Each part apart takes that component from the classes and keeps the others.
         let pick = replay(Discretised::Pick).act(&demo, &view(0)).unwrap().unwrap();
-        assert_eq!((pick.pick(), pick.theta(), pick.length_m()), (decoded.pick(), action.theta(), action.length_m()));
+        assert_eq!(
+            (pick.pick(), pick.theta(), pick.length_m()),
+            (decoded.pick(), action.theta(), action.length_m())
+        );
         let angle = replay(Discretised::Angle).act(&demo, &view(0)).unwrap().unwrap();
-        assert_eq!((angle.pick(), angle.theta(), angle.length_m()), (action.pick(), decoded.theta(), action.length_m()));
+        assert_eq!(
+            (angle.pick(), angle.theta(), angle.length_m()),
+            (action.pick(), decoded.theta(), action.length_m())
+        );
         let length = replay(Discretised::Length).act(&demo, &view(0)).unwrap().unwrap();
         assert_eq!(
             (length.pick(), length.theta(), length.length_m()),
@@ -237,10 +359,7 @@ mod tests {
         assert_eq!(replay(Discretised::Length).act(&demo, &view(1)).unwrap(), None);
         let names: Vec<&str> = Discretised::ALL.iter().map(|d| d.name()).collect();
         assert!(names.iter().all(|n| CEILINGS.contains(n)), "{names:?}");
-        let centre = DiscretisedReplay {
-            decoding: PickDecoding::CellCentre,
-            parts: Discretised::All,
-        };
+        let centre = DiscretisedReplay::model(PickDecoding::CellCentre, Discretised::All);
         assert_eq!(
             centre.act(&demo, &view(0)).unwrap().unwrap().pick(),
             PixelPoint::new(66.0, 102.0)
@@ -252,5 +371,56 @@ mod tests {
         };
         assert!(oracle.act(&demo, &view(0)).is_err());
         assert_eq!(oracle.steps(&demo), 1);
+    }
+
+    #[test]
+    fn other_classes_at_the_models_sizes_quantise_as_the_model_does_and_finer_ones_come_closer() {
+        let rgb = image();
+        let mask = segment(
+            &rgb,
+            SIZE,
+            &SegmentConfig::for_presets(RopeColour::Red, TableColour::Green),
+        )
+        .unwrap();
+        let grid = ActionGrid::new(SIZE);
+        let mut coarse = 0.0;
+        let mut fine = 0.0;
+        for i in 0..200u32 {
+            let f = f64::from(i);
+            let pick = PixelPoint::new(20.0 + (f * 7.3) % 200.0, 90.0 + (f * 3.1) % 25.0);
+            let action = Action::new(SIZE, pick, (f * 0.37) % TAU, 0.01 + (f * 0.0071) % 0.14).unwrap();
+            for decoding in [PickDecoding::OnRope, PickDecoding::CellCentre] {
+                let model = decode(&grid, &grid.encode(&action).unwrap(), &mask, decoding);
+                assert_eq!(
+                    Classes::MODEL.quantise(&action, SIZE, &mask, decoding).unwrap(),
+                    model,
+                    "{action:?}"
+                );
+            }
+            let at = |c| {
+                Classes::parse(c)
+                    .unwrap()
+                    .quantise(&action, SIZE, &mask, PickDecoding::CellCentre)
+                    .unwrap()
+            };
+            let err = |a: Action| (a.pick().x - pick.x).abs() + (a.theta() - action.theta()).abs();
+            coarse += err(at("20/36/10"));
+            fine += err(at("80/144/40"));
+        }
+        assert!(
+            fine < coarse / 3.0,
+            "finer classes must come closer: {fine} against {coarse}"
+        );
+        for bad in ["", "40/72", "40/72/10/1", "0/72/10", "40/x/10", "5000/72/10"] {
+            assert_eq!(Classes::parse(bad), None, "{bad:?}");
+        }
+        let named = DiscretisedReplay::parse("discretised_pick@40/72/10", PickDecoding::OnRope).unwrap();
+        assert_eq!(
+            (named.name(), named.parts),
+            ("discretised_pick@40/72/10", Discretised::Pick)
+        );
+        assert_eq!(named.classes, Classes::parse("40/72/10"));
+        assert!(DiscretisedReplay::parse("replay@40/72/10", PickDecoding::OnRope).is_none());
+        assert!(DiscretisedReplay::parse("discretised_replay@40", PickDecoding::OnRope).is_none());
     }
 }

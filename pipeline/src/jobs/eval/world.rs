@@ -135,7 +135,9 @@ pub(super) fn evaluate_world(names: &[String], learned: &Learned, plan: &WorldPl
     let mut robots = start_robots(plan.rope, plan.table, workers, &runs_dir, record)?;
     let info = robots.clients[0].info()?;
     let segment = robots.clients[0].segment_config()?;
-    let policies = learned.in_world(segment, info.calibration.clone(), &sim, plan.decoding);
+    let policies = learned
+        .in_world(segment, info.calibration.clone(), &sim, plan.decoding)
+        .with_ceilings(names);
     let methods = names.iter().map(|m| policies.method(m)).collect::<Result<Vec<_>>>()?;
     let coupling = pick_coupling(policies.tps_rpm(), &demos)?;
     let bar = progress::runs_bar(specs.len(), !plan.progress, &condition);
