@@ -143,6 +143,11 @@ fn a_run_is_staged_reruns_as_a_no_op_and_resumes_after_kills_to_the_same_results
             .unwrap()
             .contains("random_60")
     );
+    // Each of the full run's goals decided, or said to be undecidable, in a sentence.
+    let goals = report["goals"].as_array().unwrap();
+    assert_eq!(goals.len(), 3, "{goals:?}");
+    assert!(goals[0]["met"].is_boolean() && goals.iter().all(|g| !g["sentence"].as_str().unwrap().is_empty()));
+    assert!(text.contains("goals:"), "{text}");
     let stages = report["stages"].as_array().unwrap();
     assert_eq!(stages.len(), 7);
     for s in stages {

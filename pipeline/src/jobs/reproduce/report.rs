@@ -26,7 +26,26 @@ const Z95: f64 = 1.959_963_984_540_054;
 pub struct ReproduceReport {
     pub results: Results,
     pub stages: Vec<StageRecord>,
+    /// The full run's goals (issue 16), each decided from the results and stages, with why a missed
+    /// one was missed where a ceiling says.
+    pub goals: Vec<GoalCheck>,
 }
+
+/// One goal of the run and whether it was met.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GoalCheck {
+    pub goal: String,
+    /// `None` where the run holds nothing to decide it with.
+    pub met: Option<bool>,
+    pub sentence: String,
+}
+
+/// The time goal: the whole run on a 2-core machine.
+const GOAL_HOURS: f64 = 4.0;
+/// The knot goal's share of the trials (20 of 50).
+const GOAL_KNOT_SHARE: f64 = 0.4;
+/// The four methods the distance goal compares (the learned model with imitation first).
+const FOUR_METHODS: [&str; 4] = ["inverse_model", "no_imitation", "nearest_neighbour", "tps_rpm"];
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Results {
@@ -148,15 +167,135 @@ pub fn write(
         learning_curve,
         methods,
     };
+    let stages = stage_records(stages)?;
     let report = ReproduceReport {
+        goals: goals(&results.methods, &stages),
         results,
-        stages: stage_records(stages)?,
+        stages,
     };
     ropeline_store::fsutil::write_atomic(&out.join(REPORT_FILE), &serde_json::to_vec_pretty(&report)?)?;
     ropeline_store::fsutil::write_atomic(&out.join(HTML_FILE), html(&report).as_bytes())?;
     ropeline_eval::report::learning_curve_figure(&out.join(FIGURE_FILE), &figure_points(&report.results))
         .with_context(|| format!("drawing {}", out.join(FIGURE_FILE).display()))?;
     Ok(report)
+}
+
+/// The goals of the full run: the time, the distances of the four methods, the knot.
+fn goals(methods: &[MethodScores], stages: &[StageRecord]) -> Vec<GoalCheck> {
+    vec![time_goal(stages), distance_goal(methods), knot_goal(methods)]
+}
+
+fn time_goal(stages: &[StageRecord]) -> GoalCheck {
+    let hours = stages.iter().map(|s| s.wall_s).sum::<f64>() / 3600.0;
+    let spanned = stages.iter().filter_map(|s| s.since_first_start_s).sum::<f64>() / 3600.0;
+    let met = hours <= GOAL_HOURS;
+    GoalCheck {
+        goal: format!("the whole run in at most {GOAL_HOURS} hours on 2 cores"),
+        met: Some(met),
+        sentence: format!(
+            "the stages' wall times sum to {hours:.1} h ({}; {spanned:.1} h from each stage's first start to its end, \
+             across interruptions; the machine was shared)",
+            if met { "met" } else { "missed" }
+        ),
+    }
+}
+
+fn distance_goal(methods: &[MethodScores]) -> GoalCheck {
+    let goal = "the learned model with imitation closest to the demonstrations of the four methods on L, S and W, \
+                in px and in mm"
+        .to_owned();
+    let find = |m: &str| methods.iter().find(|s| s.method == m);
+    let Some(model) = find(FOUR_METHODS[0]) else {
+        return GoalCheck {
+            goal,
+            met: None,
+            sentence: "the evaluation has no inverse_model".into(),
+        };
+    };
+    let mut checked = 0;
+    let mut misses = Vec::new();
+    for shape in ["L", "S", "W"] {
+        let at = |m: &MethodScores| m.shapes.iter().find(|d| d.shape == shape).cloned();
+        let Some(own) = at(model) else { continue };
+        for unit in ["px", "mm"] {
+            let of = |d: &FinalDistance| if unit == "px" { d.mean_px } else { d.mean_mm };
+            checked += 1;
+            let best_other = FOUR_METHODS[1..]
+                .iter()
+                .filter_map(|m| find(m).and_then(at).map(|d| (*m, of(&d))))
+                .filter(|(_, v)| v.is_finite())
+                .min_by(|a, b| a.1.total_cmp(&b.1));
+            let mine = of(&own);
+            if let Some((other, v)) = best_other
+                && (mine.is_nan() || mine >= v)
+            {
+                misses.push(format!("{shape} {unit}: {other} {v:.1} against {mine:.1}"));
+            }
+        }
+    }
+    let met = checked > 0 && misses.is_empty();
+    let sentence = if checked == 0 {
+        "the evaluation has no L, S or W".to_owned()
+    } else if met {
+        format!("met on all {checked} shape-and-measure pairs")
+    } else {
+        format!(
+            "missed on {} of {checked} shape-and-measure pairs ({})",
+            misses.len(),
+            misses.join("; ")
+        )
+    };
+    GoalCheck {
+        goal,
+        met: (checked > 0).then_some(met),
+        sentence,
+    }
+}
+
+fn knot_goal(methods: &[MethodScores]) -> GoalCheck {
+    let goal = "the learned model with imitation ties the knot in at least 20 of 50 trials, more often than without \
+                imitation"
+        .to_owned();
+    let knot = |m: &str| methods.iter().find(|s| s.method == m).and_then(|s| s.knot.clone());
+    let (Some(with), Some(without)) = (knot("inverse_model"), knot("no_imitation")) else {
+        return GoalCheck {
+            goal,
+            met: None,
+            sentence: "the evaluation ran no knot trials for inverse_model and no_imitation".into(),
+        };
+    };
+    let needed = (GOAL_KNOT_SHARE * with.trials as f64).ceil() as usize;
+    let met = with.successes >= needed && with.successes > without.successes;
+    let mut sentence = format!(
+        "{} ({}/{} with imitation, {}/{} without; {needed} needed)",
+        if met { "met" } else { "missed" },
+        with.successes,
+        with.trials,
+        without.successes,
+        without.trials
+    );
+    // What a model whose classes were always right does says whether the goal was reachable.
+    if let Some(ceiling) = knot("discretised_replay") {
+        let _ = write!(
+            sentence,
+            "; a model whose classes are always right (the discretised-replay ceiling) ties {}/{} (95 % CI {:.0}–{:.0} %)",
+            ceiling.successes,
+            ceiling.trials,
+            100.0 * ceiling.interval95[0],
+            100.0 * ceiling.interval95[1]
+        );
+        if !met && (ceiling.interval95[1] * ceiling.trials as f64) < needed as f64 {
+            sentence.push_str(
+                ", so the goal is above what these action classes allow, whatever the data (finer picks and directions \
+                 first: docs/evaluation.md, the class study)",
+            );
+        }
+    }
+    GoalCheck {
+        goal,
+        met: Some(met),
+        sentence,
+    }
 }
 
 fn read_eval(path: &Path) -> Result<EvalResults> {
@@ -461,6 +600,10 @@ pub fn lines(report: &ReproduceReport) -> Vec<String> {
         ));
     }
     out.push(format!("  {}", r.random_vs_active.sentence));
+    out.push("goals:".into());
+    for g in &report.goals {
+        out.push(format!("  {}: {}", g.goal, g.sentence));
+    }
     out
 }
 
@@ -540,6 +683,15 @@ fn html(report: &ReproduceReport) -> String {
             s.bytes as f64 / 1e6
         );
     }
+    h.push_str("</table><h2>Goals</h2><table><tr><th>goal<th>met<th>what the run shows</tr>");
+    for g in &report.goals {
+        let met = match g.met {
+            Some(true) => "yes",
+            Some(false) => "no",
+            None => "—",
+        };
+        let _ = write!(h, "<tr><td>{}<td>{met}<td>{}</tr>", g.goal, g.sentence);
+    }
     h.push_str("</table>");
     h
 }
@@ -582,5 +734,63 @@ mod tests {
         );
         let none = verdict(&[rate_difference(&knot(6, 50), &knot(11, 50))], "r", "a");
         assert!(none.contains("no difference"), "{none}");
+    }
+
+    fn method(name: &str, l_px: f64, l_mm: f64, knot_of_50: Option<usize>) -> MethodScores {
+        MethodScores {
+            method: name.into(),
+            ceiling: name.contains("replay"),
+            shapes: vec![FinalDistance {
+                shape: "L".into(),
+                runs: 10,
+                mean_px: l_px,
+                std_px: 1.0,
+                mean_mm: l_mm,
+                std_mm: 1.0,
+            }],
+            knot: knot_of_50.map(|k| knot(k, 50)),
+        }
+    }
+
+    #[test]
+    fn goals_are_decided_from_the_scores_and_a_ceiling_below_the_knot_goal_says_so() {
+        let stage = |wall_s| StageRecord {
+            stage: "s".into(),
+            wall_s,
+            since_first_start_s: Some(2.0 * wall_s),
+            bytes: 0,
+        };
+        let mut methods = vec![
+            method("inverse_model", 8.0, 30.0, Some(21)),
+            method("no_imitation", 9.0, 31.0, Some(11)),
+            method("nearest_neighbour", 12.0, 40.0, None),
+            method("tps_rpm", 10.0, 29.0, Some(1)),
+            method("discretised_replay", 5.0, 10.0, Some(8)),
+        ];
+        let goals = goals(&methods, &[stage(3600.0), stage(7200.0)]);
+        assert_eq!(goals[0].met, Some(true), "{}", goals[0].sentence);
+        assert!(goals[0].sentence.contains("3.0 h") && goals[0].sentence.contains("6.0 h"));
+        // Closest in px, not in mm (TPS-RPM 29 against 30); the ceiling is not one of the four.
+        assert_eq!(goals[1].met, Some(false));
+        assert!(goals[1].sentence.contains("1 of 2") && goals[1].sentence.contains("L mm: tps_rpm 29.0 against 30.0"));
+        // 21/50 with imitation, 11/50 without: met, and the ceiling's 8/50 is named.
+        assert_eq!(goals[2].met, Some(true), "{}", goals[2].sentence);
+        assert!(goals[2].sentence.contains("ties 8/50"), "{}", goals[2].sentence);
+        assert!(!goals[2].sentence.contains("above what"), "{}", goals[2].sentence);
+
+        methods[0] = method("inverse_model", 8.0, 28.0, Some(3));
+        let goals = super::goals(&methods, &[stage(20_000.0)]);
+        assert_eq!(goals[0].met, Some(false));
+        assert_eq!(goals[1].met, Some(true), "{}", goals[1].sentence);
+        assert_eq!(goals[2].met, Some(false));
+        // 8/50's interval tops out under 20/50: the goal is out of these classes' reach.
+        assert!(
+            goals[2].sentence.contains("above what these action classes allow"),
+            "{}",
+            goals[2].sentence
+        );
+        // Without the knot trials, nothing decides the knot goal.
+        let none = super::goals(&methods[2..4], &[]);
+        assert_eq!((none[1].met, none[2].met), (None, None));
     }
 }
