@@ -6,8 +6,13 @@ use std::path::{Path, PathBuf};
 
 use ropeline_fuzz_targets::TARGETS;
 
+/// The crate's folder as `cargo test` gives it when it runs the test, else as it was when built:
+/// a test binary built in another checkout sharing the target folder (CI on the same machine) and
+/// found fresh would otherwise look in that checkout.
 fn corpus_dir(target: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../corpus").join(target)
+    let manifest =
+        std::env::var_os("CARGO_MANIFEST_DIR").map_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")), PathBuf::from);
+    Path::new(&manifest).join("../corpus").join(target)
 }
 
 #[test]

@@ -300,6 +300,15 @@ mod tests {
             .collect()
     }
 
+    fn red_rope_mask(rgb: &[u8]) -> RopeMask {
+        segment(
+            rgb,
+            SIZE,
+            &SegmentConfig::for_presets(RopeColour::Red, TableColour::Green),
+        )
+        .unwrap()
+    }
+
     fn demo(actions: Vec<Action>) -> Demonstration {
         Demonstration {
             id: "d".into(),
@@ -316,12 +325,7 @@ mod tests {
     #[test]
     fn replays_give_the_demonstrations_actions_then_stop() {
         let rgb = image();
-        let mask = segment(
-            &rgb,
-            SIZE,
-            &SegmentConfig::for_presets(RopeColour::Red, TableColour::Green),
-        )
-        .unwrap();
+        let mask = red_rope_mask(&rgb);
         let action = Action::new(SIZE, PixelPoint::new(70.3, 101.2), 1.0, 0.08).unwrap();
         let demo = demo(vec![action]);
         let view = |step| StepView {
@@ -376,12 +380,7 @@ mod tests {
     #[test]
     fn other_classes_at_the_models_sizes_quantise_as_the_model_does_and_finer_ones_come_closer() {
         let rgb = image();
-        let mask = segment(
-            &rgb,
-            SIZE,
-            &SegmentConfig::for_presets(RopeColour::Red, TableColour::Green),
-        )
-        .unwrap();
+        let mask = red_rope_mask(&rgb);
         let grid = ActionGrid::new(SIZE);
         let mut coarse = 0.0;
         let mut fine = 0.0;

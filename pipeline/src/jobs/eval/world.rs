@@ -82,40 +82,7 @@ pub(super) fn evaluate_world(names: &[String], learned: &Learned, plan: &WorldPl
     let condition = format!("{}-{}", plan.rope, plan.table);
     let sim = sim_config(plan.rope, plan.table)?;
     let demos = make_demos(plan.shapes, plan.demos_per_shape as u64, &sim)?;
-    let journal_path = plan.out.join("journal").join(format!("{condition}.jsonl"));
-    if plan.fresh && journal_path.exists() {
-        std::fs::remove_file(&journal_path).with_context(|| format!("removing {}", journal_path.display()))?;
-        plan.ctx.say(format!(
-            "  {condition}: --fresh: dropped the runs kept in {}",
-            journal_path.display()
-        ));
-    }
-    let (journal, start) = RunJournal::open(&journal_path, &made_with(&condition, names, learned, plan, &demos))?;
-    let log_suffix = match &start {
-        JournalStart::Resumed { .. } => format!("-resumed-{}", unix_seconds()),
-        JournalStart::New | JournalStart::Replaced { .. } => {
-            // Not resuming: this condition's demonstrations and logs are replaced, so none of an
-            // earlier evaluation's remain beside a report they do not belong to.
-            for sub in ["demos", "runs"] {
-                let dir = plan.out.join(sub).join(&condition);
-                if dir.exists() {
-                    std::fs::remove_dir_all(&dir).with_context(|| format!("clearing {}", dir.display()))?;
-                }
-            }
-            String::new()
-        }
-    };
-    match &start {
-        JournalStart::Resumed { runs } => plan.ctx.say(format!(
-            "  {condition}: resuming from {} ({runs} runs kept)",
-            journal.path().display()
-        )),
-        JournalStart::Replaced { reason } => plan.ctx.say(format!(
-            "  {condition}: not resuming {} ({reason}); starting afresh",
-            journal.path().display()
-        )),
-        JournalStart::New => {}
-    }
+    let (journal, log_suffix) = open_journal(&condition, names, learned, plan, &demos)?;
     for demo in &demos {
         let dir = plan.out.join("demos").join(&condition).join(&demo.id);
         save_demo_folder(demo, &dir).with_context(|| format!("writing {}", dir.display()))?;
@@ -183,6 +150,49 @@ pub(super) fn evaluate_world(names: &[String], learned: &Learned, plan: &WorldPl
         calibration: info.calibration,
         coupling: Some(coupling),
     })
+}
+
+/// The world's run journal, and the suffix that names this attempt's logs apart from earlier
+/// ones. Not resuming (no journal, one made with something else, or `--fresh`), the world's
+/// demonstrations and logs are cleared, so none of an earlier evaluation's remain beside a report
+/// they do not belong to.
+fn open_journal(
+    condition: &str,
+    names: &[String],
+    learned: &Learned,
+    plan: &WorldPlan<'_>,
+    demos: &[Demonstration],
+) -> Result<(RunJournal, String)> {
+    let path = plan.out.join("journal").join(format!("{condition}.jsonl"));
+    if plan.fresh && path.exists() {
+        std::fs::remove_file(&path).with_context(|| format!("removing {}", path.display()))?;
+        plan.ctx.say(format!(
+            "  {condition}: --fresh: dropped the runs kept in {}",
+            path.display()
+        ));
+    }
+    let (journal, start) = RunJournal::open(&path, &made_with(condition, names, learned, plan, demos))?;
+    match &start {
+        JournalStart::Resumed { runs } => {
+            plan.ctx.say(format!(
+                "  {condition}: resuming from {} ({runs} runs kept)",
+                path.display()
+            ));
+            return Ok((journal, format!("-resumed-{}", unix_seconds())));
+        }
+        JournalStart::Replaced { reason } => plan.ctx.say(format!(
+            "  {condition}: not resuming {} ({reason}); starting afresh",
+            path.display()
+        )),
+        JournalStart::New => {}
+    }
+    for sub in ["demos", "runs"] {
+        let dir = plan.out.join(sub).join(condition);
+        if dir.exists() {
+            std::fs::remove_dir_all(&dir).with_context(|| format!("clearing {}", dir.display()))?;
+        }
+    }
+    Ok((journal, String::new()))
 }
 
 /// What one world's runs are made with: a journal made with anything else is not resumed.
