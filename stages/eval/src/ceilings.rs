@@ -147,8 +147,8 @@ impl Classes {
         length_bins: LENGTH_BINS,
     };
 
-    /// The number of classes of each kind is bounded so that a name cannot ask for a table
-    /// larger than the image has pixels to fill.
+    /// Past a few thousand, a cell is far under a pixel and a bin far under a degree: a larger
+    /// count is taken for a typo and refused.
     const MAX: u32 = 4096;
 
     /// `"C/T/L"` (e.g. `40/72/10`); `None` unless all three are whole numbers in 1..=4096.
