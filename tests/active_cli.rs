@@ -1,8 +1,9 @@
 //! End to end as a user runs it: a small random collection, ingest and a tiny model, then two
 //! `ropeline active-round`s on the simulator. Checks the store's rows (source `active`, rounds 1
 //! and 2), each round's model and its lineage (snapshot, shard set, parent model), that a rerun of
-//! a finished round changes nothing, and that a round SIGKILLed during its collection resumes to
-//! the same logs and the same model as an uninterrupted one.
+//! a finished round changes nothing, that a round SIGKILLed during its collection resumes to
+//! the same logs and the same model as an uninterrupted one, and that a second SIGTERM during a
+//! round's training ends it.
 
 use std::collections::BTreeMap;
 use std::os::unix::process::ExitStatusExt;
@@ -181,6 +182,8 @@ fn two_active_rounds_keep_lineage_rerun_as_no_ops_and_resume_after_sigkill() {
     round_zero(&env, &a);
     let b = env.dir.path().join("b/store");
     copy_tree(&a, &b);
+    let c = env.dir.path().join("c/store");
+    copy_tree(&a, &c);
 
     // Round 1, then its rerun: nothing changes.
     let text = ok(env.round(&a, &[]).output().unwrap());
@@ -256,4 +259,48 @@ fn two_active_rounds_keep_lineage_rerun_as_no_ops_and_resume_after_sigkill() {
     let err = String::from_utf8_lossy(&bad.stderr);
     assert!(err.contains("b.png"), "{err}");
     assert!(!a.join("_rounds/3").exists(), "a refused round leaves nothing behind");
+
+    // Ctrl-C twice while the round trains (after its collection) ends the process, as the
+    // default handler would; the first one alone does not stop a training.
+    let mut long = ROUND.to_vec();
+    let epochs = long.iter().position(|a| *a == "--max-epochs").unwrap() + 1;
+    long[epochs] = "1000";
+    let mut child = env
+        .command(&c, &long)
+        .arg("--model-dir")
+        .arg(env.base())
+        // No early stop: only the signals may end this training.
+        .env("ROPELINE_TRAIN_PATIENCE", "1000")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let checkpoint = c.join("_rounds/1/model/checkpoint");
+    let started = std::time::Instant::now();
+    while !checkpoint.is_dir() {
+        assert!(child.try_wait().unwrap().is_none(), "the round ended before training");
+        assert!(started.elapsed().as_secs() < 300, "no training within 5 minutes");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let pid = child.id() as libc::pid_t;
+    // SAFETY: signals to the child this test spawned and has not yet waited for.
+    unsafe { libc::kill(pid, libc::SIGTERM) };
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    assert!(
+        child.try_wait().unwrap().is_none(),
+        "one SIGTERM must not end the training at once"
+    );
+    unsafe { libc::kill(pid, libc::SIGTERM) };
+    let ended = std::time::Instant::now();
+    let status = loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            break status;
+        }
+        if ended.elapsed().as_secs() > 30 {
+            child.kill().unwrap();
+            panic!("a second SIGTERM during the round's training did not end it within 30 s");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    };
+    assert_eq!(status.code(), Some(128 + libc::SIGTERM), "{status:?}");
 }

@@ -93,10 +93,24 @@ pub fn spawn(spec: &SimNodeSpec) -> Result<SimNode> {
 /// The `ropeline` binary that serves the simulator: `$ROPELINE_BIN` when set (a library caller,
 /// such as a test, whose own executable is not `ropeline`), else this process's executable.
 pub fn ropeline_binary() -> Result<PathBuf> {
-    match std::env::var_os("ROPELINE_BIN") {
-        Some(path) => Ok(PathBuf::from(path)),
-        None => std::env::current_exe().context("locating the ropeline binary (set ROPELINE_BIN to it)"),
+    if let Some(path) = std::env::var_os("ROPELINE_BIN") {
+        return Ok(PathBuf::from(path));
     }
+    let exe = std::env::current_exe().context("locating the ropeline binary (set ROPELINE_BIN to it)")?;
+    still_there(exe)
+}
+
+/// `exe`, unless it was replaced or removed since the process started: Linux then names it
+/// `<path> (deleted)`, after a rebuild during a long job.
+fn still_there(exe: PathBuf) -> Result<PathBuf> {
+    if exe.to_string_lossy().ends_with(" (deleted)") || !exe.exists() {
+        bail!(
+            "this process's binary {} was replaced or removed while it ran (a rebuild during a long job?), so it \
+             cannot start a simulator node from it; run the command again (finished work is kept), or set ROPELINE_BIN",
+            exe.display()
+        );
+    }
+    Ok(exe)
 }
 
 fn wait_for_port(node: &mut SimNode, port: u16) -> Result<()> {
@@ -111,4 +125,24 @@ fn wait_for_port(node: &mut SimNode, port: u16) -> Result<()> {
         std::thread::sleep(Duration::from_millis(50));
     }
     bail!("`ropeline sim serve` did not listen on port {port} within 60 s")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_replaced_or_removed_binary_is_refused_with_what_to_do() {
+        let dir = tempfile::tempdir().unwrap();
+        let exe = dir.path().join("ropeline");
+        std::fs::write(&exe, b"").unwrap();
+        assert_eq!(still_there(exe.clone()).unwrap(), exe);
+        for gone in [dir.path().join("ropeline (deleted)"), dir.path().join("missing")] {
+            let err = still_there(gone).unwrap_err().to_string();
+            assert!(
+                err.contains("replaced or removed") && err.contains("run the command again"),
+                "{err}"
+            );
+        }
+    }
 }

@@ -40,14 +40,7 @@ pub struct CollectJob {
 /// Collects until the job's action count is done or SIGINT/SIGTERM stops it (the action under
 /// way is finished and the log closed).
 pub fn run(job: &CollectJob) -> Result<CollectSummary> {
-    let stop = Arc::new(AtomicBool::new(false));
-    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        // The handlers outlive the collection (signal-hook cannot give the default back), so a
-        // second signal, after the collection or during it, ends the process as the default would.
-        signal_hook::flag::register_conditional_shutdown(signal, 128 + signal, Arc::clone(&stop))
-            .context("installing signal handlers")?;
-        signal_hook::flag::register(signal, Arc::clone(&stop)).context("installing signal handlers")?;
-    }
+    let stop = stop_on_signals()?;
     let (_node, connect) = match &job.robot {
         RobotTarget::Connect(endpoints) => (None, endpoints.clone()),
         RobotTarget::Spawn(spec) => {
@@ -150,4 +143,19 @@ pub fn lines(summary: &CollectSummary) -> Vec<String> {
     )];
     out.extend(summary.files.iter().map(|f| format!("wrote {}", f.display())));
     out
+}
+
+/// A flag SIGINT and SIGTERM set, for a collection to stop at the end of its action. The handlers
+/// outlive the collection (signal-hook cannot give the default back), so a second signal, during
+/// the collection or after it (a round's training, a run's later stages), ends the process as the
+/// default would.
+pub(crate) fn stop_on_signals() -> Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        // Registered first, so it sees the flag as the earlier signals left it.
+        signal_hook::flag::register_conditional_shutdown(signal, 128 + signal, Arc::clone(&stop))
+            .context("installing signal handlers")?;
+        signal_hook::flag::register(signal, Arc::clone(&stop)).context("installing signal handlers")?;
+    }
+    Ok(stop)
 }

@@ -1,8 +1,6 @@
 //! The steps of an active round: pin a plan, collect, ingest, shard, train.
 
 use std::path::Path;
-use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
 
 use anyhow::{Context, Result, bail};
 use ropeline_active::{GoalBuffer, GoalDirectedPolicy, GoalSource};
@@ -180,7 +178,7 @@ pub(super) fn collect(state: &RoundState, dir: &Path, progress: bool, ctx: &JobC
         cc.tls = tls.clone();
     }
     let mut policy = Failpoint::new(GoalDirectedPolicy::new(model, goals, seed, o.actions_per_goal));
-    let stop = stop_flag()?;
+    let stop = crate::jobs::collect::stop_on_signals()?;
     let summary = ropeline_collect::collect(cc, &mut policy, &stop).context("collecting the round's actions")?;
     if summary.stopped {
         bail!(
@@ -229,14 +227,6 @@ fn robot(o: &RoundOptions, seed: u64) -> Result<(Option<simnode::SimNode>, Vec<S
             Ok((Some(node), vec![endpoint]))
         }
     }
-}
-
-fn stop_flag() -> Result<Arc<AtomicBool>> {
-    let stop = Arc::new(AtomicBool::new(false));
-    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(signal, Arc::clone(&stop)).context("installing signal handlers")?;
-    }
-    Ok(stop)
 }
 
 /// Ingests `raw/` (logs already in the store are skipped) and returns the snapshot after it.
