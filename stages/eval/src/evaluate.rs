@@ -8,7 +8,6 @@
 //! does not depend on which worker ran what. A failed run is kept as a failure with its message
 //! and the rest of the evaluation goes on.
 
-use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use ropeline_collect::RobotClient;
@@ -141,47 +140,33 @@ pub fn start_seed(demo: &Demonstration, repeat: usize) -> u64 {
     demo.seed.wrapping_mul(1_000_003).wrapping_add(repeat as u64 + 1)
 }
 
-/// Runs `specs` on the robots, one worker per robot; `on_done(outcome, finished, total)` after
-/// each run, on the worker that ran it (the journal keeps it there). Results come back in `specs`
-/// order.
+/// Runs `specs` on the robots, one worker per robot, handing each finished (or failed) run to
+/// `on_done(outcome, finished, total)` on the worker that ran it, in whatever order they end:
+/// the caller keeps them (the evaluation's journal) and reads them back in plan order.
 pub fn run_all(
     robots: &mut [RobotClient],
     demos: &[Demonstration],
     methods: &[Method<'_>],
     specs: &[RunSpec],
     cfg: &EvalConfig,
-    on_done: &(dyn Fn(&RunOutcome, usize, usize) + Sync),
-) -> Vec<RunOutcome> {
+    on_done: &(dyn Fn(RunOutcome, usize, usize) + Sync),
+) {
     let next = AtomicUsize::new(0);
     let finished = AtomicUsize::new(0);
-    let slots: Mutex<Vec<Option<RunOutcome>>> = Mutex::new(vec![None; specs.len()]);
     std::thread::scope(|scope| {
         for robot in robots.iter_mut() {
             scope.spawn(|| {
-                loop {
-                    let i = next.fetch_add(1, Ordering::Relaxed);
-                    let Some(&spec) = specs.get(i) else { break };
+                while let Some(&spec) = specs.get(next.fetch_add(1, Ordering::Relaxed)) {
                     let result = run_one(robot, demos, methods, spec, cfg).map_err(|e| e.to_string());
-                    let outcome = RunOutcome { spec, result };
-                    on_done(&outcome, finished.fetch_add(1, Ordering::Relaxed) + 1, specs.len());
-                    if let Ok(mut slots) = slots.lock() {
-                        slots[i] = Some(outcome);
-                    }
+                    on_done(
+                        RunOutcome { spec, result },
+                        finished.fetch_add(1, Ordering::Relaxed) + 1,
+                        specs.len(),
+                    );
                 }
             });
         }
     });
-    let slots = slots.into_inner().unwrap_or_else(|poisoned| poisoned.into_inner());
-    slots
-        .into_iter()
-        .zip(specs)
-        .map(|(slot, &spec)| {
-            slot.unwrap_or(RunOutcome {
-                spec,
-                result: Err("the run was never started (no robot worker)".into()),
-            })
-        })
-        .collect()
 }
 
 fn run_one(
