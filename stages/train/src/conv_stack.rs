@@ -17,6 +17,7 @@
 use faer::linalg::matmul::matmul;
 use faer::{Accum, MatMut, MatRef, Par};
 use rayon::prelude::*;
+use ropeline_vision::tps_rpm::exp_non_positive_in_place;
 
 /// Rows (output pixels) per block of work: a few hundred keeps a block's columns in cache.
 const ROW_BLOCK: usize = 256;
@@ -281,11 +282,7 @@ impl Layer {
                     1.0,
                     Par::Seq,
                 );
-                for row in out.chunks_exact_mut(s.cout) {
-                    for (v, b) in row.iter_mut().zip(&self.bias) {
-                        *v = elu(*v + b);
-                    }
-                }
+                bias_and_elu(out, &self.bias);
             });
         let (output, pool_argmax) = match (s.max_pool, keep_tape) {
             (true, _) => {
@@ -410,9 +407,24 @@ impl Layer {
     }
 }
 
-/// burn's formula (`exp(z) − 1`, not `exp_m1`), which is also the faster of the two in libm.
-fn elu(z: f32) -> f32 {
-    if z > 0.0 { z } else { z.exp() - 1.0 }
+/// Adds the bias to every row of `out` (`bias.len()` channels per row) and applies ELU (α = 1) in
+/// place: burn's formula, `e^z − 1` for z ≤ 0. The exponentials are vectorised
+/// ([`exp_non_positive_in_place`], within 2·10⁻⁷ of libm's `expf`): with libm's scalar `expf` they
+/// were most of a training step (issue 15).
+pub fn bias_and_elu(out: &mut [f32], bias: &[f32]) {
+    for row in out.chunks_exact_mut(bias.len()) {
+        for (v, b) in row.iter_mut().zip(bias) {
+            *v += b;
+        }
+    }
+    // `min` maps NaN to 0 here; the select below leaves NaN (not ≤ 0) as it is.
+    let mut exps: Vec<f32> = out.iter().map(|v| v.min(0.0)).collect();
+    exp_non_positive_in_place(&mut exps);
+    for (v, e) in out.iter_mut().zip(exps) {
+        if *v <= 0.0 {
+            *v = e - 1.0;
+        }
+    }
 }
 
 fn add_into(acc: &mut [f32], x: &[f32]) {
@@ -594,6 +606,37 @@ mod tests {
             side_in,
             max_pool: false,
         }
+    }
+
+    #[test]
+    fn bias_and_elu_is_libms_elu_within_its_rounding() {
+        let bias = [0.5f32, -0.25, 0.0];
+        // 3,001 rows of 3 channels from −100 to 100 (the tail past the vector width included).
+        let mut values: Vec<f32> = (0..9003).map(|i| (i as f32 - 4501.0) * 0.0222).collect();
+        values.extend([f32::NAN, f32::NEG_INFINITY, f32::INFINITY]);
+        let want: Vec<f32> = values
+            .iter()
+            .enumerate()
+            .map(|(i, v)| {
+                let z = v + bias[i % 3];
+                if z > 0.0 { z } else { z.exp() - 1.0 }
+            })
+            .collect();
+        let mut got = values.clone();
+        bias_and_elu(&mut got, &bias);
+        for (i, (g, w)) in got.iter().zip(&want).enumerate() {
+            if w.is_nan() {
+                assert!(g.is_nan(), "value {i}: {g} for NaN");
+            } else {
+                assert!(
+                    g == w || (g - w).abs() <= 3e-7 * w.abs().max(1.0),
+                    "value {i} ({}): {g} vs {w}",
+                    values[i]
+                );
+            }
+        }
+        assert_eq!(got[9004], -1.0);
+        assert_eq!(got[9005], f32::INFINITY);
     }
 
     #[test]

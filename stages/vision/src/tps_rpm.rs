@@ -48,6 +48,13 @@ mod tps_fit;
 
 pub use tps_fit::tps_kernel;
 
+/// `e^x` of every value in place, for values at most 0 (relative error below 2·10⁻⁷; values under
+/// −87 and NaN give 0), vectorised where the CPU allows (chosen at run time). The soft-assign's
+/// exponential, shared with the inverse model's ELUs.
+pub fn exp_non_positive_in_place(values: &mut [f32]) {
+    soft_assign::exp_non_positive_in_place(values);
+}
+
 use ropeline_schemas::PixelPoint;
 
 use crate::points::farthest_point_order;

@@ -286,6 +286,17 @@ impl Isa {
     }
 }
 
+/// `e^x` of every value in place, for values at most 0 (the soft-assign's exponential, below 2·10⁻⁷
+/// relative error; values under −87 and NaN give 0), on the CPU's fastest path.
+pub(super) fn exp_non_positive_in_place(values: &mut [f32]) {
+    // The Gibbs kernel computes e^((shift − v)·scale): shift 0 and scale −1 give e^v exactly.
+    match Isa::detect() {
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2Fma(k) => k.gibbs(values, 0.0, -1.0),
+        Isa::Portable => Portable.gibbs(values, 0.0, -1.0),
+    }
+}
+
 /// The instruction set the soft-assign runs with on this CPU: "avx2+fma" or "portable".
 pub(super) fn simd_path() -> &'static str {
     match Isa::detect() {
