@@ -411,7 +411,7 @@ impl Layer {
 /// place: burn's formula, `e^z − 1` for z ≤ 0. The exponentials are vectorised
 /// ([`exp_non_positive_in_place`], within 2·10⁻⁷ of libm's `expf`): with libm's scalar `expf` they
 /// were most of a training step (issue 15).
-pub fn bias_and_elu(out: &mut [f32], bias: &[f32]) {
+fn bias_and_elu(out: &mut [f32], bias: &[f32]) {
     for row in out.chunks_exact_mut(bias.len()) {
         for (v, b) in row.iter_mut().zip(bias) {
             *v += b;
