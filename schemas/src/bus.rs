@@ -313,6 +313,31 @@ impl CameraImage {
 
     /// Decodes a ROS 2 `sensor_msgs/msg/Image` in little-endian CDR, checking its layout.
     pub fn from_cdr(buf: &[u8]) -> Result<Self, BusCodecError> {
+        let image = CameraImageRef::from_cdr(buf)?;
+        Ok(Self {
+            stamp_ns: image.stamp_ns,
+            size: image.size,
+            encoding: image.encoding,
+            data: image.data.to_vec(),
+        })
+    }
+}
+
+/// A camera image decoded in place: its pixels borrowed from the CDR bytes, so a reader that
+/// keeps few of the frames it reads copies only those.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CameraImageRef<'a> {
+    pub stamp_ns: i64,
+    pub size: ImageSize,
+    pub encoding: PixelEncoding,
+    /// Row-major pixels, [`CameraImage::data`]'s layout.
+    pub data: &'a [u8],
+}
+
+impl<'a> CameraImageRef<'a> {
+    /// Decodes a ROS 2 `sensor_msgs/msg/Image` in little-endian CDR, checking its layout, as
+    /// [`CameraImage::from_cdr`] does.
+    pub fn from_cdr(buf: &'a [u8]) -> Result<Self, BusCodecError> {
         let mut r = CdrReader::new(buf)?;
         let sec = r.i32()?;
         let nanosec = r.u32()?;
@@ -343,7 +368,7 @@ impl CameraImage {
             stamp_ns,
             size,
             encoding,
-            data: data.to_vec(),
+            data,
         })
     }
 }
@@ -944,6 +969,30 @@ mod tests {
                 stamp_ns: 77_000_000_123,
                 ..img
             }
+        );
+    }
+
+    #[test]
+    fn an_image_decoded_in_place_borrows_its_pixels_from_the_cdr() {
+        let img = rgb();
+        let cdr = img.to_cdr();
+        let view = CameraImageRef::from_cdr(&cdr).unwrap();
+        assert_eq!(
+            (view.stamp_ns, view.size, view.encoding),
+            (img.stamp_ns, img.size, img.encoding)
+        );
+        assert_eq!(view.data, &img.data[..]);
+        let bytes = cdr.as_ptr_range();
+        let pixels = view.data.as_ptr_range();
+        assert!(
+            bytes.start <= pixels.start && pixels.end <= bytes.end,
+            "pixels are a slice of the CDR bytes"
+        );
+        let mut short = cdr.clone();
+        short.truncate(cdr.len() - 1);
+        assert!(
+            CameraImageRef::from_cdr(&short).is_err(),
+            "a truncated image is rejected in place too"
         );
     }
 

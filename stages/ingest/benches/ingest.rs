@@ -1,5 +1,6 @@
 //! Ingest throughput beside its floor measured in the same run: reading and decompressing the
-//! same MCAP files (framing, decompression, CRC checks) and doing nothing else, as a ratio.
+//! same MCAP files (framing, decompression, CRC checks) and doing nothing else, as a ratio; and
+//! that floor beside the plain library doing the same reading (the mcap crate's `MessageStream`).
 //!
 //! The logs are synthetic but shaped like the collector's: 240×240 RGB + depth at 1 frame per
 //! second of robot time, ~30 s of robot time per action, lz4 chunks of 8 MiB. Prints MB/s of MCAP,
@@ -24,6 +25,7 @@ const ACTIONS_PER_FILE: u64 = 30;
 const FRAMES_DURING_ACTION: u32 = 28;
 
 fn main() {
+    ropeline_benchkit::allocate_like_the_binary();
     let dir = tempfile::tempdir().expect("temp dir");
     let (files, robot_s) = generate(dir.path());
     let bytes: u64 = files
@@ -43,6 +45,15 @@ fn main() {
     let (floor_messages, raw_bytes) = floor(&files);
     let floor_s = t.elapsed().as_secs_f64();
     let floor_peak = peak_mb();
+
+    let t = Instant::now();
+    let (plain_messages, plain_bytes) = plain_mcap(&files);
+    let plain_s = t.elapsed().as_secs_f64();
+    assert_eq!(
+        (plain_messages, plain_bytes),
+        (floor_messages, raw_bytes),
+        "the mcap crate and ingest's reader read different messages"
+    );
 
     reset_peak();
     let store = Store::init(dir.path().join("store").to_str().expect("utf-8 path")).expect("store");
@@ -67,6 +78,11 @@ fn main() {
         "floor (read + decompress): {:>8.1} MB/s of MCAP ({:.0} MB/s decompressed)  {floor_messages} messages  {floor_s:.2} s  peak {floor_peak:.0} MB",
         mb / floor_s,
         raw_mb / floor_s
+    );
+    println!(
+        "plain mcap MessageStream:  {:>8.1} MB/s of MCAP  {plain_s:.2} s  (floor {:.2}x the plain library)",
+        mb / plain_s,
+        plain_s / floor_s
     );
     println!(
         "ingest:                    {:>8.1} MB/s of MCAP ({:.0} MB/s decompressed)  {:.1} transitions/s  {ingest_s:.2} s  peak {ingest_peak:.0} MB",
@@ -98,6 +114,8 @@ fn main() {
         "floor_mcap_mb_s": mb / floor_s,
         "floor_decompressed_mb_s": raw_mb / floor_s,
         "floor_peak_mb": floor_peak,
+        "plain_mcap_mb_s": mb / plain_s,
+        "floor_over_plain_mcap": plain_s / floor_s,
         "ratio": floor_s / ingest_s,
         "projected_hours_for_500_robot_hours": projected_h,
     }));
@@ -141,13 +159,30 @@ fn floor(files: &[PathBuf]) -> (u64, u64) {
         .par_iter()
         .map(|f| {
             let (mut n, mut b) = (0u64, 0u64);
-            let mut count = |e: LogEvent<'_>| {
+            let mut count = |e: LogEvent| {
                 if let LogEvent::Message { data, .. } = e {
                     n += 1;
                     b += data.len() as u64;
                 }
             };
             read_log(f, limits, &mut count).expect("reading");
+            (n, b)
+        })
+        .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1))
+}
+
+/// The same reading through the mcap crate alone (its lz4 decoder verifies each frame's checksum,
+/// and it copies every chunk), in parallel over files like ingest.
+fn plain_mcap(files: &[PathBuf]) -> (u64, u64) {
+    files
+        .par_iter()
+        .map(|f| {
+            let bytes = std::fs::read(f).expect("reading");
+            let (mut n, mut b) = (0u64, 0u64);
+            for message in mcap::MessageStream::new(&bytes).expect("an MCAP file") {
+                n += 1;
+                b += message.expect("a message").data.len() as u64;
+            }
             (n, b)
         })
         .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1))

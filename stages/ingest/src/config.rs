@@ -4,7 +4,10 @@ use serde::{Deserialize, Serialize};
 
 /// How ingest runs. Memory per worker is about `frame_window` camera frames plus `batch_mb` of
 /// rows waiting to be staged, plus one chunk (`max_record_mb` at most); `threads` workers run at
-/// once and `in_flight_batches` finished batches wait for the writer.
+/// once and `in_flight_batches` finished batches wait for the writer. A frame in the window shares
+/// the decompressed chunk it was read from (a few per window in collector logs, whose chunks hold
+/// ~20 frames); a frame is shared only where it is at least 1/64 of its chunk, so the window pins
+/// at most 64 times its frames' bytes whatever the chunking.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct IngestConfig {

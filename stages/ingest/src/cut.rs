@@ -14,8 +14,10 @@
 
 use std::collections::{BTreeMap, HashMap, HashSet, VecDeque};
 
+use bytes::Bytes;
+
 use ropeline_schemas::bus::{
-    ActionRequest, ActionResult, CameraImage, JsonMessage, MCAP_METADATA_NAME, McapTopic, PixelEncoding, ResetResult,
+    ActionRequest, ActionResult, CameraImageRef, JsonMessage, MCAP_METADATA_NAME, McapTopic, PixelEncoding, ResetResult,
 };
 use ropeline_schemas::rows::{EpisodeRow, FrameRow, TransitionRow};
 use ropeline_schemas::{ActionGrid, CameraCalibration, ImageSize, Split};
@@ -58,8 +60,12 @@ struct WindowFrame {
     seq: u32,
     episode: u32,
     offset: u64,
-    image: CameraImage,
-    depth: Option<Vec<u8>>,
+    stamp_ns: i64,
+    size: ImageSize,
+    /// RGB pixels, shared with the chunk they were read from: copied out only if a transition
+    /// uses the frame (two of the ~30 frames an action logs).
+    rgb: Bytes,
+    depth: Option<Bytes>,
     perceived: Option<Perceived>,
     /// The episode of the first transition that uses it, once one does.
     copied_into: Option<u32>,
@@ -156,7 +162,7 @@ impl<'c> Cutter<'c> {
         self.report.add_damage(Damage { offset, kind, message });
     }
 
-    pub fn on_event(&mut self, event: LogEvent<'_>) {
+    pub fn on_event(&mut self, event: LogEvent) {
         match event {
             LogEvent::Metadata { offset, metadata } if metadata.name == MCAP_METADATA_NAME => {
                 self.on_metadata(offset, &metadata.metadata)
@@ -224,7 +230,7 @@ impl<'c> Cutter<'c> {
         self.channel_names.insert(c.id, c.topic.clone());
     }
 
-    fn on_message(&mut self, offset: u64, h: &mcap::records::MessageHeader, data: &[u8]) {
+    fn on_message(&mut self, offset: u64, h: &mcap::records::MessageHeader, data: &Bytes) {
         self.report.counts.messages += 1;
         let topic = match self.channels.get(&h.channel_id) {
             Some(ChannelUse::Known(t)) => *t,
@@ -277,8 +283,8 @@ impl<'c> Cutter<'c> {
         self.meta.as_ref().map_or(ImageSize::new(0, 0), |m| m.calibration.image)
     }
 
-    fn on_rgb(&mut self, offset: u64, h: &mcap::records::MessageHeader, data: &[u8]) {
-        let image = match CameraImage::from_cdr(data) {
+    fn on_rgb(&mut self, offset: u64, h: &mcap::records::MessageHeader, data: &Bytes) {
+        let image = match CameraImageRef::from_cdr(data) {
             Ok(i) if i.encoding == PixelEncoding::Rgb8 => i,
             Ok(i) => {
                 let msg = format!(
@@ -313,7 +319,9 @@ impl<'c> Cutter<'c> {
             seq: h.sequence,
             episode: self.episode.index,
             offset,
-            image,
+            stamp_ns: image.stamp_ns,
+            size: image.size,
+            rgb: data.slice_ref(image.data),
             depth: None,
             perceived: None,
             copied_into: None,
@@ -325,12 +333,12 @@ impl<'c> Cutter<'c> {
         }
     }
 
-    fn on_depth(&mut self, offset: u64, h: &mcap::records::MessageHeader, data: &[u8]) {
+    fn on_depth(&mut self, offset: u64, h: &mcap::records::MessageHeader, data: &Bytes) {
         let want = self.image_size();
-        match CameraImage::from_cdr(data) {
+        match CameraImageRef::from_cdr(data) {
             Ok(d) if d.encoding == PixelEncoding::Depth32F && d.size == want => {
                 if let Some(f) = self.window.iter_mut().rev().find(|f| f.seq == h.sequence) {
-                    f.depth = Some(d.data);
+                    f.depth = Some(data.slice_ref(d.data));
                 }
             }
             Ok(d) => {
@@ -459,7 +467,7 @@ impl<'c> Cutter<'c> {
         }
         let f = &mut self.window[i];
         if f.perceived.is_none() {
-            match frames::perceive(&f.image.data, f.depth.as_deref(), f.image.size, &seg, n) {
+            match frames::perceive(&f.rgb, f.depth.as_deref(), f.size, &seg, n) {
                 Ok(p) => f.perceived = Some(p),
                 Err(_) => return false,
             }
@@ -598,19 +606,19 @@ impl<'c> Cutter<'c> {
             frame_id: self.frame_id(f.generation, f.seq),
             episode_id: self.episode_id(episode),
             round: meta.round,
-            captured_at_ns: f.image.stamp_ns,
-            width: f.image.size.width,
-            height: f.image.size.height,
+            captured_at_ns: f.stamp_ns,
+            width: f.size.width,
+            height: f.size.height,
             encoding: "rgb8".into(),
             depth_encoding: f.depth.as_ref().map(|_| "32FC1".into()),
-            depth: f.depth,
+            depth: f.depth.map(|d| d.to_vec()),
             rope_pixel_count: p.mask.count() as u32,
             mask: frames::mask_bits(&p.mask),
             points_px: p.points,
             thumbnail: p.thumbnail,
             source_file_hash: self.hash.clone(),
             log_offset: f.offset,
-            image: f.image.data,
+            image: f.rgb.to_vec(),
         };
         self.rows.frame_bytes += row.image.len() + row.depth.as_ref().map_or(0, Vec::len) + row.mask.len();
         self.report.counts.frames_copied += 1;

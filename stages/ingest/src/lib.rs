@@ -26,6 +26,7 @@ pub mod cut;
 pub mod discover;
 pub mod error;
 pub mod frames;
+mod lz4_frame;
 pub mod parse;
 pub mod partition;
 pub mod quality;

@@ -12,6 +12,8 @@ use std::io::Read;
 
 use mcap::records::{self, op};
 
+use crate::lz4_frame::{self, FrameChecksum, FrameError};
+
 /// How far lz4 can expand its input: a match token of one byte copies at most about 255 bytes.
 const LZ4_MAX_RATIO: u64 = 256;
 /// How far zstd can expand its input: an RLE block of 4 bytes yields at most a 128 KiB block.
@@ -19,9 +21,11 @@ const ZSTD_MAX_RATIO: u64 = 32 * 1024;
 /// Frame headers and trailers the ratios above do not cover.
 const CODEC_SLACK: u64 = 64 << 10;
 /// Output reserved before decompressing: the declared size where it is within this many times the
-/// compressed size (true of camera images), else this much; the rest grows with what the codec
-/// actually produces, so a size field that lies costs no memory.
-const LIKELY_RATIO: u64 = 8;
+/// compressed size (true of camera logs: frames of a rope on a plain table compress about 50×,
+/// and growing the output by doubling from less copied a tenth of ingest's time), else this much;
+/// the rest grows with what the codec actually produces, so a size field that lies costs no more
+/// memory than this multiple of the bytes actually read.
+const LIKELY_RATIO: u64 = 64;
 const INITIAL_OUTPUT: u64 = 1 << 20;
 
 /// Why a record or chunk cannot be read. The reader reports it as damage at the record's offset
@@ -226,9 +230,30 @@ pub fn chunk_records(body: &[u8], max_bytes: u64) -> Result<Vec<u8>, ParseError>
     let out = match chunk.compression.as_str() {
         "" => chunk.data.to_vec(),
         "lz4" => {
-            let decoder =
-                lz4::Decoder::new(chunk.data).map_err(|source| ParseError::Decompress { codec: "lz4", source })?;
-            inflate(decoder, declared, compressed, "lz4")?
+            // The chunk's CRC, checked below, covers the bytes the frame's checksum would.
+            let checksum = if chunk.crc != 0 {
+                FrameChecksum::Skip
+            } else {
+                FrameChecksum::Verify
+            };
+            let limit = declared.saturating_add(1);
+            let out = match lz4_frame::decompress(chunk.data, limit, likely_output(compressed), checksum) {
+                Ok(out) => out,
+                Err(FrameError::Longer { .. }) => {
+                    return Err(ParseError::SizeMismatch {
+                        codec: "lz4",
+                        got: format!("more than {declared}"),
+                        declared,
+                    });
+                }
+                Err(e) => {
+                    return Err(ParseError::Decompress {
+                        codec: "lz4",
+                        source: std::io::Error::other(e),
+                    });
+                }
+            };
+            exactly_declared(out, declared, "lz4")?
         }
         _ => {
             let decoder = zstd::stream::read::Decoder::with_buffer(chunk.data)
@@ -249,13 +274,20 @@ pub fn chunk_records(body: &[u8], max_bytes: u64) -> Result<Vec<u8>, ParseError>
 /// Reads at most `declared + 1` bytes out of `decoder`, so a stream longer than its header says
 /// is caught without decoding all of it.
 fn inflate(decoder: impl Read, declared: u64, compressed: u64, codec: &'static str) -> Result<Vec<u8>, ParseError> {
-    let likely = compressed.saturating_mul(LIKELY_RATIO).max(INITIAL_OUTPUT);
     // One byte more than declared, so that reading past the end does not reallocate.
-    let mut out = Vec::with_capacity(declared.saturating_add(1).min(likely) as usize);
+    let mut out = Vec::with_capacity(declared.saturating_add(1).min(likely_output(compressed)) as usize);
     decoder
         .take(declared.saturating_add(1))
         .read_to_end(&mut out)
         .map_err(|source| ParseError::Decompress { codec, source })?;
+    exactly_declared(out, declared, codec)
+}
+
+fn likely_output(compressed: u64) -> u64 {
+    compressed.saturating_mul(LIKELY_RATIO).max(INITIAL_OUTPUT)
+}
+
+fn exactly_declared(out: Vec<u8>, declared: u64, codec: &'static str) -> Result<Vec<u8>, ParseError> {
     if out.len() as u64 != declared {
         let got = if out.len() as u64 > declared {
             format!("more than {declared}")

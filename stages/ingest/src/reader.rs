@@ -20,12 +20,12 @@
 //! Records are parsed by [`crate::parse`], which checks every length against the bytes that hold
 //! it, and chunks are decompressed with an output limit, never to a size read from the file alone.
 
-use std::borrow::Cow;
 use std::collections::{BTreeMap, BTreeSet};
 use std::fs::File;
 use std::io::{BufReader, Read, Seek, SeekFrom};
 use std::path::Path;
 
+use bytes::Bytes;
 use mcap::records::{self, op};
 
 use crate::parse::{self, Parsed};
@@ -41,7 +41,7 @@ pub struct ReadLimits {
 
 /// What the reader hands to its visitor, in file order.
 #[derive(Debug)]
-pub enum LogEvent<'a> {
+pub enum LogEvent {
     /// A metadata record and its byte offset.
     Metadata {
         offset: u64,
@@ -58,29 +58,14 @@ pub enum LogEvent<'a> {
         channel: records::Channel,
     },
     /// A message; `offset` is the byte offset of the chunk holding it (or of the message record).
+    /// A chunk's messages share its decompressed bytes, so handing them to another thread copies
+    /// nothing (camera frames are nearly all of a log's bytes).
     Message {
         offset: u64,
         header: records::MessageHeader,
-        data: Cow<'a, [u8]>,
+        data: Bytes,
     },
     Damage(Damage),
-}
-
-impl LogEvent<'_> {
-    /// The event without borrows (free for messages from chunks, which are decompressed owned).
-    pub fn into_owned(self) -> LogEvent<'static> {
-        match self {
-            LogEvent::Metadata { offset, metadata } => LogEvent::Metadata { offset, metadata },
-            LogEvent::Schema { id, name, encoding } => LogEvent::Schema { id, name, encoding },
-            LogEvent::Channel { offset, channel } => LogEvent::Channel { offset, channel },
-            LogEvent::Message { offset, header, data } => LogEvent::Message {
-                offset,
-                header,
-                data: Cow::Owned(data.into_owned()),
-            },
-            LogEvent::Damage(d) => LogEvent::Damage(d),
-        }
-    }
 }
 
 /// How reading ended.
@@ -133,11 +118,7 @@ fn failpoint_offset(path: &Path) -> Option<u64> {
 /// damage is reported through [`LogEvent::Damage`] and reading goes on where it can. An I/O error
 /// stops the read and is returned with the offset it happened at (the events before it were
 /// visited).
-pub fn read_log(
-    path: &Path,
-    limits: ReadLimits,
-    visit: &mut dyn FnMut(LogEvent<'_>),
-) -> Result<ReadSummary, ReadError> {
+pub fn read_log(path: &Path, limits: ReadLimits, visit: &mut dyn FnMut(LogEvent)) -> Result<ReadSummary, ReadError> {
     if file_failpoint(PANIC_FAILPOINT, path) {
         panic!("injected by ROPELINE_FAILPOINT={PANIC_FAILPOINT}");
     }
@@ -183,7 +164,7 @@ fn read_records(
     r: &mut Framer,
     limits: ReadLimits,
     summary: &mut ReadSummary,
-    visit: &mut dyn FnMut(LogEvent<'_>),
+    visit: &mut dyn FnMut(LogEvent),
 ) -> std::io::Result<()> {
     if !r.magic(visit)? {
         return Ok(());
@@ -206,7 +187,7 @@ fn read_records(
     Ok(())
 }
 
-fn damage(visit: &mut dyn FnMut(LogEvent<'_>), offset: u64, kind: DamageKind, message: String) {
+fn damage(visit: &mut dyn FnMut(LogEvent), offset: u64, kind: DamageKind, message: String) {
     visit(LogEvent::Damage(Damage { offset, kind, message }));
 }
 
@@ -508,7 +489,7 @@ impl Framer {
         at: u64,
         why: String,
         summary: &mut ReadSummary,
-        visit: &mut dyn FnMut(LogEvent<'_>),
+        visit: &mut dyn FnMut(LogEvent),
     ) -> std::io::Result<bool> {
         let Some((to, kind)) = self.index.as_ref().and_then(|ix| ix.next_after(at)) else {
             return Ok(false);
@@ -535,7 +516,7 @@ impl Framer {
         &mut self,
         at: u64,
         why: &str,
-        visit: &mut dyn FnMut(LogEvent<'_>),
+        visit: &mut dyn FnMut(LogEvent),
     ) -> std::io::Result<Option<Vec<u8>>> {
         let Some(Known::Metadata(n)) = self.index.as_ref().and_then(|ix| ix.known.get(&at).copied()) else {
             return Ok(None);
@@ -552,7 +533,7 @@ impl Framer {
         Ok(Some(body))
     }
 
-    fn magic(&mut self, visit: &mut dyn FnMut(LogEvent<'_>)) -> std::io::Result<bool> {
+    fn magic(&mut self, visit: &mut dyn FnMut(LogEvent)) -> std::io::Result<bool> {
         let mut magic = [0u8; 8];
         let got = self.fill(&mut magic)?;
         if got < 8 {
@@ -580,7 +561,7 @@ impl Framer {
     }
 
     /// Checks the closing magic after the footer.
-    fn end_magic(&mut self, visit: &mut dyn FnMut(LogEvent<'_>)) -> std::io::Result<bool> {
+    fn end_magic(&mut self, visit: &mut dyn FnMut(LogEvent)) -> std::io::Result<bool> {
         let at = self.pos;
         let mut magic = [0u8; 8];
         let got = self.fill(&mut magic)?;
@@ -598,7 +579,7 @@ impl Framer {
         &mut self,
         limits: ReadLimits,
         summary: &mut ReadSummary,
-        visit: &mut dyn FnMut(LogEvent<'_>),
+        visit: &mut dyn FnMut(LogEvent),
     ) -> std::io::Result<Option<(u64, u8, Vec<u8>)>> {
         loop {
             let at = self.pos;
@@ -689,7 +670,7 @@ impl Framer {
 }
 
 /// Hands out the schemas and channels the summary repeats.
-fn declare(index: &Index, visit: &mut dyn FnMut(LogEvent<'_>)) {
+fn declare(index: &Index, visit: &mut dyn FnMut(LogEvent)) {
     for (offset, d) in &index.declared {
         visit(match d {
             Declared::Schema { id, name, encoding } => LogEvent::Schema {
@@ -711,7 +692,7 @@ fn dispatch(
     body: &[u8],
     limits: ReadLimits,
     summary: &mut ReadSummary,
-    visit: &mut dyn FnMut(LogEvent<'_>),
+    visit: &mut dyn FnMut(LogEvent),
 ) {
     if opcode == op::CHUNK {
         summary.chunks += 1;
@@ -721,7 +702,7 @@ fn dispatch(
         return;
     }
     match parse::record(opcode, body) {
-        Ok(record) => top_level(at, record, visit),
+        Ok(record) => top_level(at, record, None, visit),
         Err(e) => {
             let msg = format!("record (opcode 0x{opcode:02x}) does not parse: {e}; skipped");
             damage(visit, at, DamageKind::CorruptRecord, msg);
@@ -731,15 +712,16 @@ fn dispatch(
 
 /// Decompresses and checks the whole chunk, and parses all its records, before handing out any
 /// of them, so a corrupt chunk contributes nothing half-read. Returns whether the chunk was read.
-fn read_chunk(at: u64, body: &[u8], limits: ReadLimits, visit: &mut dyn FnMut(LogEvent<'_>)) -> bool {
+fn read_chunk(at: u64, body: &[u8], limits: ReadLimits, visit: &mut dyn FnMut(LogEvent)) -> bool {
     let records = parse::chunk_records(body, limits.max_record_bytes).and_then(|bytes| {
-        let parsed: Result<Vec<Parsed<'_>>, parse::ParseError> = parse::split_records(&bytes)?
+        let chunk = Bytes::from(bytes);
+        let parsed: Result<Vec<Parsed<'_>>, parse::ParseError> = parse::split_records(&chunk)?
             .into_iter()
             .map(|(opcode, body)| parse::record(opcode, body))
             .collect();
         parsed.map(|records| {
             for record in records {
-                top_level(at, record, visit);
+                top_level(at, record, Some(&chunk), visit);
             }
         })
     });
@@ -753,7 +735,15 @@ fn read_chunk(at: u64, body: &[u8], limits: ReadLimits, visit: &mut dyn FnMut(Lo
     }
 }
 
-fn top_level(at: u64, record: Parsed<'_>, visit: &mut dyn FnMut(LogEvent<'_>)) {
+/// A message at least this fraction of its chunk (a camera frame) is handed out as a slice of the
+/// chunk's buffer; a smaller one is copied, so that a message kept for long (a frame in the cut's
+/// window) pins at most this many times its own bytes. The collector's 8 MiB chunks hold about 20
+/// frames of 240×240.
+const SHARE_RATIO: usize = 64;
+
+/// Hands `record` to `visit`; a large message's bytes are shared out of `chunk` when it came from
+/// one.
+fn top_level(at: u64, record: Parsed<'_>, chunk: Option<&Bytes>, visit: &mut dyn FnMut(LogEvent)) {
     match record {
         Parsed::Metadata(metadata) => visit(LogEvent::Metadata { offset: at, metadata }),
         Parsed::Schema { id, name, encoding } => visit(LogEvent::Schema { id, name, encoding }),
@@ -761,7 +751,10 @@ fn top_level(at: u64, record: Parsed<'_>, visit: &mut dyn FnMut(LogEvent<'_>)) {
         Parsed::Message { header, data } => visit(LogEvent::Message {
             offset: at,
             header,
-            data: Cow::Borrowed(data),
+            data: match chunk {
+                Some(c) if data.len().saturating_mul(SHARE_RATIO) >= c.len() => c.slice_ref(data),
+                _ => Bytes::copy_from_slice(data),
+            },
         }),
         Parsed::Other => {}
     }

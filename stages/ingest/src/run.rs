@@ -248,12 +248,11 @@ const EVENT_BATCH_BYTES: usize = 4 << 20;
 fn read_in_batches(
     path: &Path,
     limits: ReadLimits,
-    out: &Sender<Vec<LogEvent<'static>>>,
+    out: &Sender<Vec<LogEvent>>,
 ) -> Result<crate::reader::ReadSummary, ReadError> {
     let mut batch = Vec::new();
     let mut bytes = 0usize;
-    let summary = read_log(path, limits, &mut |event: LogEvent<'_>| {
-        let event = event.into_owned();
+    let summary = read_log(path, limits, &mut |event: LogEvent| {
         if let LogEvent::Message { data, .. } = &event {
             bytes += data.len();
         }
@@ -498,7 +497,7 @@ fn read_and_cut(job: &Job, config: &IngestConfig, send: &Sender<Msg>, progress: 
     let mut reported_bytes = 0u64;
     let mut reported_transitions = 0u64;
     // Reading and decompressing run on their own thread, cutting and perception on this one.
-    let (events_in, events_out) = crossbeam_channel::bounded::<Vec<LogEvent<'static>>>(2);
+    let (events_in, events_out) = crossbeam_channel::bounded::<Vec<LogEvent>>(2);
     let read = std::thread::scope(|scope| {
         let reader = scope.spawn(move || read_in_batches(&job.path, limits, &events_in));
         // Owned here, so that a panic below drops it and the reader's sends fail instead of
