@@ -80,6 +80,7 @@ fn collect_actions_per_s(robots: usize, actions: u64) -> (f64, u64) {
 }
 
 fn main() {
+    ropeline_benchkit::allocate_like_the_binary();
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let bare = bare_actions_per_s(ACTIONS / 2);
     println!("collect: bare simulator with the random policy, one thread: {bare:.1} actions/s");

@@ -20,6 +20,7 @@ use serde_json::json;
 const REPEATS: usize = 3;
 
 fn main() {
+    ropeline_benchkit::allocate_like_the_binary();
     let spec = SynthSpec {
         seed: 1,
         episodes: 6,

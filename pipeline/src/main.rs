@@ -66,6 +66,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    keep_large_allocations();
     let cli = Cli::parse();
     init_logging(&cli.log);
     match run(cli) {
@@ -80,6 +81,21 @@ fn main() -> ExitCode {
                 ExitCode::from(EXIT_ERROR)
             }
         }
+    }
+}
+
+/// Training steps and ingest allocate and free buffers of tens of MB many times a second. glibc
+/// hands any over its mmap threshold (which adapts up to 32 MiB) back to the kernel at once, and
+/// the next allocation faults every page in again, zeroed: measured, a fifth of a `cpu`-preset
+/// training's time went to the kernel (4.9 of 20 CPU-s over 4 epochs; 0.2 with this, the same
+/// losses and peak memory). Served from the heap, and trimmed only past 1 GiB free, they keep
+/// their pages. `ropeline-benchkit` sets the same for the benches.
+fn keep_large_allocations() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only sets allocator parameters, here before any other thread exists.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 512 << 20);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, 1 << 30);
     }
 }
 

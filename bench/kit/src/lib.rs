@@ -4,7 +4,8 @@
 //!   to `bench/results/<bench>.json` (the files the README's throughput table links to), or under
 //!   `$ROPELINE_BENCH_DIR` when set;
 //! - [`reference_python`] and [`run_reference`]: the venv that `bench/setup.sh` makes (numpy,
-//!   FAISS, pinned in `bench/requirements.txt`) and a reference script run in it.
+//!   FAISS, pinned in `bench/requirements.txt`) and a reference script run in it;
+//! - [`allocate_like_the_binary`]: the allocator settings the `ropeline` binary runs with.
 //!
 //! It is not a timing harness and holds no figures of its own; a bench that cannot reach its
 //! reference says why and still writes its own figures.
@@ -126,4 +127,17 @@ pub fn run_reference<S: AsRef<OsStr>>(script: &str, args: &[S]) -> Result<Value,
 /// `v` as a printable figure, or "n/a" where the reference could not be measured.
 pub fn shown(v: Option<f64>, unit: &str) -> String {
     v.map_or("n/a".to_owned(), |v| format!("{v:.1}{unit}"))
+}
+
+/// The allocator settings the `ropeline` binary starts with (`keep_large_allocations` in
+/// `pipeline/src/main.rs`: large buffers served from the heap and kept, not returned to the
+/// kernel and faulted in again on every training step), so that a bench measures what a user
+/// gets. Call it first in `main`.
+pub fn allocate_like_the_binary() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only sets allocator parameters, here before any other thread exists.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 512 << 20);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, 1 << 30);
+    }
 }

@@ -18,6 +18,7 @@ use ropeline_sim::RopeWorld;
 use serde_json::json;
 
 fn main() {
+    ropeline_benchkit::allocate_like_the_binary();
     let repeats: usize = std::env::var("REPEATS").ok().and_then(|v| v.parse().ok()).unwrap_or(5);
     let cfg = DemoConfig::default();
     let demo = demonstrate(Shape::L, 1, &cfg).expect("the L demonstration");

@@ -77,6 +77,7 @@ fn run_faiss(data: &[u8], queries: &[u8]) -> Result<Vec<f64>, String> {
 }
 
 fn main() {
+    ropeline_benchkit::allocate_like_the_binary();
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let mut data = vec![0u8; TRANSITIONS * PAIR_BYTES];
     rng.fill_bytes(&mut data);

@@ -128,6 +128,7 @@ fn report(name: &str, bytes: usize, frames: usize, d: Duration) -> f64 {
 }
 
 fn main() {
+    ropeline_benchkit::allocate_like_the_binary();
     let frames: usize = std::env::var("FRAMES")
         .ok()
         .and_then(|s| s.parse().ok())

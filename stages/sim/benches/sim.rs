@@ -79,6 +79,7 @@ fn bare_rapier_steps_per_s(config: &SimConfig, steps: u32) -> f64 {
 }
 
 fn main() {
+    ropeline_benchkit::allocate_like_the_binary();
     let config = SimConfig::default();
     let cores = std::thread::available_parallelism().map_or(0, |n| n.get());
     let mut world = RopeWorld::new(config.clone(), 1).unwrap_or_else(|e| panic!("default world: {e}"));

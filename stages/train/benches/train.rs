@@ -109,6 +109,7 @@ fn predictions_per_s(cfg: &ModelConfig, batch: usize, reps: usize) -> f64 {
 }
 
 fn main() {
+    ropeline_benchkit::allocate_like_the_binary();
     let device = Device::flex();
     let peak = matmul_gflops(&device, 1024);
     println!("f32 matmul 1024³ (same backend): {peak:.1} GFLOP/s");

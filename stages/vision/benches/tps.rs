@@ -129,6 +129,7 @@ fn run_numpy(pairs: &[(Vec<PixelPoint>, Vec<PixelPoint>)], cfg: &TpsRpmConfig) -
 }
 
 fn main() {
+    ropeline_benchkit::allocate_like_the_binary();
     let cfg = TpsRpmConfig::default();
     let (before, after) = rope_frames();
     let pairs: Vec<(Vec<PixelPoint>, Vec<PixelPoint>)> = POINT_COUNTS
