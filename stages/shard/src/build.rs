@@ -170,7 +170,11 @@ pub fn build(snap: &Snapshot<'_>, cfg: &ShardConfig, shards_root: &Path) -> Resu
         val,
         skipped,
         filtered,
+        // Whole seconds: RFC 3339 prints as many fraction digits as are not zero, which made the
+        // manifest's length (and a set's bytes) differ from one build of the same set to another.
         created_at: time::OffsetDateTime::now_utc()
+            .replace_nanosecond(0)
+            .unwrap_or_else(|_| time::OffsetDateTime::now_utc())
             .format(&time::format_description::well_known::Rfc3339)
             .unwrap_or_else(|_| "unknown".into()),
     };
