@@ -523,3 +523,42 @@ fn a_lost_first_chunk_costs_only_its_own_messages_the_summary_declares_the_chann
     assert!(must_keep.len() >= 25, "the first chunk holds few actions: {may_lose:?}");
     assert!(kept.is_superset(&must_keep), "kept {kept:?}, must keep {must_keep:?}");
 }
+
+#[test]
+fn the_reader_hands_out_the_messages_the_mcap_crate_reads() {
+    let dir = tempfile::tempdir().unwrap();
+    let spec = SynthSpec {
+        actions: 6,
+        frames_during_action: 5,
+        depth: true,
+        chunk_bytes: 1 << 20,
+        compression: Some(mcap::Compression::Lz4),
+        ..SynthSpec::default()
+    };
+    let path = log(dir.path(), "plain.mcap", &spec);
+    let bytes = std::fs::read(&path).unwrap();
+    let plain: Vec<(u16, u32, Vec<u8>)> = mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| {
+            let m = m.unwrap();
+            (m.channel.id, m.sequence, m.data.into_owned())
+        })
+        .collect();
+    let mut ours = Vec::new();
+    let limits = ropeline_ingest::reader::ReadLimits {
+        max_record_bytes: 256 << 20,
+    };
+    ropeline_ingest::reader::read_log(&path, limits, &mut |e| {
+        if let ropeline_ingest::reader::LogEvent::Message { header, data, .. } = e {
+            ours.push((header.channel_id, header.sequence, data.to_vec()));
+        }
+    })
+    .unwrap();
+    assert!(plain.len() > 50, "{} messages", plain.len());
+    assert!(
+        ours == plain,
+        "{} messages against the mcap crate's {}",
+        ours.len(),
+        plain.len()
+    );
+}
