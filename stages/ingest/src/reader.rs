@@ -17,6 +17,8 @@
 //!
 //! Memory is bounded by the largest record allowed ([`ReadLimits::max_record_bytes`]): one chunk's
 //! compressed and decompressed bytes at a time (and the summary section, no larger than that).
+//! A visitor that keeps a large message (at least 1/64 of its chunk, shared, not copied) keeps
+//! its chunk's buffer with it.
 //! Records are parsed by [`crate::parse`], which checks every length against the bytes that hold
 //! it, and chunks are decompressed with an output limit, never to a size read from the file alone.
 
