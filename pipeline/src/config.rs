@@ -92,6 +92,11 @@ pub struct TrainSection {
     pub checkpoint_every_steps: u64,
     /// Steps the streams stay frozen when they start from `--init-weights` (the paper: 5000).
     pub freeze_stream_steps: u64,
+    /// Also regress each action's offsets inside its bins (not in the paper; see
+    /// `ropeline_train::model`): decoded picks, directions and lengths then lie where the model
+    /// puts them inside the chosen bins instead of at the bins' centres.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub bin_offsets: bool,
 }
 
 impl Default for TrainSection {
@@ -108,6 +113,7 @@ impl Default for TrainSection {
             seed: t.seed,
             checkpoint_every_steps: t.checkpoint_every_steps,
             freeze_stream_steps: 5000,
+            bin_offsets: t.model.bin_offsets,
         }
     }
 }
@@ -125,6 +131,11 @@ pub struct TrainKnobs {
     pub batch_size: Option<usize>,
     #[arg(long)]
     pub max_epochs: Option<u32>,
+    /// Regress the actions' offsets inside their bins (`--bin-offsets`, or `--bin-offsets false`
+    /// against `[train] bin_offsets = true`).
+    #[arg(long, num_args = 0..=1, default_missing_value = "true")]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bin_offsets: Option<bool>,
 }
 
 /// Everything a training run may override beyond the knobs.
@@ -152,6 +163,7 @@ impl TrainSection {
         if let Some(side) = o.input_size.or(self.input_size) {
             model = at_input_size(model, side)?;
         }
+        model.bin_offsets = o.knobs.bin_offsets.unwrap_or(self.bin_offsets);
         Ok(TrainConfig {
             model,
             learning_rate: o.knobs.learning_rate.unwrap_or(self.learning_rate),

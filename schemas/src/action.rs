@@ -8,6 +8,12 @@
 //!
 //! Continuous and discretised actions are different types, so that a bin index is never mistaken
 //! for a pixel or an angle. Out-of-range values are errors, never clamped.
+//!
+//! A discretised action loses where inside its bins the action lay, and that costs: decoded at the
+//! bins' centres, the demonstrations' own knot actions tie 8 knots of 50 against 47 of 50 as given
+//! (docs/evaluation.md). [`BinOffsets`] keep it: the pick's offset from its cell's centre and θ's
+//! and the length's offsets from their bins' centres, each in units of its bin, so that a model can
+//! regress them beside the three classifications ([`ActionGrid::decode_with_offsets`]).
 
 use std::f64::consts::TAU;
 
@@ -182,6 +188,36 @@ pub struct DiscreteAction {
     pub length: LengthBin,
 }
 
+/// Where a continuous action lies inside its bins, each component in units of its own bin and in
+/// [-0.5, 0.5]: 0 is the bin's centre. `pick_dx`/`pick_dy` in cell widths/heights (x right, y
+/// down), `theta` in direction bins, `length` in length bins.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct BinOffsets {
+    pub pick_dx: f32,
+    pub pick_dy: f32,
+    pub theta: f32,
+    pub length: f32,
+}
+
+impl BinOffsets {
+    /// The four components, in the order above.
+    pub fn to_array(self) -> [f32; 4] {
+        [self.pick_dx, self.pick_dy, self.theta, self.length]
+    }
+
+    /// From the four components in [`Self::to_array`]'s order, each clamped into [-0.5, 0.5] (a
+    /// regression's output may overshoot its bin; NaN becomes the bin's centre).
+    pub fn clamped(values: [f32; 4]) -> Self {
+        let c = |v: f32| if v.is_nan() { 0.0 } else { v.clamp(-0.5, 0.5) };
+        Self {
+            pick_dx: c(values[0]),
+            pick_dy: c(values[1]),
+            theta: c(values[2]),
+            length: c(values[3]),
+        }
+    }
+}
+
 /// The discretisation of actions for one camera image size.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct ActionGrid {
@@ -220,6 +256,49 @@ impl ActionGrid {
         }
     }
 
+    /// Where `action` lies inside the bins of `d` (its own encoding, or bins a model chose), each
+    /// offset clamped into [-0.5, 0.5] so that the bins of `d` stay the bins decoded.
+    pub fn offsets(&self, action: &Action, d: &DiscreteAction) -> BinOffsets {
+        let centre = self.decode(d);
+        let (cw, ch) = self.cell_size();
+        // θ's offset is circular: an action at 359° is half a bin from bin 35's centre, not 35.
+        let dtheta = (action.theta() - centre.theta() + TAU / 2.0).rem_euclid(TAU) - TAU / 2.0;
+        BinOffsets::clamped([
+            ((action.pick().x - centre.pick().x) / cw) as f32,
+            ((action.pick().y - centre.pick().y) / ch) as f32,
+            (dtheta / THETA_BIN_WIDTH) as f32,
+            ((action.length_m() - centre.length_m()) / LENGTH_BIN_WIDTH) as f32,
+        ])
+    }
+
+    /// The action at `offsets` inside the bins of `d`; with zero offsets, [`Self::decode`]. The
+    /// pick stays inside the image (a cell's far edge maps to just inside it), θ wraps into
+    /// [0, 2π), and the length stays within [0.01, 0.15] m.
+    pub fn decode_with_offsets(&self, d: &DiscreteAction, offsets: &BinOffsets) -> Action {
+        let o = BinOffsets::clamped(offsets.to_array());
+        let centre = self.decode(d);
+        let (cw, ch) = self.cell_size();
+        let inside = |v: f64, extent: u32| v.clamp(0.0, f64::from(extent).next_down());
+        let pick = PixelPoint::new(
+            inside(centre.pick().x + f64::from(o.pick_dx) * cw, self.image.width),
+            inside(centre.pick().y + f64::from(o.pick_dy) * ch, self.image.height),
+        );
+        let theta = Action::wrap_theta(centre.theta() + f64::from(o.theta) * THETA_BIN_WIDTH);
+        let length = (centre.length_m() + f64::from(o.length) * LENGTH_BIN_WIDTH).clamp(MIN_LENGTH_M, MAX_LENGTH_M);
+        Action {
+            pick,
+            theta,
+            length_m: length,
+        }
+    }
+
+    fn cell_size(&self) -> (f64, f64) {
+        (
+            f64::from(self.image.width) / f64::from(PICK_GRID),
+            f64::from(self.image.height) / f64::from(PICK_GRID),
+        )
+    }
+
     pub fn pick_class(&self, p: PixelPoint) -> Result<PickClass, ActionError> {
         if !(p.is_finite() && self.image.contains(p)) {
             return Err(ActionError::PickOutsideImage {
@@ -234,8 +313,7 @@ impl ActionGrid {
     }
 
     pub fn pick_cell_centre(&self, c: PickClass) -> PixelPoint {
-        let cw = f64::from(self.image.width) / f64::from(PICK_GRID);
-        let ch = f64::from(self.image.height) / f64::from(PICK_GRID);
+        let (cw, ch) = self.cell_size();
         PixelPoint::new((f64::from(c.col()) + 0.5) * cw, (f64::from(c.row()) + 0.5) * ch)
     }
 }
@@ -305,6 +383,50 @@ mod tests {
         }
 
         #[test]
+        fn offsets_give_back_the_action(
+            size in image_sizes(),
+            fx in 0.0f64..1.0, fy in 0.0f64..1.0,
+            theta in 0.0f64..TAU,
+            length in MIN_LENGTH_M..=MAX_LENGTH_M,
+        ) {
+            let grid = ActionGrid::new(size);
+            let pick = PixelPoint::new(fx * f64::from(size.width), fy * f64::from(size.height));
+            prop_assume!(size.contains(pick));
+            let a = Action::new(size, pick, theta, length).unwrap();
+            let d = grid.encode(&a).unwrap();
+            let o = grid.offsets(&a, &d);
+            for v in o.to_array() {
+                prop_assert!((-0.5..=0.5).contains(&v), "offset {v} outside its bin");
+            }
+            let back = grid.decode_with_offsets(&d, &o);
+            // Within f32's rounding of the offsets, not a bin's width.
+            prop_assert!((back.pick().x - a.pick().x).abs() < 1e-3, "{:?} vs {:?}", back, a);
+            prop_assert!((back.pick().y - a.pick().y).abs() < 1e-3);
+            let dtheta = (back.theta() - a.theta()).abs();
+            prop_assert!(dtheta.min(TAU - dtheta) < 1e-5);
+            prop_assert!((back.length_m() - a.length_m()).abs() < 1e-7);
+        }
+
+        #[test]
+        fn offsets_never_leave_the_image_or_the_ranges(
+            p in 0u32..400, t in 0u32..36, l in 0u32..10,
+            dx in -3.0f32..3.0, dy in -3.0f32..3.0, dt in -3.0f32..3.0, dl in -3.0f32..3.0,
+        ) {
+            let grid = ActionGrid::new(IMG);
+            let d = DiscreteAction {
+                pick: PickClass::new(p).unwrap(),
+                theta: ThetaBin::new(t).unwrap(),
+                length: LengthBin::new(l).unwrap(),
+            };
+            let o = BinOffsets { pick_dx: dx, pick_dy: dy, theta: dt, length: dl };
+            let a = grid.decode_with_offsets(&d, &o);
+            prop_assert!(Action::new(IMG, a.pick(), a.theta(), a.length_m()).is_ok(), "{:?}", a);
+            // Clamped offsets keep the pick in its own cell (or on its far edge).
+            let cell = grid.pick_class(a.pick()).unwrap();
+            prop_assert!(cell.cell_distance(d.pick) <= 1);
+        }
+
+        #[test]
         fn out_of_range_lengths_are_errors(length in prop_oneof![-1.0f64..MIN_LENGTH_M, (MAX_LENGTH_M + 1e-9)..10.0]) {
             prop_assert!(Action::new(IMG, PixelPoint::new(1.0, 1.0), 0.0, length).is_err());
             prop_assert!(length_bin(length).is_err());
@@ -328,6 +450,30 @@ mod tests {
             let w = Action::wrap_theta(theta);
             prop_assert!((0.0..TAU).contains(&w));
         }
+    }
+
+    #[test]
+    fn zero_offsets_decode_at_the_centres_and_theta_wraps() {
+        let grid = ActionGrid::new(IMG);
+        let d = DiscreteAction {
+            pick: PickClass::from_cell(3, 7).unwrap(),
+            theta: ThetaBin::new(35).unwrap(),
+            length: LengthBin::new(9).unwrap(),
+        };
+        assert_eq!(grid.decode_with_offsets(&d, &BinOffsets::default()), grid.decode(&d));
+        // Half a bin past bin 35's centre is 2π itself, which wraps to 0.
+        let o = BinOffsets {
+            theta: 0.5,
+            ..BinOffsets::default()
+        };
+        assert_eq!(grid.decode_with_offsets(&d, &o).theta(), 0.0);
+        // An action just past 0 seen from bin 35 is an offset of about +0.5, not -35.
+        let a = Action::new(IMG, PixelPoint::new(90.0, 42.0), 1e-4, 0.15).unwrap();
+        assert!((grid.offsets(&a, &d).theta - 0.5).abs() < 1e-3);
+        assert_eq!(
+            BinOffsets::clamped([f32::NAN, 2.0, -2.0, 0.25]).to_array(),
+            [0.0, 0.5, -0.5, 0.25]
+        );
     }
 
     #[test]

@@ -130,9 +130,22 @@ fn epoch_lines(card: &Card) -> Vec<String> {
     card.epochs
         .iter()
         .map(|e| {
+            let offsets = match e.val_offsets_at_centres {
+                Some(centres) => format!(
+                    ", offsets {:.3} against {centres:.3} at the centres",
+                    e.val_loss.offsets
+                ),
+                None => String::new(),
+            };
+            let decoded = e.val_decoded.map_or(String::new(), |d| {
+                format!(
+                    "  pick error {:.2} cells (median {:.2})",
+                    d.pick_mean_cells, d.pick_median_cells
+                )
+            });
             format!(
-                "epoch {:>3}  train loss {:.3}  val loss {:.3} (pick {:.3}, θ {:.3}, len {:.3})  \
-                 pick {:.1}% / ±1 {:.1}%  θ {:.1}% / ±1 {:.1}%  len {:.1}% / ±1 {:.1}%  {:.0} samples/s",
+                "epoch {:>3}  train loss {:.3}  val loss {:.3} (pick {:.3}, θ {:.3}, len {:.3}{offsets})  \
+                 pick {:.1}% / ±1 {:.1}%  θ {:.1}% / ±1 {:.1}%  len {:.1}% / ±1 {:.1}%{decoded}  {:.0} samples/s",
                 e.epoch + 1,
                 e.train_loss.total(),
                 e.val_loss.total(),

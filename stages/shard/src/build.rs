@@ -1,7 +1,7 @@
 //! Building a shard set from a pinned store snapshot.
 //!
-//! 1. The transitions table is read by column (ids, split, source, frame ids, labels, flags) and
-//!    filtered; the kept transitions are sorted by id and each split is permuted by a ChaCha8 RNG
+//! 1. The transitions table is read by column (ids, split, source, frame ids, labels, the action's
+//!    continuous values for its [`BinOffsets`], flags) and filtered; the kept transitions are sorted by id and each split is permuted by a ChaCha8 RNG
 //!    seeded from `config.seed`, so the order depends only on the snapshot and the config.
 //! 2. The frames table is streamed file by file, reading only `frame_id`, `width`, `height`,
 //!    `encoding` and `image`; each needed frame is decoded, resized to `input_size` and appended
@@ -18,12 +18,16 @@ use std::os::unix::fs::FileExt;
 use std::path::{Path, PathBuf};
 
 use arrow::array::{Array, AsArray, RecordBatch};
-use arrow::datatypes::{UInt8Type, UInt16Type, UInt32Type};
+use arrow::datatypes::{Float32Type, Float64Type, UInt8Type, UInt16Type, UInt32Type};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
+use ropeline_schemas::action::{MAX_LENGTH_M, MIN_LENGTH_M};
 use ropeline_schemas::tables::TRANSITION_QUALITY_FLAGS;
-use ropeline_schemas::{DiscreteAction, ImageSize, LengthBin, PickClass, Source, Split, Table, ThetaBin, rows};
+use ropeline_schemas::{
+    Action, ActionGrid, BinOffsets, DiscreteAction, ImageSize, LengthBin, PickClass, PixelPoint, Source, Split, Table,
+    ThetaBin, rows,
+};
 use ropeline_store::{FileEntry, ScanOptions, Snapshot};
 use ropeline_vision::{RESIZE_METHOD, decode_frame, resize_rgb};
 
@@ -64,6 +68,7 @@ struct Candidate {
     before: String,
     after: String,
     label: DiscreteAction,
+    offsets: BinOffsets,
 }
 
 /// Builds (or finds) the shard set of `snap` with `cfg` under `shards_root/<set id>/`.
@@ -141,7 +146,7 @@ pub fn build(snap: &Snapshot<'_>, cfg: &ShardConfig, shards_root: &Path) -> Resu
                         .map_err(io(&spill_path))?;
                     w.write(&buf)?;
                 }
-                w.write(&label_bytes(&candidates[i].label))?;
+                w.write(&label_bytes(&candidates[i].label, &candidates[i].offsets))?;
             }
             let (bytes, blake3) = w.finish()?;
             splits[s].shards.push(ShardFileEntry {
@@ -358,6 +363,12 @@ fn read_transitions(
         "pick_class",
         "theta_bin",
         "length_bin",
+        "image_width",
+        "image_height",
+        "pick_px_x",
+        "pick_px_y",
+        "theta_rad",
+        "length_m",
     ]
     .iter()
     .map(|s| s.to_string())
@@ -382,6 +393,7 @@ fn read_transitions(
                 prim::<UInt8Type>(&b, "theta_bin")?,
                 prim::<UInt8Type>(&b, "length_bin")?,
             );
+            let continuous = ContinuousColumns::of(&b)?;
             let flags = FLAGS.iter().map(|f| bools(&b, f)).collect::<Result<Vec<_>>>()?;
             for i in 0..b.num_rows() {
                 counts.transitions += 1;
@@ -413,6 +425,16 @@ fn read_transitions(
                         continue;
                     }
                 };
+                let offsets = match continuous.offsets(i, &label) {
+                    Ok(o) => o,
+                    Err(e) => {
+                        skipped.push(SkippedTransition {
+                            transition_id: id,
+                            reason: format!("action out of range: {e}"),
+                        });
+                        continue;
+                    }
+                };
                 out.push(Candidate {
                     id,
                     split: Split::parse(split.value(i)).ok_or_else(|| bad("split", split.value(i)))?,
@@ -421,6 +443,7 @@ fn read_transitions(
                     before: before.value(i).into(),
                     after: after.value(i).into(),
                     label,
+                    offsets,
                 });
             }
         }
@@ -438,6 +461,61 @@ fn read_transitions(
         first
     });
     Ok((out, skipped, counts))
+}
+
+/// The transitions table's continuous action columns, for the samples' [`BinOffsets`].
+struct ContinuousColumns<'b> {
+    width: &'b arrow::array::PrimitiveArray<UInt32Type>,
+    height: &'b arrow::array::PrimitiveArray<UInt32Type>,
+    pick_x: &'b arrow::array::PrimitiveArray<Float32Type>,
+    pick_y: &'b arrow::array::PrimitiveArray<Float32Type>,
+    theta: &'b arrow::array::PrimitiveArray<Float64Type>,
+    length: &'b arrow::array::PrimitiveArray<Float64Type>,
+}
+
+impl<'b> ContinuousColumns<'b> {
+    fn of(b: &'b RecordBatch) -> Result<Self> {
+        Ok(Self {
+            width: prim(b, "image_width")?,
+            height: prim(b, "image_height")?,
+            pick_x: prim(b, "pick_px_x")?,
+            pick_y: prim(b, "pick_px_y")?,
+            theta: prim(b, "theta_rad")?,
+            length: prim(b, "length_m")?,
+        })
+    }
+
+    /// Where row `i`'s action lies inside the bins of `label` (the row's own labels). The pick is
+    /// stored as `f32`, whose rounding can put a pick at the image's far edge: such values are
+    /// brought back inside by at most that rounding; anything else out of range is an error.
+    fn offsets(
+        &self,
+        i: usize,
+        label: &DiscreteAction,
+    ) -> std::result::Result<BinOffsets, ropeline_schemas::ActionError> {
+        let image = ImageSize::new(self.width.value(i), self.height.value(i));
+        let inside = |v: f32, extent: u32| {
+            let v = f64::from(v);
+            let edge = f64::from(extent);
+            if (edge..edge + 1e-3).contains(&v) {
+                edge.next_down()
+            } else {
+                v
+            }
+        };
+        let pick = PixelPoint::new(
+            inside(self.pick_x.value(i), image.width),
+            inside(self.pick_y.value(i), image.height),
+        );
+        let length = self.length.value(i);
+        let length = if ((MIN_LENGTH_M - 1e-9)..=(MAX_LENGTH_M + 1e-9)).contains(&length) {
+            length.clamp(MIN_LENGTH_M, MAX_LENGTH_M)
+        } else {
+            length
+        };
+        let action = Action::new(image, pick, self.theta.value(i), length)?;
+        Ok(ActionGrid::new(image).offsets(&action, label))
+    }
 }
 
 /// A needed frame: not found yet, spilled at a slot, or failed to decode.

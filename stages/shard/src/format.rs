@@ -4,25 +4,30 @@
 //! header length as a little-endian `u64`, a JSON [`ShardHeader`] (the transition ids in record
 //! order), then `samples` fixed-size records of [`record_bytes`]: the before image, the after image
 //! (each `input_size² · 3` bytes of `rgb8`, row-major), `pick_class` as a little-endian `u16`,
-//! `theta_bin` as a `u8` and `length_bin` as a `u8`.
+//! `theta_bin` as a `u8` and `length_bin` as a `u8`, then the action's [`BinOffsets`] inside those
+//! bins as four little-endian `f32` (pick x, pick y, θ, length; each in [-0.5, 0.5]).
+//!
+//! Format 1 had no offsets; its sets are not read (build the set again: its id changes with the
+//! format version).
 
 use std::path::Path;
 
-use ropeline_schemas::{DiscreteAction, LengthBin, PickClass, Split, ThetaBin};
+use ropeline_schemas::{BinOffsets, DiscreteAction, LengthBin, PickClass, Split, ThetaBin};
 use serde::{Deserialize, Serialize};
 
 use crate::config::ShardConfig;
 use crate::error::{Result, ShardError};
 
 /// The version of the shard file and manifest format; part of every set id.
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 /// The first 8 bytes of every shard file.
-pub const MAGIC: &[u8; 8] = b"RLSHARD1";
+pub const MAGIC: &[u8; 8] = b"RLSHARD2";
 /// The manifest's file name inside a set directory.
 pub const MANIFEST_FILE: &str = "manifest.json";
 
-/// One training pair: the images before and after an action, and the action's three labels.
-#[derive(Debug, Clone, PartialEq, Eq)]
+/// One training pair: the images before and after an action, the action's three labels and where
+/// inside those bins the action lay.
+#[derive(Debug, Clone, PartialEq)]
 pub struct Sample {
     pub transition_id: String,
     /// `rgb8`, row-major, `input_size * input_size * 3` bytes.
@@ -30,16 +35,20 @@ pub struct Sample {
     /// `rgb8`, row-major, `input_size * input_size * 3` bytes.
     pub after: Vec<u8>,
     pub label: DiscreteAction,
+    pub offsets: BinOffsets,
 }
+
+/// Bytes of a record's labels and offsets.
+const LABEL_BYTES: usize = 4 + 4 * 4;
 
 /// Bytes of one image at `input_size`.
 pub fn image_bytes(input_size: u32) -> usize {
     input_size as usize * input_size as usize * 3
 }
 
-/// Bytes of one record: two images and 4 bytes of labels.
+/// Bytes of one record: two images, 4 bytes of labels and 16 of offsets.
 pub fn record_bytes(input_size: u32) -> usize {
-    2 * image_bytes(input_size) + 4
+    2 * image_bytes(input_size) + LABEL_BYTES
 }
 
 /// The JSON header of a shard file.
@@ -131,10 +140,28 @@ pub fn shard_file_name(split: Split, index: usize) -> String {
     format!("{}-{index:05}.bin", split.as_str())
 }
 
-/// Encodes a sample's labels as the record's last 4 bytes.
-pub(crate) fn label_bytes(label: &DiscreteAction) -> [u8; 4] {
-    let p = (label.pick.index() as u16).to_le_bytes();
-    [p[0], p[1], label.theta.index() as u8, label.length.index() as u8]
+/// Encodes a sample's labels and offsets as the record's last bytes.
+pub(crate) fn label_bytes(label: &DiscreteAction, offsets: &BinOffsets) -> [u8; LABEL_BYTES] {
+    let mut out = [0u8; LABEL_BYTES];
+    out[..2].copy_from_slice(&(label.pick.index() as u16).to_le_bytes());
+    out[2] = label.theta.index() as u8;
+    out[3] = label.length.index() as u8;
+    for (k, v) in offsets.to_array().into_iter().enumerate() {
+        out[4 + 4 * k..8 + 4 * k].copy_from_slice(&v.to_le_bytes());
+    }
+    out
+}
+
+/// The offsets of a record's last 16 bytes, each checked to lie in [-0.5, 0.5].
+fn parse_offsets(bytes: &[u8]) -> std::result::Result<BinOffsets, String> {
+    let mut v = [0f32; 4];
+    for (k, slot) in v.iter_mut().enumerate() {
+        *slot = f32::from_le_bytes(bytes[4 * k..4 * k + 4].try_into().expect("4 bytes"));
+        if !(-0.5..=0.5).contains(slot) {
+            return Err(format!("bin offset {k} is {slot}, outside [-0.5, 0.5]"));
+        }
+    }
+    Ok(BinOffsets::clamped(v))
 }
 
 /// Parses a whole shard file, checking it against its manifest entry.
@@ -175,7 +202,13 @@ fn parse_layout(path: &Path, data: &[u8], input_size: u32, expected: Option<usiz
         reason,
     };
     if data.len() < 16 || &data[..8] != MAGIC {
-        return Err(corrupt("no RLSHARD1 magic".into()));
+        let found = String::from_utf8_lossy(&data[..data.len().min(8)]).into_owned();
+        let hint = if found == "RLSHARD1" {
+            "; it is format 1 (no bin offsets): build the shard set again with this version"
+        } else {
+            ""
+        };
+        return Err(corrupt(format!("no RLSHARD2 magic{hint}")));
     }
     let hlen = u64::from_le_bytes(data[8..16].try_into().expect("8 bytes")) as usize;
     let body = 16usize
@@ -215,11 +248,13 @@ fn parse_layout(path: &Path, data: &[u8], input_size: u32, expected: Option<usiz
             theta: ThetaBin::new(u32::from(l[2])).map_err(bad_label)?,
             length: LengthBin::new(u32::from(l[3])).map_err(bad_label)?,
         };
+        let offsets = parse_offsets(&l[4..]).map_err(|e| corrupt(format!("record {i} ({id}): {e}")))?;
         out.push(Sample {
             transition_id: id,
             before: r[..img].to_vec(),
             after: r[img..2 * img].to_vec(),
             label,
+            offsets,
         });
     }
     Ok(out)

@@ -6,7 +6,9 @@ use std::path::Path;
 
 use ropeline_schemas::rows::{FrameRow, TransitionRow};
 use ropeline_schemas::tables::THUMBNAIL_BYTES;
-use ropeline_schemas::{DiscreteAction, ImageSize, LengthBin, PickClass, Source, Split, Table, ThetaBin};
+use ropeline_schemas::{
+    Action, ActionGrid, DiscreteAction, ImageSize, LengthBin, PickClass, PixelPoint, Source, Split, Table, ThetaBin,
+};
 use ropeline_shard::{ReadOptions, Sample, ShardConfig, ShardError, ShardSet, build};
 use ropeline_store::Store;
 use ropeline_vision::resize_rgb;
@@ -187,6 +189,14 @@ fn label_of(t: &TransitionRow) -> DiscreteAction {
     }
 }
 
+/// Where the row's continuous action lies inside its labels' bins (clamped to them).
+fn offsets_of(t: &TransitionRow) -> ropeline_schemas::BinOffsets {
+    let image = ImageSize::new(t.image_width, t.image_height);
+    let pick = PixelPoint::new(f64::from(t.pick_px_x), f64::from(t.pick_px_y));
+    let action = Action::new(image, pick, t.theta_rad, t.length_m).unwrap();
+    ActionGrid::new(image).offsets(&action, &label_of(t))
+}
+
 fn flagged(t: &TransitionRow) -> bool {
     t.pick_missed_rope || t.barely_moved || t.rope_left_workspace || t.frozen_frame || t.slipped
 }
@@ -238,6 +248,7 @@ fn shards_hold_every_filtered_transition_once_with_its_labels_and_resized_images
             for s in &samples {
                 let t = by_id[s.transition_id.as_str()];
                 assert_eq!(s.label, label_of(t));
+                assert_eq!(s.offsets, offsets_of(t));
                 assert_eq!(
                     s.before,
                     resize_rgb(&fx.images[&t.before_frame_id], ImageSize::new(W, H), 4)
@@ -527,12 +538,19 @@ fn undecodable_and_missing_frames_are_listed_as_skipped() {
         frame("jpeg", "e", "jpeg", 8, 8, JPEG.to_vec()),
     ];
     let t = |id: &str, b: &str, a: &str, k| transition(id, "e", Split::Train, Source::Random, b, a, k);
+    let mut backwards = t("t-theta", "ok-a", "ok-b", 5);
+    backwards.theta_rad = -1.0;
+    // An f32 pick a rounding past the image's far edge is brought back inside, not skipped.
+    let mut edge = t("t-edge", "ok-a", "ok-b", 6);
+    edge.pick_px_x = W as f32;
     let transitions = vec![
         t("t-good", "ok-a", "ok-b", 0),
         t("t-garbage", "ok-a", "garbage", 1),
         t("t-short", "short", "ok-b", 2),
         t("t-missing", "ok-b", "nowhere", 3),
         t("t-jpeg", "jpeg", "ok-a", 4),
+        backwards,
+        edge,
     ];
     write(&store, &frames, &transitions);
     let snap = store.latest_snapshot().unwrap();
@@ -543,8 +561,12 @@ fn undecodable_and_missing_frames_are_listed_as_skipped() {
         .iter()
         .map(|s| (s.transition_id.as_str(), s.reason.as_str()))
         .collect();
-    assert_eq!(skipped.len(), 3, "{skipped:?}");
+    assert_eq!(skipped.len(), 4, "{skipped:?}");
     assert!(skipped["t-garbage"].contains("after frame garbage"), "{skipped:?}");
+    assert!(
+        skipped["t-theta"].contains("action out of range") && skipped["t-theta"].contains("-1"),
+        "{skipped:?}"
+    );
     assert!(skipped["t-short"].contains("before frame short"), "{skipped:?}");
     assert!(
         skipped["t-missing"].contains("after frame nowhere is not in snapshot"),
@@ -552,7 +574,8 @@ fn undecodable_and_missing_frames_are_listed_as_skipped() {
     );
     let samples = read_all(&set, Split::Train, &ReadOptions::default());
     let by_id: HashMap<&str, &Sample> = samples.iter().map(|s| (s.transition_id.as_str(), s)).collect();
-    assert_eq!(by_id.len(), 2);
+    assert_eq!(by_id.len(), 3);
+    assert!(by_id["t-edge"].offsets.pick_dx <= 0.5);
     assert_eq!(by_id["t-good"].before, solid([10, 20, 30])[..48].to_vec());
     assert_eq!(by_id["t-good"].after, solid([1, 2, 3])[..48].to_vec());
     // The JPEG frame (a solid rgb(200, 40, 90) at quality 100) decodes close to its colour.
@@ -561,7 +584,7 @@ fn undecodable_and_missing_frames_are_listed_as_skipped() {
             assert!(got.abs_diff(want) <= 3, "jpeg pixel {px:?}");
         }
     }
-    assert_eq!(set.manifest().filtered.kept, 5);
+    assert_eq!(set.manifest().filtered.kept, 7);
 }
 
 #[test]
@@ -622,4 +645,39 @@ fn random_subsets_are_nested_and_validation_sources_fix_the_validation_set() {
         ..cfg(4, 4, 0)
     };
     assert!(matches!(build(&snap, &bad, &shards), Err(ShardError::BadConfig(_))));
+}
+
+#[test]
+fn a_format_1_shard_file_is_refused_with_what_to_do() {
+    let mut old = b"RLSHARD1".to_vec();
+    old.extend_from_slice(&2u64.to_le_bytes());
+    old.extend_from_slice(b"{}");
+    let err = ropeline_shard::parse_shard_bytes(Path::new("old/train-00000.bin"), &old, 4).unwrap_err();
+    let msg = err.to_string();
+    assert!(msg.contains("old/train-00000.bin"), "{msg}");
+    assert!(
+        msg.contains("format 1") && msg.contains("build the shard set again"),
+        "{msg}"
+    );
+
+    // An offset outside its bin is a corrupt record, named.
+    let header = ropeline_shard::ShardHeader {
+        format_version: ropeline_shard::FORMAT_VERSION,
+        set_id: "0123456789abcdef".into(),
+        split: Split::Train,
+        index: 0,
+        input_size: 4,
+        transition_ids: vec!["t0".into()],
+    };
+    let json = serde_json::to_vec(&header).unwrap();
+    let mut file = ropeline_shard::MAGIC.to_vec();
+    file.extend_from_slice(&(json.len() as u64).to_le_bytes());
+    file.extend_from_slice(&json);
+    file.extend(std::iter::repeat_n(0u8, ropeline_shard::record_bytes(4) - 4));
+    file.extend_from_slice(&0.75f32.to_le_bytes());
+    let err = ropeline_shard::parse_shard_bytes(Path::new("x.bin"), &file, 4).unwrap_err();
+    assert!(
+        err.to_string().contains("record 0 (t0)") && err.to_string().contains("0.75"),
+        "{err}"
+    );
 }

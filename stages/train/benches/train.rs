@@ -10,7 +10,7 @@ use burn::nn::loss::CrossEntropyLossConfig;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, Distribution, Int, Tensor};
 use ropeline_benchkit::Results;
-use ropeline_train::model::{InverseNet, ModelConfig};
+use ropeline_train::model::{InverseNet, ModelConfig, TeacherLabels};
 use serde_json::json;
 
 /// GFLOP/s of an n×n×n f32 matrix multiply through the same backend.
@@ -64,6 +64,11 @@ fn train_samples_per_s(cfg: &ModelConfig, batch: usize, steps: usize, convs: Con
     };
     let (b, a) = (img(), img());
     let (p, t, l) = (labels(400), labels(36), labels(10));
+    let teacher = TeacherLabels {
+        pick: p.clone(),
+        theta: t.clone(),
+        length: l.clone(),
+    };
     let mut step = |net: InverseNet| {
         let loss_of = |logits: ropeline_train::model::Logits| {
             loss_fn.forward(logits.pick, p.clone())
@@ -72,11 +77,11 @@ fn train_samples_per_s(cfg: &ModelConfig, batch: usize, steps: usize, convs: Con
         };
         let grads = match convs {
             Convolutions::Stack => {
-                let (logits, tape) = net.forward_teacher(b.clone(), a.clone(), p.clone(), t.clone());
+                let (logits, tape) = net.forward_teacher(b.clone(), a.clone(), teacher.clone());
                 tape.gradients(loss_of(logits), &net).expect("the stream's gradients")
             }
             Convolutions::Burn => {
-                let logits = net.forward_teacher_reference(b.clone(), a.clone(), p.clone(), t.clone());
+                let logits = net.forward_teacher_reference(b.clone(), a.clone(), teacher.clone());
                 GradientsParams::from_grads(loss_of(logits).backward(), &net)
             }
         };

@@ -7,24 +7,34 @@ use ropeline_shard::ShardSet;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{StopReason, TrainConfig};
-use crate::metrics::Accuracy;
+use crate::metrics::{Accuracy, DecodedError};
 use crate::model::ModelConfig;
 
 /// Version of the card's layout.
 pub const CARD_VERSION: u32 = 1;
 
-/// Cross-entropy of each head, nats.
+/// Cross-entropy of each head, nats; and, for a model with bin offsets, the offsets' squared
+/// error (see [`HeadLosses::offsets`]).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct HeadLosses {
     pub pick: f64,
     pub theta: f64,
     pub length: f64,
+    /// The true classes' predicted offsets against the actions' own: the squared error summed
+    /// over the four components (bins²), averaged over pairs. 0 and absent from the card for a
+    /// model without offsets.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub offsets: f64,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 impl HeadLosses {
-    /// The training objective: the sum of the three cross-entropies.
+    /// The training objective: the sum of the three cross-entropies and the offsets' error.
     pub fn total(&self) -> f64 {
-        self.pick + self.theta + self.length
+        self.pick + self.theta + self.length + self.offsets
     }
 }
 
@@ -41,6 +51,7 @@ impl LossMeans {
         self.sum.pick += batch_mean.pick * w;
         self.sum.theta += batch_mean.theta * w;
         self.sum.length += batch_mean.length * w;
+        self.sum.offsets += batch_mean.offsets * w;
         self.samples += samples as u64;
     }
 
@@ -50,6 +61,7 @@ impl LossMeans {
             pick: self.sum.pick / n,
             theta: self.sum.theta / n,
             length: self.sum.length / n,
+            offsets: self.sum.offsets / n,
         }
     }
 }
@@ -63,6 +75,14 @@ pub struct EpochRecord {
     pub train_loss: HeadLosses,
     pub val_loss: HeadLosses,
     pub val_accuracy: Accuracy,
+    /// For a model with bin offsets: what `val_loss.offsets` would be if every offset were 0 (the
+    /// bins' centres, as a model without offsets decodes), on the same validation pairs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub val_offsets_at_centres: Option<f64>,
+    /// How far the decoded chained predictions lie from the recorded actions (absent from cards
+    /// written before it was measured).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub val_decoded: Option<DecodedError>,
     pub seconds: f64,
     pub samples_per_s: f64,
 }

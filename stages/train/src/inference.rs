@@ -7,22 +7,25 @@ use burn::tensor::activation::softmax;
 use burn::tensor::{Device, Tensor};
 use ropeline_schemas::action::{LENGTH_BINS, PICK_CLASSES, THETA_BINS};
 use ropeline_schemas::policy::{Observation, Policy, PolicyError};
-use ropeline_schemas::{Action, ActionGrid, DiscreteAction};
-use ropeline_vision::on_rope::{PickDecoding, decode, masked_argmax, rope_cells};
+use ropeline_schemas::{Action, ActionGrid, BinOffsets, DiscreteAction};
+use ropeline_vision::on_rope::{PickDecoding, decode_with_offsets, masked_argmax, rope_cells};
 use ropeline_vision::{SegmentConfig, resize_rgb, segment};
 
 use crate::card::Card;
 use crate::checkpoint::{ModelDir, load_safetensors};
 use crate::input::{images_to_tensor, to_rows};
 use crate::model::InverseNet;
-use crate::train::{argmax_rows, discrete, one_hot_rows};
+use crate::train::{argmax_rows, discrete, offset_rows, one_hot_rows};
 use crate::{Result, TrainError};
 
-/// One prediction: the action at the centre of the chosen bins, and the distributions.
+/// One prediction: the action in the chosen bins (at their centres, or at the predicted offsets
+/// for a model with them), and the distributions.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Prediction {
     pub action: Action,
     pub discrete: DiscreteAction,
+    /// The predicted offsets inside the chosen bins; `None` for a model without offsets.
+    pub offsets: Option<BinOffsets>,
     /// Softmax over the 400 pick cells, row-major over the 20×20 grid (row 0 at the top).
     pub pick_probs: Vec<f32>,
     /// Softmax over the 36 direction bins, given the chosen pick.
@@ -124,8 +127,13 @@ impl InverseModel {
         let theta_logits = self.net.theta_logits(joint.clone(), pick_oh.clone());
         let thetas = argmax_rows(theta_logits.clone());
         let theta_oh = one_hot_rows(&thetas, THETA_BINS as usize, &self.device);
-        let length_logits = self.net.length_logits(joint, pick_oh, theta_oh);
+        let length_logits = self.net.length_logits(joint.clone(), pick_oh.clone(), theta_oh.clone());
         let lengths = argmax_rows(length_logits.clone());
+        let length_oh = one_hot_rows(&lengths, LENGTH_BINS as usize, &self.device);
+        let offsets = self
+            .net
+            .class_offsets(joint, pick_oh, theta_oh, length_oh)
+            .map(offset_rows);
 
         let pick_p = probs(pick_logits, PICK_CLASSES as usize);
         let theta_p = probs(theta_logits, THETA_BINS as usize);
@@ -135,9 +143,11 @@ impl InverseModel {
             .enumerate()
             .map(|(i, (c, _))| {
                 let d = discrete(picks[i], thetas[i], lengths[i]);
+                let offsets = offsets.as_ref().map(|o| o[i]);
                 Prediction {
-                    action: ActionGrid::new(c.size).decode(&d),
+                    action: ActionGrid::new(c.size).decode_with_offsets(&d, &offsets.unwrap_or_default()),
                     discrete: d,
+                    offsets,
                     pick_probs: pick_p[i].clone(),
                     theta_probs: theta_p[i].clone(),
                     length_probs: length_p[i].clone(),
@@ -201,7 +211,8 @@ impl<'a> DecodedModel<'a> {
             .map_err(|e| TrainError::Inference(format!("segmenting the current image: {e}")))?;
         let grid = ActionGrid::new(current.size);
         let p = self.model.predict_masked(current, goal, &rope_cells(&mask, &grid))?;
-        Ok(decode(&grid, &p.discrete, &mask, self.decoding))
+        let offsets = p.offsets.unwrap_or_default();
+        Ok(decode_with_offsets(&grid, &p.discrete, &offsets, &mask, self.decoding))
     }
 }
 

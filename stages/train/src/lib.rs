@@ -21,7 +21,7 @@ use std::path::PathBuf;
 pub use card::{Card, EpochRecord, HeadLosses};
 pub use config::{StopReason, TrainConfig};
 pub use inference::{DecodedModel, InverseModel, Prediction};
-pub use metrics::{Accuracy, AccuracyCounter};
+pub use metrics::{Accuracy, AccuracyCounter, DecodedError, DecodedErrorCounter};
 pub use model::{InverseNet, ModelConfig};
 pub use train::{Progress, RunLimits, TrainOutcome, train};
 

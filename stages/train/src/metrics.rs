@@ -1,8 +1,10 @@
 //! Accuracy of predicted action bins against the recorded ones, the way the training card reports
 //! it: exact and within-one for each head. Shared by the model's validation and by the baselines, so
-//! every number in the card is computed by the same code.
+//! every number in the card is computed by the same code. And how far the decoded actions lie from
+//! the recorded ones ([`DecodedError`]), which is what decoding at the bins' centres costs.
 
-use ropeline_schemas::DiscreteAction;
+use ropeline_schemas::action::THETA_BINS;
+use ropeline_schemas::{BinOffsets, DiscreteAction};
 use serde::{Deserialize, Serialize};
 
 /// Fractions in [0, 1] over `samples` validation pairs.
@@ -59,6 +61,71 @@ impl AccuracyCounter {
             theta_within_one: f(3),
             length_exact: f(4),
             length_within_one: f(5),
+        }
+    }
+}
+
+/// How far the decoded actions lie from the recorded ones over `samples` validation pairs, each
+/// action taken at its bins plus its offsets (a model without offsets decodes at the bins'
+/// centres). Units of the bins: pick cells (12 px of a 240-px camera image), direction bins (10°),
+/// length bins (14 mm).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct DecodedError {
+    pub samples: u64,
+    /// Mean Euclidean distance between the decoded and the recorded pick, cells.
+    pub pick_mean_cells: f64,
+    pub pick_median_cells: f64,
+    /// Mean circular difference of the directions, bins.
+    pub theta_mean_bins: f64,
+    /// Mean absolute difference of the lengths, bins.
+    pub length_mean_bins: f64,
+}
+
+/// Running sums behind a [`DecodedError`].
+#[derive(Debug, Clone, Default)]
+pub struct DecodedErrorCounter {
+    pick: Vec<f64>,
+    theta_sum: f64,
+    length_sum: f64,
+}
+
+impl DecodedErrorCounter {
+    pub fn add(&mut self, predicted: (&DiscreteAction, &BinOffsets), truth: (&DiscreteAction, &BinOffsets)) {
+        let place = |(d, o): (&DiscreteAction, &BinOffsets)| {
+            let o = BinOffsets::clamped(o.to_array());
+            [
+                f64::from(d.pick.col()) + 0.5 + f64::from(o.pick_dx),
+                f64::from(d.pick.row()) + 0.5 + f64::from(o.pick_dy),
+                f64::from(d.theta.index()) + 0.5 + f64::from(o.theta),
+                f64::from(d.length.index()) + 0.5 + f64::from(o.length),
+            ]
+        };
+        let (p, t) = (place(predicted), place(truth));
+        self.pick.push((p[0] - t[0]).hypot(p[1] - t[1]));
+        let bins = f64::from(THETA_BINS);
+        let d = (p[2] - t[2]).rem_euclid(bins);
+        self.theta_sum += d.min(bins - d);
+        self.length_sum += (p[3] - t[3]).abs();
+    }
+
+    pub fn finish(&self) -> DecodedError {
+        let n = self.pick.len();
+        if n == 0 {
+            return DecodedError::default();
+        }
+        let mut sorted = self.pick.clone();
+        sorted.sort_by(f64::total_cmp);
+        let median = if n % 2 == 1 {
+            sorted[n / 2]
+        } else {
+            0.5 * (sorted[n / 2 - 1] + sorted[n / 2])
+        };
+        DecodedError {
+            samples: n as u64,
+            pick_mean_cells: self.pick.iter().sum::<f64>() / n as f64,
+            pick_median_cells: median,
+            theta_mean_bins: self.theta_sum / n as f64,
+            length_mean_bins: self.length_sum / n as f64,
         }
     }
 }
@@ -132,4 +199,47 @@ pub fn majority_class(train: &[DiscreteAction], val: &[DiscreteAction]) -> Accur
         c.add(&guess, t);
     }
     c.finish()
+}
+
+#[cfg(test)]
+mod decoded_error_tests {
+    use ropeline_schemas::{LengthBin, PickClass, ThetaBin};
+
+    use super::*;
+
+    fn action(cell: (u32, u32), theta: u32, length: u32) -> DiscreteAction {
+        DiscreteAction {
+            pick: PickClass::from_cell(cell.0, cell.1).unwrap(),
+            theta: ThetaBin::new(theta).unwrap(),
+            length: LengthBin::new(length).unwrap(),
+        }
+    }
+
+    #[test]
+    fn errors_are_measured_in_bins_from_each_actions_own_place() {
+        let mut c = DecodedErrorCounter::default();
+        let truth = action((5, 5), 0, 3);
+        let off = BinOffsets {
+            pick_dx: 0.5,
+            pick_dy: 0.0,
+            theta: -0.5,
+            length: 0.25,
+        };
+        // The centres of the same bins: half a cell, half a bin, a quarter of a bin away.
+        c.add((&truth, &BinOffsets::default()), (&truth, &off));
+        // Three cells right and four down is five cells; bin 35 against bin 0 is one bin.
+        c.add(
+            (&action((9, 8), 35, 3), &BinOffsets::default()),
+            (&truth, &BinOffsets::default()),
+        );
+        // The right offsets give back the recorded action.
+        c.add((&truth, &off), (&truth, &off));
+        let e = c.finish();
+        assert_eq!(e.samples, 3);
+        assert!((e.pick_mean_cells - 5.5 / 3.0).abs() < 1e-9, "{e:?}");
+        assert!((e.pick_median_cells - 0.5).abs() < 1e-9, "{e:?}");
+        assert!((e.theta_mean_bins - 1.5 / 3.0).abs() < 1e-9, "{e:?}");
+        assert!((e.length_mean_bins - 0.25 / 3.0).abs() < 1e-6, "{e:?}");
+        assert_eq!(DecodedErrorCounter::default().finish(), DecodedError::default());
+    }
 }

@@ -6,11 +6,17 @@
 //!
 //! Training conditions the later heads on the *true* earlier bins ([`InverseNet::forward_teacher`]);
 //! inference chains the argmaxes ([`InverseNet::forward_chained`]).
+//!
+//! With [`ModelConfig::bin_offsets`] (not in the paper) the network also regresses where inside
+//! the chosen bins the action lies ([`ropeline_schemas::BinOffsets`]): per head, a linear layer
+//! fed the joint feature, the earlier one-hot classes and the head's own chosen class
+//! ([`OffsetHeads`]). The classes stay the paper's; the offsets recover what the 12-px cells and
+//! 10° bins lose where the images show it.
 
 use burn::module::Module;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
-use burn::nn::{Linear, LinearConfig, PaddingConfig2d};
+use burn::nn::{Initializer, Linear, LinearConfig, PaddingConfig2d};
 use burn::optim::GradientsParams;
 use burn::tensor::activation::elu;
 use burn::tensor::{Device, Int, Tensor, TensorData};
@@ -64,6 +70,10 @@ pub struct ModelConfig {
     pub feature_dim: usize,
     /// Width of the joint F-F layers and of the heads' hidden layers (the paper's 200).
     pub hidden_dim: usize,
+    /// Also regress each action's offsets inside its bins (see the module's doc). Off in both
+    /// presets; absent from the configuration of a model trained without them.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub bin_offsets: bool,
 }
 
 impl ModelConfig {
@@ -76,6 +86,7 @@ impl ModelConfig {
             convs: vec![c(32, 5, 2, 2), c(64, 3, 2, 1), c(64, 3, 2, 1), c(128, 3, 2, 1)],
             feature_dim: 200,
             hidden_dim: 200,
+            bin_offsets: false,
         }
     }
 
@@ -95,6 +106,7 @@ impl ModelConfig {
             ],
             feature_dim: 200,
             hidden_dim: 200,
+            bin_offsets: false,
         }
     }
 
@@ -141,7 +153,12 @@ impl ModelConfig {
         let (p, t, l) = (PICK_CLASSES as u64, THETA_BINS as u64, LENGTH_BINS as u64);
         let joint = 2 * f * h + h * h;
         let heads = h * p + (h + p) * h + h * t + (h + p + t) * h + h * l;
-        2 * stream + joint + heads
+        let offsets = if self.bin_offsets {
+            (h + p) * 2 + (h + p + t) + (h + p + t + l)
+        } else {
+            0
+        };
+        2 * stream + joint + heads + offsets
     }
 }
 
@@ -346,7 +363,7 @@ impl Head {
     }
 }
 
-/// The three heads' logits for a batch.
+/// The three heads' logits for a batch, and the chosen classes' offsets where the model has them.
 #[derive(Debug, Clone)]
 pub struct Logits {
     /// `[batch, 400]`
@@ -355,6 +372,46 @@ pub struct Logits {
     pub theta: Tensor<2>,
     /// `[batch, 10]`
     pub length: Tensor<2>,
+    /// `[batch, 4]`: pick x, pick y (cells), θ and length (bins) inside the classes the offsets
+    /// were given (the true ones in training, the argmaxes in inference).
+    pub offsets: Option<Tensor<2>>,
+}
+
+/// The offset regressions: one linear layer per head, fed what that head's classifier is fed and
+/// the one-hot class whose offset it gives. Every weight starts at zero, so an untrained model
+/// decodes at the bins' centres as a model without offsets does, and moves off them only as far
+/// as training finds it pays. (A first design, an output per class with 800 pick outputs, did
+/// worse than the centres on validation from the first epoch at 3K pairs; docs/training.md.)
+#[derive(Module, Debug)]
+pub struct OffsetHeads {
+    pick: Linear,
+    theta: Linear,
+    length: Linear,
+}
+
+impl OffsetHeads {
+    fn new(h: usize, device: &Device) -> Self {
+        let (p, t, l) = (PICK_CLASSES as usize, THETA_BINS as usize, LENGTH_BINS as usize);
+        let zero = |input, output| {
+            LinearConfig::new(input, output)
+                .with_initializer(Initializer::Zeros)
+                .init(device)
+        };
+        Self {
+            pick: zero(h + p, 2),
+            theta: zero(h + p + t, 1),
+            length: zero(h + p + t + l, 1),
+        }
+    }
+}
+
+/// The true classes a training pass conditions on, `[batch]` each.
+#[derive(Debug, Clone)]
+pub struct TeacherLabels {
+    pub pick: Tensor<1, Int>,
+    pub theta: Tensor<1, Int>,
+    /// Used by the offset heads only.
+    pub length: Tensor<1, Int>,
 }
 
 /// The Siamese inverse model.
@@ -367,6 +424,8 @@ pub struct InverseNet {
     pick: Linear,
     theta: Head,
     length: Head,
+    /// Present when [`ModelConfig::bin_offsets`].
+    offsets: Option<OffsetHeads>,
 }
 
 impl InverseNet {
@@ -381,7 +440,36 @@ impl InverseNet {
             pick: LinearConfig::new(h, p).init(device),
             theta: Head::new(h + p, h, t, device),
             length: Head::new(h + p + t, h, l, device),
+            offsets: cfg.bin_offsets.then(|| OffsetHeads::new(h, device)),
         }
+    }
+
+    /// Whether the network regresses bin offsets.
+    pub fn has_offsets(&self) -> bool {
+        self.offsets.is_some()
+    }
+
+    /// The offsets (`[batch, 4]`) inside the classes the one-hot rows give, from the joint
+    /// feature; `None` without offset heads.
+    pub fn class_offsets(
+        &self,
+        joint: Tensor<2>,
+        pick_one_hot: Tensor<2>,
+        theta_one_hot: Tensor<2>,
+        length_one_hot: Tensor<2>,
+    ) -> Option<Tensor<2>> {
+        let heads = self.offsets.as_ref()?;
+        let with_pick = Tensor::cat(vec![joint, pick_one_hot], 1);
+        let with_theta = Tensor::cat(vec![with_pick.clone(), theta_one_hot], 1);
+        let with_length = Tensor::cat(vec![with_theta.clone(), length_one_hot], 1);
+        Some(Tensor::cat(
+            vec![
+                heads.pick.forward(with_pick),
+                heads.theta.forward(with_theta),
+                heads.length.forward(with_length),
+            ],
+            1,
+        ))
     }
 
     /// The joint feature of a batch of (before, after) pairs, each `[batch, 3, side, side]`.
@@ -436,37 +524,27 @@ impl InverseNet {
     /// Training: the later heads see the true earlier bins. The gradients of a loss of these
     /// logits come from [`StreamTape::gradients`], not from `loss.backward()` alone, which would
     /// miss the stream's convolutions.
-    pub fn forward_teacher(
-        &self,
-        before: Tensor<4>,
-        after: Tensor<4>,
-        pick: Tensor<1, Int>,
-        theta: Tensor<1, Int>,
-    ) -> (Logits, StreamTape) {
+    pub fn forward_teacher(&self, before: Tensor<4>, after: Tensor<4>, labels: TeacherLabels) -> (Logits, StreamTape) {
         let (joint, tape) = self.joint_features_taped(before, after, true);
-        (self.teacher_heads(joint, pick, theta), tape)
+        (self.teacher_heads(joint, labels), tape)
     }
 
     /// [`Self::forward_teacher`] through burn's own convolution modules: `loss.backward()` alone
     /// gives every gradient. The reference the fast path is tested against.
-    pub fn forward_teacher_reference(
-        &self,
-        before: Tensor<4>,
-        after: Tensor<4>,
-        pick: Tensor<1, Int>,
-        theta: Tensor<1, Int>,
-    ) -> Logits {
+    pub fn forward_teacher_reference(&self, before: Tensor<4>, after: Tensor<4>, labels: TeacherLabels) -> Logits {
         let joint = self.joint_features_reference(before, after);
-        self.teacher_heads(joint, pick, theta)
+        self.teacher_heads(joint, labels)
     }
 
-    fn teacher_heads(&self, joint: Tensor<2>, pick: Tensor<1, Int>, theta: Tensor<1, Int>) -> Logits {
-        let pick_oh = pick.one_hot::<2>(PICK_CLASSES as usize).float();
-        let theta_oh = theta.one_hot::<2>(THETA_BINS as usize).float();
+    fn teacher_heads(&self, joint: Tensor<2>, labels: TeacherLabels) -> Logits {
+        let pick_oh = labels.pick.one_hot::<2>(PICK_CLASSES as usize).float();
+        let theta_oh = labels.theta.one_hot::<2>(THETA_BINS as usize).float();
+        let length_oh = labels.length.one_hot::<2>(LENGTH_BINS as usize).float();
         Logits {
             pick: self.pick_logits(joint.clone()),
             theta: self.theta_logits(joint.clone(), pick_oh.clone()),
-            length: self.length_logits(joint, pick_oh, theta_oh),
+            length: self.length_logits(joint.clone(), pick_oh.clone(), theta_oh.clone()),
+            offsets: self.class_offsets(joint, pick_oh, theta_oh, length_oh),
         }
     }
 
@@ -487,8 +565,24 @@ impl InverseNet {
             .squeeze_dim::<1>(1)
             .one_hot::<2>(THETA_BINS as usize)
             .float();
-        let length = self.length_logits(joint, pick_oh, theta_oh);
-        Logits { pick, theta, length }
+        let length = self.length_logits(joint.clone(), pick_oh.clone(), theta_oh.clone());
+        let offsets = if self.has_offsets() {
+            let length_oh = length
+                .clone()
+                .argmax(1)
+                .squeeze_dim::<1>(1)
+                .one_hot::<2>(LENGTH_BINS as usize)
+                .float();
+            self.class_offsets(joint, pick_oh, theta_oh, length_oh)
+        } else {
+            None
+        };
+        Logits {
+            pick,
+            theta,
+            length,
+            offsets,
+        }
     }
 
     /// Freezes (or thaws) the streams, for the first steps after starting from supplied weights.
@@ -515,6 +609,7 @@ mod conv_stack_tests {
             convs: vec![c(6, 5, 2, 1).pooled(), c(8, 3, 1, 1)],
             feature_dim: 16,
             hidden_dim: 24,
+            bin_offsets: false,
         }
     }
 
@@ -582,10 +677,15 @@ mod conv_stack_tests {
                     + loss_fn.forward(l.length, length.clone())
             };
 
-            let (logits, tape) = net.forward_teacher(b.clone(), a.clone(), pick.clone(), theta.clone());
+            let labels = TeacherLabels {
+                pick: pick.clone(),
+                theta: theta.clone(),
+                length: length.clone(),
+            };
+            let (logits, tape) = net.forward_teacher(b.clone(), a.clone(), labels.clone());
             assert!(tape.conv.is_some(), "{}: training did not take the fast path", cfg.name);
             let fast = tape.gradients(loss_of(logits), &net).unwrap();
-            let logits = net.forward_teacher_reference(b, a, pick.clone(), theta.clone());
+            let logits = net.forward_teacher_reference(b, a, labels);
             let reference = GradientsParams::from_grads(loss_of(logits).backward(), &net);
 
             for (i, conv) in net.stream.convs.iter().enumerate() {
@@ -634,7 +734,12 @@ mod conv_stack_tests {
         let net = InverseNet::new(&cfg, &device).set_stream_trainable(false);
         let (b, a) = (images(&cfg, 2, &device), images(&cfg, 2, &device));
         let zeros = Tensor::<1, Int>::zeros([2], &device);
-        let (logits, tape) = net.forward_teacher(b, a, zeros.clone(), zeros.clone());
+        let labels = TeacherLabels {
+            pick: zeros.clone(),
+            theta: zeros.clone(),
+            length: zeros.clone(),
+        };
+        let (logits, tape) = net.forward_teacher(b, a, labels);
         assert!(tape.conv.is_none());
         let loss = CrossEntropyLossConfig::new().init(&device).forward(logits.pick, zeros);
         let grads = tape.gradients(loss, &net).unwrap();

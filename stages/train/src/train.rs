@@ -11,16 +11,16 @@ use std::time::Instant;
 use burn::module::Module;
 use burn::nn::loss::CrossEntropyLossConfig;
 use burn::optim::AdamConfig;
-use burn::tensor::{Device, Tensor};
-use ropeline_schemas::action::{PICK_CLASSES, THETA_BINS};
-use ropeline_schemas::{DiscreteAction, LengthBin, PickClass, Split, ThetaBin};
+use burn::tensor::{Device, Tensor, TensorData};
+use ropeline_schemas::action::{LENGTH_BINS, PICK_CLASSES, THETA_BINS};
+use ropeline_schemas::{BinOffsets, DiscreteAction, LengthBin, PickClass, Split, ThetaBin};
 use ropeline_shard::{ReadOptions, Sample, ShardSet};
 
 use crate::card::{Card, EpochRecord, HeadLosses, LossMeans, ShardLineage};
 use crate::checkpoint::{self, ModelDir, TrainState};
 use crate::input::{images_to_tensor, labels_to_tensor, to_rows};
-use crate::metrics::{Accuracy, AccuracyCounter};
-use crate::model::InverseNet;
+use crate::metrics::{Accuracy, AccuracyCounter, DecodedError, DecodedErrorCounter};
+use crate::model::{InverseNet, TeacherLabels};
 use crate::{Result, TrainError};
 
 /// The run's configuration, kept reachable where it used to be defined (`ropeline_train::train::TrainConfig`).
@@ -119,8 +119,21 @@ pub fn train(
             if cfg.freeze_stream_steps > 0 && state.global_step <= cfg.freeze_stream_steps {
                 net = net.set_stream_trainable(state.global_step == cfg.freeze_stream_steps);
             }
-            let (b, a, pick, theta, length) = batch.tensors(side, &device);
-            let (logits, tape) = net.forward_teacher(b, a, pick.clone(), theta.clone());
+            let BatchTensors {
+                before,
+                after,
+                pick,
+                theta,
+                length,
+                offsets,
+            } = batch.tensors(side, &device);
+            let labels = TeacherLabels {
+                pick: pick.clone(),
+                theta: theta.clone(),
+                length: length.clone(),
+            };
+            let (logits, tape) = net.forward_teacher(before, after, labels);
+            let lo = logits.offsets.map(|predicted| offset_loss(predicted, offsets));
             let lp = loss_fn.forward(logits.pick, pick);
             let lt = loss_fn.forward(logits.theta, theta);
             let ll = loss_fn.forward(logits.length, length);
@@ -128,8 +141,13 @@ pub fn train(
                 pick: scalar(&lp),
                 theta: scalar(&lt),
                 length: scalar(&ll),
+                offsets: lo.as_ref().map_or(0.0, scalar),
             };
             let loss = lp + lt + ll;
+            let loss = match lo {
+                Some(lo) => loss + lo,
+                None => loss,
+            };
             let grads = tape.gradients(loss, &net)?;
             net = optim.step(cfg.learning_rate, net, grads);
 
@@ -177,8 +195,10 @@ pub fn train(
             epoch: state.epoch,
             steps: state.global_step,
             train_loss: state.epoch_losses.mean(),
-            val_loss: val.0,
-            val_accuracy: val.1,
+            val_loss: val.losses,
+            val_accuracy: val.accuracy,
+            val_offsets_at_centres: val.offsets_at_centres,
+            val_decoded: Some(val.decoded),
             seconds: epoch_started.elapsed().as_secs_f64(),
             samples_per_s: seen_in_run as f64 / epoch_started.elapsed().as_secs_f64().max(1e-9),
         };
@@ -285,53 +305,122 @@ fn scalar(t: &Tensor<1>) -> f64 {
     f64::from(t.clone().into_scalar::<f32>())
 }
 
+/// The offsets' part of the objective: the offsets predicted inside the true classes against the
+/// actions' own, squared error summed over the four components and averaged over the batch
+/// (bins²). Weighted 1 beside the cross-entropies: its gradient per output is about an error's
+/// size (up to 1), as a cross-entropy's per logit is.
+fn offset_loss(predicted: Tensor<2>, target: Tensor<2>) -> Tensor<1> {
+    let error = predicted - target;
+    (error.clone() * error).sum_dim(1).mean()
+}
+
+/// What [`validate_epoch`] measures.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Validation {
+    /// Teacher-forced losses.
+    pub losses: HeadLosses,
+    /// Chained argmax accuracy.
+    pub accuracy: Accuracy,
+    /// For a model with bin offsets, `losses.offsets` of all-zero offsets on the same pairs.
+    pub offsets_at_centres: Option<f64>,
+    /// The chained predictions, decoded (at their offsets, or the bins' centres), against the
+    /// recorded actions.
+    pub decoded: DecodedError,
+}
+
 /// Teacher-forced losses and chained-argmax accuracy over the whole validation split.
-pub fn validate_epoch(
-    net: &InverseNet,
-    set: &ShardSet,
-    cfg: &TrainConfig,
-    device: &Device,
-) -> Result<(HeadLosses, Accuracy)> {
+pub fn validate_epoch(net: &InverseNet, set: &ShardSet, cfg: &TrainConfig, device: &Device) -> Result<Validation> {
     let side = cfg.model.input_size as usize;
     let loss_fn = CrossEntropyLossConfig::new().init(device);
     let mut batches = Batches::new(set.reader(Split::Val, &ReadOptions::default())?, cfg.batch_size.max(64));
     let mut losses = LossMeans::default();
+    let mut at_centres = LossMeans::default();
     let mut acc = AccuracyCounter::default();
+    let mut decoded = DecodedErrorCounter::default();
     while let Some(batch) = batches.next_batch()? {
-        let (b, a, pick, theta, length) = batch.tensors(side, device);
-        let joint = net.joint_features(b, a);
+        let BatchTensors {
+            before,
+            after,
+            pick,
+            theta,
+            length,
+            offsets,
+        } = batch.tensors(side, device);
+        let joint = net.joint_features(before, after);
         let pick_oh = pick.clone().one_hot::<2>(PICK_CLASSES as usize).float();
         let theta_oh = theta.clone().one_hot::<2>(THETA_BINS as usize).float();
         let pick_logits = net.pick_logits(joint.clone());
         let theta_teacher = net.theta_logits(joint.clone(), pick_oh.clone());
-        let length_teacher = net.length_logits(joint.clone(), pick_oh, theta_oh);
+        let length_teacher = net.length_logits(joint.clone(), pick_oh.clone(), theta_oh.clone());
+        let length_oh = length.clone().one_hot::<2>(LENGTH_BINS as usize).float();
+        let lo = net
+            .class_offsets(joint.clone(), pick_oh, theta_oh, length_oh)
+            .map(|predicted| offset_loss(predicted, offsets.clone()));
+        if lo.is_some() {
+            let zero = (offsets.clone() * offsets).sum_dim(1).mean();
+            at_centres.add(
+                &HeadLosses {
+                    offsets: scalar(&zero),
+                    ..HeadLosses::default()
+                },
+                batch.len(),
+            );
+        }
         losses.add(
             &HeadLosses {
                 pick: scalar(&loss_fn.forward(pick_logits.clone(), pick)),
                 theta: scalar(&loss_fn.forward(theta_teacher, theta)),
                 length: scalar(&loss_fn.forward(length_teacher, length)),
+                offsets: lo.as_ref().map_or(0.0, scalar),
             },
             batch.len(),
         );
-        for (pred, truth) in chained_predictions(net, joint, pick_logits).iter().zip(&batch.labels) {
+        let predictions = chained_predictions(net, joint, pick_logits);
+        for ((pred, offsets), (truth, sample)) in predictions.iter().zip(batch.labels.iter().zip(&batch.samples)) {
             acc.add(pred, truth);
+            decoded.add((pred, offsets), (truth, &sample.offsets));
         }
     }
-    Ok((losses.mean(), acc.finish()))
+    Ok(Validation {
+        losses: losses.mean(),
+        accuracy: acc.finish(),
+        offsets_at_centres: net.has_offsets().then(|| at_centres.mean().offsets),
+        decoded: decoded.finish(),
+    })
 }
 
-/// Argmax pick, then argmax direction given it, then argmax length given both.
-fn chained_predictions(net: &InverseNet, joint: Tensor<2>, pick_logits: Tensor<2>) -> Vec<DiscreteAction> {
+/// Argmax pick, then argmax direction given it, then argmax length given both; and the chosen
+/// classes' offsets (zero for a model without them).
+fn chained_predictions(
+    net: &InverseNet,
+    joint: Tensor<2>,
+    pick_logits: Tensor<2>,
+) -> Vec<(DiscreteAction, BinOffsets)> {
+    let device = joint.device();
     let picks = argmax_rows(pick_logits);
-    let pick_oh = one_hot_rows(&picks, PICK_CLASSES as usize, &joint.device());
+    let pick_oh = one_hot_rows(&picks, PICK_CLASSES as usize, &device);
     let thetas = argmax_rows(net.theta_logits(joint.clone(), pick_oh.clone()));
-    let theta_oh = one_hot_rows(&thetas, THETA_BINS as usize, &joint.device());
-    let lengths = argmax_rows(net.length_logits(joint, pick_oh, theta_oh));
+    let theta_oh = one_hot_rows(&thetas, THETA_BINS as usize, &device);
+    let lengths = argmax_rows(net.length_logits(joint.clone(), pick_oh.clone(), theta_oh.clone()));
+    let length_oh = one_hot_rows(&lengths, LENGTH_BINS as usize, &device);
+    let offsets = net.class_offsets(joint, pick_oh, theta_oh, length_oh).map(offset_rows);
     picks
         .iter()
         .zip(&thetas)
         .zip(&lengths)
-        .map(|((&p, &t), &l)| discrete(p, t, l))
+        .enumerate()
+        .map(|(i, ((&p, &t), &l))| {
+            let o = offsets.as_ref().map_or_else(BinOffsets::default, |o| o[i]);
+            (discrete(p, t, l), o)
+        })
+        .collect()
+}
+
+/// The rows of a `[batch, 4]` tensor of offsets, each clamped into its bin.
+pub(crate) fn offset_rows(t: Tensor<2>) -> Vec<BinOffsets> {
+    let (_, k, v) = to_rows(t);
+    v.chunks_exact(k.max(1))
+        .map(|r| BinOffsets::clamped([r[0], r[1], r[2], r[3]]))
         .collect()
 }
 
@@ -376,18 +465,32 @@ struct Batch {
     labels: Vec<DiscreteAction>,
 }
 
+/// A batch as the network takes it.
+struct BatchTensors {
+    before: Tensor<4>,
+    after: Tensor<4>,
+    pick: LabelT,
+    theta: LabelT,
+    length: LabelT,
+    /// `[batch, 4]`: each action's offsets inside its bins.
+    offsets: Tensor<2>,
+}
+
 impl Batch {
     fn len(&self) -> usize {
         self.samples.len()
     }
 
-    fn tensors(&self, side: usize, device: &Device) -> (Tensor<4>, Tensor<4>, LabelT, LabelT, LabelT) {
-        let before = images_to_tensor(self.samples.iter().map(|s| s.before.as_slice()), side, device);
-        let after = images_to_tensor(self.samples.iter().map(|s| s.after.as_slice()), side, device);
-        let pick = labels_to_tensor(self.labels.iter().map(|l| l.pick.index()), device);
-        let theta = labels_to_tensor(self.labels.iter().map(|l| l.theta.index()), device);
-        let length = labels_to_tensor(self.labels.iter().map(|l| l.length.index()), device);
-        (before, after, pick, theta, length)
+    fn tensors(&self, side: usize, device: &Device) -> BatchTensors {
+        let offsets: Vec<f32> = self.samples.iter().flat_map(|s| s.offsets.to_array()).collect();
+        BatchTensors {
+            before: images_to_tensor(self.samples.iter().map(|s| s.before.as_slice()), side, device),
+            after: images_to_tensor(self.samples.iter().map(|s| s.after.as_slice()), side, device),
+            pick: labels_to_tensor(self.labels.iter().map(|l| l.pick.index()), device),
+            theta: labels_to_tensor(self.labels.iter().map(|l| l.theta.index()), device),
+            length: labels_to_tensor(self.labels.iter().map(|l| l.length.index()), device),
+            offsets: Tensor::from_data(TensorData::new(offsets, [self.len(), 4]), device),
+        }
     }
 }
 

@@ -49,6 +49,11 @@ fn loss_falls_and_accuracy_climbs_far_above_chance_on_a_displacement_task() {
     assert!(acc.pick_exact > 0.2, "{acc:?}");
     assert!(acc.theta_exact > 0.5, "{acc:?}");
     assert!(acc.length_exact > 0.7, "{acc:?}");
+    // The actions lie at their cells' centres here: over half the picks within one cell put the
+    // median error at most a diagonal cell away.
+    let decoded = best.val_decoded.expect("measured every epoch");
+    assert_eq!(decoded.samples, acc.samples);
+    assert!(decoded.pick_median_cells <= 2f64.sqrt() + 1e-9, "{decoded:?}");
 
     // The saved model predicts through the Policy API what validation measured.
     let model = InverseModel::load(&dir.path().join("model")).unwrap();
@@ -83,6 +88,12 @@ fn loss_falls_and_accuracy_climbs_far_above_chance_on_a_displacement_task() {
         Observation::new(size, &val[0].after).unwrap(),
     );
     let plain = model.predict(&current, &goal).unwrap();
+    assert_eq!(plain.offsets, None, "a model without offset heads predicts none");
+    let card_json = serde_json::to_string(model.card()).unwrap();
+    assert!(
+        !card_json.contains("offsets"),
+        "a card without offsets reads as before them"
+    );
     assert_eq!(model.predict_masked(&current, &goal, &[true; 400]).unwrap(), plain);
     let other = (plain.discrete.pick.index() as usize + 37) % 400;
     let mut allowed = [false; 400];
@@ -92,6 +103,78 @@ fn loss_falls_and_accuracy_climbs_far_above_chance_on_a_displacement_task() {
     assert_eq!(
         masked.pick_probs, plain.pick_probs,
         "the reported distribution is the model's own"
+    );
+}
+
+#[test]
+fn bin_offsets_are_learned_and_decoded_inside_the_chosen_bins() {
+    let dir = tempfile::tempdir().unwrap();
+    let set = common::synthetic_shards_with(dir.path(), 800, 11, true);
+    let val: Vec<_> = set
+        .reader(Split::Val, &ReadOptions::default())
+        .unwrap()
+        .map(Result::unwrap)
+        .collect();
+    // The shards carry each action's offsets as the class rule put them.
+    for s in &val {
+        let (p, t, l) = (s.label.pick, s.label.theta.index(), s.label.length.index());
+        let rule = common::class_rule_offsets(p.row(), p.col(), t, l);
+        for (got, want) in s.offsets.to_array().iter().zip(rule) {
+            assert!(
+                (f64::from(*got) - want).abs() < 1e-4,
+                "{:?} against {rule:?}",
+                s.offsets
+            );
+        }
+    }
+    let mut cfg = config();
+    cfg.model.bin_offsets = true;
+    let out = train(&set, &cfg, &dir.path().join("model"), RunLimits::default(), &mut |_| {}).unwrap();
+    let best = out.card.best.clone().unwrap();
+    let at_centres = best.val_offsets_at_centres.expect("measured for an offsets model");
+    let expected: f64 = val
+        .iter()
+        .map(|s| s.offsets.to_array().iter().map(|&o| f64::from(o).powi(2)).sum::<f64>())
+        .sum::<f64>()
+        / val.len() as f64;
+    assert!((at_centres - expected).abs() < 1e-4, "{at_centres} vs {expected}");
+    eprintln!("best {best:?}");
+    assert!(
+        best.val_loss.offsets < 0.5 * at_centres,
+        "offsets not learned: {} against {at_centres} at the centres",
+        best.val_loss.offsets
+    );
+    assert!(out.card.epochs[0].train_loss.offsets > 0.0);
+    // Every pick cell is right here, so decoding at the cells' centres would miss by
+    // hypot(0.35, 0.35) = 0.49 cells; the learned offsets land closer.
+    let decoded = best.val_decoded.expect("measured every epoch");
+    assert_eq!(best.val_accuracy.pick_exact, 1.0, "{:?}", best.val_accuracy);
+    assert!(decoded.pick_median_cells < 0.4, "{decoded:?}");
+
+    // Decoded where the offsets say, inside the chosen bins, and on the side the rule says for
+    // most pairs whose bins were right.
+    let model = InverseModel::load(&dir.path().join("model")).unwrap();
+    let size = ropeline_schemas::ImageSize::new(32, 32);
+    let grid = ropeline_schemas::ActionGrid::new(size);
+    let (mut right_cell, mut right_side) = (0, 0);
+    for s in &val {
+        let p = model
+            .predict(
+                &Observation::new(size, &s.before).unwrap(),
+                &Observation::new(size, &s.after).unwrap(),
+            )
+            .unwrap();
+        let offsets = p.offsets.expect("an offsets model predicts them");
+        assert_eq!(p.action, grid.decode_with_offsets(&p.discrete, &offsets));
+        if p.discrete.pick == s.label.pick {
+            right_cell += 1;
+            right_side += usize::from(offsets.pick_dx.signum() == s.offsets.pick_dx.signum());
+        }
+    }
+    assert!(right_cell >= 10, "only {right_cell} cells right");
+    assert!(
+        right_side as f64 >= 0.8 * right_cell as f64,
+        "{right_side} of {right_cell} right cells on the rule's side"
     );
 }
 

@@ -6,13 +6,14 @@
 //!
 //! Only the current image's segmentation is used, never a simulator's true state, so the same
 //! decoding runs on a real robot's camera. This module does not choose directions or lengths:
-//! those stay at their bins' centres.
+//! those stay at their bins' centres, or where a model's [`BinOffsets`] put them inside the bins
+//! (which also move the point the pick is snapped nearest to).
 
 use std::fmt;
 use std::str::FromStr;
 
 use ropeline_schemas::action::PICK_CLASSES;
-use ropeline_schemas::{Action, ActionGrid, DiscreteAction, PickClass, PixelPoint};
+use ropeline_schemas::{Action, ActionGrid, BinOffsets, DiscreteAction, PickClass, PixelPoint};
 use serde::{Deserialize, Serialize};
 
 use crate::segment::RopeMask;
@@ -72,14 +73,24 @@ pub fn rope_cells(mask: &RopeMask, grid: &ActionGrid) -> Vec<bool> {
 /// The centre of the rope pixel of `cell` nearest the cell's centre, or `None` when the cell holds
 /// no rope (ties go to the first pixel in row-major order).
 pub fn rope_pixel_in_cell(mask: &RopeMask, grid: &ActionGrid, cell: PickClass) -> Option<PixelPoint> {
-    let centre = grid.pick_cell_centre(cell);
+    rope_pixel_in_cell_nearest(mask, grid, cell, grid.pick_cell_centre(cell))
+}
+
+/// The centre of the rope pixel of `cell` nearest `target`, or `None` when the cell holds no rope
+/// (ties go to the first pixel in row-major order).
+pub fn rope_pixel_in_cell_nearest(
+    mask: &RopeMask,
+    grid: &ActionGrid,
+    cell: PickClass,
+    target: PixelPoint,
+) -> Option<PixelPoint> {
     let mut best: Option<(f64, PixelPoint)> = None;
     for (x, y) in mask.pixels() {
         let p = pixel_centre(x, y);
         if grid.pick_class(p) != Ok(cell) {
             continue;
         }
-        let d2 = (p.x - centre.x).powi(2) + (p.y - centre.y).powi(2);
+        let d2 = (p.x - target.x).powi(2) + (p.y - target.y).powi(2);
         if best.is_none_or(|(b, _)| d2 < b) {
             best = Some((d2, p));
         }
@@ -108,11 +119,24 @@ pub fn masked_argmax(scores: &[f32], allowed: &[bool]) -> usize {
 /// Decodes `d` with `decoding`: θ and length at their bins' centres; the pick at the cell's centre
 /// or, on the rope, at [`rope_pixel_in_cell`] (the cell's centre when the cell holds no rope).
 pub fn decode(grid: &ActionGrid, d: &DiscreteAction, mask: &RopeMask, decoding: PickDecoding) -> Action {
-    let plain = grid.decode(d);
+    decode_with_offsets(grid, d, &BinOffsets::default(), mask, decoding)
+}
+
+/// [`decode`] of the action at `offsets` inside the bins of `d`: θ and length there; the pick
+/// there or, on the rope, at the cell's rope pixel nearest it (where the offsets put the pick when
+/// the cell holds no rope).
+pub fn decode_with_offsets(
+    grid: &ActionGrid,
+    d: &DiscreteAction,
+    offsets: &BinOffsets,
+    mask: &RopeMask,
+    decoding: PickDecoding,
+) -> Action {
+    let plain = grid.decode_with_offsets(d, offsets);
     if decoding == PickDecoding::CellCentre {
         return plain;
     }
-    match rope_pixel_in_cell(mask, grid, d.pick) {
+    match rope_pixel_in_cell_nearest(mask, grid, d.pick, plain.pick()) {
         // A rope pixel's centre is inside the image and θ, length came from a valid action.
         Some(p) => Action::new(grid.image(), p, plain.theta(), plain.length_m()).unwrap_or(plain),
         None => plain,
@@ -182,6 +206,37 @@ mod tests {
             ..d
         };
         assert_eq!(decode(&grid, &off, &mask, PickDecoding::OnRope), grid.decode(&off));
+    }
+
+    #[test]
+    fn offsets_move_the_pick_along_the_rope_and_set_theta_and_length() {
+        let grid = ActionGrid::new(ImageSize::new(240, 240));
+        let mask = rope_mask(100);
+        let d = DiscreteAction {
+            pick: PickClass::from_cell(8, 5).unwrap(),
+            theta: ThetaBin::new(0).unwrap(),
+            length: LengthBin::new(3).unwrap(),
+        };
+        // Cell (8, 5) spans x 60..72, y 96..108: the offsets put the pick at (70.8, 100.8), whose
+        // nearest rope pixel (rows 100..=102) is centred at (70.5, 100.5).
+        let offsets = BinOffsets {
+            pick_dx: 0.4,
+            pick_dy: -0.1,
+            theta: 0.25,
+            length: -0.5,
+        };
+        let on = decode_with_offsets(&grid, &d, &offsets, &mask, PickDecoding::OnRope);
+        assert_eq!(on.pick(), PixelPoint::new(70.5, 100.5));
+        let plain = grid.decode_with_offsets(&d, &offsets);
+        assert_eq!((on.theta(), on.length_m()), (plain.theta(), plain.length_m()));
+        assert_ne!(on.theta(), grid.decode(&d).theta());
+        let centre = decode_with_offsets(&grid, &d, &offsets, &mask, PickDecoding::CellCentre);
+        assert_eq!(centre, plain);
+        // Zero offsets are the plain on-rope decoding.
+        assert_eq!(
+            decode_with_offsets(&grid, &d, &BinOffsets::default(), &mask, PickDecoding::OnRope),
+            decode(&grid, &d, &mask, PickDecoding::OnRope)
+        );
     }
 
     #[test]

@@ -252,26 +252,31 @@ pub(super) fn ingest(dir: &Path, config: &Config, progress: bool, ctx: &JobConte
 
 /// The next model's stream preset and input size: the parent's to fine-tune (its weights only fit
 /// that shape), else `--model` or `[train]` (with `[train] input_size` where set).
-fn next_model(state: &RoundState, config: &Config) -> Result<(String, Option<u32>)> {
+/// The next model's preset, input side and bin offsets where they are not `[train]`'s: a
+/// fine-tuned model keeps its parent's shape, a retrained one takes the round's knobs.
+fn next_model(state: &RoundState, config: &Config) -> Result<(String, Option<u32>, Option<bool>)> {
     let t = &state.plan.options.train;
     Ok(match t.mode {
         TrainMode::FineTune => {
             let parent = InverseModel::load(Path::new(&state.plan.parent_model_dir))?;
-            (parent.card().model.name.clone(), Some(parent.card().model.input_size))
+            let model = &parent.card().model;
+            (model.name.clone(), Some(model.input_size), Some(model.bin_offsets))
         }
         TrainMode::Retrain => (
             t.knobs.model.clone().unwrap_or_else(|| config.train.model.clone()),
             None,
+            t.knobs.bin_offsets,
         ),
     })
 }
 
 /// The shard set of the round's output snapshot, at the next model's input size.
 pub(super) fn shard(state: &RoundState, config: &Config, ingested: &Ingested, ctx: &JobContext) -> Result<Sharded> {
-    let (preset, input_size) = next_model(state, config)?;
+    let (preset, input_size, bin_offsets) = next_model(state, config)?;
     let overrides = TrainOverrides {
         knobs: TrainKnobs {
             model: Some(preset),
+            bin_offsets,
             ..TrainKnobs::default()
         },
         input_size,
@@ -318,10 +323,11 @@ pub(super) fn train(
         TrainMode::FineTune => Some(Path::new(&plan.parent_model_dir).join(ropeline_train::card::WEIGHTS_FILE)),
         TrainMode::Retrain => None,
     };
-    let (preset, input_size) = next_model(state, config)?;
+    let (preset, input_size, bin_offsets) = next_model(state, config)?;
     let overrides = TrainOverrides {
         knobs: TrainKnobs {
             model: Some(preset),
+            bin_offsets,
             ..t.knobs.clone()
         },
         init_weights,

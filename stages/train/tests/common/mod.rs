@@ -32,7 +32,18 @@ pub fn tiny_model() -> ModelConfig {
         convs: vec![c(16, 5, 2, 2), c(32, 3, 2, 1)],
         feature_dim: 64,
         hidden_dim: 64,
+        bin_offsets: false,
     }
+}
+
+/// The synthetic task's actions off their bins' centres, by a rule of the class: the pick ±0.35
+/// of a cell by the parity of its column (x) and row (y), θ +0.3 of a bin for the directions 0
+/// and 18 and -0.3 for 9 and 27, the length +0.4 of a bin in bin 2 and -0.4 in bin 7.
+pub fn class_rule_offsets(row: u32, col: u32, theta_bin: u32, length_bin: u32) -> [f64; 4] {
+    let parity = |v: u32| if v.is_multiple_of(2) { 0.35 } else { -0.35 };
+    let theta = if theta_bin.is_multiple_of(18) { 0.3 } else { -0.3 };
+    let length = if length_bin == 2 { 0.4 } else { -0.4 };
+    [parity(col), parity(row), theta, length]
 }
 
 fn draw(center: (f64, f64)) -> Vec<u8> {
@@ -54,6 +65,12 @@ fn draw(center: (f64, f64)) -> Vec<u8> {
 
 /// Writes `n` transitions (every 10th episode of 5 transitions in validation) into a new store.
 pub fn synthetic_store(root: &Path, n: usize, seed: u64) -> Store {
+    synthetic_store_with(root, n, seed, false)
+}
+
+/// [`synthetic_store`], with every action at the centres of its bins or, with `off_centre`, at
+/// [`class_rule_offsets`] inside them.
+pub fn synthetic_store_with(root: &Path, n: usize, seed: u64, off_centre: bool) -> Store {
     let store = Store::init(root.to_str().unwrap()).unwrap();
     let grid = ActionGrid::new(ImageSize::new(SIDE, SIDE));
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -64,11 +81,16 @@ pub fn synthetic_store(root: &Path, n: usize, seed: u64) -> Store {
         let split = if episode % 10 == 9 { "val" } else { "train" };
         // Picks on a 5×5 subset of cells, four directions, two lengths: learnable in seconds.
         let (row, col) = (4 + 3 * rng.random_range(0..5u32), 4 + 3 * rng.random_range(0..5u32));
-        let pick = PixelPoint::new((f64::from(col) + 0.5) * cell, (f64::from(row) + 0.5) * cell);
         let theta_bin = 9 * rng.random_range(0..4u32);
-        let theta = (f64::from(theta_bin) + 0.5) * TAU / f64::from(THETA_BINS);
         let length_bin = [2u32, 7][rng.random_range(0..2usize)];
-        let length = 0.01 + (f64::from(length_bin) + 0.5) * 0.14 / f64::from(LENGTH_BINS);
+        let [dx, dy, dt, dl] = if off_centre {
+            class_rule_offsets(row, col, theta_bin, length_bin)
+        } else {
+            [0.0; 4]
+        };
+        let pick = PixelPoint::new((f64::from(col) + 0.5 + dx) * cell, (f64::from(row) + 0.5 + dy) * cell);
+        let theta = (f64::from(theta_bin) + 0.5 + dt) * TAU / f64::from(THETA_BINS);
+        let length = 0.01 + (f64::from(length_bin) + 0.5 + dl) * 0.14 / f64::from(LENGTH_BINS);
         // Table +y is image up, so the image's y grows against sin θ.
         let drop = (
             pick.x + length * PX_PER_M * theta.cos(),
@@ -154,7 +176,12 @@ pub fn synthetic_store(root: &Path, n: usize, seed: u64) -> Store {
 
 /// The synthetic store sharded at the tiny model's input size.
 pub fn synthetic_shards(dir: &Path, n: usize, seed: u64) -> ShardSet {
-    let store = synthetic_store(&dir.join("store"), n, seed);
+    synthetic_shards_with(dir, n, seed, false)
+}
+
+/// [`synthetic_shards`] of [`synthetic_store_with`].
+pub fn synthetic_shards_with(dir: &Path, n: usize, seed: u64, off_centre: bool) -> ShardSet {
+    let store = synthetic_store_with(&dir.join("store"), n, seed, off_centre);
     let snap = store.latest_snapshot().unwrap();
     let cfg = ShardConfig {
         input_size: 32,
