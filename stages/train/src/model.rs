@@ -278,6 +278,16 @@ impl Stream {
     }
 }
 
+/// Each row's argmax over `classes` logits as a one-hot row.
+fn argmax_one_hot(logits: &Tensor<2>, classes: u32) -> Tensor<2> {
+    logits
+        .clone()
+        .argmax(1)
+        .squeeze_dim::<1>(1)
+        .one_hot::<2>(classes as usize)
+        .float()
+}
+
 /// burn's pool as the stack runs it: 3×3, stride 2, no padding, floor.
 fn is_alexnet_pool(pool: &MaxPool2d) -> bool {
     pool.kernel_size == [3, 3]
@@ -552,27 +562,12 @@ impl InverseNet {
     pub fn forward_chained(&self, before: Tensor<4>, after: Tensor<4>) -> Logits {
         let joint = self.joint_features(before, after);
         let pick = self.pick_logits(joint.clone());
-        let pick_oh = pick
-            .clone()
-            .argmax(1)
-            .squeeze_dim::<1>(1)
-            .one_hot::<2>(PICK_CLASSES as usize)
-            .float();
+        let pick_oh = argmax_one_hot(&pick, PICK_CLASSES);
         let theta = self.theta_logits(joint.clone(), pick_oh.clone());
-        let theta_oh = theta
-            .clone()
-            .argmax(1)
-            .squeeze_dim::<1>(1)
-            .one_hot::<2>(THETA_BINS as usize)
-            .float();
+        let theta_oh = argmax_one_hot(&theta, THETA_BINS);
         let length = self.length_logits(joint.clone(), pick_oh.clone(), theta_oh.clone());
         let offsets = if self.has_offsets() {
-            let length_oh = length
-                .clone()
-                .argmax(1)
-                .squeeze_dim::<1>(1)
-                .one_hot::<2>(LENGTH_BINS as usize)
-                .float();
+            let length_oh = argmax_one_hot(&length, LENGTH_BINS);
             self.class_offsets(joint, pick_oh, theta_oh, length_oh)
         } else {
             None
