@@ -72,7 +72,7 @@ shard: release
 
 # Builds the shards if they are missing; resumes a killed run; `MINUTES=30` bounds a scheduled slot.
 train: release
-	$(BIN) --store $(STORE) train --model-dir $(MODEL) $(if $(MINUTES),--max-minutes $(MINUTES)) $(if $(OFFSETS),--bin-offsets)
+	$(if $(GRID),ROPELINE_SHARD_PICK_GRID=$(GRID)) $(BIN) --store $(STORE) train --model-dir $(MODEL) $(if $(MINUTES),--max-minutes $(MINUTES)) $(if $(OFFSETS),--bin-offsets)
 
 # The paper's evaluation: starts the simulator's robot nodes itself, writes the report (HTML, PNG
 # figures, report.json) into OUT (default data/generated/eval; `make eval OUT=<dir>`).

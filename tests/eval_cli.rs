@@ -202,6 +202,21 @@ fn eval_runs_every_method_and_writes_the_report() {
         .unwrap()
         .count();
     assert_eq!(kept, 3);
+    // Without a store to keep the record in, the evaluation stops before it runs anything.
+    let missing = dir.path().join("no-store");
+    let elsewhere = dir.path().join("eval-no-store");
+    let mut no_store = args.to_vec();
+    let (missing, elsewhere) = (missing.to_str().unwrap(), elsewhere.to_str().unwrap());
+    no_store[1] = missing;
+    no_store[6] = elsewhere;
+    let failed = ropeline(&no_store).output().unwrap();
+    let stderr = String::from_utf8_lossy(&failed.stderr);
+    assert!(!failed.status.success() && stderr.contains("pass --store"), "{stderr}");
+    assert!(!Path::new(elsewhere).join("report.json").exists());
+    assert!(
+        !Path::new(elsewhere).join("runs").exists(),
+        "it ran before checking the store"
+    );
 }
 
 #[test]

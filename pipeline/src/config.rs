@@ -41,6 +41,11 @@ pub struct ShardSection {
     /// fixed validation set while active data joins training.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub val_sources: Option<Vec<ropeline_schemas::Source>>,
+    /// What the pick classes are cells of: `"image"` (the paper's grid over the whole image) or
+    /// `"workspace"` (over where this snapshot's picks lie, rows aligned on the reset rope); see
+    /// `ropeline_shard::PickGrid`. The model trained on the shards records the region.
+    #[serde(skip_serializing_if = "ropeline_shard::PickGrid::is_image")]
+    pub pick_grid: ropeline_shard::PickGrid,
 }
 
 impl Default for ShardSection {
@@ -52,6 +57,7 @@ impl Default for ShardSection {
             seed: d.seed,
             random_subset: None,
             val_sources: None,
+            pick_grid: d.pick_grid,
         }
     }
 }
@@ -65,6 +71,7 @@ impl ShardSection {
             seed: self.seed,
             random_subset: self.random_subset,
             val_sources: self.val_sources.clone(),
+            pick_grid: self.pick_grid,
             ..ropeline_shard::ShardConfig::default()
         }
     }

@@ -3,8 +3,9 @@
 //! An action picks the rope at a pixel of the camera image, lifts it, and drops it at the point
 //! reached by moving `length` metres on the table in direction `theta` (radians, counter-clockwise
 //! from the table's +x axis, see [`TablePoint`](crate::geometry::TablePoint)). The inverse model
-//! predicts it as three classifications: the pick on a 20×20 grid over the image (400 classes),
-//! θ in 36 uniform bins over [0, 2π), and the length in 10 uniform bins over [0.01, 0.15] m.
+//! predicts it as three classifications: the pick on a 20×20 grid (400 classes) over the image or
+//! over a [`PickRegion`] of it, θ in 36 uniform bins over [0, 2π), and the length in 10 uniform
+//! bins over [0.01, 0.15] m.
 //!
 //! Continuous and discretised actions are different types, so that a bin index is never mistaken
 //! for a pixel or an angle. Out-of-range values are errors, never clamped.
@@ -24,7 +25,7 @@ use crate::geometry::{ImageSize, PixelPoint};
 /// Version of the action space and its discretisation.
 pub const ACTION_SPACE_VERSION: u32 = 1;
 
-/// Pick grid: cells per image side.
+/// Pick grid: cells per side of the pick region (the whole image unless a [`PickRegion`] says).
 pub const PICK_GRID: u32 = 20;
 /// Number of pick classes (`PICK_GRID²`).
 pub const PICK_CLASSES: u32 = PICK_GRID * PICK_GRID;
@@ -51,6 +52,10 @@ pub enum ActionError {
     ThetaBinOutOfRange(u32),
     #[error("length bin {0} is outside 0..10")]
     LengthBinOutOfRange(u32),
+    #[error(
+        "pick region {0:?} is not [x0, y0, x1, y1] with 0 <= x0 < x1 <= 1 and 0 <= y0 < y1 <= 1 (fractions of the image)"
+    )]
+    BadPickRegion([f64; 4]),
 }
 
 /// A continuous pick-and-place action, validated on construction.
@@ -218,18 +223,108 @@ impl BinOffsets {
     }
 }
 
-/// The discretisation of actions for one camera image size.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+/// The part of the image the pick grid covers, in fractions of the image's width and height (so
+/// one region serves every image size): `x0 ≤ x < x1`, `y0 ≤ y < y1`, within [0, 1]. The paper's
+/// grid covers the whole image; a region over the workspace the rope can reach gives smaller cells
+/// for the same 400 classes. Picks outside the region belong to its nearest edge cell.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "[f64; 4]", into = "[f64; 4]")]
+pub struct PickRegion {
+    x0: f64,
+    y0: f64,
+    x1: f64,
+    y1: f64,
+}
+
+impl PickRegion {
+    /// The paper's grid: the whole image.
+    pub const WHOLE_IMAGE: PickRegion = PickRegion {
+        x0: 0.0,
+        y0: 0.0,
+        x1: 1.0,
+        y1: 1.0,
+    };
+
+    /// The region `[x0, x1) × [y0, y1)`, fractions of the image; errors unless
+    /// `0 ≤ x0 < x1 ≤ 1` and `0 ≤ y0 < y1 ≤ 1`.
+    pub fn new(x0: f64, y0: f64, x1: f64, y1: f64) -> Result<Self, ActionError> {
+        let ordered = |a: f64, b: f64| a.is_finite() && b.is_finite() && 0.0 <= a && a < b && b <= 1.0;
+        if !(ordered(x0, x1) && ordered(y0, y1)) {
+            return Err(ActionError::BadPickRegion([x0, y0, x1, y1]));
+        }
+        Ok(Self { x0, y0, x1, y1 })
+    }
+
+    /// `[x0, y0, x1, y1]`.
+    pub fn to_array(self) -> [f64; 4] {
+        [self.x0, self.y0, self.x1, self.y1]
+    }
+
+    pub fn is_whole_image(&self) -> bool {
+        *self == Self::WHOLE_IMAGE
+    }
+
+    /// The region in pixels of `image`: `(left, top, width, height)`.
+    fn in_pixels(&self, image: ImageSize) -> (f64, f64, f64, f64) {
+        let (w, h) = (f64::from(image.width), f64::from(image.height));
+        (
+            self.x0 * w,
+            self.y0 * h,
+            (self.x1 - self.x0) * w,
+            (self.y1 - self.y0) * h,
+        )
+    }
+}
+
+impl Default for PickRegion {
+    fn default() -> Self {
+        Self::WHOLE_IMAGE
+    }
+}
+
+impl TryFrom<[f64; 4]> for PickRegion {
+    type Error = ActionError;
+
+    fn try_from(v: [f64; 4]) -> Result<Self, Self::Error> {
+        Self::new(v[0], v[1], v[2], v[3])
+    }
+}
+
+impl From<PickRegion> for [f64; 4] {
+    fn from(r: PickRegion) -> Self {
+        r.to_array()
+    }
+}
+
+/// The discretisation of actions for one camera image size: the pick grid over a [`PickRegion`]
+/// of the image (the whole image unless [`Self::with_region`] says otherwise), θ and the length in
+/// uniform bins.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ActionGrid {
     image: ImageSize,
+    #[serde(default)]
+    region: PickRegion,
 }
 
 const THETA_BIN_WIDTH: f64 = TAU / THETA_BINS as f64;
 const LENGTH_BIN_WIDTH: f64 = (MAX_LENGTH_M - MIN_LENGTH_M) / LENGTH_BINS as f64;
 
 impl ActionGrid {
+    /// The paper's discretisation: the pick grid over the whole image.
     pub fn new(image: ImageSize) -> Self {
-        Self { image }
+        Self {
+            image,
+            region: PickRegion::WHOLE_IMAGE,
+        }
+    }
+
+    /// The same discretisation with the pick grid over `region`.
+    pub fn with_region(self, region: PickRegion) -> Self {
+        Self { region, ..self }
+    }
+
+    pub fn region(&self) -> PickRegion {
+        self.region
     }
 
     pub fn image(&self) -> ImageSize {
@@ -292,11 +387,10 @@ impl ActionGrid {
         }
     }
 
-    fn cell_size(&self) -> (f64, f64) {
-        (
-            f64::from(self.image.width) / f64::from(PICK_GRID),
-            f64::from(self.image.height) / f64::from(PICK_GRID),
-        )
+    /// A pick cell's width and height, pixels.
+    pub fn cell_size(&self) -> (f64, f64) {
+        let (_, _, w, h) = self.region.in_pixels(self.image);
+        (w / f64::from(PICK_GRID), h / f64::from(PICK_GRID))
     }
 
     pub fn pick_class(&self, p: PixelPoint) -> Result<PickClass, ActionError> {
@@ -307,19 +401,25 @@ impl ActionGrid {
                 image: self.image,
             });
         }
-        let col = cell_of(p.x, self.image.width);
-        let row = cell_of(p.y, self.image.height);
-        PickClass::from_cell(row, col)
+        let (left, top, _, _) = self.region.in_pixels(self.image);
+        let (cw, ch) = self.cell_size();
+        PickClass::from_cell(cell_of(p.y - top, ch), cell_of(p.x - left, cw))
     }
 
     pub fn pick_cell_centre(&self, c: PickClass) -> PixelPoint {
+        let (left, top, _, _) = self.region.in_pixels(self.image);
         let (cw, ch) = self.cell_size();
-        PixelPoint::new((f64::from(c.col()) + 0.5) * cw, (f64::from(c.row()) + 0.5) * ch)
+        PixelPoint::new(
+            left + (f64::from(c.col()) + 0.5) * cw,
+            top + (f64::from(c.row()) + 0.5) * ch,
+        )
     }
 }
 
-fn cell_of(coord: f64, extent: u32) -> u32 {
-    ((coord * f64::from(PICK_GRID) / f64::from(extent)).floor() as u32).min(PICK_GRID - 1)
+/// The cell `offset` (pixels from the region's edge) falls in, cells of `cell` pixels; offsets
+/// outside the region go to its edge cells.
+fn cell_of(offset: f64, cell: f64) -> u32 {
+    (offset / cell).floor().clamp(0.0, f64::from(PICK_GRID - 1)) as u32
 }
 
 pub fn theta_bin(theta: f64) -> Result<ThetaBin, ActionError> {
@@ -347,15 +447,30 @@ mod tests {
         (20u32..1000, 20u32..1000).prop_map(|(w, h)| ImageSize::new(w, h))
     }
 
+    /// The whole image's grid half the time, a grid over a random region the other half.
+    fn grids() -> impl Strategy<Value = ActionGrid> {
+        let region = (0.0f64..0.4, 0.0f64..0.4, 0.6f64..=1.0, 0.6f64..=1.0)
+            .prop_map(|(x0, y0, x1, y1)| PickRegion::new(x0, y0, x1, y1).unwrap());
+        let region = prop_oneof![Just(PickRegion::WHOLE_IMAGE), region];
+        (image_sizes(), region).prop_map(|(size, r)| ActionGrid::new(size).with_region(r))
+    }
+
+    /// Whether `p` lies inside `grid`'s pick region.
+    fn in_region(grid: &ActionGrid, p: PixelPoint) -> bool {
+        let [x0, y0, x1, y1] = grid.region().to_array();
+        let (w, h) = (f64::from(grid.image().width), f64::from(grid.image().height));
+        (x0 * w..x1 * w).contains(&p.x) && (y0 * h..y1 * h).contains(&p.y)
+    }
+
     proptest! {
         #[test]
         fn decode_of_encode_lands_in_the_same_bins(
-            size in image_sizes(),
+            grid in grids(),
             fx in 0.0f64..1.0, fy in 0.0f64..1.0,
             theta in 0.0f64..TAU,
             length in MIN_LENGTH_M..=MAX_LENGTH_M,
         ) {
-            let grid = ActionGrid::new(size);
+            let size = grid.image();
             let pick = PixelPoint::new(fx * f64::from(size.width), fy * f64::from(size.height));
             prop_assume!(size.contains(pick));
             let a = Action::new(size, pick, theta, length).unwrap();
@@ -365,13 +480,20 @@ mod tests {
             // The bin centre is within half a bin of the original.
             prop_assert!((back.theta() - a.theta()).abs() <= THETA_BIN_WIDTH / 2.0 + 1e-12);
             prop_assert!((back.length_m() - a.length_m()).abs() <= LENGTH_BIN_WIDTH / 2.0 + 1e-12);
-            let cw = f64::from(size.width) / f64::from(PICK_GRID);
-            prop_assert!((back.pick().x - a.pick().x).abs() <= cw / 2.0 + 1e-9);
+            // Inside the region the cell's centre is within half a cell; outside, the pick went
+            // to the nearest edge cell.
+            let (cw, ch) = grid.cell_size();
+            if in_region(&grid, a.pick()) {
+                prop_assert!((back.pick().x - a.pick().x).abs() <= cw / 2.0 + 1e-9);
+                prop_assert!((back.pick().y - a.pick().y).abs() <= ch / 2.0 + 1e-9);
+            } else {
+                let edge = |c: u32| c == 0 || c == PICK_GRID - 1;
+                prop_assert!(edge(d.pick.row()) || edge(d.pick.col()), "{:?} not at an edge", d.pick);
+            }
         }
 
         #[test]
-        fn bin_centres_round_trip_exactly(size in image_sizes(), p in 0u32..400, t in 0u32..36, l in 0u32..10) {
-            let grid = ActionGrid::new(size);
+        fn bin_centres_round_trip_exactly(grid in grids(), p in 0u32..400, t in 0u32..36, l in 0u32..10) {
             let d = DiscreteAction {
                 pick: PickClass::new(p).unwrap(),
                 theta: ThetaBin::new(t).unwrap(),
@@ -384,14 +506,14 @@ mod tests {
 
         #[test]
         fn offsets_give_back_the_action(
-            size in image_sizes(),
+            grid in grids(),
             fx in 0.0f64..1.0, fy in 0.0f64..1.0,
             theta in 0.0f64..TAU,
             length in MIN_LENGTH_M..=MAX_LENGTH_M,
         ) {
-            let grid = ActionGrid::new(size);
+            let size = grid.image();
             let pick = PixelPoint::new(fx * f64::from(size.width), fy * f64::from(size.height));
-            prop_assume!(size.contains(pick));
+            prop_assume!(size.contains(pick) && in_region(&grid, pick));
             let a = Action::new(size, pick, theta, length).unwrap();
             let d = grid.encode(&a).unwrap();
             let o = grid.offsets(&a, &d);
@@ -409,10 +531,11 @@ mod tests {
 
         #[test]
         fn offsets_never_leave_the_image_or_the_ranges(
+            grid in grids(),
             p in 0u32..400, t in 0u32..36, l in 0u32..10,
             dx in -3.0f32..3.0, dy in -3.0f32..3.0, dt in -3.0f32..3.0, dl in -3.0f32..3.0,
         ) {
-            let grid = ActionGrid::new(IMG);
+            let img = grid.image();
             let d = DiscreteAction {
                 pick: PickClass::new(p).unwrap(),
                 theta: ThetaBin::new(t).unwrap(),
@@ -420,7 +543,7 @@ mod tests {
             };
             let o = BinOffsets { pick_dx: dx, pick_dy: dy, theta: dt, length: dl };
             let a = grid.decode_with_offsets(&d, &o);
-            prop_assert!(Action::new(IMG, a.pick(), a.theta(), a.length_m()).is_ok(), "{:?}", a);
+            prop_assert!(Action::new(img, a.pick(), a.theta(), a.length_m()).is_ok(), "{:?}", a);
             // Clamped offsets keep the pick in its own cell (or on its far edge).
             let cell = grid.pick_class(a.pick()).unwrap();
             prop_assert!(cell.cell_distance(d.pick) <= 1);
@@ -474,6 +597,49 @@ mod tests {
             BinOffsets::clamped([f32::NAN, 2.0, -2.0, 0.25]).to_array(),
             [0.0, 0.5, -0.5, 0.25]
         );
+    }
+
+    #[test]
+    fn a_region_grid_puts_its_cells_inside_the_region() {
+        // The pick grid over x in [0, 0.8), y in [0.125, 0.875) of a 240 x 240 image: cells of
+        // 9.6 x 9 px starting at (0, 30); the image's centre line y = 120 is row 10's centre.
+        let region = PickRegion::new(0.0, 0.125, 0.8, 0.875).unwrap();
+        let grid = ActionGrid::new(IMG).with_region(region);
+        assert_eq!(grid.cell_size(), (9.6, 9.0));
+        let c = grid.pick_class(PixelPoint::new(100.0, 120.0)).unwrap();
+        assert_eq!((c.row(), c.col()), (10, 10));
+        assert_eq!(
+            grid.pick_cell_centre(PickClass::from_cell(10, 0).unwrap()),
+            PixelPoint::new(4.8, 124.5)
+        );
+        // Picks beyond the region, still inside the image, go to the nearest edge cell.
+        let far = grid.pick_class(PixelPoint::new(239.0, 2.0)).unwrap();
+        assert_eq!((far.row(), far.col()), (0, PICK_GRID - 1));
+        assert!(grid.pick_class(PixelPoint::new(240.0, 100.0)).is_err());
+        // Without a region it is the paper's grid.
+        assert_eq!(ActionGrid::new(IMG).cell_size(), (12.0, 12.0));
+        assert!(ActionGrid::new(IMG).region().is_whole_image());
+    }
+
+    #[test]
+    fn pick_regions_are_validated_and_serialise_as_four_fractions() {
+        for bad in [
+            [0.5, 0.0, 0.5, 1.0],
+            [-0.1, 0.0, 1.0, 1.0],
+            [0.0, 0.0, 1.1, 1.0],
+            [0.0, 0.6, 1.0, 0.4],
+            [f64::NAN, 0.0, 1.0, 1.0],
+        ] {
+            assert!(PickRegion::try_from(bad).is_err(), "{bad:?} accepted");
+            assert!(serde_json::from_str::<PickRegion>(&serde_json::to_string(&bad).unwrap()).is_err());
+        }
+        let r = PickRegion::new(0.0, 0.125, 0.8, 0.875).unwrap();
+        let json = serde_json::to_string(&r).unwrap();
+        assert_eq!(json, "[0.0,0.125,0.8,0.875]");
+        assert_eq!(serde_json::from_str::<PickRegion>(&json).unwrap(), r);
+        // A grid serialised before regions existed reads as the whole image.
+        let old: ActionGrid = serde_json::from_str(r#"{"image":{"width":240,"height":240}}"#).unwrap();
+        assert_eq!(old, ActionGrid::new(IMG));
     }
 
     #[test]

@@ -15,7 +15,9 @@ pub mod rows;
 pub mod seeded;
 pub mod tables;
 
-pub use action::{Action, ActionError, ActionGrid, BinOffsets, DiscreteAction, LengthBin, PickClass, ThetaBin};
+pub use action::{
+    Action, ActionError, ActionGrid, BinOffsets, DiscreteAction, LengthBin, PickClass, PickRegion, ThetaBin,
+};
 pub use calibration::{CalibrationError, CameraCalibration};
 pub use geometry::{ImageSize, PixelPoint, TablePoint};
 pub use tables::{Source, Split, Table};

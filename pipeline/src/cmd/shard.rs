@@ -1,5 +1,5 @@
 //! `ropeline shard [--input-size N] [--samples-per-shard N] [--seed N] [--sources random,active]
-//! [--exclude-flagged] [--shard-dir DIR] [--snapshot N]`: flags into a [`ShardJob`]
+//! [--exclude-flagged] [--pick-grid image|workspace] [--shard-dir DIR] [--snapshot N]`: flags into a [`ShardJob`]
 //! (`crate::jobs::shard`).
 
 use std::path::PathBuf;
@@ -27,6 +27,10 @@ pub struct Args {
     /// Drop transitions with a quality flag (by default they are kept, as in the paper).
     #[arg(long)]
     pub exclude_flagged: bool,
+    /// What the pick classes are cells of: image (the paper's grid) or workspace (where the
+    /// snapshot's picks lie; default: `[shard] pick_grid`).
+    #[arg(long)]
+    pub pick_grid: Option<ropeline_shard::PickGrid>,
     /// Where shard sets live (default: `<store root>/_shards` for a local store).
     #[arg(long)]
     pub shard_dir: Option<PathBuf>,
@@ -49,6 +53,9 @@ impl Args {
         }
         cfg.sources = parse_sources(&self.sources)?;
         cfg.exclude_flagged = self.exclude_flagged;
+        if let Some(g) = self.pick_grid {
+            cfg.pick_grid = g;
+        }
         Ok(ShardJob {
             config: cfg,
             shard_dir: self.shard_dir.clone(),

@@ -101,7 +101,8 @@ impl Learned {
                 // Closed loop: no hedging against perturbed copies (that is for open-loop replay).
                 knot: KnotPlanConfig::closed_loop(),
             },
-            discretised: Discretised::ALL.map(|parts| DiscretisedReplay::model(decoding, parts)),
+            discretised: Discretised::ALL
+                .map(|parts| DiscretisedReplay::model(decoding, parts, self.model.card().model.pick_region)),
             other_classes: Vec::new(),
             decoding,
         }

@@ -88,6 +88,16 @@ fn describe(out: &BuildOutcome, seconds: f64, ctx: &JobContext) {
             m.input_size
         ));
     }
+    if !m.pick_region.is_whole_image() {
+        let [x0, y0, x1, y1] = m.pick_region.to_array();
+        ctx.say(format!(
+            "  pick grid over the workspace: x {:.1}%..{:.1}%, y {:.1}%..{:.1}% of the image",
+            100.0 * x0,
+            100.0 * x1,
+            100.0 * y0,
+            100.0 * y1
+        ));
+    }
     ctx.say(format!(
         "  skipped {} transitions (missing or undecodable frames); filtered out {} of other sources, {} flagged",
         m.skipped.len(),

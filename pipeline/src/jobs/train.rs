@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use ropeline_index::{Filter, KnnIndex};
-use ropeline_schemas::{ActionGrid, DiscreteAction, Split};
+use ropeline_schemas::{ActionGrid, DiscreteAction, PickRegion, Split};
 use ropeline_shard::{ReadOptions, ShardConfig, ShardSet};
 use ropeline_store::Store;
 use ropeline_train::metrics::{AccuracyCounter, majority_class, uniform_chance};
@@ -177,7 +177,7 @@ fn add_baselines(store: &Store, set: &ShardSet, card: &mut Card) -> Result<()> {
     let index = ropeline_index::build(&snap).context("building the nearest-neighbour baseline's index")?;
     card.baselines.insert(
         "nearest_neighbour".into(),
-        nearest_neighbour_accuracy(&index, &train, &val)?,
+        nearest_neighbour_accuracy(&index, &train, &val, set.manifest().pick_region)?,
     );
     let val_truth: Vec<DiscreteAction> = val.iter().map(|(_, l)| *l).collect();
     let train_truth: Vec<DiscreteAction> = train.iter().map(|(_, l)| *l).collect();
@@ -188,11 +188,13 @@ fn add_baselines(store: &Store, set: &ShardSet, card: &mut Card) -> Result<()> {
     Ok(())
 }
 
-/// For each validation pair, the action of the nearest training pair in thumbnail space.
+/// For each validation pair, the action of the nearest training pair in thumbnail space, in the
+/// classes of the set's pick grid (over `region`).
 fn nearest_neighbour_accuracy(
     index: &KnnIndex,
     train: &[(String, DiscreteAction)],
     val: &[(String, DiscreteAction)],
+    region: PickRegion,
 ) -> Result<Accuracy> {
     let position: HashMap<&str, usize> = index
         .entries()
@@ -223,7 +225,7 @@ fn nearest_neighbour_accuracy(
         };
         let e = &index.entries()[n.index];
         let action = e.action().context("a recorded action of the index")?;
-        let grid = ActionGrid::new(ropeline_schemas::ImageSize::new(e.image_width, e.image_height));
+        let grid = ActionGrid::new(ropeline_schemas::ImageSize::new(e.image_width, e.image_height)).with_region(region);
         counter.add(&grid.encode(&action)?, truth);
     }
     Ok(counter.finish())

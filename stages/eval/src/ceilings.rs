@@ -22,7 +22,7 @@ use std::f64::consts::TAU;
 
 use ropeline_schemas::action::{LENGTH_BINS, MAX_LENGTH_M, MIN_LENGTH_M, PICK_GRID, THETA_BINS};
 use ropeline_schemas::policy::PolicyError;
-use ropeline_schemas::{Action, ActionError, ActionGrid, ImageSize, PixelPoint};
+use ropeline_schemas::{Action, ActionError, ActionGrid, ImageSize, PickRegion, PixelPoint};
 use ropeline_sim::RopeWorld;
 use ropeline_vision::RopeMask;
 use ropeline_vision::on_rope::{PickDecoding, decode};
@@ -209,19 +209,24 @@ impl Classes {
 pub struct DiscretisedReplay {
     pub decoding: PickDecoding,
     pub parts: Discretised,
-    /// `None`: the model's classes, through the model's own `ActionGrid` and decoding.
+    /// `None`: the model's classes, through the model's own `ActionGrid` (over `region`) and
+    /// decoding.
     pub classes: Option<Classes>,
+    /// The part of the image the model's pick grid covers (unused with other `classes`, whose
+    /// grid covers the whole image).
+    pub region: PickRegion,
     /// The report name: the part's, with `@C/T/L` for other classes.
     pub name: String,
 }
 
 impl DiscretisedReplay {
-    /// Through the model's classes.
-    pub fn model(decoding: PickDecoding, parts: Discretised) -> Self {
+    /// Through the model's classes, its pick grid over `region`.
+    pub fn model(decoding: PickDecoding, parts: Discretised, region: PickRegion) -> Self {
         Self {
             decoding,
             parts,
             classes: None,
+            region,
             name: parts.name().to_owned(),
         }
     }
@@ -238,6 +243,7 @@ impl DiscretisedReplay {
             decoding,
             parts,
             classes,
+            region: PickRegion::WHOLE_IMAGE,
             name: name.to_owned(),
         })
     }
@@ -259,7 +265,7 @@ impl Ceiling for DiscretisedReplay {
                 .quantise(action, view.current.size, view.mask, self.decoding)
                 .map_err(|e| fail("quantising", e))?,
             None => {
-                let grid = ActionGrid::new(view.current.size);
+                let grid = ActionGrid::new(view.current.size).with_region(self.region);
                 let classes = grid.encode(action).map_err(|e| fail("encoding", e))?;
                 decode(&grid, &classes, view.mask, self.decoding)
             }
@@ -338,7 +344,7 @@ mod tests {
         assert_eq!(Replay.act(&demo, &view(1)).unwrap(), None);
         // Through the classes: the pick moves to the rope pixel of its cell nearest the centre,
         // the direction and length to their bins' centres.
-        let replay = |parts| DiscretisedReplay::model(PickDecoding::OnRope, parts);
+        let replay = |parts| DiscretisedReplay::model(PickDecoding::OnRope, parts, PickRegion::WHOLE_IMAGE);
         let decoded = replay(Discretised::All).act(&demo, &view(0)).unwrap().unwrap();
         assert_eq!(decoded.pick(), PixelPoint::new(65.5, 101.5));
         assert!((decoded.theta() - action.theta()).abs() < std::f64::consts::TAU / 36.0);
@@ -363,10 +369,18 @@ mod tests {
         assert_eq!(replay(Discretised::Length).act(&demo, &view(1)).unwrap(), None);
         let names: Vec<&str> = Discretised::ALL.iter().map(|d| d.name()).collect();
         assert!(names.iter().all(|n| CEILINGS.contains(n)), "{names:?}");
-        let centre = DiscretisedReplay::model(PickDecoding::CellCentre, Discretised::All);
+        let centre = DiscretisedReplay::model(PickDecoding::CellCentre, Discretised::All, PickRegion::WHOLE_IMAGE);
         assert_eq!(
             centre.act(&demo, &view(0)).unwrap().unwrap().pick(),
             PixelPoint::new(66.0, 102.0)
+        );
+        // Through a model's grid over a region: the cells are the region's (here 6 x 6 px from
+        // (0, 60)), so the cell centre moves.
+        let region = PickRegion::new(0.0, 0.25, 0.5, 0.75).unwrap();
+        let on_region = DiscretisedReplay::model(PickDecoding::CellCentre, Discretised::All, region);
+        assert_eq!(
+            on_region.act(&demo, &view(0)).unwrap().unwrap().pick(),
+            PixelPoint::new(69.0, 99.0)
         );
         // The oracle refuses to act without the true state.
         let oracle = Oracle {

@@ -1,8 +1,10 @@
 //! Building a shard set from a pinned store snapshot.
 //!
 //! 1. The transitions table is read by column (ids, split, source, frame ids, labels, the action's
-//!    continuous values for its [`BinOffsets`], flags) and filtered; the kept transitions are sorted by id and each split is permuted by a ChaCha8 RNG
-//!    seeded from `config.seed`, so the order depends only on the snapshot and the config.
+//!    continuous values for its [`BinOffsets`], flags) and filtered; the kept transitions are sorted
+//!    by id and each split is permuted by a ChaCha8 RNG seeded from `config.seed`, so the order
+//!    depends only on the snapshot and the config. With `pick_grid = workspace` the pick labels
+//!    and offsets are recomputed on the workspace's grid, placed from the training picks.
 //! 2. The frames table is streamed file by file, reading only `frame_id`, `width`, `height`,
 //!    `encoding` and `image`; each needed frame is decoded, resized to `input_size` and appended
 //!    to a spill file, so memory holds one store file's images at a time whatever the store size.
@@ -25,13 +27,13 @@ use rayon::prelude::*;
 use ropeline_schemas::action::{MAX_LENGTH_M, MIN_LENGTH_M};
 use ropeline_schemas::tables::TRANSITION_QUALITY_FLAGS;
 use ropeline_schemas::{
-    Action, ActionGrid, BinOffsets, DiscreteAction, ImageSize, LengthBin, PickClass, PixelPoint, Source, Split, Table,
-    ThetaBin, rows,
+    Action, ActionGrid, BinOffsets, DiscreteAction, ImageSize, LengthBin, PickClass, PickRegion, PixelPoint, Source,
+    Split, Table, ThetaBin, rows,
 };
 use ropeline_store::{FileEntry, ScanOptions, Snapshot};
 use ropeline_vision::{RESIZE_METHOD, decode_frame, resize_rgb};
 
-use crate::config::ShardConfig;
+use crate::config::{PickGrid, ShardConfig};
 use crate::error::{Result, ShardError, io};
 use crate::format::{
     FORMAT_VERSION, FilterCounts, MAGIC, MANIFEST_FILE, ShardFileEntry, ShardHeader, ShardManifest, SkippedTransition,
@@ -67,6 +69,10 @@ struct Candidate {
     round: u32,
     before: String,
     after: String,
+    /// Step of the action within its episode (0: the reset rope's first action).
+    step: u32,
+    image: ImageSize,
+    action: Action,
     label: DiscreteAction,
     offsets: BinOffsets,
 }
@@ -90,6 +96,14 @@ pub fn build(snap: &Snapshot<'_>, cfg: &ShardConfig, shards_root: &Path) -> Resu
     std::fs::create_dir(&tmp.0).map_err(io(&tmp.0))?;
 
     let (mut candidates, mut skipped, mut filtered) = read_transitions(snap, &cfg)?;
+    let pick_region = match cfg.pick_grid {
+        PickGrid::Image => PickRegion::WHOLE_IMAGE,
+        PickGrid::Workspace => {
+            let region = workspace_region(&candidates)?;
+            relabel_picks(&mut candidates, region);
+            region
+        }
+    };
     keep_subset(&mut candidates, &cfg, &mut filtered);
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let mut order: [Vec<usize>; 2] = [Vec::new(), Vec::new()];
@@ -169,6 +183,7 @@ pub fn build(snap: &Snapshot<'_>, cfg: &ShardConfig, shards_root: &Path) -> Resu
         snapshot,
         input_size: cfg.input_size,
         samples_per_shard: cfg.samples_per_shard,
+        pick_region,
         config: cfg.clone(),
         resize: RESIZE_METHOD.into(),
         train,
@@ -355,6 +370,7 @@ fn read_transitions(
 ) -> Result<(Vec<Candidate>, Vec<SkippedTransition>, FilterCounts)> {
     let mut columns: Vec<String> = [
         "transition_id",
+        "step",
         "round",
         "source",
         "split",
@@ -388,6 +404,7 @@ fn read_transitions(
             );
             let (before, after) = (strings(&b, "before_frame_id")?, strings(&b, "after_frame_id")?);
             let round = prim::<UInt32Type>(&b, "round")?;
+            let step = prim::<UInt32Type>(&b, "step")?;
             let pick = prim::<UInt16Type>(&b, "pick_class")?;
             let (theta, length) = (
                 prim::<UInt8Type>(&b, "theta_bin")?,
@@ -425,8 +442,8 @@ fn read_transitions(
                         continue;
                     }
                 };
-                let offsets = match continuous.offsets(i, &label) {
-                    Ok(o) => o,
+                let action = match continuous.action(i) {
+                    Ok(a) => a,
                     Err(e) => {
                         skipped.push(SkippedTransition {
                             transition_id: id,
@@ -442,8 +459,11 @@ fn read_transitions(
                     round: round.value(i),
                     before: before.value(i).into(),
                     after: after.value(i).into(),
+                    step: step.value(i),
+                    image: continuous.image(i),
+                    offsets: ActionGrid::new(continuous.image(i)).offsets(&action, &label),
+                    action,
                     label,
-                    offsets,
                 });
             }
         }
@@ -485,15 +505,11 @@ impl<'b> ContinuousColumns<'b> {
         })
     }
 
-    /// Where row `i`'s action lies inside the bins of `label` (the row's own labels). The pick is
-    /// stored as `f32`, whose rounding can put a pick at the image's far edge: such values are
-    /// brought back inside by at most that rounding; anything else out of range is an error.
-    fn offsets(
-        &self,
-        i: usize,
-        label: &DiscreteAction,
-    ) -> std::result::Result<BinOffsets, ropeline_schemas::ActionError> {
-        let image = ImageSize::new(self.width.value(i), self.height.value(i));
+    /// Row `i`'s continuous action. The pick is stored as `f32`, whose rounding can put a pick at
+    /// the image's far edge: such values are brought back inside by at most that rounding;
+    /// anything else out of range is an error.
+    fn action(&self, i: usize) -> std::result::Result<Action, ropeline_schemas::ActionError> {
+        let image = self.image(i);
         let inside = |v: f32, extent: u32| {
             let v = f64::from(v);
             let edge = f64::from(extent);
@@ -513,8 +529,74 @@ impl<'b> ContinuousColumns<'b> {
         } else {
             length
         };
-        let action = Action::new(image, pick, self.theta.value(i), length)?;
-        Ok(ActionGrid::new(image).offsets(&action, label))
+        Action::new(image, pick, self.theta.value(i), length)
+    }
+
+    fn image(&self, i: usize) -> ImageSize {
+        ImageSize::new(self.width.value(i), self.height.value(i))
+    }
+}
+
+/// Share of the training picks cut at each end of each axis by [`PickGrid::Workspace`].
+const WORKSPACE_TAIL: f64 = 0.005;
+
+/// [`PickGrid::Workspace`]'s region for `candidates`, from their training-split picks in
+/// fractions of the image.
+fn workspace_region(candidates: &[Candidate]) -> Result<PickRegion> {
+    let fractions = |c: &Candidate| {
+        let (w, h) = (f64::from(c.image.width), f64::from(c.image.height));
+        (c.action.pick().x / w, c.action.pick().y / h)
+    };
+    let train: Vec<&Candidate> = candidates.iter().filter(|c| c.split == Split::Train).collect();
+    let mut xs: Vec<f64> = train.iter().map(|c| fractions(c).0).collect();
+    let mut ys: Vec<f64> = train.iter().map(|c| fractions(c).1).collect();
+    let mut reset_ys: Vec<f64> = train.iter().filter(|c| c.step == 0).map(|c| fractions(c).1).collect();
+    let no_region =
+        |why: &str| ShardError::BadConfig(format!("pick_grid = \"workspace\": {why}; use pick_grid = \"image\""));
+    if xs.len() < 100 {
+        return Err(no_region(&format!(
+            "{} training picks are too few to place a workspace (100 at least)",
+            xs.len()
+        )));
+    }
+    let (x0, x1) = (
+        quantile(&mut xs, WORKSPACE_TAIL),
+        quantile(&mut xs, 1.0 - WORKSPACE_TAIL),
+    );
+    let (mut y0, mut y1) = (
+        quantile(&mut ys, WORKSPACE_TAIL),
+        quantile(&mut ys, 1.0 - WORKSPACE_TAIL),
+    );
+    if !reset_ys.is_empty() {
+        // Shift the rows so that the reset rope's row runs through a cell's centre: a straight rope
+        // on a boundary splits its picks' labels between two rows at random.
+        let reset_y = quantile(&mut reset_ys, 0.5);
+        let cell = (y1 - y0) / f64::from(ropeline_schemas::action::PICK_GRID);
+        let within = ((reset_y - y0) / cell).rem_euclid(1.0);
+        let shift = (within - 0.5) * cell;
+        let shift = shift.clamp(-y0, 1.0 - y1);
+        (y0, y1) = (y0 + shift, y1 + shift);
+    }
+    PickRegion::new(x0, y0, x1, y1).map_err(|e| no_region(&e.to_string()))
+}
+
+/// The `q` quantile of `values` (nearest rank; sorts them).
+fn quantile(values: &mut [f64], q: f64) -> f64 {
+    values.sort_by(f64::total_cmp);
+    let rank = ((values.len() - 1) as f64 * q).round() as usize;
+    values[rank.min(values.len() - 1)]
+}
+
+/// Recomputes every candidate's pick class and offsets on the grid over `region` (θ and the
+/// length keep the table's bins).
+fn relabel_picks(candidates: &mut [Candidate], region: PickRegion) {
+    for c in candidates {
+        let grid = ActionGrid::new(c.image).with_region(region);
+        // The action was validated inside its image, so its pick has a class on every region.
+        if let Ok(pick) = grid.pick_class(c.action.pick()) {
+            c.label.pick = pick;
+        }
+        c.offsets = grid.offsets(&c.action, &c.label);
     }
 }
 

@@ -32,6 +32,51 @@ pub struct ShardConfig {
     /// Validation-split transitions of other sources are dropped, never trained on.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub val_sources: Option<Vec<Source>>,
+    /// What the pick classes are cells of: the whole image (the paper's grid, the default) or the
+    /// workspace the rope reaches in this snapshot (see [`PickGrid::Workspace`]). The region used
+    /// is recorded in the manifest's `pick_region`.
+    #[serde(skip_serializing_if = "PickGrid::is_image")]
+    pub pick_grid: PickGrid,
+}
+
+/// What the 20×20 pick grid covers.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PickGrid {
+    /// The whole image: the transitions table's own `pick_class` labels.
+    #[default]
+    Image,
+    /// The rectangle holding the middle 99 % of the training split's picks along each axis (0.5 %
+    /// cut at each end) and every pick on the reset rope (each episode's first action), its rows
+    /// shifted by under half a cell so that the reset rope (their median row) runs along a row's
+    /// centre, not a cell boundary. The pick labels are recomputed from the continuous picks;
+    /// picks outside it go to its edge cells.
+    Workspace,
+}
+
+impl PickGrid {
+    pub fn is_image(&self) -> bool {
+        *self == PickGrid::Image
+    }
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            PickGrid::Image => "image",
+            PickGrid::Workspace => "workspace",
+        }
+    }
+}
+
+impl std::str::FromStr for PickGrid {
+    type Err = String;
+
+    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
+        match s {
+            "image" => Ok(PickGrid::Image),
+            "workspace" => Ok(PickGrid::Workspace),
+            other => Err(format!("unknown pick grid {other:?}; use image or workspace")),
+        }
+    }
 }
 
 impl Default for ShardConfig {
@@ -44,6 +89,7 @@ impl Default for ShardConfig {
             exclude_flagged: false,
             random_subset: None,
             val_sources: None,
+            pick_grid: PickGrid::Image,
         }
     }
 }

@@ -12,7 +12,7 @@
 
 use std::path::Path;
 
-use ropeline_schemas::{BinOffsets, DiscreteAction, LengthBin, PickClass, Split, ThetaBin};
+use ropeline_schemas::{BinOffsets, DiscreteAction, LengthBin, PickClass, PickRegion, Split, ThetaBin};
 use serde::{Deserialize, Serialize};
 
 use crate::config::ShardConfig;
@@ -73,6 +73,10 @@ pub struct ShardManifest {
     pub config: ShardConfig,
     pub input_size: u32,
     pub samples_per_shard: u32,
+    /// The part of the image the pick classes are cells of (the config's `pick_grid` resolved
+    /// on this snapshot); absent in sets built before regions existed, which are the whole image.
+    #[serde(default)]
+    pub pick_region: PickRegion,
     /// The resampling to `input_size` ([`ropeline_vision::RESIZE_METHOD`]).
     pub resize: String,
     pub train: SplitIndex,

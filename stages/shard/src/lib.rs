@@ -26,7 +26,7 @@ mod format;
 mod set;
 
 pub use build::{BuildOutcome, build, set_id};
-pub use config::ShardConfig;
+pub use config::{PickGrid, ShardConfig};
 pub use error::{Result, ShardError};
 pub use format::{
     FORMAT_VERSION, FilterCounts, MAGIC, MANIFEST_FILE, Sample, ShardFileEntry, ShardHeader, ShardManifest,

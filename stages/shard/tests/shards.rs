@@ -7,9 +7,10 @@ use std::path::Path;
 use ropeline_schemas::rows::{FrameRow, TransitionRow};
 use ropeline_schemas::tables::THUMBNAIL_BYTES;
 use ropeline_schemas::{
-    Action, ActionGrid, DiscreteAction, ImageSize, LengthBin, PickClass, PixelPoint, Source, Split, Table, ThetaBin,
+    Action, ActionGrid, DiscreteAction, ImageSize, LengthBin, PickClass, PickRegion, PixelPoint, Source, Split, Table,
+    ThetaBin,
 };
-use ropeline_shard::{ReadOptions, Sample, ShardConfig, ShardError, ShardSet, build};
+use ropeline_shard::{PickGrid, ReadOptions, Sample, ShardConfig, ShardError, ShardSet, build};
 use ropeline_store::Store;
 use ropeline_vision::resize_rgb;
 
@@ -110,6 +111,16 @@ struct Fixture {
 /// `episodes` episodes of `steps` transitions; episode e is in val when e % 4 == 1; sources cycle
 /// random, active, random, demo by episode. Every 5th frame is stored as PNG.
 fn make_store(root: &Path, episodes: u32, steps: u32) -> (Store, Fixture) {
+    make_store_with_picks(root, episodes, steps, &|_, _| (1.0, 1.0))
+}
+
+/// [`make_store`] with the pick of episode `e`'s step `s` at `pick(e, s)`, pixels.
+fn make_store_with_picks(
+    root: &Path,
+    episodes: u32,
+    steps: u32,
+    pick: &dyn Fn(u32, u32) -> (f32, f32),
+) -> (Store, Fixture) {
     let store = Store::init(root.to_str().unwrap()).unwrap();
     let (mut frames, mut transitions, mut images) = (Vec::new(), Vec::new(), HashMap::new());
     let mut k = 0u32;
@@ -130,7 +141,7 @@ fn make_store(root: &Path, episodes: u32, steps: u32) -> (Store, Fixture) {
         for s in 0..steps {
             let before = format!("{episode}-f{s:03}");
             let after = format!("{episode}-f{:03}", s + 1);
-            transitions.push(transition(
+            let mut t = transition(
                 &format!("{episode}-t{s:03}"),
                 &episode,
                 split,
@@ -138,7 +149,10 @@ fn make_store(root: &Path, episodes: u32, steps: u32) -> (Store, Fixture) {
                 &before,
                 &after,
                 k,
-            ));
+            );
+            t.step = s;
+            (t.pick_px_x, t.pick_px_y) = pick(e, s);
+            transitions.push(t);
             k += 1;
         }
     }
@@ -678,6 +692,99 @@ fn a_format_1_shard_file_is_refused_with_what_to_do() {
     let err = ropeline_shard::parse_shard_bytes(Path::new("x.bin"), &file, 4).unwrap_err();
     assert!(
         err.to_string().contains("record 0 (t0)") && err.to_string().contains("0.75"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_workspace_grid_covers_the_picks_and_centres_a_row_on_the_reset_rope() {
+    let dir = tempfile::tempdir().unwrap();
+    // Picks spread over x in [10 %, 80 %) and y in [20 %, 80 %) of the image; every episode's
+    // first pick on the reset rope at y = 52 %, one of them at 95 % of x; one training pick far
+    // out in a corner.
+    let golden = |k: u32, a: f64| (f64::from(k) * a).fract();
+    let pick = |e: u32, s: u32| {
+        let k = e * 8 + s;
+        let (fx, fy) = match (e, s) {
+            (0, 3) => (0.99, 0.01),
+            // The reset rope's free end, which no other pick reaches.
+            (2, 0) => (0.95, 0.52),
+            (_, 0) => (0.1 + 0.7 * golden(k, 0.618_034), 0.52),
+            _ => (0.1 + 0.7 * golden(k, 0.618_034), 0.2 + 0.6 * golden(k, 0.754_878)),
+        };
+        ((fx * f64::from(W)) as f32, (fy * f64::from(H)) as f32)
+    };
+    let (store, fx) = make_store_with_picks(&dir.path().join("store"), 48, 8, &pick);
+    let snap = store.latest_snapshot().unwrap();
+    let shards = dir.path().join("shards");
+    let workspace = ShardConfig {
+        pick_grid: PickGrid::Workspace,
+        ..cfg(4, 16, 0)
+    };
+    let set = build(&snap, &workspace, &shards).unwrap().set;
+    let region = set.manifest().pick_region;
+    let [x0, y0, x1, y1] = region.to_array();
+    let cell_y = (y1 - y0) / 20.0;
+    assert!((x0 - 0.1).abs() < 0.02, "x range {x0}..{x1}");
+    // (Within the manifest's JSON round trip of the fraction.)
+    let reset_end = f64::from(pick(2, 0).0) / f64::from(W);
+    assert!(
+        (x1 - reset_end).abs() < 1e-12,
+        "the reset rope's end {reset_end} is outside ..{x1}"
+    );
+    assert!((y1 - y0 - 0.6).abs() < 0.02, "y range {y0}..{y1}");
+    assert!(
+        (y0 - 0.2).abs() <= cell_y / 2.0 + 0.02,
+        "rows shifted by more than half a cell: {y0}"
+    );
+    let reset_row = (f64::from(pick(0, 0).1) / f64::from(H) - y0) / cell_y;
+    assert!(
+        (reset_row.fract() - 0.5).abs() < 1e-6,
+        "reset rope at row position {reset_row}"
+    );
+
+    // Every sample's pick is relabelled on the workspace grid; θ and length keep the table's bins.
+    let grid = ActionGrid::new(ImageSize::new(W, H)).with_region(region);
+    let by_id: HashMap<&str, &TransitionRow> = fx.transitions.iter().map(|t| (t.transition_id.as_str(), t)).collect();
+    let mut samples = read_all(&set, Split::Train, &ReadOptions::default());
+    samples.extend(read_all(&set, Split::Val, &ReadOptions::default()));
+    assert!(samples.len() > 200);
+    for sm in &samples {
+        let t = by_id[sm.transition_id.as_str()];
+        let image = ImageSize::new(t.image_width, t.image_height);
+        let action = Action::new(
+            image,
+            PixelPoint::new(f64::from(t.pick_px_x), f64::from(t.pick_px_y)),
+            t.theta_rad,
+            t.length_m,
+        )
+        .unwrap();
+        let want = DiscreteAction {
+            pick: grid.pick_class(action.pick()).unwrap(),
+            ..label_of(t)
+        };
+        assert_eq!(sm.label, want, "{}", sm.transition_id);
+        assert_eq!(sm.offsets, grid.offsets(&action, &want), "{}", sm.transition_id);
+    }
+    // The corner pick lies outside the workspace and goes to its corner cell.
+    let corner = samples.iter().find(|sm| sm.transition_id == "ep000-t003").unwrap();
+    assert_eq!((corner.label.pick.row(), corner.label.pick.col()), (0, 19));
+
+    // The image grid is another set, with the table's labels and the whole image as its region.
+    let image = build(&snap, &cfg(4, 16, 0), &shards).unwrap().set;
+    assert_ne!(image.id(), set.id());
+    assert!(image.manifest().pick_region.is_whole_image());
+    for sm in read_all(&image, Split::Train, &ReadOptions::default()) {
+        assert_eq!(sm.label, label_of(by_id[sm.transition_id.as_str()]));
+    }
+    assert!(serde_json::to_value(cfg(4, 16, 0)).unwrap().get("pick_grid").is_none());
+    assert_eq!(region, PickRegion::try_from(region.to_array()).unwrap());
+
+    // Too few picks to place a workspace is an error that says what to do.
+    let (small, _) = make_store_with_picks(&dir.path().join("small"), 4, 4, &pick);
+    let err = build(&small.latest_snapshot().unwrap(), &workspace, &dir.path().join("s2")).unwrap_err();
+    assert!(
+        matches!(&err, ShardError::BadConfig(m) if m.contains("pick_grid = \"image\"")),
         "{err}"
     );
 }

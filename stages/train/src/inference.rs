@@ -7,7 +7,7 @@ use burn::tensor::activation::softmax;
 use burn::tensor::{Device, Tensor};
 use ropeline_schemas::action::{LENGTH_BINS, PICK_CLASSES, THETA_BINS};
 use ropeline_schemas::policy::{Observation, Policy, PolicyError};
-use ropeline_schemas::{Action, ActionGrid, BinOffsets, DiscreteAction};
+use ropeline_schemas::{Action, ActionGrid, BinOffsets, DiscreteAction, ImageSize};
 use ropeline_vision::on_rope::{PickDecoding, decode_with_offsets, masked_argmax, rope_cells};
 use ropeline_vision::{SegmentConfig, resize_rgb, segment};
 
@@ -70,6 +70,11 @@ impl InverseModel {
     /// The network's input side, pixels.
     pub fn input_size(&self) -> u32 {
         self.card.model.input_size
+    }
+
+    /// The discretisation the model's classes are bins of, for images of `image`'s size.
+    pub fn grid(&self, image: ImageSize) -> ActionGrid {
+        ActionGrid::new(image).with_region(self.card.model.pick_region)
     }
 
     pub fn predict(&self, current: &Observation<'_>, goal: &Observation<'_>) -> Result<Prediction> {
@@ -145,7 +150,7 @@ impl InverseModel {
                 let d = discrete(picks[i], thetas[i], lengths[i]);
                 let offsets = offsets.as_ref().map(|o| o[i]);
                 Prediction {
-                    action: ActionGrid::new(c.size).decode_with_offsets(&d, &offsets.unwrap_or_default()),
+                    action: self.grid(c.size).decode_with_offsets(&d, &offsets.unwrap_or_default()),
                     discrete: d,
                     offsets,
                     pick_probs: pick_p[i].clone(),
@@ -209,7 +214,7 @@ impl<'a> DecodedModel<'a> {
     fn act_on_rope(&self, current: &Observation<'_>, goal: &Observation<'_>) -> Result<Action> {
         let mask = segment(current.rgb, current.size, &self.segment)
             .map_err(|e| TrainError::Inference(format!("segmenting the current image: {e}")))?;
-        let grid = ActionGrid::new(current.size);
+        let grid = self.model.grid(current.size);
         let p = self.model.predict_masked(current, goal, &rope_cells(&mask, &grid))?;
         let offsets = p.offsets.unwrap_or_default();
         Ok(decode_with_offsets(&grid, &p.discrete, &offsets, &mask, self.decoding))

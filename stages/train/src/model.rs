@@ -20,6 +20,7 @@ use burn::nn::{Initializer, Linear, LinearConfig, PaddingConfig2d};
 use burn::optim::GradientsParams;
 use burn::tensor::activation::elu;
 use burn::tensor::{Device, Int, Tensor, TensorData};
+use ropeline_schemas::PickRegion;
 use ropeline_schemas::action::{LENGTH_BINS, PICK_CLASSES, THETA_BINS};
 use serde::{Deserialize, Serialize};
 
@@ -74,6 +75,10 @@ pub struct ModelConfig {
     /// presets; absent from the configuration of a model trained without them.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub bin_offsets: bool,
+    /// What the pick classes are cells of: the training shards' region, set by the trainer.
+    /// Absent (the whole image, the paper's grid) in models trained before regions existed.
+    #[serde(default, skip_serializing_if = "PickRegion::is_whole_image")]
+    pub pick_region: PickRegion,
 }
 
 impl ModelConfig {
@@ -87,6 +92,7 @@ impl ModelConfig {
             feature_dim: 200,
             hidden_dim: 200,
             bin_offsets: false,
+            pick_region: PickRegion::WHOLE_IMAGE,
         }
     }
 
@@ -107,6 +113,7 @@ impl ModelConfig {
             feature_dim: 200,
             hidden_dim: 200,
             bin_offsets: false,
+            pick_region: PickRegion::WHOLE_IMAGE,
         }
     }
 
@@ -605,6 +612,7 @@ mod conv_stack_tests {
             feature_dim: 16,
             hidden_dim: 24,
             bin_offsets: false,
+            pick_region: PickRegion::WHOLE_IMAGE,
         }
     }
 

@@ -59,7 +59,9 @@ pub struct TrainOutcome {
     pub resumed: bool,
 }
 
-/// Trains (or resumes training) into `model_dir` from the shard set.
+/// Trains (or resumes training) into `model_dir` from the shard set. The model's pick classes are
+/// the set's (its manifest's `pick_region`, whatever `cfg.model.pick_region` says), and its card
+/// records them.
 pub fn train(
     set: &ShardSet,
     cfg: &TrainConfig,
@@ -67,6 +69,13 @@ pub fn train(
     limits: RunLimits,
     on_progress: &mut dyn FnMut(&Progress),
 ) -> Result<TrainOutcome> {
+    let cfg = &TrainConfig {
+        model: crate::ModelConfig {
+            pick_region: set.manifest().pick_region,
+            ..cfg.model.clone()
+        },
+        ..cfg.clone()
+    };
     validate(set, cfg)?;
     let dir = ModelDir::create(model_dir)?;
     let device = Device::flex().autodiff();

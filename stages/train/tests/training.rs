@@ -179,6 +179,45 @@ fn bin_offsets_are_learned_and_decoded_inside_the_chosen_bins() {
 }
 
 #[test]
+fn a_model_trained_on_a_workspace_grid_records_and_decodes_with_its_region() {
+    let dir = tempfile::tempdir().unwrap();
+    let set = common::synthetic_shards_on(dir.path(), 400, 3, false, ropeline_shard::PickGrid::Workspace);
+    let region = set.manifest().pick_region;
+    // The synthetic picks use cells 4 to 16 of the image's grid: the workspace is well inside.
+    let [x0, y0, x1, y1] = region.to_array();
+    assert!(x0 > 0.15 && y0 > 0.15 && x1 < 0.9 && y1 < 0.9, "{region:?}");
+    let mut cfg = config();
+    cfg.max_epochs = 1;
+    assert!(cfg.model.pick_region.is_whole_image());
+    let out = train(&set, &cfg, &dir.path().join("model"), RunLimits::default(), &mut |_| {}).unwrap();
+    assert_eq!(
+        out.card.model.pick_region, region,
+        "the card records the shards' region"
+    );
+
+    let model = InverseModel::load(&dir.path().join("model")).unwrap();
+    let size = ropeline_schemas::ImageSize::new(32, 32);
+    let grid = model.grid(size);
+    assert_eq!(grid.region(), region);
+    let s = set
+        .reader(Split::Val, &ReadOptions::default())
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap();
+    let p = model
+        .predict(
+            &Observation::new(size, &s.before).unwrap(),
+            &Observation::new(size, &s.after).unwrap(),
+        )
+        .unwrap();
+    assert_eq!(p.action, grid.decode(&p.discrete));
+    let [rx0, ry0, rx1, ry1] = region.to_array();
+    let pick = p.action.pick();
+    assert!((rx0 * 32.0..rx1 * 32.0).contains(&pick.x) && (ry0 * 32.0..ry1 * 32.0).contains(&pick.y));
+}
+
+#[test]
 fn saved_and_loaded_weights_predict_identically() {
     let dir = tempfile::tempdir().unwrap();
     let device = Device::flex();

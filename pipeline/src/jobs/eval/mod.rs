@@ -91,6 +91,8 @@ impl JobReport for Evaluated {
 
 pub fn run(job: &EvalJob, config: &Config, ctx: &JobContext) -> Result<Evaluated> {
     let started = Instant::now();
+    // Opened first: an evaluation takes minutes to hours, and its record goes into the store.
+    let store = open_record_store(config)?;
     let mut shapes = job.shapes.clone();
     if job.knot_trials > 0 && !shapes.contains(&Shape::OverhandKnot) {
         shapes.push(Shape::OverhandKnot);
@@ -161,7 +163,7 @@ pub fn run(job: &EvalJob, config: &Config, ctx: &JobContext) -> Result<Evaluated
     };
     saved::save(&job.out.join(REPORT_INPUT), &images)?;
     let files = render(&results, &images, &job.out)?;
-    let record = record_in_store(config, &results)?;
+    let record = record_in_store(&store, config, &results)?;
     for line in summary_lines(&results) {
         ctx.say(line);
     }
@@ -222,12 +224,17 @@ pub fn redraw(eval_dir: &Path, out: &Path) -> Result<ReportFiles> {
     render(&results, &images, out)
 }
 
+fn open_record_store(config: &Config) -> Result<Store> {
+    let root = config.store.root.as_str();
+    Store::open(root).with_context(|| {
+        format!("opening the store at {root} to keep the evaluation record; pass --store (the store the model was trained from)")
+    })
+}
+
 /// Each evaluation is kept beside the data it measured, `<store>/_evaluations/<time>.json`, for a
 /// local store and a URL store alike.
-fn record_in_store(config: &Config, results: &EvalResults) -> Result<String> {
+fn record_in_store(store: &Store, config: &Config, results: &EvalResults) -> Result<String> {
     let root = config.store.root.as_str();
-    let store =
-        Store::open(root).with_context(|| format!("opening the store at {root} to keep the evaluation record"))?;
     let stamp = time::OffsetDateTime::now_utc().unix_timestamp_nanos();
     let name = format!("eval-{stamp}-{}.json", std::process::id());
     store

@@ -33,6 +33,7 @@ pub fn tiny_model() -> ModelConfig {
         feature_dim: 64,
         hidden_dim: 64,
         bin_offsets: false,
+        pick_region: ropeline_schemas::PickRegion::WHOLE_IMAGE,
     }
 }
 
@@ -181,11 +182,23 @@ pub fn synthetic_shards(dir: &Path, n: usize, seed: u64) -> ShardSet {
 
 /// [`synthetic_shards`] of [`synthetic_store_with`].
 pub fn synthetic_shards_with(dir: &Path, n: usize, seed: u64, off_centre: bool) -> ShardSet {
+    synthetic_shards_on(dir, n, seed, off_centre, ropeline_shard::PickGrid::Image)
+}
+
+/// [`synthetic_shards_with`], the pick classes cells of `pick_grid`.
+pub fn synthetic_shards_on(
+    dir: &Path,
+    n: usize,
+    seed: u64,
+    off_centre: bool,
+    pick_grid: ropeline_shard::PickGrid,
+) -> ShardSet {
     let store = synthetic_store_with(&dir.join("store"), n, seed, off_centre);
     let snap = store.latest_snapshot().unwrap();
     let cfg = ShardConfig {
         input_size: 32,
         samples_per_shard: 64,
+        pick_grid,
         ..ShardConfig::default()
     };
     ropeline_shard::build(&snap, &cfg, &dir.join("shards")).unwrap().set
