@@ -59,7 +59,7 @@ fmt:
 
 collect: release
 	$(BIN) collect --spawn-sim --actions $(ACTIONS) --seed $(SEED) --rope $(ROPE) --table $(TABLE) --out $(OUT) \
-	  $(if $(ROBOTS),--robots $(ROBOTS))
+	  $(if $(ROBOTS),--robots $(ROBOTS)) $(if $(FRAME_RATE),--frame-rate-hz $(FRAME_RATE))
 
 ingest: release
 	$(BIN) --store $(STORE) ingest $(RAW)

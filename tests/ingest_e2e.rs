@@ -25,6 +25,11 @@ struct Collected {
 
 /// `ropeline collect --spawn-sim`, small images, resets every 25 actions.
 fn collect(out: &Path, actions: u64, seed: u64) -> Collected {
+    collect_at(out, actions, seed, 1.0)
+}
+
+/// [`collect`] with the camera at `frame_rate_hz` frames per robot second.
+fn collect_at(out: &Path, actions: u64, seed: u64, frame_rate_hz: f64) -> Collected {
     let o = Command::new(BIN)
         .args([
             "collect",
@@ -38,6 +43,7 @@ fn collect(out: &Path, actions: u64, seed: u64) -> Collected {
             "25",
         ])
         .args(["--actions", &actions.to_string(), "--seed", &seed.to_string()])
+        .args(["--frame-rate-hz", &frame_rate_hz.to_string()])
         .arg("--out")
         .arg(out)
         .output()
@@ -229,6 +235,65 @@ fn collected_logs_ingest_into_consistent_rows_once() {
     assert_eq!(o.status.code(), Some(0));
     let (eps2, ts2, fs2) = rows(&store);
     assert_eq!((eps2.len(), ts2.len(), fs2.len()), (eps.len(), ts.len(), fs.len()));
+}
+
+#[test]
+fn logs_of_only_the_frames_around_each_action_ingest_to_the_same_transitions() {
+    // `--frame-rate-hz 0` records the frame before and the frame after each action and nothing
+    // between: the robot does the same, the log is a fraction of the size, and ingest cuts the
+    // same transitions from it.
+    let dir = tempfile::tempdir().unwrap();
+    let mut cut_rows = Vec::new();
+    for (hz, name) in [(1.0, "every-second"), (0.0, "around-actions")] {
+        let raw = dir.path().join(name);
+        let c = collect_at(&raw, 30, 2, hz);
+        let store = dir.path().join(format!("store-{name}"));
+        let o = ingest(&store, &[raw.to_str().unwrap()], None);
+        assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+        let (_, ts, fs) = rows(&store);
+        assert_eq!(ts.len() as u64, c.actions - c.failed);
+        let frames: BTreeSet<&str> = fs.iter().map(|f| f.frame_id.as_str()).collect();
+        assert!(
+            ts.iter()
+                .all(|t| frames.contains(t.before_frame_id.as_str()) && frames.contains(t.after_frame_id.as_str()))
+        );
+        let actions: Vec<(String, f32, f32, f64, f64, bool)> = ts
+            .iter()
+            .map(|t| {
+                // The id's first part is the log file's hash, which the frames change.
+                let (_, in_log) = t.transition_id.split_once('-').unwrap();
+                (
+                    in_log.to_owned(),
+                    t.pick_px_x,
+                    t.pick_px_y,
+                    t.theta_rad,
+                    t.length_m,
+                    t.slipped,
+                )
+            })
+            .collect();
+        cut_rows.push((actions, total_size(&raw), fs.len()));
+    }
+    let [(every, every_bytes, _), (around, around_bytes, around_frames)] = &cut_rows[..] else {
+        unreachable!()
+    };
+    assert_eq!(every, around, "the camera rate changed what the robot did");
+    assert_eq!(
+        *around_frames,
+        2 * around.len(),
+        "one frame before and one after each action"
+    );
+    assert!(
+        around_bytes * 3 < *every_bytes,
+        "{around_bytes} B against {every_bytes} B"
+    );
+}
+
+fn total_size(dir: &Path) -> u64 {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().metadata().unwrap().len())
+        .sum()
 }
 
 fn cut(src: &Path, dst: &Path, len: usize) {

@@ -1,6 +1,8 @@
 //! Collection end to end, as `make collect ROBOTS=n` runs it: `ropeline collect --spawn-sim
 //! --robots n` (robot nodes and collectors as separate processes over loopback Zenoh, the camera
-//! stream recorded into lz4 MCAP), for one robot and for one per core. The baseline, measured in
+//! stream recorded into lz4 MCAP), for one robot and for one per core, with the camera at one
+//! frame per robot second (the default) and at 0 (`--frame-rate-hz 0`: only the frames before and
+//! after each action, what the paper's dataset holds and ingest uses). The baseline, measured in
 //! the same run: the same random policy driving the bare simulator in this process (render,
 //! segment, decide, execute; a reset every 50 actions) with no bus, no camera stream and no log,
 //! on one thread, times the robots: what the cores could do if collecting cost nothing but the
@@ -16,7 +18,7 @@ use ropeline_vision::{RopeColour, SegmentConfig, TableColour, segment};
 use serde_json::json;
 
 const BIN: &str = env!("CARGO_BIN_EXE_ropeline");
-const ACTIONS: u64 = 300;
+const ACTIONS: u64 = 600;
 const RESET_EVERY: u64 = 50;
 
 /// Actions per second of the random policy on the bare simulator, one thread.
@@ -48,8 +50,9 @@ fn bare_actions_per_s(actions: u64) -> f64 {
     actions as f64 / start.elapsed().as_secs_f64()
 }
 
-/// Actions per second of `ropeline collect --spawn-sim --robots <robots>`, and the log bytes.
-fn collect_actions_per_s(robots: usize, actions: u64) -> (f64, u64) {
+/// Actions per second of `ropeline collect --spawn-sim --robots <robots> --frame-rate-hz <hz>`,
+/// and the log bytes.
+fn collect_actions_per_s(robots: usize, frame_rate_hz: f64, actions: u64) -> (f64, u64) {
     let out = tempfile::tempdir().unwrap_or_else(|e| panic!("temp dir: {e}"));
     let start = Instant::now();
     let status = Command::new(BIN)
@@ -65,6 +68,8 @@ fn collect_actions_per_s(robots: usize, actions: u64) -> (f64, u64) {
             &actions.to_string(),
             "--reset-every",
             &RESET_EVERY.to_string(),
+            "--frame-rate-hz",
+            &frame_rate_hz.to_string(),
         ])
         .arg("--out")
         .arg(out.path())
@@ -89,28 +94,31 @@ fn main() {
         .setting("actions", json!(ACTIONS))
         .setting("reset_every", json!(RESET_EVERY))
         .setting("bare_actions_per_s_one_thread", json!(bare));
-    let mut one_robot = None;
-    for robots in [1, cores.max(2)] {
-        let (rate, bytes) = collect_actions_per_s(robots, ACTIONS);
-        let limit = bare * robots.min(cores) as f64;
-        let scaling = one_robot.map(|one: f64| rate / one);
-        one_robot.get_or_insert(rate);
-        println!(
-            "collect: {robots} robot(s): {rate:.1} actions/s end to end ({:.0} kB of MCAP per action); \
-             bare simulator × {}: {limit:.1} actions/s; {:.2} of it{}",
-            bytes as f64 / ACTIONS as f64 / 1e3,
-            robots.min(cores),
-            rate / limit,
-            scaling.map_or(String::new(), |s| format!("; {s:.2}× one robot"))
-        );
-        results.row(json!({
-            "robots": robots,
-            "actions_per_s": rate,
-            "mcap_bytes_per_action": bytes as f64 / ACTIONS as f64,
-            "bare_limit_actions_per_s": limit,
-            "ratio_to_bare": rate / limit,
-            "scaling_over_one_robot": scaling,
-        }));
+    for frame_rate_hz in [1.0, 0.0] {
+        let mut one_robot = None;
+        for robots in [1, cores.max(2)] {
+            let (rate, bytes) = collect_actions_per_s(robots, frame_rate_hz, ACTIONS);
+            let limit = bare * robots.min(cores) as f64;
+            let scaling = one_robot.map(|one: f64| rate / one);
+            one_robot.get_or_insert(rate);
+            println!(
+                "collect: {robots} robot(s), camera {frame_rate_hz} Hz: {rate:.1} actions/s end to end ({:.0} kB of MCAP \
+                 per action); bare simulator × {}: {limit:.1} actions/s; {:.2} of it{}",
+                bytes as f64 / ACTIONS as f64 / 1e3,
+                robots.min(cores),
+                rate / limit,
+                scaling.map_or(String::new(), |s| format!("; {s:.2}× one robot"))
+            );
+            results.row(json!({
+                "robots": robots,
+                "frame_rate_hz": frame_rate_hz,
+                "actions_per_s": rate,
+                "mcap_bytes_per_action": bytes as f64 / ACTIONS as f64,
+                "bare_limit_actions_per_s": limit,
+                "ratio_to_bare": rate / limit,
+                "scaling_over_one_robot": scaling,
+            }));
+        }
     }
     results.write();
 }
