@@ -15,7 +15,7 @@ use crate::card::Card;
 use crate::checkpoint::{ModelDir, load_safetensors};
 use crate::input::{images_to_tensor, to_rows};
 use crate::model::InverseNet;
-use crate::train::{argmax_rows, discrete, offset_rows, one_hot_rows};
+use crate::train::{Chained, argmax_rows};
 use crate::{Result, TrainError};
 
 /// One prediction: the action in the chosen bins (at their centres, or at the predicted offsets
@@ -128,31 +128,19 @@ impl InverseModel {
                     .collect()
             }
         };
-        let pick_oh = one_hot_rows(&picks, PICK_CLASSES as usize, &self.device);
-        let theta_logits = self.net.theta_logits(joint.clone(), pick_oh.clone());
-        let thetas = argmax_rows(theta_logits.clone());
-        let theta_oh = one_hot_rows(&thetas, THETA_BINS as usize, &self.device);
-        let length_logits = self.net.length_logits(joint.clone(), pick_oh.clone(), theta_oh.clone());
-        let lengths = argmax_rows(length_logits.clone());
-        let length_oh = one_hot_rows(&lengths, LENGTH_BINS as usize, &self.device);
-        let offsets = self
-            .net
-            .class_offsets(joint, pick_oh, theta_oh, length_oh)
-            .map(offset_rows);
-
+        let chain = Chained::after_picks(&self.net, joint, &picks);
         let pick_p = probs(pick_logits, PICK_CLASSES as usize);
-        let theta_p = probs(theta_logits, THETA_BINS as usize);
-        let length_p = probs(length_logits, LENGTH_BINS as usize);
+        let theta_p = probs(chain.theta_logits.clone(), THETA_BINS as usize);
+        let length_p = probs(chain.length_logits.clone(), LENGTH_BINS as usize);
         Ok(pairs
             .iter()
             .enumerate()
             .map(|(i, (c, _))| {
-                let d = discrete(picks[i], thetas[i], lengths[i]);
-                let offsets = offsets.as_ref().map(|o| o[i]);
+                let (d, offsets) = chain.action(i);
                 Prediction {
-                    action: self.grid(c.size).decode_with_offsets(&d, &offsets.unwrap_or_default()),
+                    action: self.grid(c.size).decode_with_offsets(&d, &offsets),
                     discrete: d,
-                    offsets,
+                    offsets: chain.offsets.as_ref().map(|_| offsets),
                     pick_probs: pick_p[i].clone(),
                     theta_probs: theta_p[i].clone(),
                     length_probs: length_p[i].clone(),

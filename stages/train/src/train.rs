@@ -62,6 +62,10 @@ pub struct TrainOutcome {
 /// Trains (or resumes training) into `model_dir` from the shard set. The model's pick classes are
 /// the set's (its manifest's `pick_region`, whatever `cfg.model.pick_region` says), and its card
 /// records them.
+///
+/// The initial weights come from the backend's RNG, seeded with `cfg.seed`, which is one for the
+/// whole process: two trainings started at the same moment in one process (not two processes)
+/// draw from it in turn, and neither then starts from its seed's weights.
 pub fn train(
     set: &ShardSet,
     cfg: &TrainConfig,
@@ -405,24 +409,49 @@ fn chained_predictions(
     joint: Tensor<2>,
     pick_logits: Tensor<2>,
 ) -> Vec<(DiscreteAction, BinOffsets)> {
-    let device = joint.device();
     let picks = argmax_rows(pick_logits);
-    let pick_oh = one_hot_rows(&picks, PICK_CLASSES as usize, &device);
-    let thetas = argmax_rows(net.theta_logits(joint.clone(), pick_oh.clone()));
-    let theta_oh = one_hot_rows(&thetas, THETA_BINS as usize, &device);
-    let lengths = argmax_rows(net.length_logits(joint.clone(), pick_oh.clone(), theta_oh.clone()));
-    let length_oh = one_hot_rows(&lengths, LENGTH_BINS as usize, &device);
-    let offsets = net.class_offsets(joint, pick_oh, theta_oh, length_oh).map(offset_rows);
-    picks
-        .iter()
-        .zip(&thetas)
-        .zip(&lengths)
-        .enumerate()
-        .map(|(i, ((&p, &t), &l))| {
-            let o = offsets.as_ref().map_or_else(BinOffsets::default, |o| o[i]);
-            (discrete(p, t, l), o)
-        })
-        .collect()
+    let chain = Chained::after_picks(net, joint, &picks);
+    (0..picks.len()).map(|i| chain.action(i)).collect()
+}
+
+/// The heads after the pick, chained on given pick classes as inference chains them: each head's
+/// argmax fed as a one-hot to the next, then the offsets inside the chosen classes.
+pub(crate) struct Chained {
+    pub picks: Vec<usize>,
+    pub thetas: Vec<usize>,
+    pub lengths: Vec<usize>,
+    pub theta_logits: Tensor<2>,
+    pub length_logits: Tensor<2>,
+    /// `None` for a model without offset heads.
+    pub offsets: Option<Vec<BinOffsets>>,
+}
+
+impl Chained {
+    pub(crate) fn after_picks(net: &InverseNet, joint: Tensor<2>, picks: &[usize]) -> Self {
+        let device = joint.device();
+        let pick_oh = one_hot_rows(picks, PICK_CLASSES as usize, &device);
+        let theta_logits = net.theta_logits(joint.clone(), pick_oh.clone());
+        let thetas = argmax_rows(theta_logits.clone());
+        let theta_oh = one_hot_rows(&thetas, THETA_BINS as usize, &device);
+        let length_logits = net.length_logits(joint.clone(), pick_oh.clone(), theta_oh.clone());
+        let lengths = argmax_rows(length_logits.clone());
+        let length_oh = one_hot_rows(&lengths, LENGTH_BINS as usize, &device);
+        let offsets = net.class_offsets(joint, pick_oh, theta_oh, length_oh).map(offset_rows);
+        Self {
+            picks: picks.to_vec(),
+            thetas,
+            lengths,
+            theta_logits,
+            length_logits,
+            offsets,
+        }
+    }
+
+    /// Row `i`'s classes and offsets (zero offsets without offset heads).
+    pub(crate) fn action(&self, i: usize) -> (DiscreteAction, BinOffsets) {
+        let o = self.offsets.as_ref().map_or_else(BinOffsets::default, |o| o[i]);
+        (discrete(self.picks[i], self.thetas[i], self.lengths[i]), o)
+    }
 }
 
 /// The rows of a `[batch, 4]` tensor of offsets, each clamped into its bin.

@@ -11,6 +11,14 @@ use ropeline_train::input::to_rows;
 use ropeline_train::model::InverseNet;
 use ropeline_train::{InverseModel, RunLimits, StopReason, TrainConfig, train};
 
+/// burn's Flex device has one RNG for the whole process: tests that seed it and draw weights must
+/// not interleave, or a run's initial weights depend on what ran beside it (a resumed run then
+/// differs from the uninterrupted one it is compared with).
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    static RNG: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    RNG.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
 fn config() -> TrainConfig {
     TrainConfig {
         model: common::tiny_model(),
@@ -26,6 +34,7 @@ fn config() -> TrainConfig {
 
 #[test]
 fn loss_falls_and_accuracy_climbs_far_above_chance_on_a_displacement_task() {
+    let _rng = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let set = common::synthetic_shards(dir.path(), 800, 11);
     assert!(set.samples(Split::Val) >= 60, "{}", set.samples(Split::Val));
@@ -108,6 +117,7 @@ fn loss_falls_and_accuracy_climbs_far_above_chance_on_a_displacement_task() {
 
 #[test]
 fn bin_offsets_are_learned_and_decoded_inside_the_chosen_bins() {
+    let _rng = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let set = common::synthetic_shards_with(dir.path(), 800, 11, true);
     let val: Vec<_> = set
@@ -180,6 +190,7 @@ fn bin_offsets_are_learned_and_decoded_inside_the_chosen_bins() {
 
 #[test]
 fn a_model_trained_on_a_workspace_grid_records_and_decodes_with_its_region() {
+    let _rng = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let set = common::synthetic_shards_on(dir.path(), 400, 3, false, ropeline_shard::PickGrid::Workspace);
     let region = set.manifest().pick_region;
@@ -219,6 +230,7 @@ fn a_model_trained_on_a_workspace_grid_records_and_decodes_with_its_region() {
 
 #[test]
 fn saved_and_loaded_weights_predict_identically() {
+    let _rng = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let device = Device::flex();
     device.seed(9);
@@ -244,6 +256,7 @@ fn saved_and_loaded_weights_predict_identically() {
 
 #[test]
 fn a_killed_run_resumes_to_the_same_weights_as_an_uninterrupted_one() {
+    let _rng = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let set = common::synthetic_shards(dir.path(), 300, 3);
     let cfg = TrainConfig {
@@ -302,6 +315,7 @@ fn a_killed_run_resumes_to_the_same_weights_as_an_uninterrupted_one() {
 
 #[test]
 fn supplied_stream_weights_stay_frozen_for_the_configured_steps() {
+    let _rng = one_at_a_time();
     use ropeline_train::checkpoint::ModelDir;
     let dir = tempfile::tempdir().unwrap();
     let set = common::synthetic_shards(dir.path(), 200, 4);
