@@ -401,9 +401,8 @@ impl ActionGrid {
                 image: self.image,
             });
         }
-        let (left, top, _, _) = self.region.in_pixels(self.image);
-        let (cw, ch) = self.cell_size();
-        PickClass::from_cell(cell_of(p.y - top, ch), cell_of(p.x - left, cw))
+        let (left, top, width, height) = self.region.in_pixels(self.image);
+        PickClass::from_cell(cell_of(p.y - top, height), cell_of(p.x - left, width))
     }
 
     pub fn pick_cell_centre(&self, c: PickClass) -> PixelPoint {
@@ -416,10 +415,13 @@ impl ActionGrid {
     }
 }
 
-/// The cell `offset` (pixels from the region's edge) falls in, cells of `cell` pixels; offsets
-/// outside the region go to its edge cells.
-fn cell_of(offset: f64, cell: f64) -> u32 {
-    (offset / cell).floor().clamp(0.0, f64::from(PICK_GRID - 1)) as u32
+/// The cell `offset` (pixels from the region's edge) falls in along a region `extent` pixels long;
+/// offsets outside the region go to its edge cells. Over the whole image this is the arithmetic
+/// the stored labels were made with, to the last bit.
+fn cell_of(offset: f64, extent: f64) -> u32 {
+    (offset * f64::from(PICK_GRID) / extent)
+        .floor()
+        .clamp(0.0, f64::from(PICK_GRID - 1)) as u32
 }
 
 pub fn theta_bin(theta: f64) -> Result<ThetaBin, ActionError> {
@@ -619,6 +621,18 @@ mod tests {
         // Without a region it is the paper's grid.
         assert_eq!(ActionGrid::new(IMG).cell_size(), (12.0, 12.0));
         assert!(ActionGrid::new(IMG).region().is_whole_image());
+    }
+
+    proptest! {
+        #[test]
+        fn whole_image_classes_are_the_stored_labels_arithmetic(size in image_sizes(), fx in 0.0f64..1.0, fy in 0.0f64..1.0) {
+            // The transitions tables hold labels made by floor(coordinate · 20 / extent).
+            let p = PixelPoint::new(fx * f64::from(size.width), fy * f64::from(size.height));
+            prop_assume!(size.contains(p));
+            let old = |v: f64, extent: u32| ((v * 20.0 / f64::from(extent)).floor() as u32).min(19);
+            let c = ActionGrid::new(size).pick_class(p).unwrap();
+            prop_assert_eq!((c.row(), c.col()), (old(p.y, size.height), old(p.x, size.width)));
+        }
     }
 
     #[test]

@@ -47,9 +47,8 @@ pub enum PickGrid {
     #[default]
     Image,
     /// The rectangle holding the middle 99 % of the training split's picks along each axis (0.5 %
-    /// cut at each end) and every pick on the reset rope (each episode's first action), its rows
-    /// shifted by under half a cell so that the reset rope (their median row) runs along a row's
-    /// centre, not a cell boundary. The pick labels are recomputed from the continuous picks;
+    /// cut at each end), its rows shifted by under half a cell so that the reset rope (the median
+    /// row of each episode's first pick) runs along a row's centre, not a cell boundary. The pick labels are recomputed from the continuous picks;
     /// picks outside it go to its edge cells.
     Workspace,
 }

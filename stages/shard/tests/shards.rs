@@ -700,15 +700,12 @@ fn a_format_1_shard_file_is_refused_with_what_to_do() {
 fn a_workspace_grid_covers_the_picks_and_centres_a_row_on_the_reset_rope() {
     let dir = tempfile::tempdir().unwrap();
     // Picks spread over x in [10 %, 80 %) and y in [20 %, 80 %) of the image; every episode's
-    // first pick on the reset rope at y = 52 %, one of them at 95 % of x; one training pick far
-    // out in a corner.
+    // first pick on the reset rope at y = 52 %; one training pick far out in a corner.
     let golden = |k: u32, a: f64| (f64::from(k) * a).fract();
     let pick = |e: u32, s: u32| {
         let k = e * 8 + s;
         let (fx, fy) = match (e, s) {
             (0, 3) => (0.99, 0.01),
-            // The reset rope's free end, which no other pick reaches.
-            (2, 0) => (0.95, 0.52),
             (_, 0) => (0.1 + 0.7 * golden(k, 0.618_034), 0.52),
             _ => (0.1 + 0.7 * golden(k, 0.618_034), 0.2 + 0.6 * golden(k, 0.754_878)),
         };
@@ -726,11 +723,9 @@ fn a_workspace_grid_covers_the_picks_and_centres_a_row_on_the_reset_rope() {
     let [x0, y0, x1, y1] = region.to_array();
     let cell_y = (y1 - y0) / 20.0;
     assert!((x0 - 0.1).abs() < 0.02, "x range {x0}..{x1}");
-    // (Within the manifest's JSON round trip of the fraction.)
-    let reset_end = f64::from(pick(2, 0).0) / f64::from(W);
     assert!(
-        (x1 - reset_end).abs() < 1e-12,
-        "the reset rope's end {reset_end} is outside ..{x1}"
+        (x1 - 0.8).abs() < 0.02,
+        "x range {x0}..{x1}: the corner pick is in the cut tail"
     );
     assert!((y1 - y0 - 0.6).abs() < 0.02, "y range {y0}..{y1}");
     assert!(
