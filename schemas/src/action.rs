@@ -457,6 +457,14 @@ mod tests {
         (image_sizes(), region).prop_map(|(size, r)| ActionGrid::new(size).with_region(r))
     }
 
+    /// The action at fractions `fx`, `fy` of `grid`'s image, or `None` where that point (rounded)
+    /// falls outside it.
+    fn action_at(grid: &ActionGrid, fx: f64, fy: f64, theta: f64, length: f64) -> Option<Action> {
+        let size = grid.image();
+        let pick = PixelPoint::new(fx * f64::from(size.width), fy * f64::from(size.height));
+        Action::new(size, pick, theta, length).ok()
+    }
+
     /// Whether `p` lies inside `grid`'s pick region.
     fn in_region(grid: &ActionGrid, p: PixelPoint) -> bool {
         let [x0, y0, x1, y1] = grid.region().to_array();
@@ -472,10 +480,9 @@ mod tests {
             theta in 0.0f64..TAU,
             length in MIN_LENGTH_M..=MAX_LENGTH_M,
         ) {
-            let size = grid.image();
-            let pick = PixelPoint::new(fx * f64::from(size.width), fy * f64::from(size.height));
-            prop_assume!(size.contains(pick));
-            let a = Action::new(size, pick, theta, length).unwrap();
+            let a = action_at(&grid, fx, fy, theta, length);
+            prop_assume!(a.is_some());
+            let a = a.unwrap();
             let d = grid.encode(&a).unwrap();
             let back = grid.decode(&d);
             prop_assert_eq!(grid.encode(&back).unwrap(), d);
@@ -513,10 +520,9 @@ mod tests {
             theta in 0.0f64..TAU,
             length in MIN_LENGTH_M..=MAX_LENGTH_M,
         ) {
-            let size = grid.image();
-            let pick = PixelPoint::new(fx * f64::from(size.width), fy * f64::from(size.height));
-            prop_assume!(size.contains(pick) && in_region(&grid, pick));
-            let a = Action::new(size, pick, theta, length).unwrap();
+            let a = action_at(&grid, fx, fy, theta, length);
+            prop_assume!(a.is_some_and(|a| in_region(&grid, a.pick())));
+            let a = a.unwrap();
             let d = grid.encode(&a).unwrap();
             let o = grid.offsets(&a, &d);
             for v in o.to_array() {

@@ -452,6 +452,7 @@ fn read_transitions(
                         continue;
                     }
                 };
+                let image = continuous.image(i);
                 out.push(Candidate {
                     id,
                     split: Split::parse(split.value(i)).ok_or_else(|| bad("split", split.value(i)))?,
@@ -460,8 +461,8 @@ fn read_transitions(
                     before: before.value(i).into(),
                     after: after.value(i).into(),
                     step: step.value(i),
-                    image: continuous.image(i),
-                    offsets: ActionGrid::new(continuous.image(i)).offsets(&action, &label),
+                    image,
+                    offsets: ActionGrid::new(image).offsets(&action, &label),
                     action,
                     label,
                 });
