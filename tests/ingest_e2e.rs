@@ -201,7 +201,10 @@ fn collected_logs_ingest_into_consistent_rows_once() {
         assert_eq!(t.split, ep.split);
         assert_eq!(
             Split::parse(&t.split),
-            Some(Split::for_episode(&t.episode_id, 40)),
+            Some(Split::for_episode(
+                &t.episode_id,
+                ropeline_schemas::tables::DEFAULT_VAL_PER_MILLE
+            )),
             "split is the episode hash's"
         );
         assert!(frames.contains(t.before_frame_id.as_str()) && frames.contains(t.after_frame_id.as_str()));
@@ -241,7 +244,8 @@ fn collected_logs_ingest_into_consistent_rows_once() {
 fn logs_of_only_the_frames_around_each_action_ingest_to_the_same_transitions() {
     // `--frame-rate-hz 0` records the frame before and the frame after each action and nothing
     // between: the robot does the same, the log is a fraction of the size, and ingest cuts the
-    // same transitions from it.
+    // same transitions from it. At either rate an action's before frame is the previous action's
+    // after frame when nothing happened in between (the robot does not send the picture twice).
     let dir = tempfile::tempdir().unwrap();
     let mut cut_rows = Vec::new();
     for (hz, name) in [(1.0, "every-second"), (0.0, "around-actions")] {
@@ -272,16 +276,43 @@ fn logs_of_only_the_frames_around_each_action_ingest_to_the_same_transitions() {
                 )
             })
             .collect();
-        cut_rows.push((actions, total_size(&raw), fs.len()));
+        let mut in_order: Vec<&TransitionRow> = ts.iter().collect();
+        in_order.sort_by(|a, b| a.transition_id.cmp(&b.transition_id));
+        let chained = in_order
+            .windows(2)
+            .filter(|w| w[0].episode_id == w[1].episode_id && w[1].action_id == w[0].action_id + 1)
+            .inspect(|w| {
+                assert_eq!(
+                    w[0].after_frame_id, w[1].before_frame_id,
+                    "back-to-back actions {} and {} at {hz} Hz",
+                    w[0].action_id, w[1].action_id
+                )
+            })
+            .count();
+        assert!(
+            chained * 2 > ts.len(),
+            "{chained} of {} transitions follow one another",
+            ts.len()
+        );
+        let named: BTreeSet<&str> = ts
+            .iter()
+            .flat_map(|t| [t.before_frame_id.as_str(), t.after_frame_id.as_str()])
+            .collect();
+        assert_eq!(
+            frames.len(),
+            named.len(),
+            "every copied frame is one a transition names"
+        );
+        cut_rows.push((actions, total_size(&raw), fs.len(), chained));
     }
-    let [(every, every_bytes, _), (around, around_bytes, around_frames)] = &cut_rows[..] else {
+    let [(every, every_bytes, ..), (around, around_bytes, around_frames, chained)] = &cut_rows[..] else {
         unreachable!()
     };
     assert_eq!(every, around, "the camera rate changed what the robot did");
     assert_eq!(
         *around_frames,
-        2 * around.len(),
-        "one frame before and one after each action"
+        2 * around.len() - chained,
+        "one frame before and one after each action, the shared ones once"
     );
     assert!(
         around_bytes * 3 < *every_bytes,

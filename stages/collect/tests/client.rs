@@ -67,7 +67,8 @@ fn requests_return_the_frame_after_and_the_run_is_recorded() {
     assert_eq!(count(McapTopic::ResetRequest), 1);
     assert_eq!(count(McapTopic::ResetResult), 1);
     assert_eq!(count(McapTopic::ActionRequest), 1);
-    // The frames before and after the reset and the action, and the captured one; no periodic ones.
+    // The frames before and after the reset and after the action, and the captured one; no
+    // periodic ones.
     let frames: Vec<u64> = log
         .messages
         .iter()
@@ -81,7 +82,9 @@ fn requests_return_the_frame_after_and_the_run_is_recorded() {
         .map(|m| ActionResult::from_json(&m.data).unwrap())
         .unwrap();
     assert_eq!(logged, result);
-    assert_eq!(frames.len(), 5, "{frames:?}");
+    // The action starts from the world the reset left: its before frame is the reset's after.
+    assert_eq!(result.frame_before, reset.frame_after);
+    assert_eq!(frames.len(), 4, "{frames:?}");
     for id in [
         reset.frame_before,
         reset.frame_after,

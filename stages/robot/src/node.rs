@@ -108,6 +108,8 @@ impl NodeConfig {
 struct Rendered {
     rgb_cdr: Vec<u8>,
     depth_cdr: Vec<u8>,
+    /// The id and stamp it was last published with.
+    published: Option<(u64, i64)>,
 }
 
 struct Publishers {
@@ -277,7 +279,7 @@ impl<W: World> RobotNode<W> {
         let id = request.action_id;
         let busy = format!("action:{id}");
         let t0 = self.world.robot_time_ns();
-        let frame_before = self.publish_frame(t0);
+        let frame_before = self.frame_of_now(t0);
         self.publish_event(t0, EventKind::ActionStarted { action_id: id });
         let outcome = self.world.execute(action);
         self.rendered = None;
@@ -338,7 +340,7 @@ impl<W: World> RobotNode<W> {
     fn on_reset(&mut self, request: &ResetRequest) -> Result<Vec<u8>, BusError> {
         let id = request.reset_id;
         let t0 = self.world.robot_time_ns();
-        let frame_before = self.publish_frame(t0);
+        let frame_before = self.frame_of_now(t0);
         let outcome = match &request.rope_state {
             None => {
                 self.publish_event(t0, EventKind::ResetStarted { reset_id: id });
@@ -446,6 +448,18 @@ impl<W: World> RobotNode<W> {
         }
     }
 
+    /// The id of a frame showing the world at robot time `t`: the last one published, when the
+    /// world has not changed since and it carries the stamp `t` (the previous action's or reset's
+    /// after frame, when nothing happened in between), else a new one. Sending the same picture
+    /// again as the next action's before frame would only double the frames on the bus and in the
+    /// log; ingest and the client find a frame by id, however many transitions name it.
+    fn frame_of_now(&mut self, t: i64) -> u64 {
+        match self.rendered.as_ref().and_then(|r| r.published) {
+            Some((id, stamp)) if stamp == t => id,
+            _ => self.publish_frame(t),
+        }
+    }
+
     /// Publishes the RGB and depth image of the world now, stamped `t`; returns its frame id.
     fn publish_frame(&mut self, t: i64) -> u64 {
         let id = self.next_frame_id;
@@ -458,6 +472,7 @@ impl<W: World> RobotNode<W> {
         }
         .encode()
         .to_vec();
+        let mut sent = true;
         for (publisher, cdr) in [
             (&self.pubs.rgb, &rendered.rgb_cdr),
             (&self.pubs.depth, &rendered.depth_cdr),
@@ -466,8 +481,11 @@ impl<W: World> RobotNode<W> {
             CameraImage::restamp_cdr(&mut bytes, t);
             if let Err(e) = publisher.put(bytes).attachment(header.clone()).wait() {
                 tracing::warn!("could not publish frame {id}: {e}");
+                sent = false;
             }
         }
+        // A frame that did not go out is not named again: the next action publishes its own.
+        rendered.published = sent.then_some((id, t));
         id
     }
 
@@ -499,6 +517,7 @@ fn encode(frame: WorldFrame, image: ImageSize) -> Rendered {
     Rendered {
         rgb_cdr: CameraImage::rgb(0, size, frame.rgb).to_cdr(),
         depth_cdr: CameraImage::depth(0, size, &frame.depth_m).to_cdr(),
+        published: None,
     }
 }
 

@@ -209,3 +209,52 @@ fn frames_states_and_events_are_published_around_an_action() {
         })
     );
 }
+
+#[test]
+fn an_unchanged_world_is_not_sent_twice_the_next_action_names_the_last_frame() {
+    let node = start_node();
+    let session = client(&node.endpoint);
+    let keys = RobotKeys::new("test").unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    let _sub = session
+        .declare_subscriber(keys.rgb())
+        .callback(move |s| {
+            tx.send(s.attachment().map(|a| FrameHeader::decode(&a.to_bytes()).unwrap()))
+                .unwrap()
+        })
+        .wait()
+        .unwrap();
+    ask(&session, &keys.info(), None).unwrap();
+    std::thread::sleep(Duration::from_millis(300)); // let the subscription propagate
+    let act = |id: u64| {
+        let payload =
+            format!(r#"{{"action_id":{id},"pick":{{"x":10,"y":10}},"theta_rad":1,"length_m":0.05,"source":"random"}}"#);
+        ActionResult::from_json(&ask(&session, &keys.execute(), Some(payload.as_bytes())).unwrap()).unwrap()
+    };
+    let first = act(1);
+    let second = act(2);
+    let reset = ResetRequest {
+        reset_id: 1,
+        reason: "test".into(),
+        rope_state: None,
+    };
+    let reset = ResetResult::from_json(&ask(&session, &keys.reset(), Some(&reset.to_json())).unwrap()).unwrap();
+    let third = act(3);
+    assert_eq!(
+        second.frame_before, first.frame_after,
+        "back-to-back actions share a frame"
+    );
+    assert_eq!(reset.frame_before, second.frame_after);
+    assert_eq!(
+        third.frame_before, reset.frame_after,
+        "the reset's after frame is the next before"
+    );
+    assert!(third.frame_after > third.frame_before);
+    std::thread::sleep(Duration::from_millis(300));
+    let ids: Vec<u64> = rx.try_iter().map(|h| h.unwrap().frame_id).collect();
+    assert_eq!(
+        ids,
+        (0..=third.frame_after).collect::<Vec<_>>(),
+        "every frame id published once, in order"
+    );
+}
