@@ -5,10 +5,11 @@
 //! coefficients are `c = Q₂ γ` with `(Q₂ᵀ K Q₂ + λ₁ I) γ = Q₂ᵀ y` (a symmetric positive definite
 //! system: the TPS kernel is conditionally positive definite on the null space of `Pᵀ`), and the
 //! affine part solves the 3×3 ridge system `(RᵀR + λ₂ I)(d − I) = Rᵀ Q₁ᵀ (y − K c) − RᵀR`. The
-//! kernel matrix `K`, `Q₁`, `Q₂`, `R` and `Q₂ᵀ K Q₂` are built once per registration; the
-//! Cholesky factor of `Q₂ᵀ K Q₂ + λ₁ I` (through `faer`, in place) once per temperature, since
-//! `λ₁` changes only with the temperature; each fit is then two triangular solves and a few
-//! matrix–vector products, into buffers allocated up front.
+//! kernel matrix `K`, `Q₁`, `Q₂`, `R`, `K Q₂` and `Q₂ᵀ K Q₂` are built once per registration;
+//! the Cholesky factor of `Q₂ᵀ K Q₂ + λ₁ I` (through `faer`, in place) once per temperature, since
+//! `λ₁` changes only with the temperature; each fit is then `Q₂ᵀ y`, two triangular solves and
+//! `K c = (K Q₂) γ`, into buffers allocated up front. `c = Q₂ γ` itself is formed only when the
+//! warp is read out.
 
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt;
@@ -24,8 +25,8 @@ pub fn tps_kernel(r2: f64) -> f64 {
 /// The TPS fit to one set of control points (normalised units).
 pub(super) struct TpsFit {
     controls: Vec<[f64; 2]>,
-    /// `K`, n×n, symmetric (so row- and column-major alike).
-    kernel: Vec<f64>,
+    /// `K Q₂`, n×r column-major: the warp's non-affine part at the control points is `K Q₂ γ`.
+    kernel_q2: Vec<f64>,
     /// `Q₁`, n×3 column-major (fewer columns when n < 3).
     q1: Vec<f64>,
     /// `Q₂`, n×r column-major, r = n − 3 (0 when n ≤ 3).
@@ -39,12 +40,10 @@ pub(super) struct TpsFit {
     /// Whether `factor` holds a valid factorisation; if not, the fit is affine only.
     factor_ok: bool,
     workspace: MemBuffer,
-    /// `Q₂ᵀ y`, then `γ`, r×2 column-major.
+    /// `Q₂ᵀ y`, then `γ`, r×2 column-major (0 while the fit is affine only).
     gamma: Vec<f64>,
     /// The targets `y`, n×2 column-major (x then y).
     pub(super) targets: Vec<f64>,
-    /// `c`, n×2 column-major.
-    c: Vec<f64>,
     /// `K c`, n×2 column-major.
     kc: Vec<f64>,
     /// The affine part: rows 1, x, y; columns x, y.
@@ -65,13 +64,13 @@ impl TpsFit {
         }
         let (q1, q2, r) = null_space(&controls);
         let rank = n.saturating_sub(3);
-        let inner = projected_kernel(&kernel, &q2, n, rank);
+        let (kernel_q2, inner) = projected_kernel(&kernel, &q2, n, rank);
         let scratch = llt::factor::cholesky_in_place_scratch::<f64>(rank, Par::Seq, Default::default())
             .or(llt::solve::solve_in_place_scratch::<f64>(rank, 2, Par::Seq));
         Self {
             warped: controls.clone(),
             controls,
-            kernel,
+            kernel_q2,
             q1,
             q2,
             rank,
@@ -82,7 +81,6 @@ impl TpsFit {
             workspace: MemBuffer::new(scratch),
             gamma: vec![0.0; rank * 2],
             targets: vec![0.0; n * 2],
-            c: vec![0.0; n * 2],
             kc: vec![0.0; n * 2],
             d: [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]],
         }
@@ -101,10 +99,17 @@ impl TpsFit {
         &self.warped
     }
 
-    /// The current non-affine coefficients, one `[x, y]` per control point.
+    /// The current non-affine coefficients `c = Q₂ γ`, one `[x, y]` per control point.
     pub(super) fn coefficients(&self) -> Vec<[f64; 2]> {
-        let n = self.len();
-        (0..n).map(|i| [self.c[i], self.c[n + i]]).collect()
+        let (n, r) = (self.len(), self.rank);
+        let mut c = vec![0.0; n * 2];
+        if r > 0 {
+            let q2 = MatRef::from_column_major_slice(&self.q2, n, r);
+            let gamma = MatRef::from_column_major_slice(&self.gamma, r, 2);
+            let out = MatMut::from_column_major_slice_mut(&mut c, n, 2);
+            matmul(out, Accum::Replace, q2, gamma, 1.0, Par::Seq);
+        }
+        (0..n).map(|i| [c[i], c[n + i]]).collect()
     }
 
     pub(super) fn affine(&self) -> [[f64; 2]; 3] {
@@ -148,11 +153,11 @@ impl TpsFit {
         }
     }
 
-    /// `c = Q₂ (Q₂ᵀ K Q₂ + λ₁ I)⁻¹ Q₂ᵀ y` and `K c`.
+    /// `γ = (Q₂ᵀ K Q₂ + λ₁ I)⁻¹ Q₂ᵀ y` and `K c = (K Q₂) γ`.
     fn fit_bending(&mut self) {
         let (n, r) = (self.len(), self.rank);
         if r == 0 || !self.factor_ok {
-            self.c.fill(0.0);
+            self.gamma.fill(0.0);
             self.kc.fill(0.0);
             return;
         }
@@ -163,11 +168,9 @@ impl TpsFit {
         let stack = MemStack::new(&mut self.workspace);
         let factor = MatRef::from_column_major_slice(&self.factor, r, r);
         llt::solve::solve_in_place(factor, gamma.as_mut(), Par::Seq, stack);
-        let mut c = MatMut::from_column_major_slice_mut(&mut self.c, n, 2);
-        matmul(c.as_mut(), Accum::Replace, q2, gamma.as_ref(), 1.0, Par::Seq);
-        let kernel = MatRef::from_column_major_slice(&self.kernel, n, n);
+        let kernel_q2 = MatRef::from_column_major_slice(&self.kernel_q2, n, r);
         let kc = MatMut::from_column_major_slice_mut(&mut self.kc, n, 2);
-        matmul(kc, Accum::Replace, kernel, c.as_ref(), 1.0, Par::Seq);
+        matmul(kc, Accum::Replace, kernel_q2, gamma.as_ref(), 1.0, Par::Seq);
     }
 
     /// `d` from `(RᵀR + λ₂ I)(d − I) = Rᵀ Q₁ᵀ (ŷ − K c) − RᵀR`, `ŷ = [1 y]`.
@@ -220,11 +223,11 @@ fn null_space(controls: &[[f64; 2]]) -> (Vec<f64>, Vec<f64>, Matrix3<f64>) {
     (q1, q2, r)
 }
 
-/// `Q₂ᵀ K Q₂` (r×r column-major), symmetrised.
-fn projected_kernel(kernel: &[f64], q2: &[f64], n: usize, r: usize) -> Vec<f64> {
+/// `K Q₂` (n×r column-major) and `Q₂ᵀ K Q₂` (r×r column-major, symmetrised).
+fn projected_kernel(kernel: &[f64], q2: &[f64], n: usize, r: usize) -> (Vec<f64>, Vec<f64>) {
     let mut inner = vec![0.0; r * r];
     if r == 0 {
-        return inner;
+        return (Vec::new(), inner);
     }
     let q2 = MatRef::from_column_major_slice(q2, n, r);
     let kernel = MatRef::from_column_major_slice(kernel, n, n);
@@ -240,5 +243,5 @@ fn projected_kernel(kernel: &[f64], q2: &[f64], n: usize, r: usize) -> Vec<f64> 
             inner[i * r + j] = mean;
         }
     }
-    inner
+    (kq2, inner)
 }
