@@ -6,7 +6,9 @@
 //! the same run: the same random policy driving the bare simulator in this process (render,
 //! segment, decide, execute; a reset every 50 actions) with no bus, no camera stream and no log,
 //! on one thread, times the robots: what the cores could do if collecting cost nothing but the
-//! simulation. Figures go to `bench/results/collect.json`.
+//! simulation. The machine's speed drifts by tens of percent within minutes, so every collection
+//! is run [`REPEATS`] times, each right after its own baseline, and the medians of the rates and
+//! of the per-pair ratios are reported. Figures go to `bench/results/collect.json`.
 
 use std::process::{Command, Stdio};
 use std::time::Instant;
@@ -20,6 +22,7 @@ use serde_json::json;
 const BIN: &str = env!("CARGO_BIN_EXE_ropeline");
 const ACTIONS: u64 = 600;
 const RESET_EVERY: u64 = 50;
+const REPEATS: usize = 3;
 
 /// Actions per second of the random policy on the bare simulator, one thread.
 fn bare_actions_per_s(actions: u64) -> f64 {
@@ -84,29 +87,63 @@ fn collect_actions_per_s(robots: usize, frame_rate_hz: f64, actions: u64) -> (f6
     (actions as f64 / secs, bytes)
 }
 
+fn median(mut values: Vec<f64>) -> f64 {
+    values.sort_by(f64::total_cmp);
+    values[values.len() / 2]
+}
+
+/// One configuration, [`REPEATS`] times, each run after its own bare-simulator baseline (times
+/// the robots the cores can run at once): the medians of the rate, of the baseline and of the
+/// ratios, and the log bytes.
+struct Measured {
+    rate: f64,
+    limit: f64,
+    ratio: f64,
+    bytes: u64,
+}
+
+fn measure(robots: usize, cores: usize, frame_rate_hz: f64) -> Measured {
+    let (mut rates, mut limits, mut ratios, mut bytes) = (Vec::new(), Vec::new(), Vec::new(), 0);
+    for _ in 0..REPEATS {
+        let limit = bare_actions_per_s(ACTIONS / 2) * robots.min(cores) as f64;
+        let (rate, b) = collect_actions_per_s(robots, frame_rate_hz, ACTIONS);
+        rates.push(rate);
+        limits.push(limit);
+        ratios.push(rate / limit);
+        bytes = b;
+    }
+    Measured {
+        rate: median(rates),
+        limit: median(limits),
+        ratio: median(ratios),
+        bytes,
+    }
+}
+
 fn main() {
     ropeline_benchkit::allocate_like_the_binary();
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let bare = bare_actions_per_s(ACTIONS / 2);
-    println!("collect: bare simulator with the random policy, one thread: {bare:.1} actions/s");
     let mut results = Results::new("collect");
     results
         .setting("actions", json!(ACTIONS))
         .setting("reset_every", json!(RESET_EVERY))
-        .setting("bare_actions_per_s_one_thread", json!(bare));
+        .setting("repeats", json!(REPEATS));
     for frame_rate_hz in [1.0, 0.0] {
         let mut one_robot = None;
         for robots in [1, cores.max(2)] {
-            let (rate, bytes) = collect_actions_per_s(robots, frame_rate_hz, ACTIONS);
-            let limit = bare * robots.min(cores) as f64;
+            let Measured {
+                rate,
+                limit,
+                ratio,
+                bytes,
+            } = measure(robots, cores, frame_rate_hz);
             let scaling = one_robot.map(|one: f64| rate / one);
             one_robot.get_or_insert(rate);
             println!(
                 "collect: {robots} robot(s), camera {frame_rate_hz} Hz: {rate:.1} actions/s end to end ({:.0} kB of MCAP \
-                 per action); bare simulator × {}: {limit:.1} actions/s; {:.2} of it{}",
+                 per action); bare simulator × {}: {limit:.1} actions/s; {ratio:.2} of it (medians of {REPEATS}){}",
                 bytes as f64 / ACTIONS as f64 / 1e3,
                 robots.min(cores),
-                rate / limit,
                 scaling.map_or(String::new(), |s| format!("; {s:.2}× one robot"))
             );
             results.row(json!({
@@ -115,7 +152,7 @@ fn main() {
                 "actions_per_s": rate,
                 "mcap_bytes_per_action": bytes as f64 / ACTIONS as f64,
                 "bare_limit_actions_per_s": limit,
-                "ratio_to_bare": rate / limit,
+                "ratio_to_bare": ratio,
                 "scaling_over_one_robot": scaling,
             }));
         }
