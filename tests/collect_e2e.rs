@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use ropeline_collect::{LoggedMessage, read_log};
+use ropeline_collect::{LoggedMessage, decode_topic, read_log};
 use ropeline_robot::test_ca::TestCa;
 use ropeline_schemas::bus::{
     ActionRequest, ActionResult, CameraImage, CollectorEvent, JsonMessage, McapTopic, ResetResult,
@@ -167,11 +167,7 @@ fn read_all(dir: &Path, expect_closed: bool) -> Vec<LoggedMessage> {
 }
 
 fn of<T: JsonMessage>(messages: &[LoggedMessage], topic: McapTopic) -> Vec<T> {
-    messages
-        .iter()
-        .filter(|m| m.topic == Some(topic))
-        .map(|m| T::from_json(&m.data).unwrap())
-        .collect()
+    decode_topic(messages, topic).unwrap()
 }
 
 fn frame_ids(messages: &[LoggedMessage], topic: McapTopic) -> BTreeSet<u64> {

@@ -23,6 +23,6 @@ pub mod recorder;
 
 pub use client::{BusSample, ClientError, DEFAULT_TIMEOUT, Pending, RobotClient, open_session, segment_config_for};
 pub use collector::{CollectConfig, CollectError, CollectSummary, collect, collect_with};
-pub use logread::{LogContents, LogReadError, LoggedMessage, read_log};
+pub use logread::{LogContents, LogReadError, LoggedMessage, decode_topic, read_log};
 pub use policy::{Controller, Decision, FrameView, RandomPolicy, ZenohPolicy};
 pub use recorder::{Compression, RecordError, Recorder, RecorderConfig};

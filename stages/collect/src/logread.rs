@@ -4,7 +4,7 @@
 use std::collections::BTreeMap;
 
 use mcap::read::Options;
-use ropeline_schemas::bus::{MCAP_METADATA_NAME, McapTopic};
+use ropeline_schemas::bus::{BusCodecError, JsonMessage, MCAP_METADATA_NAME, McapTopic};
 
 #[derive(Debug, thiserror::Error)]
 pub enum LogReadError {
@@ -43,6 +43,23 @@ pub struct LogContents {
     pub stats_message_count: u64,
     /// Why reading stopped before the end, for a file cut short (e.g. by SIGKILL).
     pub truncated: Option<String>,
+}
+
+impl LogContents {
+    /// The messages on `topic`, in file order, decoded as `T` (see [`decode_topic`]).
+    pub fn decoded<T: JsonMessage>(&self, topic: McapTopic) -> Result<Vec<T>, BusCodecError> {
+        decode_topic(&self.messages, topic)
+    }
+}
+
+/// The messages of `messages` on `topic`, in order, decoded as `T`; the first that does not
+/// decode is the error.
+pub fn decode_topic<T: JsonMessage>(messages: &[LoggedMessage], topic: McapTopic) -> Result<Vec<T>, BusCodecError> {
+    messages
+        .iter()
+        .filter(|m| m.topic == Some(topic))
+        .map(|m| T::from_json(&m.data))
+        .collect()
 }
 
 /// Reads a closed file through its summary and chunk indexes, or an unclosed one linearly up to
@@ -113,5 +130,45 @@ fn logged(m: &mcap::Message<'_>) -> LoggedMessage {
         log_time: m.log_time,
         publish_time: m.publish_time,
         data: m.data.to_vec(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use ropeline_schemas::bus::ResetResult;
+
+    use super::*;
+
+    fn message(topic: McapTopic, data: &[u8]) -> LoggedMessage {
+        LoggedMessage {
+            topic: Some(topic),
+            topic_name: String::new(),
+            sequence: 0,
+            log_time: 0,
+            publish_time: 0,
+            data: data.to_vec(),
+        }
+    }
+
+    #[test]
+    fn a_topic_decodes_in_order_and_a_bad_message_is_the_error() {
+        let reset = |id: u64| ResetResult {
+            reset_id: id,
+            started_at_ns: 0,
+            settled_at_ns: 1,
+            frame_before: 0,
+            frame_after: 1,
+            physics_steps: 3,
+        };
+        let mut messages = vec![
+            message(McapTopic::ResetResult, &reset(1).to_json()),
+            message(McapTopic::ActionResult, b"not this topic"),
+            message(McapTopic::ResetResult, &reset(2).to_json()),
+        ];
+        let decoded: Vec<ResetResult> = decode_topic(&messages, McapTopic::ResetResult).unwrap();
+        assert_eq!(decoded, [reset(1), reset(2)]);
+        messages.push(message(McapTopic::ResetResult, b"{"));
+        let err = decode_topic::<ResetResult>(&messages, McapTopic::ResetResult).unwrap_err();
+        assert!(err.to_string().contains("ResetResult"), "{err}");
     }
 }

@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 
 use ropeline_collect::{ClientError, RecorderConfig, RobotClient, read_log};
 use ropeline_robot::{LocalNode, NodeConfig, ScriptedWorld, free_loopback_port};
-use ropeline_schemas::bus::{ActionResult, JsonMessage, McapTopic};
+use ropeline_schemas::bus::{ActionResult, McapTopic};
 use ropeline_schemas::{Action, ImageSize, PixelPoint, Source};
 
 const SIZE: ImageSize = ImageSize::new(40, 40);
@@ -75,13 +75,8 @@ fn requests_return_the_frame_after_and_the_run_is_recorded() {
         .filter(|m| m.topic == Some(McapTopic::Rgb))
         .map(|m| u64::from(m.sequence))
         .collect();
-    let logged = log
-        .messages
-        .iter()
-        .find(|m| m.topic == Some(McapTopic::ActionResult))
-        .map(|m| ActionResult::from_json(&m.data).unwrap())
-        .unwrap();
-    assert_eq!(logged, result);
+    let logged: Vec<ActionResult> = log.decoded(McapTopic::ActionResult).unwrap();
+    assert_eq!(logged, std::slice::from_ref(&result));
     // The action starts from the world the reset left: its before frame is the reset's after.
     assert_eq!(result.frame_before, reset.frame_after);
     assert_eq!(frames.len(), 4, "{frames:?}");
@@ -119,12 +114,7 @@ fn a_slipped_action_is_logged_with_its_slip() {
     let files = client.finish_recording().unwrap();
     client.close().unwrap();
     let log = read_log(&std::fs::read(&files[0]).unwrap()).unwrap();
-    let logged: Vec<ActionResult> = log
-        .messages
-        .iter()
-        .filter(|m| m.topic == Some(McapTopic::ActionResult))
-        .map(|m| ActionResult::from_json(&m.data).unwrap())
-        .collect();
+    let logged: Vec<ActionResult> = log.decoded(McapTopic::ActionResult).unwrap();
     assert_eq!(logged, results, "the log holds the robot's results unchanged");
     let raw = log
         .messages

@@ -5,7 +5,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
-use ropeline_collect::{CollectConfig, RandomPolicy, RecorderConfig, collect, read_log};
+use ropeline_collect::{CollectConfig, RandomPolicy, RecorderConfig, collect, decode_topic, read_log};
 use ropeline_robot::{LocalNode, NodeConfig, ScriptedWorld};
 use ropeline_schemas::ImageSize;
 use ropeline_schemas::bus::{ActionRequest, ActionResult, JsonMessage, McapTopic, ResetResult};
@@ -77,15 +77,10 @@ fn collects_actions_and_resets_into_closed_indexed_files() {
         .map(|m| m.sequence)
         .collect();
     assert_eq!(frames, depth);
-    let requests: Vec<ActionRequest> = messages
-        .iter()
-        .filter(|m| m.topic == Some(McapTopic::ActionRequest))
-        .map(|m| ActionRequest::from_json(&m.data).unwrap())
-        .collect();
-    let results: BTreeMap<u64, ActionResult> = messages
-        .iter()
-        .filter(|m| m.topic == Some(McapTopic::ActionResult))
-        .map(|m| ActionResult::from_json(&m.data).unwrap())
+    let requests: Vec<ActionRequest> = decode_topic(&messages, McapTopic::ActionRequest).unwrap();
+    let results: BTreeMap<u64, ActionResult> = decode_topic::<ActionResult>(&messages, McapTopic::ActionResult)
+        .unwrap()
+        .into_iter()
         .map(|r| (r.action_id, r))
         .collect();
     assert_eq!(requests.len(), 120);

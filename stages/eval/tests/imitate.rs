@@ -7,7 +7,7 @@ use ropeline_eval::demo::{DemoConfig, Demonstration, Shape};
 use ropeline_eval::demonstrate;
 use ropeline_eval::imitate::{Actor, ImitateConfig, ReplayPolicy, image_rope_distance, imitate};
 use ropeline_robot::{LocalNode, NodeConfig};
-use ropeline_schemas::bus::{ActionResult, JsonMessage, McapTopic};
+use ropeline_schemas::bus::{ActionResult, McapTopic};
 use ropeline_schemas::policy::{Observation, Policy, PolicyError};
 use ropeline_schemas::{Action, ImageSize, PixelPoint};
 use ropeline_sim::RopeWorld;
@@ -84,12 +84,7 @@ fn replaying_the_demonstrators_actions_reproduces_the_demonstration() {
     // The frames before and after the reset and each action, as ingest needs them: each action's
     // before frame is the one after the step before it, sent once.
     assert_eq!(count(McapTopic::Rgb), demo.actions.len() + 2);
-    let results: Vec<ActionResult> = log
-        .messages
-        .iter()
-        .filter(|m| m.topic == Some(McapTopic::ActionResult))
-        .map(|m| ActionResult::from_json(&m.data).unwrap())
-        .collect();
+    let results: Vec<ActionResult> = log.decoded(McapTopic::ActionResult).unwrap();
     assert!(results.windows(2).all(|w| w[1].frame_before == w[0].frame_after));
     assert_eq!(log.metadata.unwrap()["collector_seed"], "7");
 
