@@ -261,7 +261,10 @@ impl CameraImage {
     }
 
     pub fn depth(stamp_ns: i64, size: ImageSize, depth_m: &[f32]) -> Self {
-        let data = depth_m.iter().flat_map(|d| d.to_le_bytes()).collect();
+        let mut data = vec![0; depth_m.len() * 4];
+        for (bytes, d) in data.chunks_exact_mut(4).zip(depth_m) {
+            bytes.copy_from_slice(&d.to_le_bytes());
+        }
         Self {
             stamp_ns,
             size,
@@ -301,11 +304,14 @@ impl CameraImage {
         w.finish()
     }
 
+    /// Bytes of an encoded image up to the end of its stamp, the part [`Self::restamp_cdr`] rewrites.
+    pub const CDR_STAMP_END: usize = 12;
+
     /// Rewrites the stamp of an encoded image in place (it sits at a fixed offset), so a frame shown
-    /// at several instants is encoded once.
+    /// at several instants is encoded once. A buffer shorter than [`Self::CDR_STAMP_END`] is left as is.
     pub fn restamp_cdr(cdr: &mut [u8], stamp_ns: i64) {
         let (sec, nanosec) = split_stamp(stamp_ns);
-        if let Some(stamp) = cdr.get_mut(4..12) {
+        if let Some(stamp) = cdr.get_mut(4..Self::CDR_STAMP_END) {
             stamp[..4].copy_from_slice(&sec.to_le_bytes());
             stamp[4..].copy_from_slice(&nanosec.to_le_bytes());
         }

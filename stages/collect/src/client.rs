@@ -200,6 +200,21 @@ impl Frame {
     }
 }
 
+/// Declares the exact keys the robot publishes on (of those `listen` subscribes to) to `session`.
+/// A sample arriving on a key the session has no resource for has its route worked out anew
+/// against every subscription (Zenoh caches routes per declared resource only); with the
+/// subscription on `<robot>/**` that was a third of the receiving thread's time.
+fn published_keys(
+    session: &zenoh::Session,
+    topics: &PublishedTopics,
+    listen: Listen,
+) -> Result<Vec<zenoh::key_expr::KeyExpr<'static>>, ClientError> {
+    topics
+        .heard(listen)
+        .map(|key| session.declare_keyexpr(key.to_owned()).wait().map_err(zenoh_err))
+        .collect()
+}
+
 /// A Zenoh client of one robot node.
 pub struct RobotClient {
     session: zenoh::Session,
@@ -207,6 +222,8 @@ pub struct RobotClient {
     tx: Sender<Incoming>,
     rx: Receiver<Incoming>,
     _subscriber: Subscriber<()>,
+    /// The robot's published keys, declared to this session (see [`published_keys`]).
+    _published: Vec<zenoh::key_expr::KeyExpr<'static>>,
     next_query_id: u64,
     /// How long one blocking request (and the frame after it) may take.
     pub timeout: Duration,
@@ -246,7 +263,8 @@ impl RobotClient {
             Listen::Everything => crossbeam_channel::bounded(STREAMING_CAPACITY),
         };
         let sample_tx = tx.clone();
-        let subscriber_keys = keys.clone();
+        let topics = PublishedTopics::new(&keys);
+        let published = published_keys(&session, &topics, listen)?;
         let key = match listen {
             Listen::Frames => keys.rgb(),
             Listen::Everything => keys.all(),
@@ -254,7 +272,7 @@ impl RobotClient {
         let subscriber = session
             .declare_subscriber(key)
             .callback(move |sample| {
-                let _ = sample_tx.send(classify(&subscriber_keys, &sample));
+                let _ = sample_tx.send(classify(&topics, &sample));
             })
             .wait()
             .map_err(zenoh_err)?;
@@ -264,6 +282,7 @@ impl RobotClient {
             tx,
             rx,
             _subscriber: subscriber,
+            _published: published,
             next_query_id: 0,
             timeout: DEFAULT_TIMEOUT,
             info: None,
@@ -658,17 +677,36 @@ fn decode_json<T: JsonMessage>(key: &str, bytes: &[u8]) -> Result<T, ClientError
     })
 }
 
-fn classify(keys: &RobotKeys, sample: &zenoh::sample::Sample) -> Incoming {
+/// The keys the robot publishes on, and the topic each is recorded as, spelled out once: a robot
+/// sends hundreds of samples per action (state at 10 Hz of robot time), each looked up here.
+struct PublishedTopics([(String, McapTopic); 4]);
+
+impl PublishedTopics {
+    fn new(keys: &RobotKeys) -> Self {
+        Self([
+            (keys.rgb(), McapTopic::Rgb),
+            (keys.depth(), McapTopic::Depth),
+            (keys.state(), McapTopic::State),
+            (keys.events(), McapTopic::Events),
+        ])
+    }
+
+    fn topic(&self, key: &str) -> Option<McapTopic> {
+        self.0.iter().find(|(k, _)| k == key).map(|&(_, topic)| topic)
+    }
+
+    /// The keys among them that `listen` subscribes to.
+    fn heard(&self, listen: Listen) -> impl Iterator<Item = &str> {
+        self.0
+            .iter()
+            .filter(move |(_, topic)| listen == Listen::Everything || *topic == McapTopic::Rgb)
+            .map(|(key, _)| key.as_str())
+    }
+}
+
+fn classify(topics: &PublishedTopics, sample: &zenoh::sample::Sample) -> Incoming {
     let key = sample.key_expr().as_str();
-    let topic = if key == keys.rgb() {
-        McapTopic::Rgb
-    } else if key == keys.depth() {
-        McapTopic::Depth
-    } else if key == keys.state() {
-        McapTopic::State
-    } else if key == keys.events() {
-        McapTopic::Events
-    } else {
+    let Some(topic) = topics.topic(key) else {
         return Incoming::Ignored {
             key: key.to_owned(),
             why: "not a robot topic",

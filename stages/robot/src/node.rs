@@ -13,6 +13,7 @@ use ropeline_schemas::bus::{
 };
 use ropeline_schemas::link::{AccessControl, DEFAULT_ENDPOINT, LinkConfig, TlsFiles};
 use zenoh::Wait;
+use zenoh::bytes::ZBytes;
 use zenoh::pubsub::Publisher;
 use zenoh::qos::CongestionControl;
 use zenoh::query::{Query, Queryable};
@@ -106,10 +107,37 @@ impl NodeConfig {
 
 /// A rendered frame, cached until the world changes, and its CDR encodings.
 struct Rendered {
-    rgb_cdr: Vec<u8>,
-    depth_cdr: Vec<u8>,
+    rgb: Encoded,
+    depth: Encoded,
     /// The id and stamp it was last published with.
     published: Option<(u64, i64)>,
+}
+
+/// An encoded camera image split where its stamp ends: each publication copies only the few
+/// bytes up to the stamp, restamped, and shares the pixels (a copy of 400 kB per frame was a
+/// tenth of the robot's time beside the simulation, at a frame per action).
+struct Encoded {
+    head: Vec<u8>,
+    tail: bytes::Bytes,
+}
+
+impl Encoded {
+    fn new(cdr: Vec<u8>) -> Self {
+        let split = CameraImage::CDR_STAMP_END.min(cdr.len());
+        let head = cdr[..split].to_vec();
+        let tail = bytes::Bytes::from(cdr).slice(split..);
+        Self { head, tail }
+    }
+
+    /// The image stamped `t`, as one payload of two slices.
+    fn stamped(&self, t: i64) -> ZBytes {
+        let mut head = self.head.clone();
+        CameraImage::restamp_cdr(&mut head, t);
+        let mut payload = ZBytes::writer();
+        payload.append(ZBytes::from(head));
+        payload.append(ZBytes::from(self.tail.clone()));
+        payload.finish()
+    }
 }
 
 struct Publishers {
@@ -473,13 +501,8 @@ impl<W: World> RobotNode<W> {
         .encode()
         .to_vec();
         let mut sent = true;
-        for (publisher, cdr) in [
-            (&self.pubs.rgb, &rendered.rgb_cdr),
-            (&self.pubs.depth, &rendered.depth_cdr),
-        ] {
-            let mut bytes = cdr.clone();
-            CameraImage::restamp_cdr(&mut bytes, t);
-            if let Err(e) = publisher.put(bytes).attachment(header.clone()).wait() {
+        for (publisher, encoded) in [(&self.pubs.rgb, &rendered.rgb), (&self.pubs.depth, &rendered.depth)] {
+            if let Err(e) = publisher.put(encoded.stamped(t)).attachment(header.clone()).wait() {
                 tracing::warn!("could not publish frame {id}: {e}");
                 sent = false;
             }
@@ -515,8 +538,8 @@ fn encode(frame: WorldFrame, image: ImageSize) -> Rendered {
         image
     };
     Rendered {
-        rgb_cdr: CameraImage::rgb(0, size, frame.rgb).to_cdr(),
-        depth_cdr: CameraImage::depth(0, size, &frame.depth_m).to_cdr(),
+        rgb: Encoded::new(CameraImage::rgb(0, size, frame.rgb).to_cdr()),
+        depth: Encoded::new(CameraImage::depth(0, size, &frame.depth_m).to_cdr()),
         published: None,
     }
 }
@@ -535,4 +558,22 @@ fn session_id() -> u64 {
         .map(|d| d.as_nanos() as u64)
         .unwrap_or(0);
     nanos ^ (u64::from(std::process::id()) << 40)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_shared_encoding_restamped_is_the_image_encoded_with_that_stamp() {
+        let size = ImageSize::new(3, 2);
+        let rgb: Vec<u8> = (0..18).collect();
+        let encoded = Encoded::new(CameraImage::rgb(0, size, rgb.clone()).to_cdr());
+        for t in [0, 1_500_000_001, 86_400_000_000_123] {
+            let want = CameraImage::rgb(t, size, rgb.clone()).to_cdr();
+            assert_eq!(encoded.stamped(t).to_bytes().as_ref(), want.as_slice(), "stamp {t}");
+        }
+        let decoded = CameraImage::from_cdr(&encoded.stamped(42).to_bytes()).unwrap();
+        assert_eq!((decoded.stamp_ns, decoded.data), (42, rgb));
+    }
 }

@@ -212,11 +212,44 @@ impl RopeMask {
 /// Segments an `rgb8` image (`width * height * 3` bytes).
 pub fn segment(rgb: &[u8], size: ImageSize, config: &SegmentConfig) -> Result<RopeMask, VisionError> {
     check_len("rgb8", size, rgb.len(), 3)?;
-    let flags = rgb
-        .chunks_exact(3)
-        .map(|p| config.colour.matches([p[0], p[1], p[2]]))
-        .collect();
+    let mut memo = ColourMemo::new(config.colour);
+    let flags = rgb.chunks_exact(3).map(|p| memo.matches([p[0], p[1], p[2]])).collect();
     Ok(RopeMask { size, flags })
+}
+
+/// [`ColourRule::matches`] with its last answers remembered by colour. A camera image of a rope
+/// on a table holds few distinct colours (the table lit and in shadow, the rope's shades), and
+/// the HSV conversion, with its divisions, was most of the collector's segmentation time; a
+/// remembered answer is the rule's own, so the mask is unchanged.
+struct ColourMemo {
+    rule: ColourRule,
+    /// `VALID | rgb << 1 | answer`, indexed by a hash of `rgb`; 0 is an empty slot.
+    slots: [u32; MEMO_SLOTS],
+}
+
+const MEMO_SLOTS: usize = 256;
+const MEMO_VALID: u32 = 1 << 31;
+
+impl ColourMemo {
+    fn new(rule: ColourRule) -> Self {
+        Self {
+            rule,
+            slots: [0; MEMO_SLOTS],
+        }
+    }
+
+    fn matches(&mut self, [r, g, b]: [u8; 3]) -> bool {
+        let rgb = u32::from(r) << 16 | u32::from(g) << 8 | u32::from(b);
+        let slot = (rgb.wrapping_mul(0x9E37_79B1) >> 24) as usize % MEMO_SLOTS;
+        let key = MEMO_VALID | rgb << 1;
+        let entry = self.slots[slot];
+        if entry & !1 == key {
+            return entry & 1 == 1;
+        }
+        let answer = self.rule.matches([r, g, b]);
+        self.slots[slot] = key | u32::from(answer);
+        answer
+    }
 }
 
 /// Segments with colour and, if the config asks for it, depth (metres from the camera, one per pixel).
@@ -337,6 +370,39 @@ mod tests {
         assert_eq!("white_jute".parse::<RopeColour>().unwrap(), RopeColour::WhiteJute);
         assert!("blue".parse::<RopeColour>().is_err());
         assert!("wood".parse::<TableColour>().is_err());
+    }
+
+    #[test]
+    fn remembered_answers_are_the_rules_own_for_every_preset() {
+        // A palette of 1,000 colours over 256 slots: answers are remembered, overwritten by
+        // colliding colours and looked up again, in a pseudo-random order.
+        let mut state = 0x2545_f491_4f6c_dd1d_u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let palette: Vec<[u8; 3]> = (0..1000)
+            .map(|_| next().to_le_bytes()[..3].try_into().unwrap())
+            .collect();
+        let pixels: Vec<[u8; 3]> = (0..50_000).map(|_| palette[next() as usize % palette.len()]).collect();
+        for (rope, table) in [
+            (RopeColour::Red, TableColour::Green),
+            (RopeColour::WhiteJute, TableColour::Green),
+            (RopeColour::WhiteJute, TableColour::White),
+            (RopeColour::BlackCotton, TableColour::White),
+        ] {
+            let cfg = SegmentConfig::for_presets(rope, table);
+            let size = ImageSize::new(pixels.len() as u32, 1);
+            let mask = segment(&image(&pixels), size, &cfg).unwrap();
+            let direct: Vec<bool> = pixels.iter().map(|&p| cfg.colour.matches(p)).collect();
+            assert_eq!(mask.flags(), direct.as_slice(), "{rope:?} on {table:?}");
+            assert!(
+                direct.iter().any(|&f| f) && direct.iter().any(|&f| !f),
+                "{rope:?}: both answers occur"
+            );
+        }
     }
 
     #[test]
