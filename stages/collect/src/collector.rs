@@ -6,8 +6,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use indicatif::{ProgressBar, ProgressStyle};
+use ropeline_schemas::ImageSize;
 use ropeline_schemas::bus::{
-    ActionRequest, ActionResult, CameraImage, CollectorEvent, EventKind, JsonMessage, LogMetadata, McapTopic,
+    ActionRequest, ActionResult, CameraImageRef, CollectorEvent, EventKind, JsonMessage, LogMetadata, McapTopic,
     ResetRequest, RobotEvent, RobotInfo, RobotKeys, RobotState,
 };
 use ropeline_schemas::link::{LinkConfig, TlsFiles};
@@ -230,8 +231,8 @@ impl Collector<'_> {
                 self.summary.stopped = true;
                 break;
             }
-            let mask = segment(&frame.image.data, frame.image.size, &segment_config)
-                .map_err(|e| CollectError::Config(e.to_string()))?;
+            let mask =
+                segment(frame.rgb(), frame.size, &segment_config).map_err(|e| CollectError::Config(e.to_string()))?;
             let few_pixels = mask.count() < threshold;
             if since_reset > 0 && (since_reset >= self.config.reset_every || few_pixels) {
                 let reason = if few_pixels {
@@ -250,8 +251,8 @@ impl Collector<'_> {
             }
             let view = FrameView {
                 frame_id: frame.id,
-                size: frame.image.size,
-                rgb: &frame.image.data,
+                size: frame.size,
+                rgb: frame.rgb(),
                 mask: &mask,
                 since_reset,
             };
@@ -390,11 +391,10 @@ impl Collector<'_> {
             .log
             .seen
             .rgb
-            .as_ref()
-            .filter(|(f, _)| *f == id)
-            .map(|(_, cdr)| CameraImage::from_cdr(cdr));
+            .take_if(|(f, _)| *f == id)
+            .and_then(|(_, cdr)| Frame::decoded(id, cdr));
         match (arrived, rgb) {
-            (true, Some(Ok(image))) => Ok(Frame { id, image }),
+            (true, Some(frame)) => Ok(frame),
             _ => {
                 self.collector_event(
                     "frame_missing",
@@ -607,7 +607,26 @@ impl Log {
 }
 
 /// A camera frame the policy sees: its id and RGB image.
+/// An RGB frame as it arrived: its CDR encoding, checked to decode, and where its pixels lie in
+/// it, so they are read in place rather than copied out.
 struct Frame {
     id: u64,
-    image: CameraImage,
+    size: ImageSize,
+    cdr: Vec<u8>,
+    pixels: std::ops::Range<usize>,
+}
+
+impl Frame {
+    /// `cdr` as a frame, if it decodes as an image (segmentation checks that it is `rgb8`).
+    fn decoded(id: u64, cdr: Vec<u8>) -> Option<Self> {
+        let image = CameraImageRef::from_cdr(&cdr).ok()?;
+        let start = image.data.as_ptr() as usize - cdr.as_ptr() as usize;
+        let pixels = start..start + image.data.len();
+        let size = image.size;
+        Some(Self { id, size, cdr, pixels })
+    }
+
+    fn rgb(&self) -> &[u8] {
+        &self.cdr[self.pixels.clone()]
+    }
 }
