@@ -114,8 +114,8 @@ struct Rendered {
 }
 
 /// An encoded camera image split where its stamp ends: each publication copies only the few
-/// bytes up to the stamp, restamped, and shares the pixels (a copy of 400 kB per frame was a
-/// tenth of the robot's time beside the simulation, at a frame per action).
+/// bytes up to the stamp, restamped, and shares the pixels, where it used to copy the whole
+/// 400 kB of RGB and depth for every frame it sent.
 struct Encoded {
     head: Vec<u8>,
     tail: bytes::Bytes,
