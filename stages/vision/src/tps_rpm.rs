@@ -21,11 +21,15 @@
 //! 3. The TPS `f(x) = [1 x] d + Σ_i c_i U(|x − a_i|)`, `U(r) = r² log r`, is refit to the targets
 //!    with bending weight `λ₁ = bending · N · T / t_init` and affine weight
 //!    `λ₂ = affine · N · T / t_init` (both floored, see [`TpsRpmConfig`]), in f64, through the QR
-//!    decomposition of `P = [1 a]` and the null space `Q₂` of `Pᵀ` (Chui's formulation): the kernel
-//!    matrix and `Q₂ᵀ K Q₂` are built once per registration, `Q₂ᵀ K Q₂ + λ₁ I` is Cholesky-factored
-//!    (with `faer`) once per temperature, and each fit is two triangular solves and a few
-//!    matrix–vector products. No raw inverse of the bordered TPS system, and no allocation inside
-//!    the annealing loop.
+//!    decomposition of `P = [1 a]` and the null space `Q₂` of `Pᵀ` (Chui's formulation): `Q₂ᵀ K Q₂`
+//!    is built and tridiagonalised (with `faer`) once per registration, so a temperature's
+//!    system is a tridiagonal solve between two Householder sequences (see `tps_fit`). No raw
+//!    inverse of the bordered TPS system, and no allocation inside the annealing loop.
+//!
+//! Both point sets are worked on in order along the axis they spread most on, which lets the
+//! soft-assign skip the columns of each row that are too far to weigh anything (see
+//! `soft_assign`); the outputs are in the callers' order ([`Registration::soft_rows`] and
+//! [`Registration::soft_cols`] say which point each row and column of the soft matrix is).
 //!
 //! The bidirectional variant ([`TpsRpmConfig::bidirectional`]) also fits the inverse warp `g`
 //! (from `b` to `a`) and uses the mean of `|b_j − f(a_i)|²` and `|a_i − g(b_j)|²` in the
@@ -433,6 +437,24 @@ impl Side {
         Self { all, used }
     }
 
+    /// The extent of the annealing's points along `axis` (0: x, 1: y).
+    fn spread(&self, axis: usize) -> f64 {
+        let (lo, hi) = self
+            .used
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &i| {
+                (lo.min(self.all[i][axis]), hi.max(self.all[i][axis]))
+            });
+        hi - lo
+    }
+
+    /// Puts the annealing's points in order along `axis`.
+    fn sort_along(&mut self, axis: usize) {
+        let all = &self.all;
+        self.used
+            .sort_by(|&i, &j| all[i][axis].total_cmp(&all[j][axis]).then(i.cmp(&j)));
+    }
+
     fn used_points(&self) -> Vec<[f64; 2]> {
         self.used.iter().map(|&i| self.all[i]).collect()
     }
@@ -515,18 +537,29 @@ pub fn register(a: &[PixelPoint], b: &[PixelPoint], cfg: &TpsRpmConfig) -> Resul
     check("b", b)?;
     cfg.validate()?;
     let norm = Normalisation::of(a, b)?;
-    let side_a = Side::new(a, norm, cfg.max_points);
-    let side_b = Side::new(b, norm, cfg.max_points);
+    let mut side_a = Side::new(a, norm, cfg.max_points);
+    let mut side_b = Side::new(b, norm, cfg.max_points);
+    // Both sides in order along the axis the ropes spread most on: the soft-assign then skips,
+    // row by row, the columns too far along it to weigh anything, and takes neighbouring rows
+    // together (see `soft_assign`).
+    let widest = |axis: usize| side_a.spread(axis).max(side_b.spread(axis));
+    let axis = if widest(0) >= widest(1) { 0 } else { 1 };
+    side_a.sort_along(axis);
+    side_b.sort_along(axis);
     let mut annealing = Annealing::new(&side_a, &side_b, cfg.bidirectional);
     annealing.run(cfg);
     Ok(finish(a, b, &side_a, &side_b, &annealing, norm))
 }
 
-/// The warp at every point of `side`: from the fit's own values at its control points when the
-/// side was not subsampled, else by evaluating the warp.
+/// The warp at every point of `side`: from the fit's own values at its control points (in the
+/// side's annealing order) when the side was not subsampled, else by evaluating the warp.
 fn warp_all(side: &Side, fit: &TpsFit, warp: &Warp) -> Vec<[f64; 2]> {
     if side.is_whole() {
-        fit.warped().to_vec()
+        let mut out = vec![[0.0; 2]; side.all.len()];
+        for (&i, &w) in side.used.iter().zip(fit.warped()) {
+            out[i] = w;
+        }
+        out
     } else {
         side.all.iter().map(|&p| warp.eval_norm(p)).collect()
     }

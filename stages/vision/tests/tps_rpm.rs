@@ -412,7 +412,9 @@ fn subsampling_is_opt_in_and_still_matches_every_point() {
     let b: Vec<PixelPoint> = a.iter().map(|&p| deform(p)).collect();
     let whole = register(&a, &b, &TpsRpmConfig::default()).unwrap();
     assert_eq!((whole.soft_rows.len(), whole.soft_cols.len()), (200, 200));
-    assert_eq!(whole.soft_rows, (0..200).collect::<Vec<_>>());
+    let mut rows = whole.soft_rows.clone();
+    rows.sort_unstable();
+    assert_eq!(rows, (0..200).collect::<Vec<_>>());
     let cfg = TpsRpmConfig {
         max_points: 64,
         ..TpsRpmConfig::default()

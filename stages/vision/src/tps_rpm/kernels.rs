@@ -22,6 +22,47 @@ pub(super) trait Kernels: Copy {
     fn mean_costs(self, p: [f32; 2], qx: &[f32], qy: &[f32], out: &mut [f32]) -> f32;
     /// `g_j = exp((shift − g_j) · scale)` in place, for costs `g_j ≥ shift`.
     fn gibbs(self, row: &mut [f32], shift: f32, scale: f32);
+    /// One Sinkhorn row pass over `rows.gibbs` (row-major, `rows.cols` wide), each row only over
+    /// its band: `u_i = 1 / (Σ_j g_ij v_j + o_i)` (see [`reciprocal`]) and `col_sum_j += u_i g_ij`,
+    /// `col_sum` zeroed by the caller. One call per pass, so the vectorised version keeps the
+    /// whole pass in one function instead of two calls per row.
+    fn sinkhorn_rows(self, rows: BandedRows<'_>, v: &[f32], u: &mut [f32], col_sum: &mut [f32]) {
+        for (i, (row, &(lo, hi))) in rows.gibbs.chunks_exact(rows.cols).zip(rows.bands).enumerate() {
+            let row = &row[lo..hi];
+            let ui = reciprocal(self.dot(row, &v[lo..hi]) + rows.outliers[i]);
+            u[i] = ui;
+            self.axpy(ui, row, &mut col_sum[lo..hi]);
+        }
+    }
+    /// The column half of a Sinkhorn iteration: `v_j = 1 / (col_sum_j + outlier)` (see
+    /// [`reciprocal`]), `col_sum_j = 0` for the next pass; the largest `|v_new − v_old| / v_new`.
+    fn column_scales(self, col_sum: &mut [f32], outlier: f32, v: &mut [f32]) -> f32 {
+        let mut change = 0.0f32;
+        for (v, s) in v.iter_mut().zip(col_sum.iter_mut()) {
+            let new = reciprocal(*s + outlier);
+            let step = (new - *v).abs() / new;
+            change = if step > change { step } else { change };
+            *v = new;
+            *s = 0.0;
+        }
+        change
+    }
+}
+
+/// A Gibbs matrix, row-major, with each row's band of possibly non-zero columns and its outlier
+/// weight.
+#[derive(Clone, Copy)]
+pub(super) struct BandedRows<'a> {
+    pub gibbs: &'a [f32],
+    pub cols: usize,
+    pub bands: &'a [(usize, usize)],
+    pub outliers: &'a [f32],
+}
+
+/// `1 / s`, or 1 where `s` is not positive (a row or column with no mass stays as it is).
+#[inline(always)]
+pub(super) fn reciprocal(s: f32) -> f32 {
+    if s > 0.0 { 1.0 / s } else { 1.0 }
 }
 
 /// The plain loops, for any CPU.

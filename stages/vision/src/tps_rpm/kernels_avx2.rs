@@ -1,7 +1,7 @@
 //! The soft-assign's row loops (see `kernels`) with AVX2 and FMA intrinsics, 8 lanes of f32, for
 //! x86-64 CPUs that have both (checked at run time by [`Avx2Fma::detect`]).
 
-use super::kernels::Kernels;
+use super::kernels::{BandedRows, Kernels};
 
 /// AVX2 and FMA, 8 lanes of f32.
 #[derive(Debug, Clone, Copy)]
@@ -39,12 +39,22 @@ impl Kernels for Avx2Fma {
         // SAFETY: as in `dot`.
         unsafe { avx2::gibbs(row, shift, scale) }
     }
+
+    fn sinkhorn_rows(self, rows: BandedRows<'_>, v: &[f32], u: &mut [f32], col_sum: &mut [f32]) {
+        // SAFETY: as in `dot`.
+        unsafe { avx2::sinkhorn_rows(rows, v, u, col_sum) }
+    }
+
+    fn column_scales(self, col_sum: &mut [f32], outlier: f32, v: &mut [f32]) -> f32 {
+        // SAFETY: as in `dot`.
+        unsafe { avx2::column_scales(col_sum, outlier, v) }
+    }
 }
 
 mod avx2 {
     use std::arch::x86_64::*;
 
-    use crate::tps_rpm::kernels::{EXP_COEFFICIENTS, Kernels, LN2_HI, LN2_LO, Portable};
+    use crate::tps_rpm::kernels::{BandedRows, EXP_COEFFICIENTS, Kernels, LN2_HI, LN2_LO, Portable, reciprocal};
 
     const W: usize = 8;
 
@@ -62,7 +72,138 @@ mod avx2 {
         _mm_cvtss_f32(_mm_min_ss(quarter, _mm_movehdup_ps(quarter)))
     }
 
+    /// `Kernels::column_scales`, with the same IEEE operations lane by lane (so the same result).
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn column_scales(col_sum: &mut [f32], outlier: f32, v: &mut [f32]) -> f32 {
+        let n = col_sum.len().min(v.len());
+        let (ps, pv) = (col_sum.as_mut_ptr(), v.as_mut_ptr());
+        let (o, zero, one) = (_mm256_set1_ps(outlier), _mm256_setzero_ps(), _mm256_set1_ps(1.0));
+        let sign = _mm256_set1_ps(-0.0);
+        let mut change = zero;
+        let mut j = 0;
+        // SAFETY: every access covers lanes j..j+W with j + W <= n, inside both slices.
+        unsafe {
+            while j + W <= n {
+                let total = _mm256_add_ps(_mm256_loadu_ps(ps.add(j)), o);
+                let positive = _mm256_cmp_ps::<_CMP_GT_OQ>(total, zero);
+                let new = _mm256_blendv_ps(one, _mm256_div_ps(one, total), positive);
+                let step = _mm256_div_ps(
+                    _mm256_andnot_ps(sign, _mm256_sub_ps(new, _mm256_loadu_ps(pv.add(j)))),
+                    new,
+                );
+                change = _mm256_blendv_ps(change, step, _mm256_cmp_ps::<_CMP_GT_OQ>(step, change));
+                _mm256_storeu_ps(pv.add(j), new);
+                _mm256_storeu_ps(ps.add(j), zero);
+                j += W;
+            }
+        }
+        let lanes = max(change);
+        let tail = Portable.column_scales(&mut col_sum[j..n], outlier, &mut v[j..n]);
+        if tail > lanes { tail } else { lanes }
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    fn max(v: __m256) -> f32 {
+        let half = _mm_max_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps::<1>(v));
+        let quarter = _mm_max_ps(half, _mm_movehl_ps(half, half));
+        _mm_cvtss_f32(_mm_max_ss(quarter, _mm_movehdup_ps(quarter)))
+    }
+
+    /// Rows of `Kernels::sinkhorn_rows` taken together: their dot products share the loads of
+    /// `v`, their updates share the loads and stores of the column sums, and their dependency
+    /// chains (dot product, reciprocal, update) overlap.
+    const BLOCK: usize = 4;
+
+    /// The row pass of `Kernels::sinkhorn_rows`, [`BLOCK`] rows at a time over the union of their
+    /// bands (each row is 0 outside its own band, so the union adds nothing but zeros); the rows
+    /// come sorted along the columns' axis, so neighbouring rows' bands mostly overlap.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn sinkhorn_rows(rows: BandedRows<'_>, v: &[f32], u: &mut [f32], col_sum: &mut [f32]) {
+        let (cols, count) = (rows.cols, rows.bands.len());
+        let mut first = 0;
+        while first + BLOCK <= count {
+            let bands = &rows.bands[first..first + BLOCK];
+            let lo = bands.iter().map(|b| b.0).min().unwrap_or(0);
+            let hi = bands.iter().map(|b| b.1).max().unwrap_or(0).max(lo);
+            let g: [&[f32]; BLOCK] =
+                std::array::from_fn(|r| &rows.gibbs[(first + r) * cols + lo..(first + r) * cols + hi]);
+            let sums = block_dots(g, &v[lo..hi]);
+            let scales: [f32; BLOCK] = std::array::from_fn(|r| reciprocal(sums[r] + rows.outliers[first + r]));
+            u[first..first + BLOCK].copy_from_slice(&scales);
+            block_axpy(scales, g, &mut col_sum[lo..hi]);
+            first += BLOCK;
+        }
+        for i in first..count {
+            let (lo, hi) = rows.bands[i];
+            let row = &rows.gibbs[i * cols + lo..i * cols + hi];
+            // SAFETY: this function has the features `dot` and `axpy` need.
+            unsafe {
+                let ui = reciprocal(dot(row, &v[lo..hi]) + rows.outliers[i]);
+                u[i] = ui;
+                axpy(ui, row, &mut col_sum[lo..hi]);
+            }
+        }
+    }
+
+    /// `Σ_j g_r[j] v[j]` for each of the block's rows, all of `v`'s length.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn block_dots(g: [&[f32]; BLOCK], v: &[f32]) -> [f32; BLOCK] {
+        let n = v.len();
+        assert!(g.iter().all(|row| row.len() == n));
+        let pv = v.as_ptr();
+        let pg = g.map(<[f32]>::as_ptr);
+        let mut acc = [[_mm256_setzero_ps(); 2]; BLOCK];
+        let mut j = 0;
+        // SAFETY: every load reads lanes j..j+W with j + W <= n, inside `v` and every row.
+        unsafe {
+            while j + 2 * W <= n {
+                let (v0, v1) = (_mm256_loadu_ps(pv.add(j)), _mm256_loadu_ps(pv.add(j + W)));
+                for (acc, p) in acc.iter_mut().zip(pg) {
+                    acc[0] = _mm256_fmadd_ps(_mm256_loadu_ps(p.add(j)), v0, acc[0]);
+                    acc[1] = _mm256_fmadd_ps(_mm256_loadu_ps(p.add(j + W)), v1, acc[1]);
+                }
+                j += 2 * W;
+            }
+            if j + W <= n {
+                let v0 = _mm256_loadu_ps(pv.add(j));
+                for (acc, p) in acc.iter_mut().zip(pg) {
+                    acc[0] = _mm256_fmadd_ps(_mm256_loadu_ps(p.add(j)), v0, acc[0]);
+                }
+                j += W;
+            }
+        }
+        std::array::from_fn(|r| sum(_mm256_add_ps(acc[r][0], acc[r][1])) + Portable.dot(&g[r][j..], &v[j..]))
+    }
+
+    /// `y[j] += Σ_r alpha_r g_r[j]`, all of `y`'s length.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn block_axpy(alpha: [f32; BLOCK], g: [&[f32]; BLOCK], y: &mut [f32]) {
+        let n = y.len();
+        assert!(g.iter().all(|row| row.len() == n));
+        let py = y.as_mut_ptr();
+        let pg = g.map(<[f32]>::as_ptr);
+        let a = alpha.map(|x| _mm256_set1_ps(x));
+        let mut j = 0;
+        // SAFETY: every access covers lanes j..j+W with j + W <= n, inside `y` and every row.
+        unsafe {
+            while j + W <= n {
+                let mut sum = _mm256_loadu_ps(py.add(j));
+                for (a, p) in a.iter().zip(pg) {
+                    sum = _mm256_fmadd_ps(*a, _mm256_loadu_ps(p.add(j)), sum);
+                }
+                _mm256_storeu_ps(py.add(j), sum);
+                j += W;
+            }
+        }
+        for (r, row) in g.iter().enumerate() {
+            Portable.axpy(alpha[r], &row[j..], &mut y[j..]);
+        }
+    }
+
     /// Four independent accumulators, to hide the fused multiply-adds' latency.
+    #[inline]
     #[target_feature(enable = "avx2,fma")]
     pub(super) unsafe fn dot(a: &[f32], b: &[f32]) -> f32 {
         let n = a.len().min(b.len());
@@ -87,6 +228,7 @@ mod avx2 {
         sum(total) + Portable.dot(&a[i..n], &b[i..n])
     }
 
+    #[inline]
     #[target_feature(enable = "avx2,fma")]
     pub(super) unsafe fn axpy(alpha: f32, x: &[f32], y: &mut [f32]) {
         let n = x.len().min(y.len());
@@ -182,7 +324,7 @@ mod avx2 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::tps_rpm::kernels::Portable;
+    use crate::tps_rpm::kernels::{BandedRows, Portable};
 
     fn rows(seed: u32) -> (Vec<f32>, Vec<f32>) {
         // Lengths that leave every kind of tail.
@@ -229,6 +371,53 @@ mod tests {
             for (p, s) in c_plain.iter().zip(&c_simd) {
                 assert!((p - s).abs() <= 4e-7 * p.abs().max(f32::MIN_POSITIVE), "exp {p} vs {s}");
             }
+        }
+        for rows in [1, 4, 7, 13] {
+            let cols = 37;
+            let gibbs: Vec<f32> = (0..rows * cols).map(|e| ((e as f32) * 0.37).sin().abs()).collect();
+            // Bands of every shape: whole rows, empty ones, ones ending at the last column.
+            let bands: Vec<(usize, usize)> = (0..rows)
+                .map(|i| [(0, cols), (8, 24), (16, 16), (24, cols)][i % 4])
+                .collect();
+            let mut banded = gibbs.clone();
+            for (row, &(lo, hi)) in banded.chunks_exact_mut(cols).zip(&bands) {
+                row[..lo].fill(0.0);
+                row[hi..].fill(0.0);
+            }
+            let outliers: Vec<f32> = (0..rows).map(|i| 0.01 * i as f32).collect();
+            let v: Vec<f32> = (0..cols).map(|j| 0.5 + ((j as f32) * 0.11).cos().abs()).collect();
+            let banded_rows = BandedRows {
+                gibbs: &banded,
+                cols,
+                bands: &bands,
+                outliers: &outliers,
+            };
+            let (mut u_plain, mut u_simd) = (vec![0.0; rows], vec![0.0; rows]);
+            let (mut s_plain, mut s_simd) = (vec![0.5; cols], vec![0.5; cols]);
+            Portable.sinkhorn_rows(banded_rows, &v, &mut u_plain, &mut s_plain);
+            simd.sinkhorn_rows(banded_rows, &v, &mut u_simd, &mut s_simd);
+            for (p, s) in u_plain.iter().zip(&u_simd).chain(s_plain.iter().zip(&s_simd)) {
+                assert!((p - s).abs() <= 1e-5 * p.abs().max(1.0), "{rows} rows: {p} vs {s}");
+            }
+            // The pass itself: u is the reciprocal row mass, the sums add u-weighted rows.
+            for i in 0..rows {
+                let row = &banded[i * cols..(i + 1) * cols];
+                let mass: f32 = row.iter().zip(&v).map(|(g, v)| g * v).sum::<f32>() + outliers[i];
+                let expected = if mass > 0.0 { 1.0 / mass } else { 1.0 };
+                assert!((u_plain[i] - expected).abs() <= 1e-5 * expected, "row {i} of {rows}");
+            }
+        }
+        for cols in [3, 8, 21, 64] {
+            let sums: Vec<f32> = (0..cols)
+                .map(|j| [0.7, 0.0, -0.2, 1e-3][j % 4] + j as f32 * 0.01)
+                .collect();
+            let v: Vec<f32> = (0..cols).map(|j| 0.3 + j as f32 * 0.05).collect();
+            let (mut s_plain, mut s_simd, mut v_plain, mut v_simd) = (sums.clone(), sums, v.clone(), v);
+            let want = Portable.column_scales(&mut s_plain, 0.05, &mut v_plain);
+            let got = simd.column_scales(&mut s_simd, 0.05, &mut v_simd);
+            assert_eq!(want, got, "{cols} columns");
+            assert_eq!(v_plain, v_simd);
+            assert!(s_simd.iter().all(|&s| s == 0.0));
         }
         let mut edge = vec![0.0, 1.0, 87.5, 200.0, f32::INFINITY, f32::NAN, 3.0, 0.5, 2.0];
         simd.gibbs(&mut edge, 0.0, 1.0);

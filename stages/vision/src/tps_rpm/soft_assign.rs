@@ -14,10 +14,19 @@
 //! shift, so the matrix is unchanged). The outlier row's `o = exp(-δ²/2T)` is floored at the
 //! smallest normal f32; it only matters for a column far from every point.
 //!
+//! Most of a cold Gibbs matrix is exactly 0: an entry whose exponent is under −87 underflows (see
+//! `kernels::exp_non_positive`), and at the lowest temperatures that is every point more than a
+//! few tenths of the rope's radius away. When the columns come sorted along one axis (the
+//! registration sorts them), each row keeps the band of columns whose distance along that axis
+//! could still give a non-zero weight, a contiguous range found by binary search; the rest of the
+//! row is written as 0 once per soft-assign and skipped by every Sinkhorn iteration. Adding those
+//! zeros changed nothing, so the band only saves the time (rounding differs at most by where the
+//! vector lanes split the sums).
+//!
 //! The loops over rows are [`Kernels`]: AVX2 and FMA intrinsics when the CPU has them (detected at
 //! run time, never required at build time), plain loops otherwise.
 
-use super::kernels::{Kernels, Portable};
+use super::kernels::{BandedRows, Kernels, Portable};
 
 /// Points in normalised units.
 pub(super) type Points<'a> = &'a [[f64; 2]];
@@ -51,6 +60,8 @@ pub(super) struct SoftAssign {
     cols: usize,
     /// `g_ij`, rows × cols, row-major.
     gibbs: Vec<f32>,
+    /// Each row's columns that may be non-zero, `lo..hi`; 0 elsewhere in the row.
+    bands: Vec<(usize, usize)>,
     /// The outlier column's weight `o_i` of each row (in that row's shifted scale).
     row_outlier: Vec<f32>,
     /// The outlier row's weight `o`.
@@ -83,6 +94,7 @@ impl SoftAssign {
             rows,
             cols,
             gibbs: vec![0.0; rows * cols],
+            bands: vec![(0, cols); rows],
             row_outlier: vec![0.0; rows],
             col_outlier: 0.0,
             u: vec![1.0; rows],
@@ -147,17 +159,58 @@ impl SoftAssign {
 
     fn assign_with<K: Kernels>(&mut self, k: K, inv2t: f64, delta2: f64, plan: &SinkhornPlan) {
         let scale = inv2t as f32;
+        let axis = self.sorted_axis();
         for i in 0..self.rows {
             let shift = self.fill_costs(k, i).min(delta2 as f32);
-            k.gibbs(&mut self.gibbs[i * self.cols..(i + 1) * self.cols], shift, scale);
+            let (lo, hi) = match axis {
+                Some(axis) => self.band(i, axis, shift, scale),
+                None => (0, self.cols),
+            };
+            let row = &mut self.gibbs[i * self.cols..(i + 1) * self.cols];
+            row[..lo].fill(0.0);
+            k.gibbs(&mut row[lo..hi], shift, scale);
+            row[hi..].fill(0.0);
+            self.bands[i] = (lo, hi);
             self.row_outlier[i] = ((f64::from(shift) - delta2) * inv2t).exp() as f32;
         }
+        // The column sums start at 0; each iteration's column step leaves them at 0 again.
+        self.col_acc[0].fill(0.0);
         for _ in 0..plan.max_iters {
             self.iterations += 1;
             if self.sinkhorn_iteration(k) <= plan.tolerance {
                 break;
             }
         }
+    }
+
+    /// The axis (0: x, 1: y) the columns are sorted along, if any; never for the bidirectional
+    /// cost, whose second half the columns' own order does not bound.
+    fn sorted_axis(&self) -> Option<usize> {
+        if !self.row2_x.is_empty() {
+            return None;
+        }
+        [&self.col_x, &self.col_y]
+            .iter()
+            .position(|c| c.windows(2).all(|w| w[0] <= w[1]))
+    }
+
+    /// Row `i`'s columns outside which every weight is exactly 0: those closer than `reach` along
+    /// `axis`, where `reach² = shift + 90 / scale` puts the exponent of every column beyond it
+    /// under −90 (the exponential is 0 under −87; the margin covers f32 rounding of the costs).
+    /// Rounded out to whole vectors.
+    fn band(&self, i: usize, axis: usize, shift: f32, scale: f32) -> (usize, usize) {
+        let (centre, columns) = match axis {
+            0 => (self.row_x[i], &self.col_x),
+            _ => (self.row_y[i], &self.col_y),
+        };
+        let reach = (shift.max(0.0) + 90.0 / scale).sqrt();
+        if !(centre.is_finite() && reach.is_finite()) {
+            return (0, self.cols);
+        }
+        let lo = columns.partition_point(|&c| c < centre - reach);
+        let hi = columns.partition_point(|&c| c <= centre + reach);
+        const LANES: usize = 8;
+        (lo / LANES * LANES, (hi.div_ceil(LANES) * LANES).min(self.cols))
     }
 
     /// Writes row `i`'s pair costs into its row of `gibbs`; returns their minimum.
@@ -174,20 +227,14 @@ impl SoftAssign {
     /// single pass over `gibbs`; returns the largest relative change of a column scale.
     fn sinkhorn_iteration<K: Kernels>(&mut self, k: K) -> f32 {
         let [col_sum, _, _] = &mut self.col_acc;
-        col_sum.fill(0.0);
-        for (i, row) in self.gibbs.chunks_exact(self.cols).enumerate() {
-            let u = reciprocal(k.dot(row, &self.v) + self.row_outlier[i]);
-            self.u[i] = u;
-            k.axpy(u, row, col_sum);
-        }
-        let mut change = 0.0f32;
-        for (v, &s) in self.v.iter_mut().zip(col_sum.iter()) {
-            let new = reciprocal(s + self.col_outlier);
-            let step = (new - *v).abs() / new;
-            change = if step > change { step } else { change };
-            *v = new;
-        }
-        change
+        let rows = BandedRows {
+            gibbs: &self.gibbs,
+            cols: self.cols,
+            bands: &self.bands,
+            outliers: &self.row_outlier,
+        };
+        k.sinkhorn_rows(rows, &self.v, &mut self.u, col_sum);
+        k.column_scales(col_sum, self.col_outlier, &mut self.v)
     }
 
     /// The target of each row: `(Σ_j m_ij b_j + m_i,out f(a_i)) / (Σ_j m_ij + m_i,out)`, the mass a
@@ -311,12 +358,6 @@ fn split(points: &[[f64; 2]], x: &mut [f32], y: &mut [f32]) {
         *x = p[0] as f32;
         *y = p[1] as f32;
     }
-}
-
-/// `1 / s`, or 1 where `s` is not positive (a row or column with no mass stays as it is).
-#[inline(always)]
-fn reciprocal(s: f32) -> f32 {
-    if s > 0.0 { 1.0 / s } else { 1.0 }
 }
 
 #[cfg(test)]

@@ -2,50 +2,277 @@
 //! points computed once per registration.
 //!
 //! Chui's formulation: with the QR decomposition `P = [1 x] = [Q₁ Q₂] [R; 0]`, the non-affine
-//! coefficients are `c = Q₂ γ` with `(Q₂ᵀ K Q₂ + λ₁ I) γ = Q₂ᵀ y` (a symmetric positive definite
-//! system: the TPS kernel is conditionally positive definite on the null space of `Pᵀ`), and the
-//! affine part solves the 3×3 ridge system `(RᵀR + λ₂ I)(d − I) = Rᵀ Q₁ᵀ (y − K c) − RᵀR`. The
-//! kernel matrix `K`, `Q₁`, `Q₂`, `R`, `K Q₂` and `Q₂ᵀ K Q₂` are built once per registration;
-//! the Cholesky factor of `Q₂ᵀ K Q₂ + λ₁ I` (through `faer`, in place) once per temperature, since
-//! `λ₁` changes only with the temperature; each fit is then `Q₂ᵀ y`, two triangular solves and
-//! `K c = (K Q₂) γ`, into buffers allocated up front. `c = Q₂ γ` itself is formed only when the
-//! warp is read out.
+//! coefficients are `c = Q₂ γ` with `(A + λ₁ I) γ = Q₂ᵀ y`, `A = Q₂ᵀ K Q₂` (symmetric positive
+//! definite: the TPS kernel is conditionally positive definite on the null space of `Pᵀ`), and the
+//! affine part solves the 3×3 ridge system `(RᵀR + λ₂ I)(d − I) = Rᵀ Q₁ᵀ (y − K c) − RᵀR`.
+//!
+//! Where the time goes and why it is laid out this way (issue 15):
+//! - `Q` is kept as its three Householder reflectors, so `Qᵀ K Q` is three symmetric rank-2
+//!   updates of `K` (O(n²), where forming `K Q₂` and `Q₂ᵀ K Q₂` as products was O(n³)), and
+//!   `Qᵀ y` and `Q z` are O(n).
+//! - `A` is tridiagonalised once per registration, `A = V T Vᵀ` (`faer`, Householder), so the
+//!   system of every temperature is `V (T + λ₁ I) Vᵀ γ = Q₂ᵀ y`: two applications of `V` and a
+//!   tridiagonal solve (O(r)), with no factorisation per temperature. One tridiagonalisation
+//!   (4/3 r³) costs less than half of the fifteen Cholesky factorisations (r³/3 each) it replaces.
+//! - `K c` never needs `K`: `Qᵀ K c = Qᵀ K Q₂ γ` is `[B γ; A γ]` with `B = Q₁ᵀ K Q₂` (3×r, kept)
+//!   and `A γ = Q₂ᵀ y − λ₁ γ` from the system itself.
+//!
+//! Every buffer is allocated up front; a fit allocates nothing.
 
-use faer::dyn_stack::{MemBuffer, MemStack};
-use faer::linalg::cholesky::llt;
-use faer::linalg::matmul::matmul;
-use faer::{Accum, MatMut, MatRef, Par};
-use nalgebra::{DMatrix, Matrix3};
+use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
+use faer::linalg::evd::tridiag;
+use faer::linalg::householder;
+use faer::{Conj, Mat, MatMut, Par};
+use nalgebra::Matrix3;
 
 /// The TPS kernel `U(r) = r² log r`, written with `r²` (`U = ½ r² log r²`), 0 at `r = 0`.
 pub fn tps_kernel(r2: f64) -> f64 {
     if r2 > 1e-300 { 0.5 * r2 * r2.ln() } else { 0.0 }
 }
 
+/// The columns of `P = [1 x y]`.
+const AFFINE: usize = 3;
+
+/// `Q` of `P = QR` as Householder reflectors `H_k = I − τ_k v_k v_kᵀ`, `Q = H₀ H₁ H₂`.
+struct Reflectors {
+    /// `v_k`, n entries each (zero above entry k).
+    vectors: Vec<Vec<f64>>,
+    taus: Vec<f64>,
+}
+
+impl Reflectors {
+    /// Householder QR of `P` (n×3 at most; fewer columns when n < 3): the reflectors and `R`
+    /// (3×3, zero-padded). When the points are collinear a column has nothing left to reflect
+    /// (τ = 0) and `R` is singular; the affine ridge system copes with that.
+    fn of(controls: &[[f64; 2]]) -> (Self, Matrix3<f64>) {
+        let n = controls.len();
+        let mut p: Vec<Vec<f64>> = (0..AFFINE)
+            .map(|j| controls.iter().map(|c| if j == 0 { 1.0 } else { c[j - 1] }).collect())
+            .collect();
+        let mut reflectors = Self {
+            vectors: Vec::new(),
+            taus: Vec::new(),
+        };
+        for k in 0..n.min(AFFINE) {
+            let x = &p[k];
+            let norm = x[k..].iter().map(|v| v * v).sum::<f64>().sqrt();
+            let alpha = if x[k] > 0.0 { -norm } else { norm };
+            let mut v = vec![0.0; n];
+            v[k..].copy_from_slice(&x[k..]);
+            v[k] -= alpha;
+            let vv = v.iter().map(|e| e * e).sum::<f64>();
+            let tau = if vv > 1e-300 { 2.0 / vv } else { 0.0 };
+            reflectors.vectors.push(v);
+            reflectors.taus.push(tau);
+            for column in p.iter_mut().skip(k) {
+                reflectors.reflect(k, column);
+            }
+        }
+        let r = Matrix3::from_fn(|i, j| if i <= j && i < n { p[j][i] } else { 0.0 });
+        (reflectors, r)
+    }
+
+    fn reflect(&self, k: usize, x: &mut [f64]) {
+        let v = &self.vectors[k];
+        let s = self.taus[k] * v[k..].iter().zip(&x[k..]).map(|(a, b)| a * b).sum::<f64>();
+        for (xi, vi) in x[k..].iter_mut().zip(&v[k..]) {
+            *xi -= s * vi;
+        }
+    }
+
+    /// `x ← Qᵀ x`.
+    fn apply_transpose(&self, x: &mut [f64]) {
+        for k in 0..self.taus.len() {
+            self.reflect(k, x);
+        }
+    }
+
+    /// `x ← Q x`.
+    fn apply(&self, x: &mut [f64]) {
+        for k in (0..self.taus.len()).rev() {
+            self.reflect(k, x);
+        }
+    }
+
+    /// `m ← H_k m H_k` for every reflector in order, so `m` ends as `Qᵀ m Q`; `m` is symmetric,
+    /// n×n, and each step is the rank-2 update `m − v pᵀ − p vᵀ` with `p = τ m v − ½ τ² (vᵀ m v) v`.
+    fn congruence(&self, m: &mut [f64], n: usize) {
+        let mut p = vec![0.0; n];
+        for (v, &tau) in self.vectors.iter().zip(&self.taus) {
+            for (i, pi) in p.iter_mut().enumerate() {
+                *pi = tau * m[i * n..(i + 1) * n].iter().zip(v).map(|(a, b)| a * b).sum::<f64>();
+            }
+            let s = tau * v.iter().zip(&p).map(|(a, b)| a * b).sum::<f64>();
+            for (pi, vi) in p.iter_mut().zip(v) {
+                *pi -= 0.5 * s * vi;
+            }
+            for i in 0..n {
+                let row = &mut m[i * n..(i + 1) * n];
+                let (vi, pi) = (v[i], p[i]);
+                for ((e, vj), pj) in row.iter_mut().zip(v).zip(&p) {
+                    *e -= vi * pj + pi * vj;
+                }
+            }
+        }
+    }
+}
+
+/// `A = V T Vᵀ` for the r×r system matrix: `T`'s diagonal and off-diagonal and `V` as `faer`'s
+/// blocked Householder sequence (acting on entries 1..r).
+struct Tridiagonal {
+    diagonal: Vec<f64>,
+    off_diagonal: Vec<f64>,
+    /// The reflectors' essential parts, in the strict lower triangle (r×r, column-major).
+    basis: Mat<f64>,
+    /// The blocked reflectors' triangular factors (block size × (r − 1)).
+    factors: Mat<f64>,
+}
+
+impl Tridiagonal {
+    fn of(a: Mat<f64>, workspace: &mut MemBuffer) -> Self {
+        let r = a.nrows();
+        let mut basis = a;
+        let mut factors = Mat::zeros(block_size(r), r.saturating_sub(1));
+        if r > 1 {
+            tridiag::tridiag_in_place(
+                basis.as_mut(),
+                factors.as_mut(),
+                Par::Seq,
+                MemStack::new(workspace),
+                Default::default(),
+            );
+        }
+        Self {
+            diagonal: (0..r).map(|i| basis[(i, i)]).collect(),
+            off_diagonal: (1..r).map(|i| basis[(i, i - 1)]).collect(),
+            basis,
+            factors,
+        }
+    }
+
+    fn scratch(r: usize) -> StackReq {
+        let bs = block_size(r);
+        let m = r.saturating_sub(1);
+        StackReq::any_of(&[
+            tridiag::tridiag_in_place_scratch::<f64>(r, Par::Seq, Default::default()),
+            householder::apply_block_householder_sequence_on_the_left_in_place_scratch::<f64>(m, bs, 2),
+            householder::apply_block_householder_sequence_transpose_on_the_left_in_place_scratch::<f64>(m, bs, 2),
+        ])
+    }
+
+    fn rank(&self) -> usize {
+        self.diagonal.len()
+    }
+
+    /// `x ← Vᵀ x` (`transpose`) or `x ← V x`, for r×2 `x`.
+    fn apply(&self, x: MatMut<'_, f64>, transpose: bool, workspace: &mut MemBuffer) {
+        let r = self.rank();
+        if r < 2 {
+            return;
+        }
+        let basis = self.basis.as_ref().submatrix(1, 0, r - 1, r - 1);
+        let rows = x.subrows_mut(1, r - 1);
+        let stack = MemStack::new(workspace);
+        let factors = self.factors.as_ref();
+        if transpose {
+            householder::apply_block_householder_sequence_transpose_on_the_left_in_place_with_conj(
+                basis,
+                factors,
+                Conj::No,
+                rows,
+                Par::Seq,
+                stack,
+            );
+        } else {
+            householder::apply_block_householder_sequence_on_the_left_in_place_with_conj(
+                basis,
+                factors,
+                Conj::No,
+                rows,
+                Par::Seq,
+                stack,
+            );
+        }
+    }
+}
+
+fn block_size(r: usize) -> usize {
+    faer::linalg::qr::no_pivoting::factor::recommended_block_size::<f64>(r, r).max(1)
+}
+
+/// The LDLᵀ factorisation of the symmetric tridiagonal `T + λ I`: pivots and multipliers.
+struct TridiagonalFactor {
+    pivots: Vec<f64>,
+    multipliers: Vec<f64>,
+    bending: f64,
+    ok: bool,
+}
+
+impl TridiagonalFactor {
+    fn new(r: usize) -> Self {
+        Self {
+            pivots: vec![0.0; r],
+            multipliers: vec![0.0; r.saturating_sub(1)],
+            bending: 0.0,
+            ok: false,
+        }
+    }
+
+    /// Factors `T + λ I`; false where a pivot is not positive (the fit is then affine only).
+    fn factor(&mut self, t: &Tridiagonal, lambda: f64) {
+        self.bending = lambda;
+        self.ok = !self.pivots.is_empty();
+        let mut previous = 0.0;
+        for i in 0..self.pivots.len() {
+            let mut pivot = t.diagonal[i] + lambda;
+            if i > 0 {
+                let m = t.off_diagonal[i - 1] / previous;
+                self.multipliers[i - 1] = m;
+                pivot -= m * t.off_diagonal[i - 1];
+            }
+            if !(pivot > 0.0 && pivot.is_finite()) {
+                self.ok = false;
+                return;
+            }
+            self.pivots[i] = pivot;
+            previous = pivot;
+        }
+    }
+
+    /// `x ← (T + λ I)⁻¹ x` for one column.
+    fn solve(&self, x: &mut [f64]) {
+        for i in 1..x.len() {
+            x[i] -= self.multipliers[i - 1] * x[i - 1];
+        }
+        for (xi, p) in x.iter_mut().zip(&self.pivots) {
+            *xi /= p;
+        }
+        for i in (0..x.len().saturating_sub(1)).rev() {
+            x[i] -= self.multipliers[i] * x[i + 1];
+        }
+    }
+}
+
 /// The TPS fit to one set of control points (normalised units).
 pub(super) struct TpsFit {
     controls: Vec<[f64; 2]>,
-    /// `K Q₂`, n×r column-major: the warp's non-affine part at the control points is `K Q₂ γ`.
-    kernel_q2: Vec<f64>,
-    /// `Q₁`, n×3 column-major (fewer columns when n < 3).
-    q1: Vec<f64>,
-    /// `Q₂`, n×r column-major, r = n − 3 (0 when n ≤ 3).
-    q2: Vec<f64>,
-    rank: usize,
+    reflectors: Reflectors,
     r: Matrix3<f64>,
-    /// `Q₂ᵀ K Q₂`, r×r column-major.
-    inner: Vec<f64>,
-    /// The Cholesky factor of `Q₂ᵀ K Q₂ + λ₁ I` (lower triangle), r×r column-major.
-    factor: Vec<f64>,
-    /// Whether `factor` holds a valid factorisation; if not, the fit is affine only.
-    factor_ok: bool,
+    /// `Q₁ᵀ 1`, the affine system's first column.
+    q1t_one: [f64; AFFINE],
+    /// `B = Q₁ᵀ K Q₂`, 3×r row-major.
+    cross: Vec<f64>,
+    tridiagonal: Tridiagonal,
+    factor: TridiagonalFactor,
     workspace: MemBuffer,
-    /// `Q₂ᵀ y`, then `γ`, r×2 column-major (0 while the fit is affine only).
-    gamma: Vec<f64>,
-    /// The targets `y`, n×2 column-major (x then y).
-    pub(super) targets: Vec<f64>,
-    /// `K c`, n×2 column-major.
-    kc: Vec<f64>,
+    /// `Q₂ᵀ y`, r×2 column-major.
+    projected: Mat<f64>,
+    /// `γ`, r×2 column-major (0 while the fit is affine only).
+    gamma: Mat<f64>,
+    /// The targets `y`, then `Qᵀ y`: n per coordinate.
+    targets: [Vec<f64>; 2],
+    /// `K c`: n per coordinate.
+    kc: [Vec<f64>; 2],
     /// The affine part: rows 1, x, y; columns x, y.
     d: [[f64; 2]; 3],
     /// The warp at the control points, `P d + K c`.
@@ -56,38 +283,45 @@ impl TpsFit {
     /// Precomputes everything that depends only on `controls`; the warp starts as the identity.
     pub(super) fn new(controls: Vec<[f64; 2]>) -> Self {
         let n = controls.len();
-        let mut kernel = vec![0.0; n * n];
-        for (i, p) in controls.iter().enumerate() {
-            for (j, q) in controls.iter().enumerate() {
-                kernel[i * n + j] = tps_kernel((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2));
-            }
-        }
-        let (q1, q2, r) = null_space(&controls);
-        let rank = n.saturating_sub(3);
-        let (kernel_q2, inner) = projected_kernel(&kernel, &q2, n, rank);
-        let scratch = llt::factor::cholesky_in_place_scratch::<f64>(rank, Par::Seq, Default::default())
-            .or(llt::solve::solve_in_place_scratch::<f64>(rank, 2, Par::Seq));
+        let (reflectors, r) = Reflectors::of(&controls);
+        let mut m = kernel_matrix(&controls);
+        reflectors.congruence(&mut m, n);
+        let cols = n.min(AFFINE);
+        let rank = n - cols;
+        let cross = (0..cols).flat_map(|i| m[i * n + cols..(i + 1) * n].to_vec()).collect();
+        let system = Mat::from_fn(rank, rank, |i, j| {
+            0.5 * (m[(cols + i) * n + cols + j] + m[(cols + j) * n + cols + i])
+        });
+        let mut workspace = MemBuffer::new(Tridiagonal::scratch(rank));
+        let tridiagonal = Tridiagonal::of(system, &mut workspace);
+        let mut one = vec![1.0; n];
+        reflectors.apply_transpose(&mut one);
+        let mut q1t_one = [0.0; AFFINE];
+        q1t_one[..cols].copy_from_slice(&one[..cols]);
         Self {
             warped: controls.clone(),
             controls,
-            kernel_q2,
-            q1,
-            q2,
-            rank,
+            reflectors,
             r,
-            inner,
-            factor: vec![0.0; rank * rank],
-            factor_ok: false,
-            workspace: MemBuffer::new(scratch),
-            gamma: vec![0.0; rank * 2],
-            targets: vec![0.0; n * 2],
-            kc: vec![0.0; n * 2],
+            q1t_one,
+            cross,
+            tridiagonal,
+            factor: TridiagonalFactor::new(rank),
+            workspace,
+            projected: Mat::zeros(rank, 2),
+            gamma: Mat::zeros(rank, 2),
+            targets: [vec![0.0; n], vec![0.0; n]],
+            kc: [vec![0.0; n], vec![0.0; n]],
             d: [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]],
         }
     }
 
     pub(super) fn len(&self) -> usize {
         self.controls.len()
+    }
+
+    fn affine_columns(&self) -> usize {
+        self.len().min(AFFINE)
     }
 
     pub(super) fn controls(&self) -> &[[f64; 2]] {
@@ -101,15 +335,17 @@ impl TpsFit {
 
     /// The current non-affine coefficients `c = Q₂ γ`, one `[x, y]` per control point.
     pub(super) fn coefficients(&self) -> Vec<[f64; 2]> {
-        let (n, r) = (self.len(), self.rank);
-        let mut c = vec![0.0; n * 2];
-        if r > 0 {
-            let q2 = MatRef::from_column_major_slice(&self.q2, n, r);
-            let gamma = MatRef::from_column_major_slice(&self.gamma, r, 2);
-            let out = MatMut::from_column_major_slice_mut(&mut c, n, 2);
-            matmul(out, Accum::Replace, q2, gamma, 1.0, Par::Seq);
-        }
-        (0..n).map(|i| [c[i], c[n + i]]).collect()
+        let (n, cols) = (self.len(), self.affine_columns());
+        let column = |k: usize| {
+            let mut c = vec![0.0; n];
+            for (i, ci) in c[cols..].iter_mut().enumerate() {
+                *ci = self.gamma[(i, k)];
+            }
+            self.reflectors.apply(&mut c);
+            c
+        };
+        let (x, y) = (column(0), column(1));
+        x.into_iter().zip(y).map(|(x, y)| [x, y]).collect()
     }
 
     pub(super) fn affine(&self) -> [[f64; 2]; 3] {
@@ -118,73 +354,81 @@ impl TpsFit {
 
     /// Sets the targets `y` (one per control point).
     pub(super) fn set_targets(&mut self, targets: &[[f64; 2]]) {
-        let n = self.len();
-        for (i, t) in targets.iter().enumerate() {
-            self.targets[i] = t[0];
-            self.targets[n + i] = t[1];
+        for (k, column) in self.targets.iter_mut().enumerate() {
+            for (e, t) in column.iter_mut().zip(targets) {
+                *e = t[k];
+            }
         }
     }
 
-    /// Factors `Q₂ᵀ K Q₂ + λ₁ I` for the bending weight `l1` of the coming fits.
+    /// Sets the bending weight `l1` of the coming fits.
     pub(super) fn set_bending(&mut self, l1: f64) {
-        let r = self.rank;
-        if r == 0 {
-            return;
-        }
-        self.factor.copy_from_slice(&self.inner);
-        for k in 0..r {
-            self.factor[k * r + k] += l1;
-        }
-        let stack = MemStack::new(&mut self.workspace);
-        let factor = MatMut::from_column_major_slice_mut(&mut self.factor, r, r);
-        self.factor_ok =
-            llt::factor::cholesky_in_place(factor, Default::default(), Par::Seq, stack, Default::default()).is_ok();
+        self.factor.factor(&self.tridiagonal, l1);
     }
 
-    /// Refits the TPS to the targets with the factored bending weight and affine weight `l2`.
+    /// Refits the TPS to the targets with the set bending weight and affine weight `l2`.
     pub(super) fn fit(&mut self, l2: f64) {
+        for column in &mut self.targets {
+            self.reflectors.apply_transpose(column);
+        }
         self.fit_bending();
         self.fit_affine(l2);
-        let n = self.len();
+        for column in &mut self.kc {
+            self.reflectors.apply(column);
+        }
         for (i, (w, p)) in self.warped.iter_mut().zip(&self.controls).enumerate() {
             let d = &self.d;
-            w[0] = d[0][0] + p[0] * d[1][0] + p[1] * d[2][0] + self.kc[i];
-            w[1] = d[0][1] + p[0] * d[1][1] + p[1] * d[2][1] + self.kc[n + i];
+            w[0] = d[0][0] + p[0] * d[1][0] + p[1] * d[2][0] + self.kc[0][i];
+            w[1] = d[0][1] + p[0] * d[1][1] + p[1] * d[2][1] + self.kc[1][i];
         }
     }
 
-    /// `γ = (Q₂ᵀ K Q₂ + λ₁ I)⁻¹ Q₂ᵀ y` and `K c = (K Q₂) γ`.
+    /// `γ = (A + λ₁ I)⁻¹ Q₂ᵀ y` and `Qᵀ K c = [B γ; Q₂ᵀ y − λ₁ γ]` (in `kc`), from `Qᵀ y` in
+    /// `targets`.
     fn fit_bending(&mut self) {
-        let (n, r) = (self.len(), self.rank);
-        if r == 0 || !self.factor_ok {
+        let cols = self.affine_columns();
+        let rank = self.tridiagonal.rank();
+        if rank == 0 || !self.factor.ok {
             self.gamma.fill(0.0);
-            self.kc.fill(0.0);
+            for column in &mut self.kc {
+                column.fill(0.0);
+            }
             return;
         }
-        let q2 = MatRef::from_column_major_slice(&self.q2, n, r);
-        let y = MatRef::from_column_major_slice(&self.targets, n, 2);
-        let mut gamma = MatMut::from_column_major_slice_mut(&mut self.gamma, r, 2);
-        matmul(gamma.as_mut(), Accum::Replace, q2.transpose(), y, 1.0, Par::Seq);
-        let stack = MemStack::new(&mut self.workspace);
-        let factor = MatRef::from_column_major_slice(&self.factor, r, r);
-        llt::solve::solve_in_place(factor, gamma.as_mut(), Par::Seq, stack);
-        let kernel_q2 = MatRef::from_column_major_slice(&self.kernel_q2, n, r);
-        let kc = MatMut::from_column_major_slice_mut(&mut self.kc, n, 2);
-        matmul(kc, Accum::Replace, kernel_q2, gamma.as_ref(), 1.0, Par::Seq);
+        for k in 0..2 {
+            for (i, &t) in self.targets[k][cols..].iter().enumerate() {
+                self.projected[(i, k)] = t;
+            }
+        }
+        self.gamma.copy_from(&self.projected);
+        self.tridiagonal.apply(self.gamma.as_mut(), true, &mut self.workspace);
+        for k in 0..2 {
+            if let Some(column) = self.gamma.as_mut().col_mut(k).try_as_col_major_mut() {
+                self.factor.solve(column.as_slice_mut());
+            }
+        }
+        self.tridiagonal.apply(self.gamma.as_mut(), false, &mut self.workspace);
+        let lambda = self.factor.bending;
+        for k in 0..2 {
+            let kc = &mut self.kc[k];
+            for (row, e) in kc[..cols].iter_mut().enumerate() {
+                let b = &self.cross[row * rank..(row + 1) * rank];
+                *e = b.iter().enumerate().map(|(i, bi)| bi * self.gamma[(i, k)]).sum();
+            }
+            for (i, e) in kc[cols..].iter_mut().enumerate() {
+                *e = self.projected[(i, k)] - lambda * self.gamma[(i, k)];
+            }
+        }
     }
 
-    /// `d` from `(RᵀR + λ₂ I)(d − I) = Rᵀ Q₁ᵀ (ŷ − K c) − RᵀR`, `ŷ = [1 y]`.
+    /// `d` from `(RᵀR + λ₂ I)(d − I) = Rᵀ Q₁ᵀ (ŷ − K c) − RᵀR`, `ŷ = [1 y]`, with `Qᵀ y` in
+    /// `targets` and `Qᵀ K c` in `kc`.
     fn fit_affine(&mut self, l2: f64) {
-        let n = self.len();
-        let cols = self.q1.len() / n.max(1);
         let mut q1r = Matrix3::zeros();
-        for k in 0..cols {
-            let q = &self.q1[k * n..(k + 1) * n];
-            for (i, &qi) in q.iter().enumerate() {
-                q1r[(k, 0)] += qi;
-                q1r[(k, 1)] += qi * (self.targets[i] - self.kc[i]);
-                q1r[(k, 2)] += qi * (self.targets[n + i] - self.kc[n + i]);
-            }
+        for k in 0..self.affine_columns() {
+            q1r[(k, 0)] = self.q1t_one[k];
+            q1r[(k, 1)] = self.targets[0][k] - self.kc[0][k];
+            q1r[(k, 2)] = self.targets[1][k] - self.kc[1][k];
         }
         let rtr = self.r.transpose() * self.r;
         let lhs = rtr + Matrix3::identity() * l2;
@@ -197,51 +441,107 @@ impl TpsFit {
     }
 }
 
-/// `Q₁` (n×min(n,3)), `Q₂` (n×(n−3)), both column-major, and `R` (3×3, zero-padded) of
-/// `P = [1 x]`. The Householder QR gives an orthonormal `Q` even when the points are collinear
-/// (then `R` is singular and `Q₂` one column short of the whole null space).
-fn null_space(controls: &[[f64; 2]]) -> (Vec<f64>, Vec<f64>, Matrix3<f64>) {
+/// `K`, n×n row-major (symmetric), `K_ij = U(|x_i − x_j|)`.
+fn kernel_matrix(controls: &[[f64; 2]]) -> Vec<f64> {
     let n = controls.len();
-    let p = DMatrix::from_fn(n, 3, |i, j| if j == 0 { 1.0 } else { controls[i][j - 1] });
-    let qr = p.qr();
-    let mut qt = DMatrix::<f64>::identity(n, n);
-    qr.q_tr_mul(&mut qt);
-    // Row k of Qᵀ is column k of Q.
-    let qt = &qt;
-    let column = |k: usize| (0..n).map(move |i| qt[(k, i)]);
-    let cols = n.min(3);
-    let q1 = (0..cols).flat_map(column).collect();
-    let q2 = (cols..n).flat_map(column).collect();
-    let r_thin = qr.r();
-    let r = Matrix3::from_fn(|i, j| {
-        if i < r_thin.nrows() && j < r_thin.ncols() {
-            r_thin[(i, j)]
-        } else {
-            0.0
+    let mut kernel = vec![0.0; n * n];
+    for (i, p) in controls.iter().enumerate() {
+        for (j, q) in controls.iter().enumerate().skip(i + 1) {
+            let u = tps_kernel((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2));
+            kernel[i * n + j] = u;
+            kernel[j * n + i] = u;
         }
-    });
-    (q1, q2, r)
+    }
+    kernel
 }
 
-/// `K Q₂` (n×r column-major) and `Q₂ᵀ K Q₂` (r×r column-major, symmetrised).
-fn projected_kernel(kernel: &[f64], q2: &[f64], n: usize, r: usize) -> (Vec<f64>, Vec<f64>) {
-    let mut inner = vec![0.0; r * r];
-    if r == 0 {
-        return (Vec::new(), inner);
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::DMatrix;
+
+    fn points(n: usize) -> Vec<[f64; 2]> {
+        (0..n)
+            .map(|i| {
+                let t = i as f64 / n as f64;
+                [2.0 * t - 1.0 + 0.05 * (7.0 * t).sin(), (5.0 * t).sin() * 0.6]
+            })
+            .collect()
     }
-    let q2 = MatRef::from_column_major_slice(q2, n, r);
-    let kernel = MatRef::from_column_major_slice(kernel, n, n);
-    let mut kq2 = vec![0.0; n * r];
-    let mut kq2_mat = MatMut::from_column_major_slice_mut(&mut kq2, n, r);
-    matmul(kq2_mat.as_mut(), Accum::Replace, kernel, q2, 1.0, Par::Seq);
-    let out = MatMut::from_column_major_slice_mut(&mut inner, r, r);
-    matmul(out, Accum::Replace, q2.transpose(), kq2_mat.as_ref(), 1.0, Par::Seq);
-    for i in 0..r {
-        for j in 0..i {
-            let mean = 0.5 * (inner[j * r + i] + inner[i * r + j]);
-            inner[j * r + i] = mean;
-            inner[i * r + j] = mean;
+
+    /// The fit against the bordered TPS system `[K + λ₁ I, P; Pᵀ, 0]` solved densely, in the
+    /// affine-free limit (λ₂ → 0 leaves d as the exact bordered solution).
+    #[test]
+    fn fit_matches_the_dense_bordered_solution() {
+        for n in [4, 5, 17, 60] {
+            let controls = points(n);
+            let targets: Vec<[f64; 2]> = controls
+                .iter()
+                .map(|p| [p[0] + 0.1 * (3.0 * p[1]).cos(), p[1] - 0.2 * p[0] * p[0]])
+                .collect();
+            let l1 = 0.3;
+            let mut fit = TpsFit::new(controls.clone());
+            fit.set_targets(&targets);
+            fit.set_bending(l1);
+            fit.fit(1e-12);
+            let k = kernel_matrix(&controls);
+            let mut m = DMatrix::<f64>::zeros(n + 3, n + 3);
+            for i in 0..n {
+                for j in 0..n {
+                    m[(i, j)] = k[i * n + j] + if i == j { l1 } else { 0.0 };
+                }
+                let p = [1.0, controls[i][0], controls[i][1]];
+                for (a, pa) in p.iter().enumerate() {
+                    m[(i, n + a)] = *pa;
+                    m[(n + a, i)] = *pa;
+                }
+            }
+            let rhs = DMatrix::from_fn(n + 3, 2, |i, c| if i < n { targets[i][c] } else { 0.0 });
+            let solution = m.lu().solve(&rhs).expect("the bordered system is regular");
+            let c = fit.coefficients();
+            for i in 0..n {
+                for col in 0..2 {
+                    assert!(
+                        (c[i][col] - solution[(i, col)]).abs() < 1e-8,
+                        "n={n} c[{i}][{col}] {} vs {}",
+                        c[i][col],
+                        solution[(i, col)]
+                    );
+                }
+            }
+            for (row, d) in fit.affine().iter().enumerate() {
+                for col in 0..2 {
+                    assert!(
+                        (d[col] - solution[(n + row, col)]).abs() < 1e-7,
+                        "n={n} d[{row}][{col}]"
+                    );
+                }
+            }
+            // The warp at the control points is P d + K c, from the same coefficients.
+            for (i, w) in fit.warped().iter().enumerate() {
+                for col in 0..2 {
+                    let p = [1.0, controls[i][0], controls[i][1]];
+                    let expected = (0..3).map(|a| p[a] * solution[(n + a, col)]).sum::<f64>()
+                        + (0..n).map(|j| k[i * n + j] * solution[(j, col)]).sum::<f64>();
+                    assert!((w[col] - expected).abs() < 1e-8, "n={n} warped[{i}][{col}]");
+                }
+            }
         }
     }
-    (kq2, inner)
+
+    #[test]
+    fn three_or_fewer_points_fit_an_affine_map() {
+        let controls = vec![[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]];
+        let targets = vec![[1.0, 2.0], [3.0, 2.0], [1.0, 5.0]];
+        let mut fit = TpsFit::new(controls);
+        fit.set_targets(&targets);
+        fit.set_bending(0.1);
+        fit.fit(1e-12);
+        for (w, t) in fit.warped().iter().zip(&targets) {
+            assert!(
+                (w[0] - t[0]).abs() < 1e-9 && (w[1] - t[1]).abs() < 1e-9,
+                "{w:?} vs {t:?}"
+            );
+        }
+    }
 }
