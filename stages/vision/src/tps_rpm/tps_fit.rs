@@ -19,10 +19,9 @@
 //!
 //! Every buffer is allocated up front; a fit allocates nothing.
 
-use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
+use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::evd::tridiag;
-use faer::linalg::householder;
-use faer::{Conj, Mat, MatMut, Par};
+use faer::{Mat, Par};
 use nalgebra::Matrix3;
 
 /// The TPS kernel `U(r) = r² log r`, written with `r²` (`U = ½ r² log r²`), 0 at `r = 0`.
@@ -100,7 +99,7 @@ impl Reflectors {
         let mut p = vec![0.0; n];
         for (v, &tau) in self.vectors.iter().zip(&self.taus) {
             for (i, pi) in p.iter_mut().enumerate() {
-                *pi = tau * m[i * n..(i + 1) * n].iter().zip(v).map(|(a, b)| a * b).sum::<f64>();
+                *pi = tau * dot(&m[i * n..(i + 1) * n], v);
             }
             let s = tau * v.iter().zip(&p).map(|(a, b)| a * b).sum::<f64>();
             for (pi, vi) in p.iter_mut().zip(v) {
@@ -117,83 +116,111 @@ impl Reflectors {
     }
 }
 
-/// `A = V T Vᵀ` for the r×r system matrix: `T`'s diagonal and off-diagonal and `V` as `faer`'s
-/// blocked Householder sequence (acting on entries 1..r).
+/// `A = V T Vᵀ` for the r×r system matrix: `T`'s diagonal and off-diagonal, and `V` as the
+/// Householder reflectors `faer`'s tridiagonalisation leaves (`V = G₀ G₁ ⋯ G_{r−2}`,
+/// `G_k = I − w_k w_kᵀ / τ_k`, `w_k` 0 above entry k + 1 and 1 there), unpacked so each fit
+/// applies them one by one: for two right-hand sides that is a dot product and an update per
+/// reflector, where `faer`'s blocked application spent most of its time packing.
 struct Tridiagonal {
     diagonal: Vec<f64>,
     off_diagonal: Vec<f64>,
-    /// The reflectors' essential parts, in the strict lower triangle (r×r, column-major).
-    basis: Mat<f64>,
-    /// The blocked reflectors' triangular factors (block size × (r − 1)).
-    factors: Mat<f64>,
+    /// `w_k` below its leading 1, reflector after reflector.
+    essentials: Vec<f64>,
+    /// Where each reflector's essentials start in `essentials`.
+    offsets: Vec<usize>,
+    taus: Vec<f64>,
 }
 
 impl Tridiagonal {
-    fn of(a: Mat<f64>, workspace: &mut MemBuffer) -> Self {
+    fn of(a: Mat<f64>) -> Self {
         let r = a.nrows();
-        let mut basis = a;
-        let mut factors = Mat::zeros(block_size(r), r.saturating_sub(1));
+        let mut packed = a;
+        let bs = block_size(r);
+        let reflectors = r.saturating_sub(1);
+        let mut factors = Mat::zeros(bs, reflectors);
         if r > 1 {
+            let mut workspace = MemBuffer::new(tridiag::tridiag_in_place_scratch::<f64>(
+                r,
+                Par::Seq,
+                Default::default(),
+            ));
             tridiag::tridiag_in_place(
-                basis.as_mut(),
+                packed.as_mut(),
                 factors.as_mut(),
                 Par::Seq,
-                MemStack::new(workspace),
+                MemStack::new(&mut workspace),
                 Default::default(),
             );
         }
-        Self {
-            diagonal: (0..r).map(|i| basis[(i, i)]).collect(),
-            off_diagonal: (1..r).map(|i| basis[(i, i - 1)]).collect(),
-            basis,
-            factors,
+        let mut essentials = Vec::with_capacity(reflectors * reflectors / 2);
+        let mut offsets = Vec::with_capacity(reflectors);
+        for k in 0..reflectors {
+            offsets.push(essentials.len());
+            essentials.extend((k + 2..r).map(|i| packed[(i, k)]));
         }
-    }
-
-    fn scratch(r: usize) -> StackReq {
-        let bs = block_size(r);
-        let m = r.saturating_sub(1);
-        StackReq::any_of(&[
-            tridiag::tridiag_in_place_scratch::<f64>(r, Par::Seq, Default::default()),
-            householder::apply_block_householder_sequence_on_the_left_in_place_scratch::<f64>(m, bs, 2),
-            householder::apply_block_householder_sequence_transpose_on_the_left_in_place_scratch::<f64>(m, bs, 2),
-        ])
+        Self {
+            diagonal: (0..r).map(|i| packed[(i, i)]).collect(),
+            off_diagonal: (1..r).map(|i| packed[(i, i - 1)]).collect(),
+            essentials,
+            offsets,
+            // The blocked factors' diagonals are the reflectors' own τ.
+            taus: (0..reflectors).map(|k| factors[(k % bs, k)]).collect(),
+        }
     }
 
     fn rank(&self) -> usize {
         self.diagonal.len()
     }
 
-    /// `x ← Vᵀ x` (`transpose`) or `x ← V x`, for r×2 `x`.
-    fn apply(&self, x: MatMut<'_, f64>, transpose: bool, workspace: &mut MemBuffer) {
-        let r = self.rank();
-        if r < 2 {
-            return;
-        }
-        let basis = self.basis.as_ref().submatrix(1, 0, r - 1, r - 1);
-        let rows = x.subrows_mut(1, r - 1);
-        let stack = MemStack::new(workspace);
-        let factors = self.factors.as_ref();
-        if transpose {
-            householder::apply_block_householder_sequence_transpose_on_the_left_in_place_with_conj(
-                basis,
-                factors,
-                Conj::No,
-                rows,
-                Par::Seq,
-                stack,
-            );
+    /// `x ← Vᵀ x`, both columns of length r.
+    fn apply_transpose(&self, x: &mut [Vec<f64>; 2]) {
+        self.sweep(x, true);
+    }
+
+    /// `x ← V x`, both columns of length r.
+    fn apply(&self, x: &mut [Vec<f64>; 2]) {
+        self.sweep(x, false);
+    }
+
+    /// Every reflector in turn, first to last (`forward`, for `Vᵀ`) or last to first (for `V`).
+    fn sweep(&self, x: &mut [Vec<f64>; 2], forward: bool) {
+        let count = self.taus.len();
+        if forward {
+            (0..count).for_each(|k| self.reflect(k, x));
         } else {
-            householder::apply_block_householder_sequence_on_the_left_in_place_with_conj(
-                basis,
-                factors,
-                Conj::No,
-                rows,
-                Par::Seq,
-                stack,
-            );
+            (0..count).rev().for_each(|k| self.reflect(k, x));
         }
     }
+
+    /// `x ← G_k x` for both columns.
+    fn reflect(&self, k: usize, x: &mut [Vec<f64>; 2]) {
+        let w = &self.essentials[self.offsets[k]..self.offsets[k] + self.rank() - k - 2];
+        let head = k + 1;
+        let project = |x: &[f64]| (x[head] + dot(w, &x[head + 1..])) / self.taus[k];
+        let s = [project(&x[0]), project(&x[1])];
+        for (column, s) in x.iter_mut().zip(s) {
+            column[head] -= s;
+            for (e, wi) in column[head + 1..].iter_mut().zip(w) {
+                *e -= s * wi;
+            }
+        }
+    }
+}
+
+/// `Σ a_i b_i` in four independent sums, so the additions pipeline (and vectorise) instead of
+/// waiting on each other.
+#[inline(always)]
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    let (a4, b4) = (a[..n].chunks_exact(4), b[..n].chunks_exact(4));
+    let tail: f64 = a4.remainder().iter().zip(b4.remainder()).map(|(x, y)| x * y).sum();
+    let mut acc = [0.0; 4];
+    for (x, y) in a4.zip(b4) {
+        for lane in 0..4 {
+            acc[lane] += x[lane] * y[lane];
+        }
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
 }
 
 fn block_size(r: usize) -> usize {
@@ -264,11 +291,10 @@ pub(super) struct TpsFit {
     cross: Vec<f64>,
     tridiagonal: Tridiagonal,
     factor: TridiagonalFactor,
-    workspace: MemBuffer,
-    /// `Q₂ᵀ y`, r×2 column-major.
-    projected: Mat<f64>,
-    /// `γ`, r×2 column-major (0 while the fit is affine only).
-    gamma: Mat<f64>,
+    /// `Q₂ᵀ y`: r per coordinate.
+    projected: [Vec<f64>; 2],
+    /// `γ`: r per coordinate (0 while the fit is affine only).
+    gamma: [Vec<f64>; 2],
     /// The targets `y`, then `Qᵀ y`: n per coordinate.
     targets: [Vec<f64>; 2],
     /// `K c`: n per coordinate.
@@ -292,8 +318,7 @@ impl TpsFit {
         let system = Mat::from_fn(rank, rank, |i, j| {
             0.5 * (m[(cols + i) * n + cols + j] + m[(cols + j) * n + cols + i])
         });
-        let mut workspace = MemBuffer::new(Tridiagonal::scratch(rank));
-        let tridiagonal = Tridiagonal::of(system, &mut workspace);
+        let tridiagonal = Tridiagonal::of(system);
         let mut one = vec![1.0; n];
         reflectors.apply_transpose(&mut one);
         let mut q1t_one = [0.0; AFFINE];
@@ -307,9 +332,8 @@ impl TpsFit {
             cross,
             tridiagonal,
             factor: TridiagonalFactor::new(rank),
-            workspace,
-            projected: Mat::zeros(rank, 2),
-            gamma: Mat::zeros(rank, 2),
+            projected: [vec![0.0; rank], vec![0.0; rank]],
+            gamma: [vec![0.0; rank], vec![0.0; rank]],
             targets: [vec![0.0; n], vec![0.0; n]],
             kc: [vec![0.0; n], vec![0.0; n]],
             d: [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]],
@@ -338,9 +362,7 @@ impl TpsFit {
         let (n, cols) = (self.len(), self.affine_columns());
         let column = |k: usize| {
             let mut c = vec![0.0; n];
-            for (i, ci) in c[cols..].iter_mut().enumerate() {
-                *ci = self.gamma[(i, k)];
-            }
+            c[cols..].copy_from_slice(&self.gamma[k]);
             self.reflectors.apply(&mut c);
             c
         };
@@ -389,34 +411,29 @@ impl TpsFit {
         let cols = self.affine_columns();
         let rank = self.tridiagonal.rank();
         if rank == 0 || !self.factor.ok {
-            self.gamma.fill(0.0);
-            for column in &mut self.kc {
+            for column in self.gamma.iter_mut().chain(&mut self.kc) {
                 column.fill(0.0);
             }
             return;
         }
         for k in 0..2 {
-            for (i, &t) in self.targets[k][cols..].iter().enumerate() {
-                self.projected[(i, k)] = t;
-            }
+            self.projected[k].copy_from_slice(&self.targets[k][cols..]);
+            self.gamma[k].copy_from_slice(&self.projected[k]);
         }
-        self.gamma.copy_from(&self.projected);
-        self.tridiagonal.apply(self.gamma.as_mut(), true, &mut self.workspace);
-        for k in 0..2 {
-            if let Some(column) = self.gamma.as_mut().col_mut(k).try_as_col_major_mut() {
-                self.factor.solve(column.as_slice_mut());
-            }
+        self.tridiagonal.apply_transpose(&mut self.gamma);
+        for column in &mut self.gamma {
+            self.factor.solve(column);
         }
-        self.tridiagonal.apply(self.gamma.as_mut(), false, &mut self.workspace);
+        self.tridiagonal.apply(&mut self.gamma);
         let lambda = self.factor.bending;
         for k in 0..2 {
-            let kc = &mut self.kc[k];
+            let (kc, gamma, projected) = (&mut self.kc[k], &self.gamma[k], &self.projected[k]);
             for (row, e) in kc[..cols].iter_mut().enumerate() {
                 let b = &self.cross[row * rank..(row + 1) * rank];
-                *e = b.iter().enumerate().map(|(i, bi)| bi * self.gamma[(i, k)]).sum();
+                *e = dot(b, gamma);
             }
-            for (i, e) in kc[cols..].iter_mut().enumerate() {
-                *e = self.projected[(i, k)] - lambda * self.gamma[(i, k)];
+            for ((e, p), g) in kc[cols..].iter_mut().zip(projected).zip(gamma) {
+                *e = p - lambda * g;
             }
         }
     }
