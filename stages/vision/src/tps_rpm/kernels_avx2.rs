@@ -125,10 +125,10 @@ mod avx2 {
             let bands = &rows.bands[first..first + BLOCK];
             let lo = bands.iter().map(|b| b.0).min().unwrap_or(0);
             let hi = bands.iter().map(|b| b.1).max().unwrap_or(0).max(lo);
-            let g: [&[f32]; BLOCK] =
-                std::array::from_fn(|r| &rows.gibbs[(first + r) * cols + lo..(first + r) * cols + hi]);
+            let row = |r: usize| &rows.gibbs[(first + r) * cols + lo..(first + r) * cols + hi];
+            let g = [row(0), row(1), row(2), row(3)];
             let sums = block_dots(g, &v[lo..hi]);
-            let scales: [f32; BLOCK] = std::array::from_fn(|r| reciprocal(sums[r] + rows.outliers[first + r]));
+            let scales = reciprocals(sums, &rows.outliers[first..first + BLOCK]);
             u[first..first + BLOCK].copy_from_slice(&scales);
             block_axpy(scales, g, &mut col_sum[lo..hi]);
             first += BLOCK;
@@ -152,7 +152,7 @@ mod avx2 {
         let n = v.len();
         assert!(g.iter().all(|row| row.len() == n));
         let pv = v.as_ptr();
-        let pg = g.map(<[f32]>::as_ptr);
+        let pg = [g[0].as_ptr(), g[1].as_ptr(), g[2].as_ptr(), g[3].as_ptr()];
         let mut acc = [[_mm256_setzero_ps(); 2]; BLOCK];
         let mut j = 0;
         // SAFETY: every load reads lanes j..j+W with j + W <= n, inside `v` and every row.
@@ -173,7 +173,40 @@ mod avx2 {
                 j += W;
             }
         }
-        std::array::from_fn(|r| sum(_mm256_add_ps(acc[r][0], acc[r][1])) + Portable.dot(&g[r][j..], &v[j..]))
+        // The four rows' sums side by side: fold each to four lanes, then two horizontal adds.
+        let fold = |a: [__m256; 2]| {
+            let both = _mm256_add_ps(a[0], a[1]);
+            _mm_add_ps(_mm256_castps256_ps128(both), _mm256_extractf128_ps::<1>(both))
+        };
+        let sums = _mm_hadd_ps(
+            _mm_hadd_ps(fold(acc[0]), fold(acc[1])),
+            _mm_hadd_ps(fold(acc[2]), fold(acc[3])),
+        );
+        let mut out = [0.0f32; BLOCK];
+        // SAFETY: `out` holds four f32.
+        unsafe { _mm_storeu_ps(out.as_mut_ptr(), sums) };
+        if j < n {
+            for (o, row) in out.iter_mut().zip(g) {
+                *o += Portable.dot(&row[j..], &v[j..]);
+            }
+        }
+        out
+    }
+
+    /// `reciprocal(sum_r + outlier_r)` for the block's four rows at once.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn reciprocals(sums: [f32; BLOCK], outliers: &[f32]) -> [f32; BLOCK] {
+        assert!(outliers.len() >= BLOCK);
+        let mut out = [0.0f32; BLOCK];
+        // SAFETY: `sums`, `outliers` and `out` hold at least four f32 each.
+        unsafe {
+            let total = _mm_add_ps(_mm_loadu_ps(sums.as_ptr()), _mm_loadu_ps(outliers.as_ptr()));
+            let positive = _mm_cmpgt_ps(total, _mm_setzero_ps());
+            let one = _mm_set1_ps(1.0);
+            _mm_storeu_ps(out.as_mut_ptr(), _mm_blendv_ps(one, _mm_div_ps(one, total), positive));
+        }
+        out
     }
 
     /// `y[j] += Σ_r alpha_r g_r[j]`, all of `y`'s length.
@@ -183,8 +216,13 @@ mod avx2 {
         let n = y.len();
         assert!(g.iter().all(|row| row.len() == n));
         let py = y.as_mut_ptr();
-        let pg = g.map(<[f32]>::as_ptr);
-        let a = alpha.map(|x| _mm256_set1_ps(x));
+        let pg = [g[0].as_ptr(), g[1].as_ptr(), g[2].as_ptr(), g[3].as_ptr()];
+        let a = [
+            _mm256_set1_ps(alpha[0]),
+            _mm256_set1_ps(alpha[1]),
+            _mm256_set1_ps(alpha[2]),
+            _mm256_set1_ps(alpha[3]),
+        ];
         let mut j = 0;
         // SAFETY: every access covers lanes j..j+W with j + W <= n, inside `y` and every row.
         unsafe {
@@ -197,8 +235,10 @@ mod avx2 {
                 j += W;
             }
         }
-        for (r, row) in g.iter().enumerate() {
-            Portable.axpy(alpha[r], &row[j..], &mut y[j..]);
+        if j < n {
+            for (r, row) in g.iter().enumerate() {
+                Portable.axpy(alpha[r], &row[j..], &mut y[j..]);
+            }
         }
     }
 
