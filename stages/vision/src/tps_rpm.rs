@@ -100,26 +100,27 @@ pub const T_FINAL: f64 = 0.0005;
 /// Sinkhorn to a 1e-5 tolerance, which 200 × 5 agrees with to 0.04% on average, 1.9% at worst;
 /// its f32 fast path agrees with the plain f64 equations to 0.000%). Relative disagreement per
 /// pair (pairs under 0.5 px left out), the bias of the mean distance, Sinkhorn iterations and
-/// milliseconds per registration (dev-profile test build, one thread, on a loaded 2-core machine):
+/// milliseconds per registration (dev-profile test build, one thread, on a loaded 2-core machine;
+/// after the `→`, session 19's code):
 ///
 /// | temperatures × fits × Sinkhorn (tolerance, start) | max | p90 | mean | bias | Sinkhorn its | ms |
 /// | --- | --- | --- | --- | --- | --- | --- |
-/// | 66 × 3 × 20 (fixed, cold): the previous default | 35.3% | 19.0% | 6.39% | −1.67% | 3960 | 17.2 |
-/// | 20 × 1 × 10 (fixed, cold): the usual numpy schedule | 34.5% | 23.1% | 9.59% | −5.92% | 200 | 1.8 |
-/// | 20 × 2 × 20 (fixed, cold) | 35.3% | 19.5% | 7.07% | −3.13% | 800 | 3.4 |
-/// | 100 × 5 × 50 (fixed, cold) | 32.4% | 9.1% | 2.70% | −0.83% | 24963 | 59.7 |
-/// | 200 × 5 × 1000 (1e-5, cold) | 1.90% | 0.00% | 0.036% | +0.05% | 462890 | 769 |
-/// | 100 × 5 × 1000 (1e-4, warm) | 2.33% | 0.09% | 0.130% | +0.07% | 35118 | 88.3 |
-/// | 50 × 3 × 1000 (1e-4, warm) | 2.33% | 0.22% | 0.130% | +0.05% | 24185 | 50.8 |
-/// | 20 × 2 × 1000 (1e-3, warm) | 4.33% | 0.99% | 0.365% | −0.06% | 3961 | 10.7 |
-/// | 20 × 1 × 1000 (1e-2, warm) | 15.0% | 1.46% | 0.865% | −0.31% | 1099 | 4.4 |
-/// | 30 × 1 × 1000 (1e-2, warm) | 4.74% | 1.07% | 0.435% | −0.09% | 934 | 6.2 |
-/// | 10 × 2 × 1000 (1e-2, warm) | 15.7% | 1.85% | 0.882% | −0.37% | 1184 | 4.1 |
-/// | 12 × 3 × 1000 (1e-2, warm) | 5.05% | 1.26% | 0.380% | −0.06% | 920 | 3.6 |
-/// | **15 × 2 × 1000 (1e-2, warm): the default** | 4.75% | 1.26% | 0.381% | −0.10% | 942 | 3.6 |
+/// | 66 × 3 × 20 (fixed, cold): the previous default | 35.3% | 19.0% | 6.39% | −1.67% | 3960 | 17.2 → 8.6 |
+/// | 20 × 1 × 10 (fixed, cold): the usual numpy schedule | 34.5% | 23.1% | 9.59% | −5.92% | 200 | 1.8 → 0.97 |
+/// | 20 × 2 × 20 (fixed, cold) | 35.3% | 19.5% | 7.07% | −3.13% | 800 | 3.4 → 2.0 |
+/// | 100 × 5 × 50 (fixed, cold) | 32.4% | 9.1% | 2.70% | −0.83% | 24963 | 59.7 → 21.4 |
+/// | 200 × 5 × 1000 (1e-5, cold) | 1.90% | 0.00% | 0.036% | +0.05% | 462890 | 769 → 270 |
+/// | 100 × 5 × 1000 (1e-4, warm) | 2.33% | 0.09% | 0.130% | +0.07% | 35118 | 88.3 → 25.1 |
+/// | 50 × 3 × 1000 (1e-4, warm) | 2.33% | 0.22% | 0.130% | +0.05% | 24185 | 50.8 → 16.1 |
+/// | 20 × 2 × 1000 (1e-3, warm) | 4.33% | 0.99% | 0.365% | −0.06% | 3961 | 10.7 → 2.8 |
+/// | 20 × 1 × 1000 (1e-2, warm) | 15.0% | 1.46% | 0.865% | −0.31% | 1099 | 4.4 → 1.2 |
+/// | 30 × 1 × 1000 (1e-2, warm) | 4.74% | 1.07% | 0.435% | −0.09% | 934 | 6.2 → 1.3 |
+/// | 10 × 2 × 1000 (1e-2, warm) | 15.7% | 1.85% | 0.882% | −0.37% | 1184 | 4.1 → 1.2 |
+/// | 12 × 3 × 1000 (1e-2, warm) | 5.05% | 1.26% | 0.380% | −0.06% | 920 | 3.6 → 1.3 |
+/// | **15 × 2 × 1000 (1e-2, warm): the default** | 4.75% | 1.26% | 0.381% | −0.10% | 942 | 3.6 → 1.3 |
 /// | 20 × 2 × 1000 (1e-2, warm) | 4.42% | 1.36% | 0.416% | −0.05% | 846 | 4.1 |
-/// | 20 × 2 × 50 (1e-2, warm) | 11.5% | 4.53% | 1.30% | +0.45% | 729 | 3.8 |
-/// | 20 × 2 × 1000 (3e-2, warm) | 12.9% | 1.58% | 0.862% | −0.24% | 454 | 3.3 |
+/// | 20 × 2 × 50 (1e-2, warm) | 11.5% | 4.53% | 1.30% | +0.45% | 729 | 3.8 → 1.4 |
+/// | 20 × 2 × 1000 (3e-2, warm) | 12.9% | 1.58% | 0.862% | −0.24% | 454 | 3.3 → 1.2 |
 ///
 /// What buys agreement is Sinkhorn converging, not more temperatures: every fixed-count schedule,
 /// the previous default included, is 3-10% off on average and up to 35% on single pairs, because
@@ -130,6 +131,12 @@ pub const T_FINAL: f64 = 0.0005;
 /// is the mean relative disagreement and the bias of the mean distance within 1%, with the 90th
 /// percentile under 1.5%; of those, 15 × 2 and 12 × 3 are the cheapest (tied within the timing
 /// noise), and 15 × 2 is taken.
+///
+/// Session 19 re-ran the study after the faster fit and soft-assign (the figures after each `→`,
+/// the machine otherwise idle; the 20 × 2 × 1000 row is not in the study's list). Every agreement
+/// figure came out the same to the digits shown and every iteration count within 6 (rounding in
+/// f32 sums taken in another order). The times are 1.7–4.8× lower, but the old ones were taken on
+/// a loaded machine: the paired bench runs in `docs/benchmarks.md` measure the change.
 pub const TEMPERATURES: usize = 15;
 /// Soft-assign / TPS-fit alternations per temperature of the default schedule.
 pub const ITERS_PER_T: usize = 2;

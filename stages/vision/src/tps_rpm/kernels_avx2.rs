@@ -133,14 +133,13 @@ mod avx2 {
             block_axpy(scales, g, &mut col_sum[lo..hi]);
             first += BLOCK;
         }
-        for i in first..count {
+        for (i, ui) in u.iter_mut().enumerate().take(count).skip(first) {
             let (lo, hi) = rows.bands[i];
             let row = &rows.gibbs[i * cols + lo..i * cols + hi];
             // SAFETY: this function has the features `dot` and `axpy` need.
             unsafe {
-                let ui = reciprocal(dot(row, &v[lo..hi]) + rows.outliers[i]);
-                u[i] = ui;
-                axpy(ui, row, &mut col_sum[lo..hi]);
+                *ui = reciprocal(dot(row, &v[lo..hi]) + rows.outliers[i]);
+                axpy(*ui, row, &mut col_sum[lo..hi]);
             }
         }
     }
