@@ -1,6 +1,6 @@
 //! The soft-assign's inner loops over rows of f32 (dot products, `y += αx`, minima, the Gibbs
-//! exponentials), written plainly for any CPU; `kernels_avx2` has them with AVX2 and FMA
-//! intrinsics.
+//! exponentials, a Sinkhorn iteration's row pass and column step), written plainly for any CPU;
+//! `kernels_avx2` has them with AVX2 and FMA intrinsics.
 //!
 //! The plain versions rely on the compiler to vectorise them; measured in dev and release builds,
 //! it did so unreliably (a change to a reduction turned 8-lane loops into 2-lane ones), so the

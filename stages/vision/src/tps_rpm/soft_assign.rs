@@ -14,14 +14,14 @@
 //! shift, so the matrix is unchanged). The outlier row's `o = exp(-δ²/2T)` is floored at the
 //! smallest normal f32; it only matters for a column far from every point.
 //!
-//! Most of a cold Gibbs matrix is exactly 0: an entry whose exponent is under −87 underflows (see
-//! `kernels::exp_non_positive`), and at the lowest temperatures that is every point more than a
-//! few tenths of the rope's radius away. When the columns come sorted along one axis (the
+//! At the lowest temperatures most of the Gibbs matrix is exactly 0: an entry whose exponent is
+//! under −87 underflows (see `kernels::exp_non_positive`), and there that is every pair more than
+//! a few tenths of the rope's radius apart. When the columns come sorted along one axis (the
 //! registration sorts them), each row keeps the band of columns whose distance along that axis
 //! could still give a non-zero weight, a contiguous range found by binary search; the rest of the
-//! row is written as 0 once per soft-assign and skipped by every Sinkhorn iteration. Adding those
-//! zeros changed nothing, so the band only saves the time (rounding differs at most by where the
-//! vector lanes split the sums).
+//! row is written as 0 once per soft-assign and skipped by every Sinkhorn iteration. The skipped
+//! zeros would have added nothing, so the band saves time and changes no result (rounding differs
+//! at most by where the vector lanes split the sums).
 //!
 //! The loops over rows are [`Kernels`]: AVX2 and FMA intrinsics when the CPU has them (detected at
 //! run time, never required at build time), plain loops otherwise.
