@@ -606,9 +606,8 @@ impl Log {
     }
 }
 
-/// A camera frame the policy sees: its id and RGB image.
-/// An RGB frame as it arrived: its CDR encoding, checked to decode, and where its pixels lie in
-/// it, so they are read in place rather than copied out.
+/// A camera frame the policy sees, as it arrived: its CDR encoding, checked to decode, and where
+/// its pixels lie in it, so they are read in place rather than copied out.
 struct Frame {
     id: u64,
     size: ImageSize,

@@ -73,7 +73,7 @@ impl Reflectors {
 
     fn reflect(&self, k: usize, x: &mut [f64]) {
         let v = &self.vectors[k];
-        let s = self.taus[k] * v[k..].iter().zip(&x[k..]).map(|(a, b)| a * b).sum::<f64>();
+        let s = self.taus[k] * dot(&v[k..], &x[k..]);
         for (xi, vi) in x[k..].iter_mut().zip(&v[k..]) {
             *xi -= s * vi;
         }
@@ -101,7 +101,7 @@ impl Reflectors {
             for (i, pi) in p.iter_mut().enumerate() {
                 *pi = tau * dot(&m[i * n..(i + 1) * n], v);
             }
-            let s = tau * v.iter().zip(&p).map(|(a, b)| a * b).sum::<f64>();
+            let s = tau * dot(v, &p);
             for (pi, vi) in p.iter_mut().zip(v) {
                 *pi -= 0.5 * s * vi;
             }
@@ -291,8 +291,6 @@ pub(super) struct TpsFit {
     cross: Vec<f64>,
     tridiagonal: Tridiagonal,
     factor: TridiagonalFactor,
-    /// `Q₂ᵀ y`: r per coordinate.
-    projected: [Vec<f64>; 2],
     /// `γ`: r per coordinate (0 while the fit is affine only).
     gamma: [Vec<f64>; 2],
     /// The targets `y`, then `Qᵀ y`: n per coordinate.
@@ -332,7 +330,6 @@ impl TpsFit {
             cross,
             tridiagonal,
             factor: TridiagonalFactor::new(rank),
-            projected: [vec![0.0; rank], vec![0.0; rank]],
             gamma: [vec![0.0; rank], vec![0.0; rank]],
             targets: [vec![0.0; n], vec![0.0; n]],
             kc: [vec![0.0; n], vec![0.0; n]],
@@ -417,8 +414,7 @@ impl TpsFit {
             return;
         }
         for k in 0..2 {
-            self.projected[k].copy_from_slice(&self.targets[k][cols..]);
-            self.gamma[k].copy_from_slice(&self.projected[k]);
+            self.gamma[k].copy_from_slice(&self.targets[k][cols..]);
         }
         self.tridiagonal.apply_transpose(&mut self.gamma);
         for column in &mut self.gamma {
@@ -427,7 +423,7 @@ impl TpsFit {
         self.tridiagonal.apply(&mut self.gamma);
         let lambda = self.factor.bending;
         for k in 0..2 {
-            let (kc, gamma, projected) = (&mut self.kc[k], &self.gamma[k], &self.projected[k]);
+            let (kc, gamma, projected) = (&mut self.kc[k], &self.gamma[k], &self.targets[k][cols..]);
             for (row, e) in kc[..cols].iter_mut().enumerate() {
                 let b = &self.cross[row * rank..(row + 1) * rank];
                 *e = dot(b, gamma);
