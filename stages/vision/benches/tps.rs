@@ -8,7 +8,7 @@
 //! pinned in `bench/requirements.txt`); where that fails the bench says why and prints ropeline's
 //! figures alone. Ropeline is timed with its default configuration (the schedule chosen by the
 //! schedule study, see `ropeline_vision::tps_rpm`) and, like for like, with numpy's schedule
-//! (20 temperatures × 1 fit × 10 Sinkhorn iterations from cold, no early stop).
+//! (20 temperatures × 1 fit × 10 plain Sinkhorn iterations from cold, no early stop, no Anderson step).
 //!
 //! The JSON goes to `bench/results/tps_rpm.json` (see `ropeline_benchkit::results_path`).
 //! With `ROPELINE_BENCH_KEEP_INPUT` set, the point sets handed to numpy are kept (their path is
@@ -77,6 +77,7 @@ fn time_ropeline(pairs: &[(Vec<PixelPoint>, Vec<PixelPoint>)], cfg: &TpsRpmConfi
     let numpy_schedule = TpsRpmConfig {
         sinkhorn_tolerance: 0.0,
         sinkhorn_warm_start: false,
+        sinkhorn_anderson: 0,
         ..cfg.with_schedule(20, 1, 10)
     };
     pairs
@@ -140,11 +141,12 @@ fn main() {
     let numpy = run_numpy(&pairs, &cfg);
     let steps = cfg.temperatures().len();
     println!(
-        "tps_rpm: ropeline {steps} temperatures x {} fits x Sinkhorn to {} (warm start: {}, at most {}), soft-assign {}; \
+        "tps_rpm: ropeline {steps} temperatures x {} fits x Sinkhorn to {} (warm start: {}, Anderson memory {}, at most {}), soft-assign {}; \
          numpy reference 20 temperatures x 1 fit x 10 Sinkhorn",
         cfg.iters_per_t,
         cfg.sinkhorn_tolerance,
         cfg.sinkhorn_warm_start,
+        cfg.sinkhorn_anderson,
         cfg.sinkhorn_iters,
         simd_path()
     );
@@ -198,6 +200,7 @@ fn main() {
                 "sinkhorn_max_iters": cfg.sinkhorn_iters,
                 "sinkhorn_tolerance": cfg.sinkhorn_tolerance,
                 "sinkhorn_warm_start": cfg.sinkhorn_warm_start,
+                "sinkhorn_anderson": cfg.sinkhorn_anderson,
                 "soft_assign_simd": simd_path(),
             }),
         )

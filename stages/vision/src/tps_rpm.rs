@@ -14,8 +14,9 @@
 //!    `exp(-δ² / 2T)` with `δ = outlier_distance`; alternating row and column normalisations
 //!    (Sinkhorn; the outlier row and column are not normalised themselves) until the column scales
 //!    change by less than `sinkhorn_tolerance` (at most `sinkhorn_iters`), starting from the
-//!    previous soft-assign's scales (`sinkhorn_warm_start`); then each `a_i`
-//!    gets the target `y_i = (Σ_j m_ij b_j + m_i,out · f(a_i)) / (Σ_j m_ij + m_i,out)`: the mass a
+//!    previous soft-assign's scales (`sinkhorn_warm_start`), the column potentials moved by
+//!    Anderson acceleration between iterations (`sinkhorn_anderson`, see `anderson`); then each
+//!    `a_i` gets the target `y_i = (Σ_j m_ij b_j + m_i,out · f(a_i)) / (Σ_j m_ij + m_i,out)`: the mass a
 //!    point sends to the outlier column votes for "stay where you are". This step runs in f32,
 //!    vectorised (see `soft_assign`).
 //! 3. The TPS `f(x) = [1 x] d + Σ_i c_i U(|x − a_i|)`, `U(r) = r² log r`, is refit to the targets
@@ -44,6 +45,7 @@
 //! [`crate::points`]) and has no randomness: the same inputs give the same result on the same
 //! machine (the vectorised paths are chosen by the CPU, and may round differently on another).
 
+mod anderson;
 mod kernels;
 #[cfg(target_arch = "x86_64")]
 mod kernels_avx2;
@@ -62,7 +64,7 @@ pub fn exp_non_positive_in_place(values: &mut [f32]) {
 use ropeline_schemas::PixelPoint;
 
 use crate::points::farthest_point_order;
-use soft_assign::{Sides, SinkhornPlan, SoftAssign};
+use soft_assign::{Shape, Sides, SinkhornPlan, SoftAssign};
 use tps_fit::TpsFit;
 
 /// Errors of registration; all are about the input.
@@ -92,7 +94,7 @@ pub const T_FINAL: f64 = 0.0005;
 /// Temperatures of the default schedule, geometric from [`T_INIT`] to [`T_FINAL`].
 ///
 /// The schedule ([`TEMPERATURES`], [`ITERS_PER_T`], [`SINKHORN_ITERS`], [`SINKHORN_TOLERANCE`],
-/// [`SINKHORN_WARM_START`]) was chosen by measurement (issue 15; the `schedule_study` test in
+/// [`SINKHORN_WARM_START`], [`SINKHORN_ANDERSON`]) was chosen by measurement (issue 15; the `schedule_study` test in
 /// `tests/tps_rpm.rs`): 54 rope pairs as the evaluation sees them (simulator images of random-action
 /// walks on three rope/table presets and of L, S and W shapes against a near miss, the straight
 /// rope and one random action; segmented and sampled at 64 points as `image_rope_distance` does),
@@ -101,7 +103,8 @@ pub const T_FINAL: f64 = 0.0005;
 /// its f32 fast path agrees with the plain f64 equations to 0.000%). Relative disagreement per
 /// pair (pairs under 0.5 px left out), the bias of the mean distance, Sinkhorn iterations and
 /// milliseconds per registration (dev-profile test build, one thread, on a loaded 2-core machine;
-/// after the `→`, session 19's code):
+/// after the `→`, session 19's code; the Anderson rows, session 20's final code, the machine
+/// otherwise idle):
 ///
 /// | temperatures × fits × Sinkhorn (tolerance, start) | max | p90 | mean | bias | Sinkhorn its | ms |
 /// | --- | --- | --- | --- | --- | --- | --- |
@@ -117,10 +120,20 @@ pub const T_FINAL: f64 = 0.0005;
 /// | 30 × 1 × 1000 (1e-2, warm) | 4.74% | 1.07% | 0.435% | −0.09% | 934 | 6.2 → 1.3 |
 /// | 10 × 2 × 1000 (1e-2, warm) | 15.7% | 1.85% | 0.882% | −0.37% | 1184 | 4.1 → 1.2 |
 /// | 12 × 3 × 1000 (1e-2, warm) | 5.05% | 1.26% | 0.380% | −0.06% | 920 | 3.6 → 1.3 |
-/// | **15 × 2 × 1000 (1e-2, warm): the default** | 4.75% | 1.26% | 0.381% | −0.10% | 942 | 3.6 → 1.3 |
+/// | 15 × 2 × 1000 (1e-2, warm): the default until session 20 | 4.75% | 1.26% | 0.381% | −0.10% | 942 | 3.6 → 1.3 |
 /// | 20 × 2 × 1000 (1e-2, warm) | 4.42% | 1.36% | 0.416% | −0.05% | 846 | 4.1 |
 /// | 20 × 2 × 50 (1e-2, warm) | 11.5% | 4.53% | 1.30% | +0.45% | 729 | 3.8 → 1.4 |
 /// | 20 × 2 × 1000 (3e-2, warm) | 12.9% | 1.58% | 0.862% | −0.24% | 454 | 3.3 → 1.2 |
+/// | 15 × 2 × 1000 (1e-2, warm, Anderson 2) | 5.61% | 1.26% | 0.432% | −0.12% | 316 | 0.87 |
+/// | **15 × 2 × 1000 (1e-2, warm, Anderson 3): the default** | 5.61% | 1.26% | 0.422% | −0.12% | 272 | 0.88 |
+/// | 15 × 2 × 1000 (1e-2, warm, Anderson 5) | 5.61% | 1.26% | 0.428% | −0.11% | 260 | 0.89 |
+/// | 15 × 2 × 1000 (3e-2, warm, Anderson 3) | 15.7% | 1.44% | 0.751% | −0.33% | 230 | 0.85 |
+/// | 15 × 2 × 1000 (3e-3, warm, Anderson 3) | 5.53% | 1.08% | 0.436% | −0.11% | 397 | 1.03 |
+/// | 12 × 2 × 1000 (1e-2, warm, Anderson 3) | 17.1% | 1.34% | 0.747% | −0.25% | 275 | 0.82 |
+/// | 12 × 3 × 1000 (1e-2, warm, Anderson 3) | 5.24% | 1.08% | 0.382% | −0.06% | 319 | 1.02 |
+/// | 20 × 1 × 1000 (1e-2, warm, Anderson 3) | 15.0% | 1.36% | 0.827% | −0.40% | 238 | 0.73 |
+/// | 30 × 1 × 1000 (1e-2, warm, Anderson 3) | 4.78% | 1.07% | 0.428% | −0.11% | 238 | 0.87 |
+/// | 10 × 2 × 1000 (1e-2, warm, Anderson 3) | 17.0% | 1.55% | 0.861% | −0.43% | 298 | 0.78 |
 ///
 /// What buys agreement is Sinkhorn converging, not more temperatures: every fixed-count schedule,
 /// the previous default included, is 3-10% off on average and up to 35% on single pairs, because
@@ -137,6 +150,15 @@ pub const T_FINAL: f64 = 0.0005;
 /// figure came out the same to the digits shown and every iteration count within 6 (rounding in
 /// f32 sums taken in another order). The times are 1.7–4.8× lower, but the old ones were taken on
 /// a loaded machine: the paired bench runs in `docs/benchmarks.md` measure the change.
+///
+/// Session 20 added Anderson acceleration of Sinkhorn (see `anderson`): at the same tolerance it
+/// cuts the iterations 3.5× (942 → 272 per registration) and moves the agreement by less than
+/// the noise between schedules (mean 0.381% → 0.422%; the worst pair 4.75% → 5.61%). With
+/// Sinkhorn cheap, the 30 fits of 15 × 2 cost more than its iterations, so fewer fits became
+/// cheaper: 20 × 1 and 12 × 2 with Anderson also meet the criterion, at 20 and 24 fits, but at
+/// 0.83% and 0.75% mean they are twice as far from the very long schedule, with one pair 15-17%
+/// off. The default keeps 15 × 2 and the margin the previous default had, now with Anderson over
+/// 3 steps (a memory of 2 iterates 16% more; 5 saves 4% of the iterations and no time).
 pub const TEMPERATURES: usize = 15;
 /// Soft-assign / TPS-fit alternations per temperature of the default schedule.
 pub const ITERS_PER_T: usize = 2;
@@ -147,12 +169,18 @@ pub const SINKHORN_ITERS: usize = 1000;
 pub const SINKHORN_TOLERANCE: f64 = 1e-2;
 /// Whether the default schedule warm-starts Sinkhorn.
 pub const SINKHORN_WARM_START: bool = true;
+/// Anderson acceleration's memory in the default schedule's Sinkhorn (0: plain Sinkhorn).
+pub const SINKHORN_ANDERSON: usize = 3;
 /// Points of each set the registration works on by default: all of them. Subsampling larger sets
 /// (see [`TpsRpmConfig::max_points`]) was measured not to keep the rope distance: on the
 /// evaluation's pairs sampled at 100 and 200 points, registering a 64-point farthest-point
 /// subsample of each moved the distance by 34-37% on average (the `subsampling_study` test), far
 /// outside the 1% the schedule study allows, so it is off unless asked for.
 pub const MAX_POINTS: usize = usize::MAX;
+
+/// The largest Anderson memory a configuration may ask for: each remembered step costs two
+/// vectors per column and a row of the least-squares system.
+const MAX_ANDERSON_MEMORY: usize = 16;
 
 /// TPS-RPM parameters, all in normalised units (the union of both point sets centred on its
 /// centroid and scaled to RMS radius 1), so they do not depend on the image size.
@@ -176,6 +204,10 @@ pub struct TpsRpmConfig {
     /// new temperature as dual potentials (`v^(T_old / T_new)`), instead of from 1. Default
     /// [`SINKHORN_WARM_START`].
     pub sinkhorn_warm_start: bool,
+    /// Sinkhorn's column potentials are moved by Anderson acceleration over this many previous
+    /// iterations (0: plain Sinkhorn); the tolerance is still tested on each plain step. Default
+    /// [`SINKHORN_ANDERSON`].
+    pub sinkhorn_anderson: usize,
     /// Bending weight per point at `t_init`; annealed linearly with `T`. Default 1.0.
     pub bending: f64,
     /// Affine weight per point at `t_init` (pulls `d` toward the identity); annealed with `T`. Default 0.01.
@@ -202,6 +234,7 @@ impl Default for TpsRpmConfig {
             sinkhorn_iters: SINKHORN_ITERS,
             sinkhorn_tolerance: SINKHORN_TOLERANCE,
             sinkhorn_warm_start: SINKHORN_WARM_START,
+            sinkhorn_anderson: SINKHORN_ANDERSON,
             bending: 1.0,
             affine: 0.01,
             min_regularisation: 1e-6,
@@ -251,6 +284,9 @@ impl TpsRpmConfig {
         }
         if !(self.sinkhorn_tolerance >= 0.0 && self.sinkhorn_tolerance.is_finite()) {
             return Err(TpsRpmError::BadConfig("sinkhorn_tolerance must be finite and >= 0"));
+        }
+        if self.sinkhorn_anderson > MAX_ANDERSON_MEMORY {
+            return Err(TpsRpmError::BadConfig("sinkhorn_anderson must be at most 16"));
         }
         if self.max_points == 0 {
             return Err(TpsRpmError::BadConfig("max_points must be >= 1"));
@@ -482,12 +518,18 @@ struct Annealing {
 }
 
 impl Annealing {
-    fn new(a: &Side, b: &Side, bidirectional: bool) -> Self {
+    fn new(a: &Side, b: &Side, cfg: &TpsRpmConfig) -> Self {
         let (n, k) = (a.used.len(), b.used.len());
+        let bidirectional = cfg.bidirectional;
         Self {
             forward: TpsFit::new(a.used_points()),
             inverse: bidirectional.then(|| TpsFit::new(b.used_points())),
-            soft: SoftAssign::new(n, k, bidirectional),
+            soft: SoftAssign::new(Shape {
+                rows: n,
+                cols: k,
+                bidirectional,
+                anderson: cfg.sinkhorn_anderson,
+            }),
             b: b.used_points(),
             targets_a: vec![[0.0; 2]; n],
             targets_b: if bidirectional { vec![[0.0; 2]; k] } else { Vec::new() },
@@ -553,7 +595,7 @@ pub fn register(a: &[PixelPoint], b: &[PixelPoint], cfg: &TpsRpmConfig) -> Resul
     let axis = if widest(0) >= widest(1) { 0 } else { 1 };
     side_a.sort_along(axis);
     side_b.sort_along(axis);
-    let mut annealing = Annealing::new(&side_a, &side_b, cfg.bidirectional);
+    let mut annealing = Annealing::new(&side_a, &side_b, cfg);
     annealing.run(cfg);
     Ok(finish(a, b, &side_a, &side_b, &annealing, norm))
 }

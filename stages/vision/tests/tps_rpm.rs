@@ -279,18 +279,29 @@ fn plain_register(a: &[PixelPoint], b: &[PixelPoint], cfg: &TpsRpmConfig) -> (Ve
             }
             scales_t = Some(t);
             let out = (-cfg.outlier_distance.powi(2) / (2.0 * t)).exp();
+            let gibbs: Vec<Vec<f64>> = fx
+                .iter()
+                .map(|p| {
+                    xb.iter()
+                        .map(|q| (-((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)) / (2.0 * t)).exp())
+                        .collect()
+                })
+                .collect();
             let mut m = vec![vec![0.0; k + 1]; n + 1];
-            for i in 0..n {
-                for j in 0..k {
-                    let d2 = (fx[i][0] - xb[j][0]).powi(2) + (fx[i][1] - xb[j][1]).powi(2);
-                    m[i][j] = (-d2 / (2.0 * t)).exp() * scales[j];
+            let mut anderson = PlainAnderson::new(cfg.sinkhorn_anderson, &scales);
+            for done in 1..=cfg.sinkhorn_iters {
+                // The matrix from the Gibbs kernel and the column scales: the row normalisation
+                // below removes any row factor, so this is the matrix the previous iteration left
+                // (or, after an Anderson step, the one its new scales make).
+                for i in 0..n {
+                    for j in 0..k {
+                        m[i][j] = gibbs[i][j] * scales[j];
+                    }
+                    m[i][k] = out;
                 }
-                m[i][k] = out;
-            }
-            for j in 0..k {
-                m[n][j] = out * scales[j];
-            }
-            for _ in 0..cfg.sinkhorn_iters {
+                for j in 0..k {
+                    m[n][j] = out * scales[j];
+                }
                 for row in m.iter_mut().take(n) {
                     let sum: f64 = row.iter().sum();
                     row.iter_mut().for_each(|v| *v /= sum);
@@ -302,9 +313,10 @@ fn plain_register(a: &[PixelPoint], b: &[PixelPoint], cfg: &TpsRpmConfig) -> (Ve
                     scales[j] /= sum;
                     change = change.max((1.0 - sum).abs());
                 }
-                if change <= cfg.sinkhorn_tolerance {
+                if change <= cfg.sinkhorn_tolerance || done == cfg.sinkhorn_iters {
                     break;
                 }
+                anderson.step(&mut scales);
             }
             let y: Vec<[f64; 2]> = (0..n)
                 .map(|i| {
@@ -335,6 +347,75 @@ fn plain_register(a: &[PixelPoint], b: &[PixelPoint], cfg: &TpsRpmConfig) -> (Ve
             .collect(),
         matches,
     )
+}
+
+/// Anderson acceleration of the column potentials `ln v` in its plainest form (the fast path's
+/// `tps_rpm::anderson`): from the last `memory` steps, `x ← g_k − ΔG γ` with `γ` minimising
+/// `|f_k − ΔF γ|`, where `g_k` is the plain step's result and `f_k = g_k − x_k`.
+struct PlainAnderson {
+    memory: usize,
+    x: Vec<f64>,
+    steps: Vec<(Vec<f64>, Vec<f64>)>,
+}
+
+impl PlainAnderson {
+    fn new(memory: usize, scales: &[f64]) -> Self {
+        Self {
+            memory,
+            x: scales.iter().map(|v| v.ln().clamp(-80.0, 80.0)).collect(),
+            steps: Vec::new(),
+        }
+    }
+
+    fn step(&mut self, scales: &mut [f64]) {
+        if self.memory == 0 {
+            return;
+        }
+        let g: Vec<f64> = scales.iter().map(|v| v.ln().clamp(-80.0, 80.0)).collect();
+        let f: Vec<f64> = g.iter().zip(&self.x).map(|(g, x)| g - x).collect();
+        if f.iter().all(|f| f.abs() < 1e-4) {
+            // The fast path's `PLAIN_BELOW`: plain steps near convergence, the history forgotten.
+            self.x = g;
+            self.steps.clear();
+            return;
+        }
+        self.steps.push((g.clone(), f.clone()));
+        if self.steps.len() > self.memory + 1 {
+            self.steps.remove(0);
+        }
+        let diffs: Vec<(Vec<f64>, Vec<f64>)> = self
+            .steps
+            .windows(2)
+            .map(|w| {
+                let sub = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(a, b)| a - b).collect::<Vec<f64>>();
+                (sub(&w[1].0, &w[0].0), sub(&w[1].1, &w[0].1))
+            })
+            .collect();
+        let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(a, b)| a * b).sum::<f64>();
+        let mut x = g.clone();
+        if !diffs.is_empty() {
+            let mut normal: Vec<Vec<f64>> = diffs
+                .iter()
+                .map(|(_, dfi)| diffs.iter().map(|(_, dfj)| dot(dfi, dfj)).collect())
+                .collect();
+            let trace: f64 = (0..diffs.len()).map(|i| normal[i][i]).sum();
+            for (i, row) in normal.iter_mut().enumerate() {
+                row[i] += 1e-10 * trace;
+            }
+            let rhs: Vec<Vec<f64>> = diffs.iter().map(|(_, df)| vec![dot(df, &f)]).collect();
+            if trace > 0.0 {
+                let gamma = solve(normal, rhs);
+                for ((dg, _), w) in diffs.iter().zip(&gamma) {
+                    x.iter_mut().zip(dg).for_each(|(x, d)| *x -= w[0] * d);
+                }
+            }
+        }
+        if !x.iter().all(|x| x.is_finite()) {
+            x = g;
+        }
+        self.x = x.iter().map(|x| x.clamp(-80.0, 80.0)).collect();
+        scales.iter_mut().zip(&self.x).for_each(|(v, x)| *v = x.exp());
+    }
 }
 
 /// The plain rope distance: [`plain_register`] both ways, the mean deformations averaged.
@@ -371,23 +452,35 @@ fn agrees_with_plain_implementation() {
     let cold = TpsRpmConfig {
         sinkhorn_tolerance: 0.0,
         sinkhorn_warm_start: false,
+        sinkhorn_anderson: 0,
         ..TpsRpmConfig::default().with_schedule(20, 2, 30)
     };
-    for (x, y) in fixed_pairs() {
-        let fast = register(&x, &y, &cold).unwrap();
-        let (warped, matches) = plain_register(&x, &y, &cold);
-        assert_eq!(fast.matches, matches);
-        let worst = fast
-            .warped
-            .iter()
-            .zip(&warped)
-            .map(|(p, q)| p.distance(*q))
-            .fold(0.0, f64::max);
-        assert!(worst < 0.05, "fast and plain warps differ by {worst} px");
+    // The same with Anderson steps between the fixed Sinkhorn iterations: the f32 least squares
+    // follows the f64 one. Not on the mirrored rope (the third pair), whose matching is ambiguous
+    // (it fits flipped either way): there the two take different flips at a fixed count, and only
+    // its rope distance is compared, below.
+    let accelerated = TpsRpmConfig {
+        sinkhorn_anderson: 3,
+        ..cold.clone()
+    };
+    for (cfg, skip) in [(&cold, None), (&accelerated, Some(2))] {
+        for (_, (x, y)) in fixed_pairs().into_iter().enumerate().filter(|(i, _)| Some(*i) != skip) {
+            let fast = register(&x, &y, cfg).unwrap();
+            let (warped, matches) = plain_register(&x, &y, cfg);
+            assert_eq!(fast.matches, matches);
+            let worst = fast
+                .warped
+                .iter()
+                .zip(&warped)
+                .map(|(p, q)| p.distance(*q))
+                .fold(0.0, f64::max);
+            assert!(worst < 0.05, "fast and plain warps differ by {worst} px");
+        }
     }
     // Warm starts carry the column scales as f32 (potentials clamped to e^±80) and the default
-    // stops Sinkhorn at a tolerance, where f32 and f64 may stop an iteration apart: the rope
-    // distances still agree within 1%.
+    // stops Sinkhorn at a tolerance, where f32 and f64 may stop an iteration apart, and
+    // accelerates it (Anderson's least squares in f32 data): the rope distances still agree
+    // within 1%.
     let warm = TpsRpmConfig {
         sinkhorn_warm_start: true,
         ..cold
@@ -666,6 +759,7 @@ fn very_long() -> TpsRpmConfig {
     TpsRpmConfig {
         sinkhorn_tolerance: 1e-5,
         sinkhorn_warm_start: false,
+        sinkhorn_anderson: 0,
         ..TpsRpmConfig::default().with_schedule(400, 5, 1000)
     }
 }
@@ -675,6 +769,7 @@ fn very_long() -> TpsRpmConfig {
 fn long() -> TpsRpmConfig {
     TpsRpmConfig {
         sinkhorn_tolerance: 1e-4,
+        sinkhorn_anderson: 0,
         ..TpsRpmConfig::default().with_schedule(100, 5, 1000)
     }
 }
@@ -744,7 +839,12 @@ fn schedule_study() {
     let plan = |t: usize, f: usize, s: usize, tol: f64, warm: bool| TpsRpmConfig {
         sinkhorn_tolerance: tol,
         sinkhorn_warm_start: warm,
+        sinkhorn_anderson: 0,
         ..TpsRpmConfig::default().with_schedule(t, f, s)
+    };
+    let anderson = |memory: usize, cfg: TpsRpmConfig| TpsRpmConfig {
+        sinkhorn_anderson: memory,
+        ..cfg
     };
     let schedules = [
         plan(66, 3, 20, 0.0, false),
@@ -762,6 +862,16 @@ fn schedule_study() {
         plan(15, 2, 1000, 1e-2, true),
         plan(20, 2, 50, 1e-2, true),
         plan(20, 2, 1000, 3e-2, true),
+        anderson(2, plan(15, 2, 1000, 1e-2, true)),
+        anderson(3, plan(15, 2, 1000, 1e-2, true)),
+        anderson(5, plan(15, 2, 1000, 1e-2, true)),
+        anderson(3, plan(15, 2, 1000, 3e-2, true)),
+        anderson(3, plan(15, 2, 1000, 3e-3, true)),
+        anderson(3, plan(12, 2, 1000, 1e-2, true)),
+        anderson(3, plan(12, 3, 1000, 1e-2, true)),
+        anderson(3, plan(20, 1, 1000, 1e-2, true)),
+        anderson(3, plan(30, 1, 1000, 1e-2, true)),
+        anderson(3, plan(10, 2, 1000, 1e-2, true)),
         TpsRpmConfig::default(),
     ];
     for cfg in schedules {
@@ -783,12 +893,16 @@ fn schedule_study() {
             ""
         };
         println!(
-            "| {} × {} × {} ({}, {}){default} | {:.2}% | {:.2}% | {:.3}% | {:+.2}% | {iterations} | {ms:.2} |",
+            "| {} × {} × {} ({}, {}{}){default} | {:.2}% | {:.2}% | {:.3}% | {:+.2}% | {iterations} | {ms:.2} |",
             cfg.temperatures().len(),
             cfg.iters_per_t,
             cfg.sinkhorn_iters,
             cfg.sinkhorn_tolerance,
             if cfg.sinkhorn_warm_start { "warm" } else { "cold" },
+            match cfg.sinkhorn_anderson {
+                0 => String::new(),
+                m => format!(", Anderson {m}"),
+            },
             100.0 * max,
             100.0 * p90,
             100.0 * mean,
@@ -839,6 +953,7 @@ fn schedule_probe() {
         TpsRpmConfig {
             sinkhorn_tolerance: v.get(3).map_or(0.0, |x| x.parse().unwrap()),
             sinkhorn_warm_start: v.get(4).is_some_and(|x| *x == "warm"),
+            sinkhorn_anderson: v.get(5).map_or(0, |x| x.parse().unwrap()),
             ..TpsRpmConfig::default().with_schedule(num(0), num(1), num(2))
         }
     };

@@ -22,6 +22,20 @@ pub(super) trait Kernels: Copy {
     fn mean_costs(self, p: [f32; 2], qx: &[f32], qy: &[f32], out: &mut [f32]) -> f32;
     /// `g_j = exp((shift − g_j) · scale)` in place, for costs `g_j ≥ shift`.
     fn gibbs(self, row: &mut [f32], shift: f32, scale: f32);
+    /// `out_j = ln scales_j`, clamped to `±POTENTIAL_LIMIT` (a scale that is not positive, or
+    /// NaN, gives the lower limit): Sinkhorn's column potentials, for Anderson's steps.
+    fn potentials(self, scales: &[f32], out: &mut [f32]) {
+        for (p, &s) in out.iter_mut().zip(scales) {
+            *p = ln_positive(s);
+        }
+    }
+    /// `out_j = exp(potentials_j)` for potentials within `±POTENTIAL_LIMIT` (others are
+    /// clamped first): the scales back from their potentials.
+    fn scales(self, potentials: &[f32], out: &mut [f32]) {
+        for (s, &p) in out.iter_mut().zip(potentials) {
+            *s = exp_within_limit(p.clamp(-POTENTIAL_LIMIT, POTENTIAL_LIMIT));
+        }
+    }
     /// One Sinkhorn row pass over `rows.gibbs` (row-major, `rows.cols` wide), each row only over
     /// its band: `u_i = 1 / (Σ_j g_ij v_j + o_i)` (see [`reciprocal`]) and `col_sum_j += u_i g_ij`,
     /// `col_sum` zeroed by the caller. One call per pass, so the vectorised version keeps the
@@ -111,11 +125,56 @@ pub(super) fn exp_non_positive(x: f32) -> f32 {
     if x < -87.0 || x.is_nan() {
         return 0.0;
     }
+    exp_within_limit(x)
+}
+
+/// `exp(x)` for `|x| ≤ 87`, where `2^round(x / ln 2)` is a normal f32.
+fn exp_within_limit(x: f32) -> f32 {
     let n = (x * std::f32::consts::LOG2_E).round();
     let r = x - n * LN2_HI - n * LN2_LO;
     let two_n = f32::from_bits(((n as i32).wrapping_add(127) << 23) as u32);
     polynomial(r) * two_n
 }
+
+/// Column potentials (`ln v`) are kept within this of 0, as the warm start keeps them.
+pub(super) const POTENTIAL_LIMIT: f32 = 80.0;
+
+/// `ln x` for positive normal `x` to within 2 ulp (Cephes' `logf` polynomial), clamped to
+/// `±POTENTIAL_LIMIT`; 0, negative, subnormal and NaN inputs give `−POTENTIAL_LIMIT`.
+pub(super) fn ln_positive(x: f32) -> f32 {
+    if x.is_nan() || x < f32::MIN_POSITIVE {
+        return -POTENTIAL_LIMIT;
+    }
+    let x = x.min(f32::MAX);
+    let bits = x.to_bits();
+    // x = m · 2^e with m in [0.5, 1), then m moved to [√½, √2) so m − 1 is small.
+    let mut e = ((bits >> 23) & 0xff) as i32 - 126;
+    let mut m = f32::from_bits((bits & 0x007f_ffff) | 0x3f00_0000);
+    if m < std::f32::consts::FRAC_1_SQRT_2 {
+        e -= 1;
+        m = m + m - 1.0;
+    } else {
+        m -= 1.0;
+    }
+    let e = e as f32;
+    let z = m * m;
+    let p = LN_COEFFICIENTS.iter().fold(0.0, |p, &c| p * m + c);
+    let y = p * m * z + e * LN2_LO - 0.5 * z;
+    (m + y + e * LN2_HI).clamp(-POTENTIAL_LIMIT, POTENTIAL_LIMIT)
+}
+
+/// Cephes' `logf` polynomial, highest power first.
+pub(super) const LN_COEFFICIENTS: [f32; 9] = [
+    7.037_683_6e-2,
+    -1.151_461e-1,
+    1.167_699_9e-1,
+    -1.242_014_1e-1,
+    1.424_932_3e-1,
+    -1.666_805_8e-1,
+    2.000_071_4e-1,
+    -2.499_999_4e-1,
+    3.333_333e-1,
+];
 
 pub(super) const LN2_HI: f32 = 0.693_359_4;
 pub(super) const LN2_LO: f32 = -2.121_944_4e-4;
@@ -153,5 +212,37 @@ mod tests {
         assert_eq!(exp_non_positive(-90.0), 0.0);
         assert_eq!(exp_non_positive(f32::NEG_INFINITY), 0.0);
         assert_eq!(exp_non_positive(f32::NAN), 0.0);
+    }
+
+    #[test]
+    fn potentials_and_scales_invert_each_other_to_a_few_ulp() {
+        let mut scales = Vec::new();
+        let mut x = 1e-34f32;
+        while x < 5e34 {
+            scales.push(x);
+            x *= 1.000_7;
+        }
+        let mut potentials = vec![0.0; scales.len()];
+        Portable.potentials(&scales, &mut potentials);
+        for (&s, &p) in scales.iter().zip(&potentials) {
+            let want = f64::from(s).ln();
+            assert!(
+                (f64::from(p) - want).abs() <= 2.5e-7 * want.abs().max(1.0),
+                "ln {s}: {p} vs {want}"
+            );
+        }
+        let mut back = vec![0.0; scales.len()];
+        Portable.scales(&potentials, &mut back);
+        for (&s, &b) in scales.iter().zip(&back) {
+            assert!((b - s).abs() <= 1e-5 * s, "exp(ln {s}) = {b}");
+        }
+        let mut edge = [0.0; 6];
+        Portable.potentials(&[0.0, -1.0, f32::NAN, 1e-40, f32::INFINITY, 1.0], &mut edge);
+        assert_eq!(edge, [-80.0, -80.0, -80.0, -80.0, 80.0, 0.0]);
+        let mut edge = [0.0; 3];
+        Portable.scales(&[-100.0, 100.0, 0.0], &mut edge);
+        for (got, want) in edge.iter().zip([-80.0f64, 80.0, 0.0]) {
+            assert!((f64::from(*got) - want.exp()).abs() <= 3e-7 * want.exp(), "{edge:?}");
+        }
     }
 }

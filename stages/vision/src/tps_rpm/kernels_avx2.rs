@@ -40,6 +40,16 @@ impl Kernels for Avx2Fma {
         unsafe { avx2::gibbs(row, shift, scale) }
     }
 
+    fn potentials(self, scales: &[f32], out: &mut [f32]) {
+        // SAFETY: as in `dot`.
+        unsafe { avx2::potentials(scales, out) }
+    }
+
+    fn scales(self, potentials: &[f32], out: &mut [f32]) {
+        // SAFETY: as in `dot`.
+        unsafe { avx2::scales(potentials, out) }
+    }
+
     fn sinkhorn_rows(self, rows: BandedRows<'_>, v: &[f32], u: &mut [f32], col_sum: &mut [f32]) {
         // SAFETY: as in `dot`.
         unsafe { avx2::sinkhorn_rows(rows, v, u, col_sum) }
@@ -54,7 +64,9 @@ impl Kernels for Avx2Fma {
 mod avx2 {
     use std::arch::x86_64::*;
 
-    use crate::tps_rpm::kernels::{BandedRows, EXP_COEFFICIENTS, Kernels, LN2_HI, LN2_LO, Portable, reciprocal};
+    use crate::tps_rpm::kernels::{
+        BandedRows, EXP_COEFFICIENTS, Kernels, LN_COEFFICIENTS, LN2_HI, LN2_LO, POTENTIAL_LIMIT, Portable, reciprocal,
+    };
 
     const W: usize = 8;
 
@@ -339,7 +351,12 @@ mod avx2 {
         let floor = _mm256_set1_ps(-87.0);
         // Ordered compare: NaN lanes are "below" and become 0, like the portable version.
         let keep = _mm256_cmp_ps::<_CMP_GE_OQ>(x, floor);
-        let x = _mm256_max_ps(x, floor);
+        _mm256_and_ps(exp_within_limit(_mm256_max_ps(x, floor)), keep)
+    }
+
+    /// The portable `exp_within_limit` (`|x| ≤ 87`), 8 lanes at a time.
+    #[target_feature(enable = "avx2,fma")]
+    fn exp_within_limit(x: __m256) -> __m256 {
         let n = _mm256_round_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(_mm256_mul_ps(
             x,
             _mm256_set1_ps(std::f32::consts::LOG2_E),
@@ -355,8 +372,76 @@ mod avx2 {
         }
         let e_r = _mm256_add_ps(_mm256_fmadd_ps(_mm256_mul_ps(poly, r), r, r), _mm256_set1_ps(1.0));
         let exponent = _mm256_slli_epi32::<23>(_mm256_add_epi32(_mm256_cvtps_epi32(n), _mm256_set1_epi32(127)));
-        let value = _mm256_mul_ps(e_r, _mm256_castsi256_ps(exponent));
-        _mm256_and_ps(value, keep)
+        _mm256_mul_ps(e_r, _mm256_castsi256_ps(exponent))
+    }
+
+    /// The portable `ln_positive`, 8 lanes at a time.
+    #[target_feature(enable = "avx2,fma")]
+    fn ln_positive(x: __m256) -> __m256 {
+        let limit = _mm256_set1_ps(POTENTIAL_LIMIT);
+        let lowest = _mm256_set1_ps(f32::MIN_POSITIVE);
+        // Ordered compare: NaN lanes are invalid, like zero, negative and subnormal ones.
+        let valid = _mm256_cmp_ps::<_CMP_GE_OQ>(x, lowest);
+        let x = _mm256_min_ps(_mm256_max_ps(x, lowest), _mm256_set1_ps(f32::MAX));
+        let bits = _mm256_castps_si256(x);
+        let e = _mm256_sub_epi32(
+            _mm256_and_si256(_mm256_srli_epi32::<23>(bits), _mm256_set1_epi32(0xff)),
+            _mm256_set1_epi32(126),
+        );
+        let m = _mm256_castsi256_ps(_mm256_or_si256(
+            _mm256_and_si256(bits, _mm256_set1_epi32(0x007f_ffff)),
+            _mm256_set1_epi32(0x3f00_0000),
+        ));
+        let small = _mm256_cmp_ps::<_CMP_LT_OQ>(m, _mm256_set1_ps(std::f32::consts::FRAC_1_SQRT_2));
+        // The mask is −1 in the lanes below √½: e − 1 and 2m − 1 there, m − 1 elsewhere.
+        let e = _mm256_cvtepi32_ps(_mm256_add_epi32(e, _mm256_castps_si256(small)));
+        let m = _mm256_add_ps(_mm256_sub_ps(m, _mm256_set1_ps(1.0)), _mm256_and_ps(small, m));
+        let z = _mm256_mul_ps(m, m);
+        let mut p = _mm256_setzero_ps();
+        for c in LN_COEFFICIENTS {
+            p = _mm256_fmadd_ps(p, m, _mm256_set1_ps(c));
+        }
+        let y = _mm256_fmadd_ps(
+            _mm256_set1_ps(-0.5),
+            z,
+            _mm256_fmadd_ps(e, _mm256_set1_ps(LN2_LO), _mm256_mul_ps(_mm256_mul_ps(p, m), z)),
+        );
+        let ln = _mm256_fmadd_ps(e, _mm256_set1_ps(LN2_HI), _mm256_add_ps(m, y));
+        let clamped = _mm256_min_ps(_mm256_max_ps(ln, _mm256_sub_ps(_mm256_setzero_ps(), limit)), limit);
+        _mm256_blendv_ps(_mm256_sub_ps(_mm256_setzero_ps(), limit), clamped, valid)
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn potentials(scales: &[f32], out: &mut [f32]) {
+        let n = scales.len().min(out.len());
+        let (ps, po) = (scales.as_ptr(), out.as_mut_ptr());
+        let mut i = 0;
+        // SAFETY: every access covers lanes i..i+W with i + W <= n, inside both slices.
+        unsafe {
+            while i + W <= n {
+                _mm256_storeu_ps(po.add(i), ln_positive(_mm256_loadu_ps(ps.add(i))));
+                i += W;
+            }
+        }
+        Portable.potentials(&scales[i..n], &mut out[i..n]);
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn scales(potentials: &[f32], out: &mut [f32]) {
+        let n = potentials.len().min(out.len());
+        let (pp, po) = (potentials.as_ptr(), out.as_mut_ptr());
+        let limit = _mm256_set1_ps(POTENTIAL_LIMIT);
+        let low = _mm256_sub_ps(_mm256_setzero_ps(), limit);
+        let mut i = 0;
+        // SAFETY: every access covers lanes i..i+W with i + W <= n, inside both slices.
+        unsafe {
+            while i + W <= n {
+                let p = _mm256_min_ps(_mm256_max_ps(_mm256_loadu_ps(pp.add(i)), low), limit);
+                _mm256_storeu_ps(po.add(i), exp_within_limit(p));
+                i += W;
+            }
+        }
+        Portable.scales(&potentials[i..n], &mut out[i..n]);
     }
 }
 
@@ -457,6 +542,27 @@ mod tests {
             assert_eq!(want, got, "{cols} columns");
             assert_eq!(v_plain, v_simd);
             assert!(s_simd.iter().all(|&s| s == 0.0));
+        }
+        let scales: Vec<f32> = (0..1000)
+            .map(|i| 10f32.powf(-34.0 + 0.068 * i as f32))
+            .chain([0.0, -1.0, f32::NAN, 1e-40, f32::INFINITY, 1.0])
+            // Either side of the mantissa's switch at √½.
+            .chain([
+                std::f32::consts::FRAC_1_SQRT_2,
+                std::f32::consts::FRAC_1_SQRT_2 * 1.000_001,
+            ])
+            .collect();
+        let (mut p_plain, mut p_simd) = (vec![0.0; scales.len()], vec![0.0; scales.len()]);
+        Portable.potentials(&scales, &mut p_plain);
+        simd.potentials(&scales, &mut p_simd);
+        for ((s, p), q) in scales.iter().zip(&p_plain).zip(&p_simd) {
+            assert!((p - q).abs() <= 2e-7 * p.abs().max(1.0), "ln {s}: {p} vs {q}");
+        }
+        let (mut s_plain, mut s_simd) = (vec![0.0; scales.len()], vec![0.0; scales.len()]);
+        Portable.scales(&p_plain, &mut s_plain);
+        simd.scales(&p_plain, &mut s_simd);
+        for ((p, a), b) in p_plain.iter().zip(&s_plain).zip(&s_simd) {
+            assert!((a - b).abs() <= 4e-7 * a, "exp {p}: {a} vs {b}");
         }
         let mut edge = vec![0.0, 1.0, 87.5, 200.0, f32::INFINITY, f32::NAN, 3.0, 0.5, 2.0];
         simd.gibbs(&mut edge, 0.0, 1.0);

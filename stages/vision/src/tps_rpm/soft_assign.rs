@@ -26,6 +26,7 @@
 //! The loops over rows are [`Kernels`]: AVX2 and FMA intrinsics when the CPU has them (detected at
 //! run time, never required at build time), plain loops otherwise.
 
+use super::anderson::Anderson;
 use super::kernels::{BandedRows, Kernels, Portable};
 
 /// Points in normalised units.
@@ -53,6 +54,16 @@ pub(super) struct SinkhornPlan {
     pub warm_start: bool,
 }
 
+/// The shape of one registration's soft-assign problem.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Shape {
+    pub rows: usize,
+    pub cols: usize,
+    pub bidirectional: bool,
+    /// Anderson acceleration's memory (0: plain Sinkhorn).
+    pub anderson: usize,
+}
+
 /// Buffers of the soft-assign of an N×K problem, allocated once per registration.
 pub(super) struct SoftAssign {
     isa: Isa,
@@ -72,6 +83,7 @@ pub(super) struct SoftAssign {
     v_temperature: Option<f64>,
     /// Sinkhorn iterations run so far.
     iterations: usize,
+    anderson: Anderson,
     /// Column sums, then the targets' weighted coordinates.
     col_acc: [Vec<f32>; 3],
     /// `f(a_i)` (or `a_i`) per row and `b_j` (or `g(b_j)`) per column, x and y apart.
@@ -87,8 +99,9 @@ pub(super) struct SoftAssign {
 }
 
 impl SoftAssign {
-    pub(super) fn new(rows: usize, cols: usize, bidirectional: bool) -> Self {
-        let extra = |n: usize| if bidirectional { vec![0.0; n] } else { Vec::new() };
+    pub(super) fn new(shape: Shape) -> Self {
+        let Shape { rows, cols, .. } = shape;
+        let extra = |n: usize| if shape.bidirectional { vec![0.0; n] } else { Vec::new() };
         Self {
             isa: Isa::detect(),
             rows,
@@ -101,6 +114,7 @@ impl SoftAssign {
             v: vec![1.0; cols],
             v_temperature: None,
             iterations: 0,
+            anderson: Anderson::new(shape.anderson, cols),
             col_acc: [vec![0.0; cols], vec![0.0; cols], vec![0.0; cols]],
             row_x: vec![0.0; rows],
             row_y: vec![0.0; rows],
@@ -117,13 +131,11 @@ impl SoftAssign {
     /// and runs Sinkhorn iterations (rows, then columns) as `plan` says.
     pub(super) fn assign(&mut self, sides: &Sides<'_>, t: f64, delta2: f64, plan: &SinkhornPlan) {
         self.load(sides);
-        self.start_scales(t, plan.warm_start);
-        let inv2t = 1.0 / (2.0 * t);
-        self.col_outlier = ((-delta2 * inv2t).exp() as f32).max(f32::MIN_POSITIVE);
+        self.col_outlier = ((-delta2 / (2.0 * t)).exp() as f32).max(f32::MIN_POSITIVE);
         match self.isa {
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2Fma(k) => self.assign_with(k, inv2t, delta2, plan),
-            Isa::Portable => self.assign_with(Portable, inv2t, delta2, plan),
+            Isa::Avx2Fma(k) => self.assign_with(k, t, delta2, plan),
+            Isa::Portable => self.assign_with(Portable, t, delta2, plan),
         }
     }
 
@@ -133,14 +145,16 @@ impl SoftAssign {
     }
 
     /// The column scales to start from: 1, or the last ones carried to temperature `t`.
-    fn start_scales(&mut self, t: f64, warm_start: bool) {
+    fn start_scales<K: Kernels>(&mut self, k: K, t: f64, warm_start: bool) {
         match self.v_temperature {
             Some(previous) if warm_start => {
                 if previous != t {
                     let power = (previous / t) as f32;
-                    for v in &mut self.v {
-                        *v = (v.ln() * power).clamp(-80.0, 80.0).exp();
-                    }
+                    // The targets' sums are free until the targets are taken.
+                    let potentials = &mut self.col_acc[1];
+                    k.potentials(&self.v, potentials);
+                    potentials.iter_mut().for_each(|p| *p *= power);
+                    k.scales(potentials, &mut self.v);
                 }
             }
             _ => self.v.fill(1.0),
@@ -157,13 +171,20 @@ impl SoftAssign {
         }
     }
 
-    fn assign_with<K: Kernels>(&mut self, k: K, inv2t: f64, delta2: f64, plan: &SinkhornPlan) {
+    fn assign_with<K: Kernels>(&mut self, k: K, t: f64, delta2: f64, plan: &SinkhornPlan) {
+        self.start_scales(k, t, plan.warm_start);
+        let inv2t = 1.0 / (2.0 * t);
         let scale = inv2t as f32;
         let axis = self.sorted_axis();
+        // Neighbouring rows have neighbouring bands: each search starts where the last one ended.
+        let mut hint = (0, 0);
         for i in 0..self.rows {
             let shift = self.fill_costs(k, i).min(delta2 as f32);
             let (lo, hi) = match axis {
-                Some(axis) => self.band(i, axis, shift, scale),
+                Some(axis) => {
+                    hint = self.band(i, axis, shift, scale, hint);
+                    whole_vectors(hint, self.cols)
+                }
                 None => (0, self.cols),
             };
             let row = &mut self.gibbs[i * self.cols..(i + 1) * self.cols];
@@ -175,11 +196,14 @@ impl SoftAssign {
         }
         // The column sums start at 0; each iteration's column step leaves them at 0 again.
         self.col_acc[0].fill(0.0);
-        for _ in 0..plan.max_iters {
+        self.anderson.restart(k, &self.v);
+        for done in 1..=plan.max_iters {
             self.iterations += 1;
-            if self.sinkhorn_iteration(k) <= plan.tolerance {
+            // The last iteration is a plain one, so the scales end column-normalised.
+            if self.sinkhorn_iteration(k) <= plan.tolerance || done == plan.max_iters {
                 break;
             }
+            self.anderson.step(k, &mut self.v);
         }
     }
 
@@ -197,8 +221,8 @@ impl SoftAssign {
     /// Row `i`'s columns outside which every weight is exactly 0: those closer than `reach` along
     /// `axis`, where `reach² = shift + 90 / scale` puts the exponent of every column beyond it
     /// under −90 (the exponential is 0 under −87; the margin covers f32 rounding of the costs).
-    /// Rounded out to whole vectors.
-    fn band(&self, i: usize, axis: usize, shift: f32, scale: f32) -> (usize, usize) {
+    /// Found by walking from `hint`, the previous row's band.
+    fn band(&self, i: usize, axis: usize, shift: f32, scale: f32, hint: (usize, usize)) -> (usize, usize) {
         let (centre, columns) = match axis {
             0 => (self.row_x[i], &self.col_x),
             _ => (self.row_y[i], &self.col_y),
@@ -207,10 +231,9 @@ impl SoftAssign {
         if !(centre.is_finite() && reach.is_finite()) {
             return (0, self.cols);
         }
-        let lo = columns.partition_point(|&c| c < centre - reach);
-        let hi = columns.partition_point(|&c| c <= centre + reach);
-        const LANES: usize = 8;
-        (lo / LANES * LANES, (hi.div_ceil(LANES) * LANES).min(self.cols))
+        let lo = partition_from(columns, hint.0, |c| c < centre - reach);
+        let hi = partition_from(columns, hint.1.max(lo), |c| c <= centre + reach);
+        (lo, hi)
     }
 
     /// Writes row `i`'s pair costs into its row of `gibbs`; returns their minimum.
@@ -258,9 +281,11 @@ impl SoftAssign {
             *wx = v * x;
             *wy = v * y;
         }
-        for (i, row) in self.gibbs.chunks_exact(self.cols).enumerate() {
+        for (i, (row, &(lo, hi))) in self.gibbs.chunks_exact(self.cols).zip(&self.bands).enumerate() {
+            // Outside its band a row is 0.
+            let (row, v, vx, vy) = (&row[lo..hi], &self.v[lo..hi], &vx[lo..hi], &vy[lo..hi]);
             let o = f64::from(self.row_outlier[i]);
-            let mass = f64::from(k.dot(row, &self.v)) + o;
+            let mass = f64::from(k.dot(row, v)) + o;
             let sx = f64::from(k.dot(row, vx)) + o * warped_a[i][0];
             let sy = f64::from(k.dot(row, vy)) + o * warped_a[i][1];
             out[i] = if mass > 1e-30 {
@@ -353,6 +378,25 @@ pub(super) fn simd_path() -> &'static str {
     }
 }
 
+/// `sorted.partition_point(below)` for a predicate true on a prefix of `sorted`, found by walking
+/// from `start`: a step or two when the answer is near it, never more than the slice's length.
+fn partition_from(sorted: &[f32], start: usize, below: impl Fn(f32) -> bool) -> usize {
+    let mut at = start.min(sorted.len());
+    while at > 0 && !below(sorted[at - 1]) {
+        at -= 1;
+    }
+    while at < sorted.len() && below(sorted[at]) {
+        at += 1;
+    }
+    at
+}
+
+/// The band `lo..hi` rounded out to whole vectors of 8 lanes, within `cols`.
+fn whole_vectors((lo, hi): (usize, usize), cols: usize) -> (usize, usize) {
+    const LANES: usize = 8;
+    (lo / LANES * LANES, (hi.div_ceil(LANES) * LANES).min(cols))
+}
+
 fn split(points: &[[f64; 2]], x: &mut [f32], y: &mut [f32]) {
     for ((p, x), y) in points.iter().zip(x.iter_mut()).zip(y.iter_mut()) {
         *x = p[0] as f32;
@@ -372,7 +416,12 @@ mod tests {
         let b: Vec<[f64; 2]> = (0..29)
             .map(|j| [f64::from(j) * 0.06 + 0.01, (f64::from(j) * 0.35).sin()])
             .collect();
-        let mut soft = SoftAssign::new(a.len(), b.len(), false);
+        let mut soft = SoftAssign::new(Shape {
+            rows: a.len(),
+            cols: b.len(),
+            bidirectional: false,
+            anderson: 0,
+        });
         let sides = Sides {
             warped_a: &a,
             b: &b,

@@ -118,17 +118,164 @@ impl Reflectors {
 
 /// `A = V T Vᵀ` for the r×r system matrix: `T`'s diagonal and off-diagonal, and `V` as the
 /// Householder reflectors `faer`'s tridiagonalisation leaves (`V = G₀ G₁ ⋯ G_{r−2}`,
-/// `G_k = I − w_k w_kᵀ / τ_k`, `w_k` 0 above entry k + 1 and 1 there), unpacked so each fit
-/// applies them one by one: for two right-hand sides that is a dot product and an update per
-/// reflector, where `faer`'s blocked application spent most of its time packing.
+/// `G_k = I − w_k w_kᵀ / τ_k`, `w_k` 0 above entry k + 1 and 1 there), regrouped so each fit
+/// applies them [`BLOCK`] at a time: `G_k ⋯ G_{k+b−1} = I − W S Wᵀ` (compact WY, `S` upper
+/// triangular). For two right-hand sides a block is one pass over `W` for the `b` projections, a
+/// `b × b` product and one pass for the update. Applied one by one, each reflector's projection
+/// had to finish before its update could start and the next reflector's projection could begin,
+/// and that chain, not the arithmetic, set the pace; `faer`'s own blocked application spent most
+/// of its time packing the two columns.
 struct Tridiagonal {
     diagonal: Vec<f64>,
     off_diagonal: Vec<f64>,
-    /// `w_k` below its leading 1, reflector after reflector.
-    essentials: Vec<f64>,
-    /// Where each reflector's essentials start in `essentials`.
-    offsets: Vec<usize>,
-    taus: Vec<f64>,
+    blocks: Vec<ReflectorBlock>,
+}
+
+/// Reflectors per block of [`Tridiagonal`].
+const BLOCK: usize = 4;
+
+/// Up to [`BLOCK`] consecutive reflectors `G_k ⋯ G_{k+b−1} = I − W S Wᵀ`.
+struct ReflectorBlock {
+    /// The first row `W` covers, `k + 1`: every row above is 0 in every column.
+    start: usize,
+    /// `W` column by column, `rank − start` rows each (the leading zeros and 1 written out);
+    /// the columns past the block's own reflectors are 0.
+    columns: [Vec<f64>; BLOCK],
+    /// `S`, upper triangular, row-major.
+    s: [[f64; BLOCK]; BLOCK],
+}
+
+impl ReflectorBlock {
+    /// The block of reflectors `first..first + taus.len()`, from `faer`'s packed output.
+    fn of(packed: &Mat<f64>, first: usize, taus: &[f64]) -> Self {
+        let r = packed.nrows();
+        let start = first + 1;
+        let len = r - start;
+        let columns: [Vec<f64>; BLOCK] = std::array::from_fn(|j| {
+            let mut column = vec![0.0; len];
+            if j < taus.len() {
+                column[j] = 1.0;
+                for (row, e) in column.iter_mut().enumerate().skip(j + 1) {
+                    *e = packed[(start + row, first + j)];
+                }
+            }
+            column
+        });
+        // The forward recurrence: S_jj = 1/τ_j, S[..j, j] = −S_jj S[..j, ..j] Wᵀ[..j] w_j.
+        let mut s = [[0.0; BLOCK]; BLOCK];
+        for (j, &tau) in taus.iter().enumerate() {
+            let t = if tau != 0.0 { 1.0 / tau } else { 0.0 };
+            s[j][j] = t;
+            let g: [f64; BLOCK] = std::array::from_fn(|i| if i < j { dot(&columns[i], &columns[j]) } else { 0.0 });
+            for row in s.iter_mut().take(j) {
+                let sum: f64 = row.iter().zip(&g).take(j).map(|(s, g)| s * g).sum();
+                row[j] = -t * sum;
+            }
+        }
+        Self { start, columns, s }
+    }
+
+    /// `x ← (I − W S Wᵀ) x` (`transpose`: `x ← (I − W Sᵀ Wᵀ) x`) for both columns.
+    fn apply(&self, x: &mut [Vec<f64>; 2], transpose: bool) {
+        let [x0, x1] = x;
+        let (x0, x1) = (&mut x0[self.start..], &mut x1[self.start..]);
+        let projections = [self.project(x0), self.project(x1)];
+        let mixed = projections.map(|p| {
+            std::array::from_fn(|i| {
+                (0..BLOCK)
+                    .map(|j| if transpose { self.s[j][i] } else { self.s[i][j] } * p[j])
+                    .sum::<f64>()
+            })
+        });
+        self.update(x0, &mixed[0]);
+        self.update(x1, &mixed[1]);
+    }
+
+    /// `Wᵀ x`.
+    fn project(&self, x: &[f64]) -> [f64; BLOCK] {
+        #[cfg(target_arch = "x86_64")]
+        if wide_vectors() {
+            // SAFETY: `wide_vectors` says this CPU has AVX2 and FMA.
+            return unsafe { project_avx2(&self.columns, x) };
+        }
+        project(&self.columns, x)
+    }
+
+    /// `x ← x − W u`.
+    fn update(&self, x: &mut [f64], u: &[f64; BLOCK]) {
+        #[cfg(target_arch = "x86_64")]
+        if wide_vectors() {
+            // SAFETY: as in `project`.
+            return unsafe { update_avx2(&self.columns, x, u) };
+        }
+        update(&self.columns, x, u)
+    }
+}
+
+/// Whether the sweeps may run on 4-lane f64 vectors (AVX2 and FMA, detected once at run time).
+#[cfg(target_arch = "x86_64")]
+fn wide_vectors() -> bool {
+    static WIDE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *WIDE.get_or_init(|| std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma"))
+}
+
+/// [`project`] compiled for AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn project_avx2(columns: &[Vec<f64>; BLOCK], x: &[f64]) -> [f64; BLOCK] {
+    project(columns, x)
+}
+
+/// [`update`] compiled for AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn update_avx2(columns: &[Vec<f64>; BLOCK], x: &mut [f64], u: &[f64; BLOCK]) {
+    update(columns, x, u)
+}
+
+/// `Wᵀ x` for the columns of `W`, each sum kept apart in four lanes so they pipeline (and
+/// vectorise: the same code is compiled for the baseline CPU and, in `project_avx2`, for AVX2).
+#[inline(always)]
+fn project(columns: &[Vec<f64>; BLOCK], x: &[f64]) -> [f64; BLOCK] {
+    {
+        let [w0, w1, w2, w3] = columns;
+        let n = x.len().min(w0.len());
+        let (x, w0, w1, w2, w3) = (&x[..n], &w0[..n], &w1[..n], &w2[..n], &w3[..n]);
+        let mut acc = [[0.0f64; 4]; BLOCK];
+        let quads = n / 4 * 4;
+        for ((((x, a), b), c), d) in x[..quads]
+            .chunks_exact(4)
+            .zip(w0[..quads].chunks_exact(4))
+            .zip(w1[..quads].chunks_exact(4))
+            .zip(w2[..quads].chunks_exact(4))
+            .zip(w3[..quads].chunks_exact(4))
+        {
+            for lane in 0..4 {
+                acc[0][lane] += a[lane] * x[lane];
+                acc[1][lane] += b[lane] * x[lane];
+                acc[2][lane] += c[lane] * x[lane];
+                acc[3][lane] += d[lane] * x[lane];
+            }
+        }
+        let mut out = acc.map(|a| (a[0] + a[1]) + (a[2] + a[3]));
+        for (sum, column) in out.iter_mut().zip(columns) {
+            *sum += column[quads..n]
+                .iter()
+                .zip(&x[quads..])
+                .map(|(w, x)| w * x)
+                .sum::<f64>();
+        }
+        out
+    }
+}
+
+/// `x ← x − W u` for the columns of `W` (compiled as [`project`] is).
+#[inline(always)]
+fn update(columns: &[Vec<f64>; BLOCK], x: &mut [f64], u: &[f64; BLOCK]) {
+    let [w0, w1, w2, w3] = columns;
+    for ((((e, a), b), c), d) in x.iter_mut().zip(w0).zip(w1).zip(w2).zip(w3) {
+        *e -= (a * u[0] + b * u[1]) + (c * u[2] + d * u[3]);
+    }
 }
 
 impl Tridiagonal {
@@ -152,19 +299,16 @@ impl Tridiagonal {
                 Default::default(),
             );
         }
-        let mut essentials = Vec::with_capacity(reflectors * reflectors / 2);
-        let mut offsets = Vec::with_capacity(reflectors);
-        for k in 0..reflectors {
-            offsets.push(essentials.len());
-            essentials.extend((k + 2..r).map(|i| packed[(i, k)]));
-        }
+        // The blocked factors' diagonals are the reflectors' own τ.
+        let taus: Vec<f64> = (0..reflectors).map(|k| factors[(k % bs, k)]).collect();
+        let blocks = (0..reflectors)
+            .step_by(BLOCK)
+            .map(|first| ReflectorBlock::of(&packed, first, &taus[first..(first + BLOCK).min(reflectors)]))
+            .collect();
         Self {
             diagonal: (0..r).map(|i| packed[(i, i)]).collect(),
             off_diagonal: (1..r).map(|i| packed[(i, i - 1)]).collect(),
-            essentials,
-            offsets,
-            // The blocked factors' diagonals are the reflectors' own τ.
-            taus: (0..reflectors).map(|k| factors[(k % bs, k)]).collect(),
+            blocks,
         }
     }
 
@@ -172,38 +316,14 @@ impl Tridiagonal {
         self.diagonal.len()
     }
 
-    /// `x ← Vᵀ x`, both columns of length r.
+    /// `x ← Vᵀ x`, both columns of length r: the blocks first to last, each transposed.
     fn apply_transpose(&self, x: &mut [Vec<f64>; 2]) {
-        self.sweep(x, true);
+        self.blocks.iter().for_each(|b| b.apply(x, true));
     }
 
-    /// `x ← V x`, both columns of length r.
+    /// `x ← V x`, both columns of length r: the blocks last to first.
     fn apply(&self, x: &mut [Vec<f64>; 2]) {
-        self.sweep(x, false);
-    }
-
-    /// Every reflector in turn, first to last (`forward`, for `Vᵀ`) or last to first (for `V`).
-    fn sweep(&self, x: &mut [Vec<f64>; 2], forward: bool) {
-        let count = self.taus.len();
-        if forward {
-            (0..count).for_each(|k| self.reflect(k, x));
-        } else {
-            (0..count).rev().for_each(|k| self.reflect(k, x));
-        }
-    }
-
-    /// `x ← G_k x` for both columns.
-    fn reflect(&self, k: usize, x: &mut [Vec<f64>; 2]) {
-        let w = &self.essentials[self.offsets[k]..self.offsets[k] + self.rank() - k - 2];
-        let head = k + 1;
-        let project = |x: &[f64]| (x[head] + dot(w, &x[head + 1..])) / self.taus[k];
-        let s = [project(&x[0]), project(&x[1])];
-        for (column, s) in x.iter_mut().zip(s) {
-            column[head] -= s;
-            for (e, wi) in column[head + 1..].iter_mut().zip(w) {
-                *e -= s * wi;
-            }
-        }
+        self.blocks.iter().rev().for_each(|b| b.apply(x, false));
     }
 }
 
@@ -537,6 +657,87 @@ mod tests {
                     let expected = (0..3).map(|a| p[a] * solution[(n + a, col)]).sum::<f64>()
                         + (0..n).map(|j| k[i * n + j] * solution[(j, col)]).sum::<f64>();
                     assert!((w[col] - expected).abs() < 1e-8, "n={n} warped[{i}][{col}]");
+                }
+            }
+        }
+    }
+
+    /// The blocked sweeps against the reflectors applied one at a time, `G_k = I − w_k w_kᵀ / τ_k`,
+    /// from `faer`'s packed output, with every kind of last block.
+    #[test]
+    fn blocked_sweeps_match_the_reflectors_one_by_one() {
+        for r in [1, 2, 3, 5, 6, 9, 23] {
+            let a = Mat::from_fn(r, r, |i, j| {
+                1.0 / (1.0 + i.abs_diff(j) as f64) + if i == j { r as f64 } else { 0.3 }
+            });
+            let mut packed = a.clone();
+            let bs = block_size(r);
+            let mut factors = Mat::zeros(bs, r.saturating_sub(1));
+            if r > 1 {
+                let mut workspace = MemBuffer::new(tridiag::tridiag_in_place_scratch::<f64>(
+                    r,
+                    Par::Seq,
+                    Default::default(),
+                ));
+                tridiag::tridiag_in_place(
+                    packed.as_mut(),
+                    factors.as_mut(),
+                    Par::Seq,
+                    MemStack::new(&mut workspace),
+                    Default::default(),
+                );
+            }
+            let reflect = |k: usize, x: &mut Vec<f64>| {
+                let tau = factors[(k % bs, k)];
+                let w: Vec<f64> = (0..r)
+                    .map(|i| match i.cmp(&(k + 1)) {
+                        std::cmp::Ordering::Less => 0.0,
+                        std::cmp::Ordering::Equal => 1.0,
+                        std::cmp::Ordering::Greater => packed[(i, k)],
+                    })
+                    .collect();
+                let s = w.iter().zip(x.iter()).map(|(w, x)| w * x).sum::<f64>() / tau;
+                x.iter_mut().zip(&w).for_each(|(x, w)| *x -= s * w);
+            };
+            let start: [Vec<f64>; 2] = [
+                (0..r).map(|i| (i as f64 * 0.7).sin()).collect(),
+                (0..r).map(|i| 1.0 + (i as f64 * 1.3).cos()).collect(),
+            ];
+            let tri = Tridiagonal::of(a);
+            for transpose in [true, false] {
+                let mut blocked = start.clone();
+                let mut one_by_one = start.clone();
+                if transpose {
+                    tri.apply_transpose(&mut blocked);
+                    for x in &mut one_by_one {
+                        (0..r.saturating_sub(1)).for_each(|k| reflect(k, x));
+                    }
+                } else {
+                    tri.apply(&mut blocked);
+                    for x in &mut one_by_one {
+                        (0..r.saturating_sub(1)).rev().for_each(|k| reflect(k, x));
+                    }
+                }
+                for (b, o) in blocked.iter().flatten().zip(one_by_one.iter().flatten()) {
+                    assert!((b - o).abs() < 1e-12, "r={r} transpose={transpose}: {b} vs {o}");
+                }
+            }
+            // The baseline build of the block loops agrees with the AVX2 one the sweeps above ran.
+            #[cfg(target_arch = "x86_64")]
+            if wide_vectors() {
+                for block in &tri.blocks {
+                    let x = &start[0][block.start..];
+                    // SAFETY: `wide_vectors` says this CPU has AVX2 and FMA.
+                    let wide = unsafe { project_avx2(&block.columns, x) };
+                    for (a, b) in project(&block.columns, x).iter().zip(wide) {
+                        assert!((a - b).abs() < 1e-12, "r={r}: projection {a} vs {b}");
+                    }
+                    let (mut plain, mut vectorised) = (x.to_vec(), x.to_vec());
+                    let u = [0.3, -1.1, 0.7, 2.0];
+                    update(&block.columns, &mut plain, &u);
+                    // SAFETY: as above.
+                    unsafe { update_avx2(&block.columns, &mut vectorised, &u) };
+                    assert_eq!(plain, vectorised, "r={r}: update");
                 }
             }
         }
