@@ -13,6 +13,10 @@
 pub(super) trait Kernels: Copy {
     /// `Σ a_i b_i` over the shorter of the two.
     fn dot(self, a: &[f32], b: &[f32]) -> f32;
+    /// `[g · a, g · b, g · c]` over the shortest of the four, in one pass over `g`.
+    fn dot3(self, g: &[f32], a: &[f32], b: &[f32], c: &[f32]) -> [f32; 3] {
+        [self.dot(g, a), self.dot(g, b), self.dot(g, c)]
+    }
     /// `y_i += alpha · x_i`.
     fn axpy(self, alpha: f32, x: &[f32], y: &mut [f32]);
     /// The pair costs of one row, `(px − qx_j)² + (py − qy_j)²`, written into `out`; their minimum.

@@ -20,6 +20,11 @@ impl Kernels for Avx2Fma {
         unsafe { avx2::dot(a, b) }
     }
 
+    fn dot3(self, g: &[f32], a: &[f32], b: &[f32], c: &[f32]) -> [f32; 3] {
+        // SAFETY: as in `dot`.
+        unsafe { avx2::dot3(g, a, b, c) }
+    }
+
     fn axpy(self, alpha: f32, x: &[f32], y: &mut [f32]) {
         // SAFETY: as in `dot`.
         unsafe { avx2::axpy(alpha, x, y) }
@@ -279,6 +284,37 @@ mod avx2 {
         sum(total) + Portable.dot(&a[i..n], &b[i..n])
     }
 
+    /// Three dot products sharing the loads of `g`, two accumulators each.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn dot3(g: &[f32], a: &[f32], b: &[f32], c: &[f32]) -> [f32; 3] {
+        let n = g.len().min(a.len()).min(b.len()).min(c.len());
+        let (pg, pa, pb, pc) = (g.as_ptr(), a.as_ptr(), b.as_ptr(), c.as_ptr());
+        let mut acc = [[_mm256_setzero_ps(); 3]; 2];
+        let mut i = 0;
+        // SAFETY: every load reads lanes i..i+W with i + W <= n, inside all four slices.
+        unsafe {
+            while i + 2 * W <= n {
+                for (k, acc) in acc.iter_mut().enumerate() {
+                    let j = i + k * W;
+                    let gv = _mm256_loadu_ps(pg.add(j));
+                    acc[0] = _mm256_fmadd_ps(gv, _mm256_loadu_ps(pa.add(j)), acc[0]);
+                    acc[1] = _mm256_fmadd_ps(gv, _mm256_loadu_ps(pb.add(j)), acc[1]);
+                    acc[2] = _mm256_fmadd_ps(gv, _mm256_loadu_ps(pc.add(j)), acc[2]);
+                }
+                i += 2 * W;
+            }
+            while i + W <= n {
+                let gv = _mm256_loadu_ps(pg.add(i));
+                acc[0][0] = _mm256_fmadd_ps(gv, _mm256_loadu_ps(pa.add(i)), acc[0][0]);
+                acc[0][1] = _mm256_fmadd_ps(gv, _mm256_loadu_ps(pb.add(i)), acc[0][1]);
+                acc[0][2] = _mm256_fmadd_ps(gv, _mm256_loadu_ps(pc.add(i)), acc[0][2]);
+                i += W;
+            }
+        }
+        let tail = Portable.dot3(&g[i..n], &a[i..n], &b[i..n], &c[i..n]);
+        std::array::from_fn(|k| sum(_mm256_add_ps(acc[0][k], acc[1][k])) + tail[k])
+    }
+
     #[inline]
     #[target_feature(enable = "avx2,fma")]
     pub(super) unsafe fn axpy(alpha: f32, x: &[f32], y: &mut [f32]) {
@@ -468,6 +504,12 @@ mod tests {
             let (a, b) = rows(seed);
             let (want, got) = (Portable.dot(&a, &b), simd.dot(&a, &b));
             assert!((want - got).abs() < 1e-4, "dot {want} vs {got} at length {}", a.len());
+            let c: Vec<f32> = a.iter().zip(&b).map(|(x, y)| x - 0.5 * y).collect();
+            let (want, got) = (Portable.dot3(&a, &b, &c, &a), simd.dot3(&a, &b, &c, &a));
+            for (w, g) in want.iter().zip(got) {
+                assert!((w - g).abs() < 1e-4, "dot3 {want:?} vs {got:?} at length {}", a.len());
+            }
+            assert_eq!(want[0], Portable.dot(&a, &b));
 
             let (mut y_plain, mut y_simd) = (b.clone(), b.clone());
             Portable.axpy(0.37, &a, &mut y_plain);

@@ -285,9 +285,10 @@ impl SoftAssign {
             // Outside its band a row is 0.
             let (row, v, vx, vy) = (&row[lo..hi], &self.v[lo..hi], &vx[lo..hi], &vy[lo..hi]);
             let o = f64::from(self.row_outlier[i]);
-            let mass = f64::from(k.dot(row, v)) + o;
-            let sx = f64::from(k.dot(row, vx)) + o * warped_a[i][0];
-            let sy = f64::from(k.dot(row, vy)) + o * warped_a[i][1];
+            let [mass, sx, sy] = k.dot3(row, v, vx, vy).map(f64::from);
+            let mass = mass + o;
+            let sx = sx + o * warped_a[i][0];
+            let sy = sy + o * warped_a[i][1];
             out[i] = if mass > 1e-30 {
                 [sx / mass, sy / mass]
             } else {

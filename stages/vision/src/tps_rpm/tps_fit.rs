@@ -179,7 +179,7 @@ impl ReflectorBlock {
     fn apply(&self, x: &mut [Vec<f64>; 2], transpose: bool) {
         let [x0, x1] = x;
         let (x0, x1) = (&mut x0[self.start..], &mut x1[self.start..]);
-        let projections = [self.project(x0), self.project(x1)];
+        let projections = self.project(x0, x1);
         let mixed = projections.map(|p| {
             std::array::from_fn(|i| {
                 (0..BLOCK)
@@ -187,22 +187,21 @@ impl ReflectorBlock {
                     .sum::<f64>()
             })
         });
-        self.update(x0, &mixed[0]);
-        self.update(x1, &mixed[1]);
+        self.update([x0, x1], &mixed);
     }
 
-    /// `Wᵀ x`.
-    fn project(&self, x: &[f64]) -> [f64; BLOCK] {
+    /// `[Wᵀ x0, Wᵀ x1]`.
+    fn project(&self, x0: &[f64], x1: &[f64]) -> [[f64; BLOCK]; 2] {
         #[cfg(target_arch = "x86_64")]
         if wide_vectors() {
             // SAFETY: `wide_vectors` says this CPU has AVX2 and FMA.
-            return unsafe { project_avx2(&self.columns, x) };
+            return unsafe { project_avx2(&self.columns, x0, x1) };
         }
-        project(&self.columns, x)
+        project(&self.columns, x0, x1)
     }
 
-    /// `x ← x − W u`.
-    fn update(&self, x: &mut [f64], u: &[f64; BLOCK]) {
+    /// `x_k ← x_k − W u_k` for both columns.
+    fn update(&self, x: [&mut [f64]; 2], u: &[[f64; BLOCK]; 2]) {
         #[cfg(target_arch = "x86_64")]
         if wide_vectors() {
             // SAFETY: as in `project`.
@@ -222,42 +221,46 @@ fn wide_vectors() -> bool {
 /// [`project`] compiled for AVX2 and FMA.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-fn project_avx2(columns: &[Vec<f64>; BLOCK], x: &[f64]) -> [f64; BLOCK] {
-    project(columns, x)
+fn project_avx2(columns: &[Vec<f64>; BLOCK], x0: &[f64], x1: &[f64]) -> [[f64; BLOCK]; 2] {
+    project(columns, x0, x1)
 }
 
 /// [`update`] compiled for AVX2 and FMA.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-fn update_avx2(columns: &[Vec<f64>; BLOCK], x: &mut [f64], u: &[f64; BLOCK]) {
+fn update_avx2(columns: &[Vec<f64>; BLOCK], x: [&mut [f64]; 2], u: &[[f64; BLOCK]; 2]) {
     update(columns, x, u)
 }
 
-/// `Wᵀ x` for the columns of `W`, each sum kept apart in four lanes so they pipeline (and
-/// vectorise: the same code is compiled for the baseline CPU and, in `project_avx2`, for AVX2).
+/// `[Wᵀ x0, Wᵀ x1]` for the columns of `W` in one pass over them, each of the eight sums kept
+/// apart in four lanes so they pipeline (and vectorise: the same code is compiled for the baseline
+/// CPU and, in `project_avx2`, for AVX2).
 #[inline(always)]
-fn project(columns: &[Vec<f64>; BLOCK], x: &[f64]) -> [f64; BLOCK] {
+fn project(columns: &[Vec<f64>; BLOCK], x0: &[f64], x1: &[f64]) -> [[f64; BLOCK]; 2] {
+    let [w0, w1, w2, w3] = columns;
+    let n = x0.len().min(x1.len()).min(w0.len());
+    let (x0, x1, w0, w1, w2, w3) = (&x0[..n], &x1[..n], &w0[..n], &w1[..n], &w2[..n], &w3[..n]);
+    let mut acc = [[[0.0f64; 4]; BLOCK]; 2];
+    let quads = n / 4 * 4;
+    for (((((p, q), a), b), c), d) in x0[..quads]
+        .chunks_exact(4)
+        .zip(x1[..quads].chunks_exact(4))
+        .zip(w0[..quads].chunks_exact(4))
+        .zip(w1[..quads].chunks_exact(4))
+        .zip(w2[..quads].chunks_exact(4))
+        .zip(w3[..quads].chunks_exact(4))
     {
-        let [w0, w1, w2, w3] = columns;
-        let n = x.len().min(w0.len());
-        let (x, w0, w1, w2, w3) = (&x[..n], &w0[..n], &w1[..n], &w2[..n], &w3[..n]);
-        let mut acc = [[0.0f64; 4]; BLOCK];
-        let quads = n / 4 * 4;
-        for ((((x, a), b), c), d) in x[..quads]
-            .chunks_exact(4)
-            .zip(w0[..quads].chunks_exact(4))
-            .zip(w1[..quads].chunks_exact(4))
-            .zip(w2[..quads].chunks_exact(4))
-            .zip(w3[..quads].chunks_exact(4))
-        {
-            for lane in 0..4 {
-                acc[0][lane] += a[lane] * x[lane];
-                acc[1][lane] += b[lane] * x[lane];
-                acc[2][lane] += c[lane] * x[lane];
-                acc[3][lane] += d[lane] * x[lane];
+        for lane in 0..4 {
+            for (acc, x) in acc.iter_mut().zip([p[lane], q[lane]]) {
+                acc[0][lane] += a[lane] * x;
+                acc[1][lane] += b[lane] * x;
+                acc[2][lane] += c[lane] * x;
+                acc[3][lane] += d[lane] * x;
             }
         }
-        let mut out = acc.map(|a| (a[0] + a[1]) + (a[2] + a[3]));
+    }
+    let mut out = acc.map(|acc| acc.map(|a| (a[0] + a[1]) + (a[2] + a[3])));
+    for (out, x) in out.iter_mut().zip([x0, x1]) {
         for (sum, column) in out.iter_mut().zip(columns) {
             *sum += column[quads..n]
                 .iter()
@@ -265,16 +268,19 @@ fn project(columns: &[Vec<f64>; BLOCK], x: &[f64]) -> [f64; BLOCK] {
                 .map(|(w, x)| w * x)
                 .sum::<f64>();
         }
-        out
     }
+    out
 }
 
-/// `x ← x − W u` for the columns of `W` (compiled as [`project`] is).
+/// `x_k ← x_k − W u_k` for both columns in one pass over `W` (compiled as [`project`] is).
 #[inline(always)]
-fn update(columns: &[Vec<f64>; BLOCK], x: &mut [f64], u: &[f64; BLOCK]) {
+fn update(columns: &[Vec<f64>; BLOCK], x: [&mut [f64]; 2], u: &[[f64; BLOCK]; 2]) {
     let [w0, w1, w2, w3] = columns;
-    for ((((e, a), b), c), d) in x.iter_mut().zip(w0).zip(w1).zip(w2).zip(w3) {
-        *e -= (a * u[0] + b * u[1]) + (c * u[2] + d * u[3]);
+    let [x0, x1] = x;
+    let [u0, u1] = u;
+    for (((((e0, e1), a), b), c), d) in x0.iter_mut().zip(x1.iter_mut()).zip(w0).zip(w1).zip(w2).zip(w3) {
+        *e0 -= (a * u0[0] + b * u0[1]) + (c * u0[2] + d * u0[3]);
+        *e1 -= (a * u1[0] + b * u1[1]) + (c * u1[2] + d * u1[3]);
     }
 }
 
@@ -726,18 +732,19 @@ mod tests {
             #[cfg(target_arch = "x86_64")]
             if wide_vectors() {
                 for block in &tri.blocks {
-                    let x = &start[0][block.start..];
+                    let (x0, x1) = (&start[0][block.start..], &start[1][block.start..]);
                     // SAFETY: `wide_vectors` says this CPU has AVX2 and FMA.
-                    let wide = unsafe { project_avx2(&block.columns, x) };
-                    for (a, b) in project(&block.columns, x).iter().zip(wide) {
+                    let wide = unsafe { project_avx2(&block.columns, x0, x1) };
+                    let plain = project(&block.columns, x0, x1);
+                    for (a, b) in plain.iter().flatten().zip(wide.iter().flatten()) {
                         assert!((a - b).abs() < 1e-12, "r={r}: projection {a} vs {b}");
                     }
-                    let (mut plain, mut vectorised) = (x.to_vec(), x.to_vec());
-                    let u = [0.3, -1.1, 0.7, 2.0];
-                    update(&block.columns, &mut plain, &u);
+                    let (mut p0, mut p1, mut v0, mut v1) = (x0.to_vec(), x1.to_vec(), x0.to_vec(), x1.to_vec());
+                    let u = [[0.3, -1.1, 0.7, 2.0], [-0.4, 0.2, 1.5, -0.9]];
+                    update(&block.columns, [&mut p0, &mut p1], &u);
                     // SAFETY: as above.
-                    unsafe { update_avx2(&block.columns, &mut vectorised, &u) };
-                    assert_eq!(plain, vectorised, "r={r}: update");
+                    unsafe { update_avx2(&block.columns, [&mut v0, &mut v1], &u) };
+                    assert_eq!((p0, p1), (v0, v1), "r={r}: update");
                 }
             }
         }
