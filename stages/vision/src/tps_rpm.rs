@@ -103,8 +103,8 @@ pub const T_FINAL: f64 = 0.0005;
 /// its f32 fast path agrees with the plain f64 equations to 0.000%). Relative disagreement per
 /// pair (pairs under 0.5 px left out), the bias of the mean distance, Sinkhorn iterations and
 /// milliseconds per registration (dev-profile test build, one thread, on a loaded 2-core machine;
-/// after the `→`, session 19's code; the Anderson rows, session 20's final code, with the times of
-/// a run of it one change earlier, the machine otherwise idle):
+/// after the `→`, session 19's code; the Anderson rows, session 20's final code, the machine
+/// otherwise idle):
 ///
 /// | temperatures × fits × Sinkhorn (tolerance, start) | max | p90 | mean | bias | Sinkhorn its | ms |
 /// | --- | --- | --- | --- | --- | --- | --- |
@@ -124,16 +124,19 @@ pub const T_FINAL: f64 = 0.0005;
 /// | 20 × 2 × 1000 (1e-2, warm) | 4.42% | 1.36% | 0.416% | −0.05% | 846 | 4.1 |
 /// | 20 × 2 × 50 (1e-2, warm) | 11.5% | 4.53% | 1.30% | +0.45% | 729 | 3.8 → 1.4 |
 /// | 20 × 2 × 1000 (3e-2, warm) | 12.9% | 1.58% | 0.862% | −0.24% | 454 | 3.3 → 1.2 |
-/// | 15 × 2 × 1000 (1e-2, warm, Anderson 2) | 5.61% | 1.26% | 0.432% | −0.12% | 317 | 0.87 |
-/// | **15 × 2 × 1000 (1e-2, warm, Anderson 3): the default** | 5.61% | 1.26% | 0.426% | −0.11% | 272 | 0.88 |
-/// | 15 × 2 × 1000 (1e-2, warm, Anderson 5) | 5.61% | 1.26% | 0.427% | −0.11% | 261 | 0.89 |
-/// | 15 × 2 × 1000 (3e-2, warm, Anderson 3) | 15.7% | 1.36% | 0.755% | −0.33% | 230 | 0.85 |
-/// | 15 × 2 × 1000 (3e-3, warm, Anderson 3) | 5.53% | 1.08% | 0.431% | −0.11% | 396 | 1.03 |
-/// | 12 × 2 × 1000 (1e-2, warm, Anderson 3) | 15.0% | 1.34% | 0.704% | −0.23% | 276 | 0.82 |
-/// | 12 × 3 × 1000 (1e-2, warm, Anderson 3) | 5.24% | 1.08% | 0.383% | −0.06% | 319 | 1.02 |
-/// | 20 × 1 × 1000 (1e-2, warm, Anderson 3) | 15.0% | 1.36% | 0.827% | −0.39% | 238 | 0.73 |
-/// | 30 × 1 × 1000 (1e-2, warm, Anderson 3) | 4.78% | 1.07% | 0.423% | −0.11% | 238 | 0.87 |
-/// | 10 × 2 × 1000 (1e-2, warm, Anderson 3) | 17.0% | 1.54% | 0.867% | −0.43% | 299 | 0.78 |
+/// | 15 × 2 × 1000 (1e-2, warm, Anderson 2) | 5.61% | 1.26% | 0.432% | −0.12% | 317 | 0.88 |
+/// | 15 × 2 × 1000 (1e-2, warm, Anderson 3) | 5.61% | 1.26% | 0.426% | −0.11% | 272 | 0.85 |
+/// | 15 × 2 × 1000 (1e-2, warm, Anderson 5) | 5.61% | 1.26% | 0.427% | −0.11% | 261 | 0.88 |
+/// | 15 × 2 × 200 (1e-2, warm, Anderson 3) | 5.61% | 1.26% | 0.426% | −0.11% | 227 | 0.81 |
+/// | **15 × 2 × 100 (1e-2, warm, Anderson 3): the default** | 5.02% | 1.26% | 0.415% | −0.09% | 222 | 0.82 |
+/// | 15 × 2 × 50 (1e-2, warm, Anderson 3) | 5.02% | 1.26% | 0.414% | −0.09% | 219 | 0.81 |
+/// | 15 × 2 × 1000 (3e-2, warm, Anderson 3) | 15.7% | 1.36% | 0.755% | −0.33% | 230 | 0.82 |
+/// | 15 × 2 × 1000 (3e-3, warm, Anderson 3) | 5.53% | 1.08% | 0.431% | −0.11% | 396 | 1.00 |
+/// | 12 × 2 × 1000 (1e-2, warm, Anderson 3) | 15.0% | 1.34% | 0.704% | −0.23% | 276 | 0.81 |
+/// | 12 × 3 × 1000 (1e-2, warm, Anderson 3) | 5.24% | 1.08% | 0.383% | −0.06% | 319 | 1.03 |
+/// | 20 × 1 × 1000 (1e-2, warm, Anderson 3) | 15.0% | 1.36% | 0.827% | −0.39% | 238 | 0.72 |
+/// | 30 × 1 × 1000 (1e-2, warm, Anderson 3) | 4.78% | 1.07% | 0.423% | −0.11% | 238 | 0.84 |
+/// | 10 × 2 × 1000 (1e-2, warm, Anderson 3) | 17.0% | 1.54% | 0.867% | −0.43% | 299 | 0.79 |
 ///
 /// What buys agreement is Sinkhorn converging, not more temperatures: every fixed-count schedule,
 /// the previous default included, is 3-10% off on average and up to 35% on single pairs, because
@@ -155,18 +158,22 @@ pub const T_FINAL: f64 = 0.0005;
 /// cuts the iterations 3.5× (942 → 272 per registration) and moves the agreement by less than
 /// the noise between schedules (mean 0.381% → 0.426%; the worst pair 4.75% → 5.61%). Anderson
 /// follows rounding more closely than plain Sinkhorn: builds that only sum f32 in another order
-/// moved its rows' means by up to 0.04 points. With
-/// Sinkhorn cheap, the 30 fits of 15 × 2 cost more than its iterations, so fewer fits became
-/// cheaper: 20 × 1 and 12 × 2 with Anderson also meet the criterion, at 20 and 24 fits, but at
-/// 0.83% and 0.70% mean they are twice as far from the very long schedule, with one pair 15%
-/// off. The default keeps 15 × 2 and the margin the previous default had, now with Anderson over
-/// 3 steps (a memory of 2 iterates 16% more; 5 saves 4% of the iterations and no time).
+/// moved its rows' means by up to 0.04 points. With Anderson only 6 of the study's 3,240
+/// soft-assigns run past 100 iterations, all at the last temperature and all to the cap of 1,000
+/// without meeting the tolerance; a cap of 100 stops them early at the same agreement (0.415%
+/// mean), so the default's cap is now 100: 942 → 222 iterations. With Sinkhorn cheap, the 30 fits
+/// of 15 × 2 cost more than its iterations, so fewer fits became cheaper: 20 × 1 and 12 × 2 with
+/// Anderson also meet the criterion, at 20 and 24 fits, but at 0.83% and 0.70% mean they are
+/// twice as far from the very long schedule, with one pair 15% off. The default keeps 15 × 2 and
+/// the margin the previous default had, now with Anderson over 3 steps (a memory of 2 iterates 16%
+/// more; 5 saves 4% of the iterations and no time).
 pub const TEMPERATURES: usize = 15;
 /// Soft-assign / TPS-fit alternations per temperature of the default schedule.
 pub const ITERS_PER_T: usize = 2;
 /// Most Sinkhorn iterations per soft-assign of the default schedule (a cap: the tolerance stops
-/// them after about 30 on average).
-pub const SINKHORN_ITERS: usize = 1000;
+/// them after about 9 on average; on the study's pairs only 6 of 3,240 soft-assigns reach it, at
+/// the last temperature, where they would otherwise run to 1,000 without meeting the tolerance).
+pub const SINKHORN_ITERS: usize = 100;
 /// Sinkhorn's early-stopping tolerance of the default schedule.
 pub const SINKHORN_TOLERANCE: f64 = 1e-2;
 /// Whether the default schedule warm-starts Sinkhorn.

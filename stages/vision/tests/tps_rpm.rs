@@ -865,6 +865,8 @@ fn schedule_study() {
         anderson(2, plan(15, 2, 1000, 1e-2, true)),
         anderson(3, plan(15, 2, 1000, 1e-2, true)),
         anderson(5, plan(15, 2, 1000, 1e-2, true)),
+        anderson(3, plan(15, 2, 200, 1e-2, true)),
+        anderson(3, plan(15, 2, 50, 1e-2, true)),
         anderson(3, plan(15, 2, 1000, 3e-2, true)),
         anderson(3, plan(15, 2, 1000, 3e-3, true)),
         anderson(3, plan(12, 2, 1000, 1e-2, true)),
