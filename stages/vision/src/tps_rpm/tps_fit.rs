@@ -120,11 +120,11 @@ impl Reflectors {
 /// Householder reflectors `faer`'s tridiagonalisation leaves (`V = G₀ G₁ ⋯ G_{r−2}`,
 /// `G_k = I − w_k w_kᵀ / τ_k`, `w_k` 0 above entry k + 1 and 1 there), regrouped so each fit
 /// applies them [`BLOCK`] at a time: `G_k ⋯ G_{k+b−1} = I − W S Wᵀ` (compact WY, `S` upper
-/// triangular). For two right-hand sides a block is one pass over `W` for the `b` projections, a
-/// `b × b` product and one pass for the update. Applied one by one, each reflector's projection
-/// had to finish before its update could start and the next reflector's projection could begin,
-/// and that chain, not the arithmetic, set the pace; `faer`'s own blocked application spent most
-/// of its time packing the two columns.
+/// triangular). For the two right-hand sides a block is one pass over `W` for the `2b`
+/// projections, two `b × b` products and one pass for both updates. Applied one by one, each
+/// reflector's projection had to finish before its update could start and the next reflector's
+/// projection could begin, and that chain, not the arithmetic, set the pace; `faer`'s own blocked
+/// application spent most of its time packing the two columns.
 struct Tridiagonal {
     diagonal: Vec<f64>,
     off_diagonal: Vec<f64>,
