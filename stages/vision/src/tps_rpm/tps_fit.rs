@@ -284,29 +284,38 @@ fn update(columns: &[Vec<f64>; BLOCK], x: [&mut [f64]; 2], u: &[[f64; BLOCK]; 2]
     }
 }
 
+/// `faer`'s tridiagonalisation of the symmetric `a`: the packed result (`T` on its diagonal and
+/// first subdiagonal, each reflector's `w_k` below entry k + 1 of column k) and the r − 1 `τ_k`.
+fn tridiagonalise(a: Mat<f64>) -> (Mat<f64>, Vec<f64>) {
+    let r = a.nrows();
+    let mut packed = a;
+    let bs = block_size(r);
+    let reflectors = r.saturating_sub(1);
+    let mut factors = Mat::zeros(bs, reflectors);
+    if r > 1 {
+        let mut workspace = MemBuffer::new(tridiag::tridiag_in_place_scratch::<f64>(
+            r,
+            Par::Seq,
+            Default::default(),
+        ));
+        tridiag::tridiag_in_place(
+            packed.as_mut(),
+            factors.as_mut(),
+            Par::Seq,
+            MemStack::new(&mut workspace),
+            Default::default(),
+        );
+    }
+    // The blocked factors' diagonals are the reflectors' own τ.
+    let taus = (0..reflectors).map(|k| factors[(k % bs, k)]).collect();
+    (packed, taus)
+}
+
 impl Tridiagonal {
     fn of(a: Mat<f64>) -> Self {
         let r = a.nrows();
-        let mut packed = a;
-        let bs = block_size(r);
-        let reflectors = r.saturating_sub(1);
-        let mut factors = Mat::zeros(bs, reflectors);
-        if r > 1 {
-            let mut workspace = MemBuffer::new(tridiag::tridiag_in_place_scratch::<f64>(
-                r,
-                Par::Seq,
-                Default::default(),
-            ));
-            tridiag::tridiag_in_place(
-                packed.as_mut(),
-                factors.as_mut(),
-                Par::Seq,
-                MemStack::new(&mut workspace),
-                Default::default(),
-            );
-        }
-        // The blocked factors' diagonals are the reflectors' own τ.
-        let taus: Vec<f64> = (0..reflectors).map(|k| factors[(k % bs, k)]).collect();
+        let (packed, taus) = tridiagonalise(a);
+        let reflectors = taus.len();
         let blocks = (0..reflectors)
             .step_by(BLOCK)
             .map(|first| ReflectorBlock::of(&packed, first, &taus[first..(first + BLOCK).min(reflectors)]))
@@ -676,25 +685,9 @@ mod tests {
             let a = Mat::from_fn(r, r, |i, j| {
                 1.0 / (1.0 + i.abs_diff(j) as f64) + if i == j { r as f64 } else { 0.3 }
             });
-            let mut packed = a.clone();
-            let bs = block_size(r);
-            let mut factors = Mat::zeros(bs, r.saturating_sub(1));
-            if r > 1 {
-                let mut workspace = MemBuffer::new(tridiag::tridiag_in_place_scratch::<f64>(
-                    r,
-                    Par::Seq,
-                    Default::default(),
-                ));
-                tridiag::tridiag_in_place(
-                    packed.as_mut(),
-                    factors.as_mut(),
-                    Par::Seq,
-                    MemStack::new(&mut workspace),
-                    Default::default(),
-                );
-            }
+            let (packed, taus) = tridiagonalise(a.clone());
             let reflect = |k: usize, x: &mut Vec<f64>| {
-                let tau = factors[(k % bs, k)];
+                let tau = taus[k];
                 let w: Vec<f64> = (0..r)
                     .map(|i| match i.cmp(&(k + 1)) {
                         std::cmp::Ordering::Less => 0.0,
