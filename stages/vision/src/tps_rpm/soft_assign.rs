@@ -18,9 +18,10 @@
 //! under −87 underflows (see `kernels::exp_non_positive`), and there that is every pair more than
 //! a few tenths of the rope's radius apart. When the columns come sorted along one axis (the
 //! registration sorts them), each row keeps the band of columns whose distance along that axis
-//! could still give a non-zero weight, a contiguous range found by binary search; the rest of the
-//! row is written as 0 once per soft-assign and skipped by every Sinkhorn iteration. The skipped
-//! zeros would have added nothing, so the band saves time and changes no result (rounding differs
+//! could still give a non-zero weight, a contiguous range found by walking from the previous
+//! row's band (neighbouring rows have neighbouring bands); the rest of the row is written as 0
+//! once per soft-assign and skipped by every Sinkhorn iteration. The skipped zeros would have
+//! added nothing, so the band saves time and changes no result (rounding differs
 //! at most by where the vector lanes split the sums).
 //!
 //! The loops over rows are [`Kernels`]: AVX2 and FMA intrinsics when the CPU has them (detected at
