@@ -23,7 +23,7 @@
 //!    with bending weight `λ₁ = bending · N · T / t_init` and affine weight
 //!    `λ₂ = affine · N · T / t_init` (both floored, see [`TpsRpmConfig`]), in f64, through the QR
 //!    decomposition of `P = [1 a]` and the null space `Q₂` of `Pᵀ` (Chui's formulation): `Q₂ᵀ K Q₂`
-//!    is built and tridiagonalised (with `faer`) once per registration, so a temperature's
+//!    is built and tridiagonalised (in f32, see `tridiagonal`) once per registration, so a temperature's
 //!    system is a tridiagonal solve between two Householder sequences (see `tps_fit`). No raw
 //!    inverse of the bordered TPS system, and no allocation inside the annealing loop.
 //!
@@ -51,6 +51,7 @@ mod kernels;
 mod kernels_avx2;
 mod soft_assign;
 mod tps_fit;
+mod tridiagonal;
 
 pub use tps_fit::tps_kernel;
 

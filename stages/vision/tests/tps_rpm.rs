@@ -446,7 +446,7 @@ fn fixed_pairs() -> Vec<(Vec<PixelPoint>, Vec<PixelPoint>)> {
 
 #[test]
 fn agrees_with_plain_implementation() {
-    // The fast path (f32 soft-assign, faer Cholesky, QR null space) against the plain f64
+    // The fast path (f32 soft-assign, f32 tridiagonal reduction, QR null space) against the plain f64
     // equations. From a cold start with fixed Sinkhorn counts the warps agree to well under a
     // pixel and every match is the same.
     let cold = TpsRpmConfig {

@@ -1,5 +1,6 @@
-//! The regularised TPS fit of TPS-RPM, in f64, with everything that depends only on the control
-//! points computed once per registration.
+//! The regularised TPS fit of TPS-RPM, in f64 except for the system's tridiagonal reduction (f32,
+//! see `tridiagonal`), with everything that depends only on the control points computed once per
+//! registration.
 //!
 //! Chui's formulation: with the QR decomposition `P = [1 x] = [Q₁ Q₂] [R; 0]`, the non-affine
 //! coefficients are `c = Q₂ γ` with `(A + λ₁ I) γ = Q₂ᵀ y`, `A = Q₂ᵀ K Q₂` (symmetric positive
@@ -7,10 +8,11 @@
 //! affine part solves the 3×3 ridge system `(RᵀR + λ₂ I)(d − I) = Rᵀ Q₁ᵀ (y − K c) − RᵀR`.
 //!
 //! Where the time goes and why it is laid out this way (issue 15):
-//! - `Q` is kept as its three Householder reflectors, so `Qᵀ K Q` is three symmetric rank-2
-//!   updates of `K` (O(n²), where forming `K Q₂` and `Q₂ᵀ K Q₂` as products was O(n³)), and
-//!   `Qᵀ y` and `Q z` are O(n).
-//! - `A` is tridiagonalised once per registration, `A = V T Vᵀ` (`faer`, Householder), so the
+//! - `Q` is kept as its three Householder reflectors, so `Qᵀ y` and `Q z` are O(n), and `Qᵀ K Q`
+//!   is one symmetric rank-6 update of `K`'s lower triangle (compact WY, see [`projected_kernel`];
+//!   forming `K Q₂` and `Q₂ᵀ K Q₂` as products was O(n³)).
+//! - `A` is tridiagonalised once per registration, `A = V T Vᵀ` (Householder, see
+//!   `tridiagonal`), so the
 //!   system of every temperature is `V (T + λ₁ I) Vᵀ γ = Q₂ᵀ y`: two applications of `V` and a
 //!   tridiagonal solve (O(r)), with no factorisation per temperature. One tridiagonalisation
 //!   (4/3 r³) costs less than half of the fifteen Cholesky factorisations (r³/3 each) it replaces.
@@ -19,10 +21,9 @@
 //!
 //! Every buffer is allocated up front; a fit allocates nothing.
 
-use faer::dyn_stack::{MemBuffer, MemStack};
-use faer::linalg::evd::tridiag;
-use faer::{Mat, Par};
 use nalgebra::Matrix3;
+
+use super::tridiagonal::{PackedLower, Reduction, Reflector, tridiagonalise};
 
 /// The TPS kernel `U(r) = r² log r`, written with `r²` (`U = ½ r² log r²`), 0 at `r = 0`.
 pub fn tps_kernel(r2: f64) -> f64 {
@@ -92,39 +93,18 @@ impl Reflectors {
             self.reflect(k, x);
         }
     }
-
-    /// `m ← H_k m H_k` for every reflector in order, so `m` ends as `Qᵀ m Q`; `m` is symmetric,
-    /// n×n, and each step is the rank-2 update `m − v pᵀ − p vᵀ` with `p = τ m v − ½ τ² (vᵀ m v) v`.
-    fn congruence(&self, m: &mut [f64], n: usize) {
-        let mut p = vec![0.0; n];
-        for (v, &tau) in self.vectors.iter().zip(&self.taus) {
-            for (i, pi) in p.iter_mut().enumerate() {
-                *pi = tau * dot(&m[i * n..(i + 1) * n], v);
-            }
-            let s = tau * dot(v, &p);
-            for (pi, vi) in p.iter_mut().zip(v) {
-                *pi -= 0.5 * s * vi;
-            }
-            for i in 0..n {
-                let row = &mut m[i * n..(i + 1) * n];
-                let (vi, pi) = (v[i], p[i]);
-                for ((e, vj), pj) in row.iter_mut().zip(v).zip(&p) {
-                    *e -= vi * pj + pi * vj;
-                }
-            }
-        }
-    }
 }
 
 /// `A = V T Vᵀ` for the r×r system matrix: `T`'s diagonal and off-diagonal, and `V` as the
-/// Householder reflectors `faer`'s tridiagonalisation leaves (`V = G₀ G₁ ⋯ G_{r−2}`,
-/// `G_k = I − w_k w_kᵀ / τ_k`, `w_k` 0 above entry k + 1 and 1 there), regrouped so each fit
-/// applies them [`BLOCK`] at a time: `G_k ⋯ G_{k+b−1} = I − W S Wᵀ` (compact WY, `S` upper
+/// Householder reflectors of the reduction (`V = H₀ H₁ ⋯ H_{r−2}`, `H_k = I − τ_k v_k v_kᵀ`,
+/// `v_k` 0 above entry k + 1 and 1 there, stored in f32 and applied in f64), regrouped so each fit
+/// applies them [`BLOCK`] at a time: `H_k ⋯ H_{k+b−1} = I − W S Wᵀ` (compact WY, `S` upper
 /// triangular). For the two right-hand sides a block is one pass over `W` for the `2b`
 /// projections, two `b × b` products and one pass for both updates. Applied one by one, each
 /// reflector's projection had to finish before its update could start and the next reflector's
-/// projection could begin, and that chain, not the arithmetic, set the pace; `faer`'s own blocked
-/// application spent most of its time packing the two columns.
+/// projection could begin, and that chain, not the arithmetic, set the pace; `faer`'s blocked
+/// application (used before the reduction was our own) spent most of its time packing the two
+/// columns. Keeping `W` in f32 as the reduction leaves it measured no faster.
 struct Tridiagonal {
     diagonal: Vec<f64>,
     off_diagonal: Vec<f64>,
@@ -146,25 +126,23 @@ struct ReflectorBlock {
 }
 
 impl ReflectorBlock {
-    /// The block of reflectors `first..first + taus.len()`, from `faer`'s packed output.
-    fn of(packed: &Mat<f64>, first: usize, taus: &[f64]) -> Self {
-        let r = packed.nrows();
+    /// The block of `reflectors`, the first of them `H_first` (r rows in all).
+    fn of(reflectors: &[Reflector], first: usize, r: usize) -> Self {
         let start = first + 1;
         let len = r - start;
         let columns: [Vec<f64>; BLOCK] = std::array::from_fn(|j| {
             let mut column = vec![0.0; len];
-            if j < taus.len() {
-                column[j] = 1.0;
-                for (row, e) in column.iter_mut().enumerate().skip(j + 1) {
-                    *e = packed[(start + row, first + j)];
+            if let Some(h) = reflectors.get(j) {
+                for (e, &t) in column[j..].iter_mut().zip(&h.tail) {
+                    *e = f64::from(t);
                 }
             }
             column
         });
-        // The forward recurrence: S_jj = 1/τ_j, S[..j, j] = −S_jj S[..j, ..j] Wᵀ[..j] w_j.
+        // The forward recurrence: S_jj = τ_j, S[..j, j] = −S_jj S[..j, ..j] Wᵀ[..j] w_j.
         let mut s = [[0.0; BLOCK]; BLOCK];
-        for (j, &tau) in taus.iter().enumerate() {
-            let t = if tau != 0.0 { 1.0 / tau } else { 0.0 };
+        for (j, h) in reflectors.iter().enumerate() {
+            let t = h.tau;
             s[j][j] = t;
             let g: [f64; BLOCK] = std::array::from_fn(|i| if i < j { dot(&columns[i], &columns[j]) } else { 0.0 });
             for row in s.iter_mut().take(j) {
@@ -284,45 +262,21 @@ fn update(columns: &[Vec<f64>; BLOCK], x: [&mut [f64]; 2], u: &[[f64; BLOCK]; 2]
     }
 }
 
-/// `faer`'s tridiagonalisation of the symmetric `a`: the packed result (`T` on its diagonal and
-/// first subdiagonal, each reflector's `w_k` below entry k + 1 of column k) and the r − 1 `τ_k`.
-fn tridiagonalise(a: Mat<f64>) -> (Mat<f64>, Vec<f64>) {
-    let r = a.nrows();
-    let mut packed = a;
-    let bs = block_size(r);
-    let reflectors = r.saturating_sub(1);
-    let mut factors = Mat::zeros(bs, reflectors);
-    if r > 1 {
-        let mut workspace = MemBuffer::new(tridiag::tridiag_in_place_scratch::<f64>(
-            r,
-            Par::Seq,
-            Default::default(),
-        ));
-        tridiag::tridiag_in_place(
-            packed.as_mut(),
-            factors.as_mut(),
-            Par::Seq,
-            MemStack::new(&mut workspace),
-            Default::default(),
-        );
-    }
-    // The blocked factors' diagonals are the reflectors' own τ.
-    let taus = (0..reflectors).map(|k| factors[(k % bs, k)]).collect();
-    (packed, taus)
-}
-
 impl Tridiagonal {
-    fn of(a: Mat<f64>) -> Self {
-        let r = a.nrows();
-        let (packed, taus) = tridiagonalise(a);
-        let reflectors = taus.len();
-        let blocks = (0..reflectors)
+    fn of(a: PackedLower) -> Self {
+        let Reduction {
+            diagonal,
+            off_diagonal,
+            reflectors,
+        } = tridiagonalise(a);
+        let r = diagonal.len();
+        let blocks = (0..reflectors.len())
             .step_by(BLOCK)
-            .map(|first| ReflectorBlock::of(&packed, first, &taus[first..(first + BLOCK).min(reflectors)]))
+            .map(|first| ReflectorBlock::of(&reflectors[first..(first + BLOCK).min(reflectors.len())], first, r))
             .collect();
         Self {
-            diagonal: (0..r).map(|i| packed[(i, i)]).collect(),
-            off_diagonal: (1..r).map(|i| packed[(i, i - 1)]).collect(),
+            diagonal,
+            off_diagonal,
             blocks,
         }
     }
@@ -356,10 +310,6 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
         }
     }
     (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
-}
-
-fn block_size(r: usize) -> usize {
-    faer::linalg::qr::no_pivoting::factor::recommended_block_size::<f64>(r, r).max(1)
 }
 
 /// The LDLᵀ factorisation of the symmetric tridiagonal `T + λ I`: pivots and multipliers.
@@ -443,14 +393,9 @@ impl TpsFit {
     pub(super) fn new(controls: Vec<[f64; 2]>) -> Self {
         let n = controls.len();
         let (reflectors, r) = Reflectors::of(&controls);
-        let mut m = kernel_matrix(&controls);
-        reflectors.congruence(&mut m, n);
         let cols = n.min(AFFINE);
         let rank = n - cols;
-        let cross = (0..cols).flat_map(|i| m[i * n + cols..(i + 1) * n].to_vec()).collect();
-        let system = Mat::from_fn(rank, rank, |i, j| {
-            0.5 * (m[(cols + i) * n + cols + j] + m[(cols + j) * n + cols + i])
-        });
+        let (system, cross) = projected_kernel(&controls, &reflectors);
         let tridiagonal = Tridiagonal::of(system);
         let mut one = vec![1.0; n];
         reflectors.apply_transpose(&mut one);
@@ -589,15 +534,220 @@ impl TpsFit {
     }
 }
 
-/// `K`, n×n row-major (symmetric), `K_ij = U(|x_i − x_j|)`.
+/// `K`'s lower triangle column by column (column j holds rows j..n), `K_ij = U(|x_i − x_j|)`.
+fn kernel_lower(controls: &[[f64; 2]]) -> Vec<f64> {
+    let n = controls.len();
+    let mut kernel = Vec::with_capacity(n * (n + 1) / 2);
+    for (j, q) in controls.iter().enumerate() {
+        kernel.extend(
+            controls[j..]
+                .iter()
+                .map(|p| tps_kernel((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2))),
+        );
+    }
+    kernel
+}
+
+/// `Qᵀ K Q` in the two pieces the fit keeps: the system `A = Q₂ᵀ K Q₂` (its lower triangle, in
+/// f32, for the reduction) and `B = Q₁ᵀ K Q₂` (cols × r, row-major).
+///
+/// With `P`'s reflectors in compact WY form, `Q = I − Y T Yᵀ` (Y n × 3, T upper triangular),
+/// `Qᵀ K Q = K − W Yᵀ − Y Wᵀ` for `Z = K Y` and `W = Z T − ½ Y (Tᵀ Yᵀ Z T)`: one pass over `K`'s
+/// lower triangle for `Z` and one for the rank-6 update, where applying the reflectors to the
+/// full matrix one by one took six passes over twice the bytes.
+fn projected_kernel(controls: &[[f64; 2]], reflectors: &Reflectors) -> (PackedLower, Vec<f64>) {
+    let n = controls.len();
+    let cols = reflectors.taus.len();
+    let kernel = kernel_lower(controls);
+    let column_start = |j: usize| j * n - j * j.saturating_sub(1) / 2;
+    let zero = vec![0.0; n];
+    let y: [&[f64]; AFFINE] = std::array::from_fn(|k| reflectors.vectors.get(k).map_or(&zero[..], |v| &v[..]));
+    // T's forward recurrence: T_kk = τ_k, T[..k, k] = −τ_k T[..k, ..k] Yᵀ[..k] y_k.
+    let mut t = [[0.0; AFFINE]; AFFINE];
+    for k in 0..cols {
+        let tau = reflectors.taus[k];
+        t[k][k] = tau;
+        let g: [f64; AFFINE] = std::array::from_fn(|i| if i < k { dot(y[i], y[k]) } else { 0.0 });
+        for row in t.iter_mut().take(k) {
+            row[k] = -tau * row.iter().zip(&g).take(k).map(|(t, g)| t * g).sum::<f64>();
+        }
+    }
+    let mut z: [Vec<f64>; AFFINE] = std::array::from_fn(|_| vec![0.0; n]);
+    for j in 0..n {
+        let start = column_start(j);
+        let column = &kernel[start..start + n - j];
+        let yj = y.map(|y| y[j]);
+        let [z0, z1, z2] = &mut z;
+        let (z0, z1, z2) = (&mut z0[j..], &mut z1[j..], &mut z2[j..]);
+        let below = symmetric_column(
+            &column[1..],
+            y.map(|y| &y[j + 1..]),
+            yj,
+            [&mut z0[1..], &mut z1[1..], &mut z2[1..]],
+        );
+        for (k, zk) in [z0, z1, z2].into_iter().enumerate() {
+            zk[0] += below[k] + column[0] * yj[k];
+        }
+    }
+    // M = Tᵀ (Yᵀ Z) T, symmetric (Yᵀ Z = Yᵀ K Y).
+    let yz: [[f64; AFFINE]; AFFINE] = std::array::from_fn(|a| std::array::from_fn(|b| dot(y[a], &z[b])));
+    let gram: [[f64; AFFINE]; AFFINE] = std::array::from_fn(|a| std::array::from_fn(|b| 0.5 * (yz[a][b] + yz[b][a])));
+    let gt: [[f64; AFFINE]; AFFINE] =
+        std::array::from_fn(|a| std::array::from_fn(|b| (0..AFFINE).map(|l| gram[a][l] * t[l][b]).sum()));
+    let m: [[f64; AFFINE]; AFFINE] =
+        std::array::from_fn(|a| std::array::from_fn(|b| (0..AFFINE).map(|l| t[l][a] * gt[l][b]).sum()));
+    let w: [Vec<f64>; AFFINE] = std::array::from_fn(|k| {
+        (0..n)
+            .map(|i| (0..AFFINE).map(|l| z[l][i] * t[l][k] - 0.5 * y[l][i] * m[l][k]).sum())
+            .collect()
+    });
+    let w: [&[f64]; AFFINE] = std::array::from_fn(|k| &w[k][..]);
+    let projected =
+        |i: usize, j: usize, kij: f64| kij - (0..AFFINE).map(|k| w[k][i] * y[k][j] + y[k][i] * w[k][j]).sum::<f64>();
+    let rank = n - cols;
+    let cross = (0..cols)
+        .flat_map(|a| (cols..n).map(move |j| (a, j)))
+        .map(|(a, j)| projected(a, j, kernel[column_start(a) + j - a]))
+        .collect();
+    let system = PackedLower::from_columns(rank, |c, out| {
+        let j = c + cols;
+        let start = column_start(j);
+        let column = &kernel[start..start + n - j];
+        low_rank_column(
+            column,
+            w.map(|w| &w[j..]),
+            y.map(|y| &y[j..]),
+            w.map(|w| w[j]),
+            y.map(|y| y[j]),
+            out,
+        );
+    });
+    (system, cross)
+}
+
+/// For one column of `K` below its diagonal (`column`, rows below `j`; `y` the same rows of `Y`,
+/// `yj` row `j`): adds `column · yj_k` to each `z_k` and returns `column · y_k`.
+fn symmetric_column(column: &[f64], y: [&[f64]; AFFINE], yj: [f64; AFFINE], z: [&mut [f64]; AFFINE]) -> [f64; AFFINE] {
+    #[cfg(target_arch = "x86_64")]
+    if wide_vectors() {
+        // SAFETY: `wide_vectors` says this CPU has AVX2 and FMA.
+        return unsafe { symmetric_column_avx2(column, y, yj, z) };
+    }
+    symmetric_column_plain(column, y, yj, z)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn symmetric_column_avx2(
+    column: &[f64],
+    y: [&[f64]; AFFINE],
+    yj: [f64; AFFINE],
+    z: [&mut [f64]; AFFINE],
+) -> [f64; AFFINE] {
+    symmetric_column_plain(column, y, yj, z)
+}
+
+#[inline(always)]
+fn symmetric_column_plain(
+    column: &[f64],
+    y: [&[f64]; AFFINE],
+    yj: [f64; AFFINE],
+    z: [&mut [f64]; AFFINE],
+) -> [f64; AFFINE] {
+    let n = column.len();
+    let [y0, y1, y2] = y.map(|y| &y[..n]);
+    let [z0, z1, z2] = z;
+    let (z0, z1, z2) = (&mut z0[..n], &mut z1[..n], &mut z2[..n]);
+    let mut acc = [[0.0f64; 4]; AFFINE];
+    let quads = n / 4 * 4;
+    for (((((k4, a), b), c), (p, q)), r) in column[..quads]
+        .chunks_exact(4)
+        .zip(y0.chunks_exact(4))
+        .zip(y1.chunks_exact(4))
+        .zip(y2.chunks_exact(4))
+        .zip(z0.chunks_exact_mut(4).zip(z1.chunks_exact_mut(4)))
+        .zip(z2.chunks_exact_mut(4))
+    {
+        for lane in 0..4 {
+            let kij = k4[lane];
+            p[lane] += kij * yj[0];
+            q[lane] += kij * yj[1];
+            r[lane] += kij * yj[2];
+            acc[0][lane] += kij * a[lane];
+            acc[1][lane] += kij * b[lane];
+            acc[2][lane] += kij * c[lane];
+        }
+    }
+    let mut sums = acc.map(|a| (a[0] + a[1]) + (a[2] + a[3]));
+    for i in quads..n {
+        let kij = column[i];
+        z0[i] += kij * yj[0];
+        z1[i] += kij * yj[1];
+        z2[i] += kij * yj[2];
+        sums[0] += kij * y0[i];
+        sums[1] += kij * y1[i];
+        sums[2] += kij * y2[i];
+    }
+    sums
+}
+
+/// One column of `K − W Yᵀ − Y Wᵀ` from row `j` down (`w`, `y` those rows; `wj`, `yj` row `j`),
+/// rounded to f32 into `out`.
+fn low_rank_column(
+    column: &[f64],
+    w: [&[f64]; AFFINE],
+    y: [&[f64]; AFFINE],
+    wj: [f64; AFFINE],
+    yj: [f64; AFFINE],
+    out: &mut [f32],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if wide_vectors() {
+        // SAFETY: `wide_vectors` says this CPU has AVX2 and FMA.
+        return unsafe { low_rank_column_avx2(column, w, y, wj, yj, out) };
+    }
+    low_rank_column_plain(column, w, y, wj, yj, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn low_rank_column_avx2(
+    column: &[f64],
+    w: [&[f64]; AFFINE],
+    y: [&[f64]; AFFINE],
+    wj: [f64; AFFINE],
+    yj: [f64; AFFINE],
+    out: &mut [f32],
+) {
+    low_rank_column_plain(column, w, y, wj, yj, out)
+}
+
+#[inline(always)]
+fn low_rank_column_plain(
+    column: &[f64],
+    w: [&[f64]; AFFINE],
+    y: [&[f64]; AFFINE],
+    wj: [f64; AFFINE],
+    yj: [f64; AFFINE],
+    out: &mut [f32],
+) {
+    let n = out.len();
+    let (column, [w0, w1, w2], [y0, y1, y2]) = (&column[..n], w.map(|w| &w[..n]), y.map(|y| &y[..n]));
+    for i in 0..n {
+        let update =
+            (w0[i] * yj[0] + y0[i] * wj[0]) + (w1[i] * yj[1] + y1[i] * wj[1]) + (w2[i] * yj[2] + y2[i] * wj[2]);
+        out[i] = (column[i] - update) as f32;
+    }
+}
+
+/// `K`, n×n row-major (symmetric): the plain matrix the tests check the fit against.
+#[cfg(test)]
 fn kernel_matrix(controls: &[[f64; 2]]) -> Vec<f64> {
     let n = controls.len();
     let mut kernel = vec![0.0; n * n];
     for (i, p) in controls.iter().enumerate() {
-        for (j, q) in controls.iter().enumerate().skip(i + 1) {
-            let u = tps_kernel((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2));
-            kernel[i * n + j] = u;
-            kernel[j * n + i] = u;
+        for (j, q) in controls.iter().enumerate() {
+            kernel[i * n + j] = tps_kernel((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2));
         }
     }
     kernel
@@ -647,10 +797,15 @@ mod tests {
             let rhs = DMatrix::from_fn(n + 3, 2, |i, c| if i < n { targets[i][c] } else { 0.0 });
             let solution = m.lu().solve(&rhs).expect("the bordered system is regular");
             let c = fit.coefficients();
+            // The system is tridiagonalised in f32 (see `tridiagonal`): the non-affine
+            // coefficients agree to f32 precision of their own size.
+            let largest = (0..n)
+                .map(|i| solution[(i, 0)].abs().max(solution[(i, 1)].abs()))
+                .fold(0.0, f64::max);
             for i in 0..n {
                 for col in 0..2 {
                     assert!(
-                        (c[i][col] - solution[(i, col)]).abs() < 1e-8,
+                        (c[i][col] - solution[(i, col)]).abs() < 1e-5 * largest,
                         "n={n} c[{i}][{col}] {} vs {}",
                         c[i][col],
                         solution[(i, col)]
@@ -671,38 +826,72 @@ mod tests {
                     let p = [1.0, controls[i][0], controls[i][1]];
                     let expected = (0..3).map(|a| p[a] * solution[(n + a, col)]).sum::<f64>()
                         + (0..n).map(|j| k[i * n + j] * solution[(j, col)]).sum::<f64>();
-                    assert!((w[col] - expected).abs() < 1e-8, "n={n} warped[{i}][{col}]");
+                    assert!((w[col] - expected).abs() < 1e-7, "n={n} warped[{i}][{col}]");
                 }
             }
         }
     }
 
-    /// The blocked sweeps against the reflectors applied one at a time, `G_k = I − w_k w_kᵀ / τ_k`,
-    /// from `faer`'s packed output, with every kind of last block.
+    /// `A = Q₂ᵀ K Q₂` and `B = Q₁ᵀ K Q₂` from the compact WY update against `Qᵀ K Q` formed
+    /// with `Q` written out, including the sets too small for three reflectors.
+    #[test]
+    fn the_projected_kernel_matches_the_explicit_congruence() {
+        for n in [1, 2, 3, 4, 7, 33] {
+            let controls = points(n);
+            let (reflectors, _) = Reflectors::of(&controls);
+            let q = DMatrix::from_fn(n, n, |_, _| 0.0).map_with_location(|i, j, _| {
+                let mut e = vec![0.0; n];
+                e[j] = 1.0;
+                reflectors.apply(&mut e);
+                e[i]
+            });
+            let k = DMatrix::from_row_slice(n, n, &kernel_matrix(&controls));
+            let want = q.transpose() * k * &q;
+            let (system, cross) = projected_kernel(&controls, &reflectors);
+            let cols = n.min(AFFINE);
+            let scale = want.abs().max().max(1.0);
+            for j in cols..n {
+                for i in j..n {
+                    let got = f64::from(system.get(i - cols, j - cols));
+                    assert!(
+                        (got - want[(i, j)]).abs() < 1e-6 * scale,
+                        "n={n} A[{i}][{j}]: {got} vs {}",
+                        want[(i, j)]
+                    );
+                }
+            }
+            for a in 0..cols {
+                for j in cols..n {
+                    let got = cross[a * (n - cols) + j - cols];
+                    assert!(
+                        (got - want[(a, j)]).abs() < 1e-12 * scale,
+                        "n={n} B[{a}][{j}]: {got} vs {}",
+                        want[(a, j)]
+                    );
+                }
+            }
+        }
+    }
+
+    /// The blocked sweeps against the reflectors applied one at a time, `H_k = I − τ_k v_k v_kᵀ`,
+    /// with every kind of last block.
     #[test]
     fn blocked_sweeps_match_the_reflectors_one_by_one() {
         for r in [1, 2, 3, 5, 6, 9, 23] {
-            let a = Mat::from_fn(r, r, |i, j| {
-                1.0 / (1.0 + i.abs_diff(j) as f64) + if i == j { r as f64 } else { 0.3 }
-            });
-            let (packed, taus) = tridiagonalise(a.clone());
+            let a = |i: usize, j: usize| 1.0 / (1.0 + i.abs_diff(j) as f64) + if i == j { r as f64 } else { 0.3 };
+            let reduction = tridiagonalise(PackedLower::from_fn(r, a));
             let reflect = |k: usize, x: &mut Vec<f64>| {
-                let tau = taus[k];
-                let w: Vec<f64> = (0..r)
-                    .map(|i| match i.cmp(&(k + 1)) {
-                        std::cmp::Ordering::Less => 0.0,
-                        std::cmp::Ordering::Equal => 1.0,
-                        std::cmp::Ordering::Greater => packed[(i, k)],
-                    })
-                    .collect();
-                let s = w.iter().zip(x.iter()).map(|(w, x)| w * x).sum::<f64>() / tau;
-                x.iter_mut().zip(&w).for_each(|(x, w)| *x -= s * w);
+                let h = &reduction.reflectors[k];
+                let mut v = vec![0.0; r];
+                v[k + 1..].iter_mut().zip(&h.tail).for_each(|(v, &t)| *v = f64::from(t));
+                let s = h.tau * v.iter().zip(x.iter()).map(|(v, x)| v * x).sum::<f64>();
+                x.iter_mut().zip(&v).for_each(|(x, v)| *x -= s * v);
             };
             let start: [Vec<f64>; 2] = [
                 (0..r).map(|i| (i as f64 * 0.7).sin()).collect(),
                 (0..r).map(|i| 1.0 + (i as f64 * 1.3).cos()).collect(),
             ];
-            let tri = Tridiagonal::of(a);
+            let tri = Tridiagonal::of(PackedLower::from_fn(r, a));
             for transpose in [true, false] {
                 let mut blocked = start.clone();
                 let mut one_by_one = start.clone();
