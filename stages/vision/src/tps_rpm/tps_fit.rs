@@ -1,6 +1,6 @@
 //! The regularised TPS fit of TPS-RPM, in f64 except for the system's tridiagonal reduction (f32,
-//! see `tridiagonal`), with everything that depends only on the control points computed once per
-//! registration.
+//! see `tridiagonal`) and the sweeps that apply its reflectors (f32, see [`Tridiagonal`]), with
+//! everything that depends only on the control points computed once per registration.
 //!
 //! Chui's formulation: with the QR decomposition `P = [1 x] = [Q₁ Q₂] [R; 0]`, the non-affine
 //! coefficients are `c = Q₂ γ` with `(A + λ₁ I) γ = Q₂ᵀ y`, `A = Q₂ᵀ K Q₂` (symmetric positive
@@ -97,14 +97,17 @@ impl Reflectors {
 
 /// `A = V T Vᵀ` for the r×r system matrix: `T`'s diagonal and off-diagonal, and `V` as the
 /// Householder reflectors of the reduction (`V = H₀ H₁ ⋯ H_{r−2}`, `H_k = I − τ_k v_k v_kᵀ`,
-/// `v_k` 0 above entry k + 1 and 1 there, stored in f32 and applied in f64), regrouped so each fit
+/// `v_k` 0 above entry k + 1 and 1 there, stored in f32), regrouped so each fit
 /// applies them [`BLOCK`] at a time: `H_k ⋯ H_{k+b−1} = I − W S Wᵀ` (compact WY, `S` upper
 /// triangular). For the two right-hand sides a block is one pass over `W` for the `2b`
 /// projections, two `b × b` products and one pass for both updates. Applied one by one, each
 /// reflector's projection had to finish before its update could start and the next reflector's
 /// projection could begin, and that chain, not the arithmetic, set the pace; `faer`'s blocked
 /// application (used before the reduction was our own) spent most of its time packing the two
-/// columns. Keeping `W` in f32 as the reduction leaves it measured no faster.
+/// columns. The sweeps run in f32 on 8-lane vectors (spelled out: the compiler's f32 version was
+/// slower than its f64 one), half the multiply-adds of f64: the targets they carry come from the
+/// soft-assign's f32 sums and `V` is f32 already, so f64 arithmetic kept no digit the input had.
+/// On the schedule study's pairs the default row moved by 0.002 points of mean disagreement.
 struct Tridiagonal {
     diagonal: Vec<f64>,
     off_diagonal: Vec<f64>,
@@ -119,8 +122,8 @@ struct ReflectorBlock {
     /// The first row `W` covers, `k + 1`: every row above is 0 in every column.
     start: usize,
     /// `W` column by column, `rank − start` rows each (the leading zeros and 1 written out);
-    /// the columns past the block's own reflectors are 0.
-    columns: [Vec<f64>; BLOCK],
+    /// the columns past the block's own reflectors are 0. In f32, as the reduction stores them.
+    columns: [Vec<f32>; BLOCK],
     /// `S`, upper triangular, row-major.
     s: [[f64; BLOCK]; BLOCK],
 }
@@ -130,12 +133,10 @@ impl ReflectorBlock {
     fn of(reflectors: &[Reflector], first: usize, r: usize) -> Self {
         let start = first + 1;
         let len = r - start;
-        let columns: [Vec<f64>; BLOCK] = std::array::from_fn(|j| {
+        let columns: [Vec<f32>; BLOCK] = std::array::from_fn(|j| {
             let mut column = vec![0.0; len];
             if let Some(h) = reflectors.get(j) {
-                for (e, &t) in column[j..].iter_mut().zip(&h.tail) {
-                    *e = f64::from(t);
-                }
+                column[j..].copy_from_slice(&h.tail);
             }
             column
         });
@@ -144,7 +145,7 @@ impl ReflectorBlock {
         for (j, h) in reflectors.iter().enumerate() {
             let t = h.tau;
             s[j][j] = t;
-            let g: [f64; BLOCK] = std::array::from_fn(|i| if i < j { dot(&columns[i], &columns[j]) } else { 0.0 });
+            let g: [f64; BLOCK] = std::array::from_fn(|i| if i < j { dot_f32(&columns[i], &columns[j]) } else { 0.0 });
             for row in s.iter_mut().take(j) {
                 let sum: f64 = row.iter().zip(&g).take(j).map(|(s, g)| s * g).sum();
                 row[j] = -t * sum;
@@ -154,22 +155,25 @@ impl ReflectorBlock {
     }
 
     /// `x ← (I − W S Wᵀ) x` (`transpose`: `x ← (I − W Sᵀ Wᵀ) x`) for both columns.
-    fn apply(&self, x: &mut [Vec<f64>; 2], transpose: bool) {
+    fn apply(&self, x: &mut [Vec<f32>; 2], transpose: bool) {
         let [x0, x1] = x;
         let (x0, x1) = (&mut x0[self.start..], &mut x1[self.start..]);
         let projections = self.project(x0, x1);
-        let mixed = projections.map(|p| {
-            std::array::from_fn(|i| {
-                (0..BLOCK)
-                    .map(|j| if transpose { self.s[j][i] } else { self.s[i][j] } * p[j])
-                    .sum::<f64>()
-            })
-        });
+        let mut mixed = [[0.0f32; BLOCK]; 2];
+        for (mixed, p) in mixed.iter_mut().zip(&projections) {
+            for (i, m) in mixed.iter_mut().enumerate() {
+                let mut sum = 0.0;
+                for (j, &pj) in p.iter().enumerate() {
+                    sum += if transpose { self.s[j][i] } else { self.s[i][j] } * f64::from(pj);
+                }
+                *m = sum as f32;
+            }
+        }
         self.update([x0, x1], &mixed);
     }
 
     /// `[Wᵀ x0, Wᵀ x1]`.
-    fn project(&self, x0: &[f64], x1: &[f64]) -> [[f64; BLOCK]; 2] {
+    fn project(&self, x0: &[f32], x1: &[f32]) -> [[f32; BLOCK]; 2] {
         #[cfg(target_arch = "x86_64")]
         if wide_vectors() {
             // SAFETY: `wide_vectors` says this CPU has AVX2 and FMA.
@@ -179,86 +183,130 @@ impl ReflectorBlock {
     }
 
     /// `x_k ← x_k − W u_k` for both columns.
-    fn update(&self, x: [&mut [f64]; 2], u: &[[f64; BLOCK]; 2]) {
+    fn update(&self, x: [&mut [f32]; 2], u: &[[f32; BLOCK]; 2]) {
         #[cfg(target_arch = "x86_64")]
         if wide_vectors() {
             // SAFETY: as in `project`.
             return unsafe { update_avx2(&self.columns, x, u) };
         }
-        update(&self.columns, x, u)
+        update(self.columns.each_ref().map(|c| &c[..]), x, u)
     }
 }
 
-/// Whether the sweeps may run on 4-lane f64 vectors (AVX2 and FMA, detected once at run time).
+/// Whether the sweeps and the projected kernel may run on AVX2 and FMA (detected once at run time).
 #[cfg(target_arch = "x86_64")]
 fn wide_vectors() -> bool {
     static WIDE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
     *WIDE.get_or_init(|| std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma"))
 }
 
-/// [`project`] compiled for AVX2 and FMA.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn project_avx2(columns: &[Vec<f64>; BLOCK], x0: &[f64], x1: &[f64]) -> [[f64; BLOCK]; 2] {
-    project(columns, x0, x1)
-}
-
-/// [`update`] compiled for AVX2 and FMA.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn update_avx2(columns: &[Vec<f64>; BLOCK], x: [&mut [f64]; 2], u: &[[f64; BLOCK]; 2]) {
-    update(columns, x, u)
-}
-
-/// `[Wᵀ x0, Wᵀ x1]` for the columns of `W` in one pass over them, each of the eight sums kept
-/// apart in four lanes so they pipeline (and vectorise: the same code is compiled for the baseline
-/// CPU and, in `project_avx2`, for AVX2).
-#[inline(always)]
-fn project(columns: &[Vec<f64>; BLOCK], x0: &[f64], x1: &[f64]) -> [[f64; BLOCK]; 2] {
-    let [w0, w1, w2, w3] = columns;
-    let n = x0.len().min(x1.len()).min(w0.len());
-    let (x0, x1, w0, w1, w2, w3) = (&x0[..n], &x1[..n], &w0[..n], &w1[..n], &w2[..n], &w3[..n]);
-    let mut acc = [[[0.0f64; 4]; BLOCK]; 2];
-    let quads = n / 4 * 4;
-    for (((((p, q), a), b), c), d) in x0[..quads]
-        .chunks_exact(4)
-        .zip(x1[..quads].chunks_exact(4))
-        .zip(w0[..quads].chunks_exact(4))
-        .zip(w1[..quads].chunks_exact(4))
-        .zip(w2[..quads].chunks_exact(4))
-        .zip(w3[..quads].chunks_exact(4))
-    {
-        for lane in 0..4 {
-            for (acc, x) in acc.iter_mut().zip([p[lane], q[lane]]) {
-                acc[0][lane] += a[lane] * x;
-                acc[1][lane] += b[lane] * x;
-                acc[2][lane] += c[lane] * x;
-                acc[3][lane] += d[lane] * x;
-            }
-        }
-    }
-    let mut out = acc.map(|acc| acc.map(|a| (a[0] + a[1]) + (a[2] + a[3])));
+/// `[Wᵀ x0, Wᵀ x1]` for the columns of `W` in one pass over them, plainly (any CPU).
+fn project(columns: &[Vec<f32>; BLOCK], x0: &[f32], x1: &[f32]) -> [[f32; BLOCK]; 2] {
+    let mut out = [[0.0f32; BLOCK]; 2];
     for (out, x) in out.iter_mut().zip([x0, x1]) {
         for (sum, column) in out.iter_mut().zip(columns) {
-            *sum += column[quads..n]
-                .iter()
-                .zip(&x[quads..])
-                .map(|(w, x)| w * x)
-                .sum::<f64>();
+            *sum = column.iter().zip(x).map(|(w, x)| w * x).sum();
         }
     }
     out
 }
 
-/// `x_k ← x_k − W u_k` for both columns in one pass over `W` (compiled as [`project`] is).
-#[inline(always)]
-fn update(columns: &[Vec<f64>; BLOCK], x: [&mut [f64]; 2], u: &[[f64; BLOCK]; 2]) {
+/// `x_k ← x_k − W u_k` for both columns in one pass over `W`, plainly (any CPU).
+fn update(columns: [&[f32]; BLOCK], x: [&mut [f32]; 2], u: &[[f32; BLOCK]; 2]) {
     let [w0, w1, w2, w3] = columns;
     let [x0, x1] = x;
     let [u0, u1] = u;
     for (((((e0, e1), a), b), c), d) in x0.iter_mut().zip(x1.iter_mut()).zip(w0).zip(w1).zip(w2).zip(w3) {
         *e0 -= (a * u0[0] + b * u0[1]) + (c * u0[2] + d * u0[3]);
         *e1 -= (a * u1[0] + b * u1[1]) + (c * u1[2] + d * u1[3]);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+use avx2::{project_avx2, update_avx2};
+
+/// The sweeps' block loops on 8-lane f32 vectors; the last partial vector is masked.
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use super::BLOCK;
+    use std::arch::x86_64::*;
+
+    const W: usize = 8;
+
+    /// Lanes `0..len` of eight set (all where `len >= 8`).
+    #[target_feature(enable = "avx2,fma")]
+    fn mask(len: usize) -> __m256i {
+        let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+        _mm256_cmpgt_epi32(_mm256_set1_epi32(len.min(W) as i32), lanes)
+    }
+
+    /// [`super::project`]: the eight sums kept in eight accumulators, so they pipeline.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn project_avx2(columns: &[Vec<f32>; BLOCK], x0: &[f32], x1: &[f32]) -> [[f32; BLOCK]; 2] {
+        let n = x0
+            .len()
+            .min(x1.len())
+            .min(columns.iter().map(Vec::len).min().unwrap_or(0));
+        let pw = columns.each_ref().map(|c| c.as_ptr());
+        let (p0, p1) = (x0.as_ptr(), x1.as_ptr());
+        let mut acc = [[_mm256_setzero_ps(); BLOCK]; 2];
+        let mut j = 0;
+        // SAFETY: full loads cover lanes j..j + W with j + W <= n, inside every slice; the last,
+        // partial one is masked to lanes below n.
+        unsafe {
+            while j < n {
+                let m = mask(n - j);
+                let (a, b) = (_mm256_maskload_ps(p0.add(j), m), _mm256_maskload_ps(p1.add(j), m));
+                for (c, &p) in pw.iter().enumerate() {
+                    let w = _mm256_maskload_ps(p.add(j), m);
+                    acc[0][c] = _mm256_fmadd_ps(w, a, acc[0][c]);
+                    acc[1][c] = _mm256_fmadd_ps(w, b, acc[1][c]);
+                }
+                j += W;
+            }
+        }
+        // Eight sums side by side: pairwise horizontal adds, then the two 128-bit halves.
+        let [a, b] = acc;
+        let low = _mm256_hadd_ps(_mm256_hadd_ps(a[0], a[1]), _mm256_hadd_ps(a[2], a[3]));
+        let high = _mm256_hadd_ps(_mm256_hadd_ps(b[0], b[1]), _mm256_hadd_ps(b[2], b[3]));
+        let sums = _mm256_add_ps(
+            _mm256_permute2f128_ps::<0x20>(low, high),
+            _mm256_permute2f128_ps::<0x31>(low, high),
+        );
+        let mut out = [0.0f32; 2 * BLOCK];
+        // SAFETY: `out` holds eight f32.
+        unsafe { _mm256_storeu_ps(out.as_mut_ptr(), sums) };
+        [[out[0], out[1], out[2], out[3]], [out[4], out[5], out[6], out[7]]]
+    }
+
+    /// [`super::update`] on 8-lane vectors.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn update_avx2(columns: &[Vec<f32>; BLOCK], x: [&mut [f32]; 2], u: &[[f32; BLOCK]; 2]) {
+        let [x0, x1] = x;
+        let n = x0
+            .len()
+            .min(x1.len())
+            .min(columns.iter().map(Vec::len).min().unwrap_or(0));
+        let pw = columns.each_ref().map(|c| c.as_ptr());
+        let (p0, p1) = (x0.as_mut_ptr(), x1.as_mut_ptr());
+        let uv = u.map(|u| u.map(|e| _mm256_set1_ps(e)));
+        let mut j = 0;
+        // SAFETY: every access covers lanes j..j + W with j + W <= n, inside every slice.
+        // (Masked stores are slow on some CPUs, so the tail is plain.)
+        unsafe {
+            while j + W <= n {
+                let (mut a, mut b) = (_mm256_loadu_ps(p0.add(j)), _mm256_loadu_ps(p1.add(j)));
+                for (c, &p) in pw.iter().enumerate() {
+                    let w = _mm256_loadu_ps(p.add(j));
+                    a = _mm256_fnmadd_ps(w, uv[0][c], a);
+                    b = _mm256_fnmadd_ps(w, uv[1][c], b);
+                }
+                _mm256_storeu_ps(p0.add(j), a);
+                _mm256_storeu_ps(p1.add(j), b);
+                j += W;
+            }
+        }
+        super::update(columns.each_ref().map(|c| &c[j..n]), [&mut x0[j..n], &mut x1[j..n]], u);
     }
 }
 
@@ -286,12 +334,12 @@ impl Tridiagonal {
     }
 
     /// `x ← Vᵀ x`, both columns of length r: the blocks first to last, each transposed.
-    fn apply_transpose(&self, x: &mut [Vec<f64>; 2]) {
+    fn apply_transpose(&self, x: &mut [Vec<f32>; 2]) {
         self.blocks.iter().for_each(|b| b.apply(x, true));
     }
 
     /// `x ← V x`, both columns of length r: the blocks last to first.
-    fn apply(&self, x: &mut [Vec<f64>; 2]) {
+    fn apply(&self, x: &mut [Vec<f32>; 2]) {
         self.blocks.iter().rev().for_each(|b| b.apply(x, false));
     }
 }
@@ -310,6 +358,11 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
         }
     }
     (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+}
+
+/// [`dot`] of two f32 vectors, in f64.
+fn dot_f32(a: &[f32], b: &[f32]) -> f64 {
+    a.iter().zip(b).map(|(&x, &y)| f64::from(x) * f64::from(y)).sum()
 }
 
 /// The LDLᵀ factorisation of the symmetric tridiagonal `T + λ I`: pivots and multipliers.
@@ -378,6 +431,8 @@ pub(super) struct TpsFit {
     factor: TridiagonalFactor,
     /// `γ`: r per coordinate (0 while the fit is affine only).
     gamma: [Vec<f64>; 2],
+    /// `γ` in f32 while the sweeps apply `V`.
+    sweep: [Vec<f32>; 2],
     /// The targets `y`, then `Qᵀ y`: n per coordinate.
     targets: [Vec<f64>; 2],
     /// `K c`: n per coordinate.
@@ -411,6 +466,7 @@ impl TpsFit {
             tridiagonal,
             factor: TridiagonalFactor::new(rank),
             gamma: [vec![0.0; rank], vec![0.0; rank]],
+            sweep: [vec![0.0; rank], vec![0.0; rank]],
             targets: [vec![0.0; n], vec![0.0; n]],
             kc: [vec![0.0; n], vec![0.0; n]],
             d: [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]],
@@ -493,14 +549,20 @@ impl TpsFit {
             }
             return;
         }
-        for k in 0..2 {
-            self.gamma[k].copy_from_slice(&self.targets[k][cols..]);
+        // The sweeps run in f32: `V` is f32 already, and the targets come from f32 sums.
+        for (sweep, targets) in self.sweep.iter_mut().zip(&self.targets) {
+            sweep.iter_mut().zip(&targets[cols..]).for_each(|(s, &t)| *s = t as f32);
         }
-        self.tridiagonal.apply_transpose(&mut self.gamma);
-        for column in &mut self.gamma {
-            self.factor.solve(column);
+        self.tridiagonal.apply_transpose(&mut self.sweep);
+        for (sweep, gamma) in self.sweep.iter_mut().zip(&mut self.gamma) {
+            gamma.iter_mut().zip(sweep.iter()).for_each(|(g, &s)| *g = f64::from(s));
+            self.factor.solve(gamma);
+            sweep.iter_mut().zip(gamma.iter()).for_each(|(s, &g)| *s = g as f32);
         }
-        self.tridiagonal.apply(&mut self.gamma);
+        self.tridiagonal.apply(&mut self.sweep);
+        for (sweep, gamma) in self.sweep.iter().zip(&mut self.gamma) {
+            gamma.iter_mut().zip(sweep).for_each(|(g, &s)| *g = f64::from(s));
+        }
         let lambda = self.factor.bending;
         for k in 0..2 {
             let (kc, gamma, projected) = (&mut self.kc[k], &self.gamma[k], &self.targets[k][cols..]);
@@ -877,7 +939,7 @@ mod tests {
     /// with every kind of last block.
     #[test]
     fn blocked_sweeps_match_the_reflectors_one_by_one() {
-        for r in [1, 2, 3, 5, 6, 9, 23] {
+        for r in [1, 2, 3, 5, 6, 9, 23, 42] {
             let a = |i: usize, j: usize| 1.0 / (1.0 + i.abs_diff(j) as f64) + if i == j { r as f64 } else { 0.3 };
             let reduction = tridiagonalise(PackedLower::from_fn(r, a));
             let reflect = |k: usize, x: &mut Vec<f64>| {
@@ -887,14 +949,16 @@ mod tests {
                 let s = h.tau * v.iter().zip(x.iter()).map(|(v, x)| v * x).sum::<f64>();
                 x.iter_mut().zip(&v).for_each(|(x, v)| *x -= s * v);
             };
-            let start: [Vec<f64>; 2] = [
-                (0..r).map(|i| (i as f64 * 0.7).sin()).collect(),
-                (0..r).map(|i| 1.0 + (i as f64 * 1.3).cos()).collect(),
+            let start: [Vec<f32>; 2] = [
+                (0..r).map(|i| (i as f32 * 0.7).sin()).collect(),
+                (0..r).map(|i| 1.0 + (i as f32 * 1.3).cos()).collect(),
             ];
             let tri = Tridiagonal::of(PackedLower::from_fn(r, a));
             for transpose in [true, false] {
                 let mut blocked = start.clone();
-                let mut one_by_one = start.clone();
+                let mut one_by_one = start
+                    .clone()
+                    .map(|x| x.into_iter().map(f64::from).collect::<Vec<f64>>());
                 if transpose {
                     tri.apply_transpose(&mut blocked);
                     for x in &mut one_by_one {
@@ -906,27 +970,34 @@ mod tests {
                         (0..r.saturating_sub(1)).rev().for_each(|k| reflect(k, x));
                     }
                 }
+                // The sweeps run in f32 (entries are O(1)).
                 for (b, o) in blocked.iter().flatten().zip(one_by_one.iter().flatten()) {
-                    assert!((b - o).abs() < 1e-12, "r={r} transpose={transpose}: {b} vs {o}");
+                    assert!(
+                        (f64::from(*b) - o).abs() < 2e-5,
+                        "r={r} transpose={transpose}: {b} vs {o}"
+                    );
                 }
             }
             // The baseline build of the block loops agrees with the AVX2 one the sweeps above ran.
             #[cfg(target_arch = "x86_64")]
             if wide_vectors() {
+                let close = |a: f32, b: f32| (a - b).abs() < 1e-5 * (1.0 + a.abs());
                 for block in &tri.blocks {
                     let (x0, x1) = (&start[0][block.start..], &start[1][block.start..]);
                     // SAFETY: `wide_vectors` says this CPU has AVX2 and FMA.
                     let wide = unsafe { project_avx2(&block.columns, x0, x1) };
                     let plain = project(&block.columns, x0, x1);
                     for (a, b) in plain.iter().flatten().zip(wide.iter().flatten()) {
-                        assert!((a - b).abs() < 1e-12, "r={r}: projection {a} vs {b}");
+                        assert!(close(*a, *b), "r={r}: projection {a} vs {b}");
                     }
                     let (mut p0, mut p1, mut v0, mut v1) = (x0.to_vec(), x1.to_vec(), x0.to_vec(), x1.to_vec());
                     let u = [[0.3, -1.1, 0.7, 2.0], [-0.4, 0.2, 1.5, -0.9]];
-                    update(&block.columns, [&mut p0, &mut p1], &u);
+                    update(block.columns.each_ref().map(|c| &c[..]), [&mut p0, &mut p1], &u);
                     // SAFETY: as above.
                     unsafe { update_avx2(&block.columns, [&mut v0, &mut v1], &u) };
-                    assert_eq!((p0, p1), (v0, v1), "r={r}: update");
+                    for (a, b) in p0.iter().chain(&p1).zip(v0.iter().chain(&v1)) {
+                        assert!(close(*a, *b), "r={r}: update {a} vs {b}");
+                    }
                 }
             }
         }
