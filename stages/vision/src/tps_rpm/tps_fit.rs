@@ -404,16 +404,24 @@ impl TridiagonalFactor {
         }
     }
 
-    /// `x ← (T + λ I)⁻¹ x` for one column.
-    fn solve(&self, x: &mut [f64]) {
-        for i in 1..x.len() {
-            x[i] -= self.multipliers[i - 1] * x[i - 1];
+    /// `x ← (T + λ I)⁻¹ x` for two columns at once: the substitutions are chains of dependent
+    /// multiply-adds, and two independent chains in one loop take the time of one.
+    fn solve_both(&self, x: &mut [f64], y: &mut [f64]) {
+        let n = x.len().min(y.len()).min(self.pivots.len());
+        let (x, y) = (&mut x[..n], &mut y[..n]);
+        for i in 1..n {
+            let m = self.multipliers[i - 1];
+            x[i] -= m * x[i - 1];
+            y[i] -= m * y[i - 1];
         }
-        for (xi, p) in x.iter_mut().zip(&self.pivots) {
+        for ((xi, yi), p) in x.iter_mut().zip(y.iter_mut()).zip(&self.pivots) {
             *xi /= p;
+            *yi /= p;
         }
-        for i in (0..x.len().saturating_sub(1)).rev() {
-            x[i] -= self.multipliers[i] * x[i + 1];
+        for i in (0..n.saturating_sub(1)).rev() {
+            let m = self.multipliers[i];
+            x[i] -= m * x[i + 1];
+            y[i] -= m * y[i + 1];
         }
     }
 }
@@ -554,10 +562,13 @@ impl TpsFit {
             sweep.iter_mut().zip(&targets[cols..]).for_each(|(s, &t)| *s = t as f32);
         }
         self.tridiagonal.apply_transpose(&mut self.sweep);
-        for (sweep, gamma) in self.sweep.iter_mut().zip(&mut self.gamma) {
-            gamma.iter_mut().zip(sweep.iter()).for_each(|(g, &s)| *g = f64::from(s));
-            self.factor.solve(gamma);
-            sweep.iter_mut().zip(gamma.iter()).for_each(|(s, &g)| *s = g as f32);
+        for (sweep, gamma) in self.sweep.iter().zip(&mut self.gamma) {
+            gamma.iter_mut().zip(sweep).for_each(|(g, &s)| *g = f64::from(s));
+        }
+        let [g0, g1] = &mut self.gamma;
+        self.factor.solve_both(g0, g1);
+        for (sweep, gamma) in self.sweep.iter_mut().zip(&self.gamma) {
+            sweep.iter_mut().zip(gamma).for_each(|(s, &g)| *s = g as f32);
         }
         self.tridiagonal.apply(&mut self.sweep);
         for (sweep, gamma) in self.sweep.iter().zip(&mut self.gamma) {
