@@ -169,12 +169,12 @@ pub const T_FINAL: f64 = 0.0005;
 /// the margin the previous default had, now with Anderson over 3 steps (a memory of 2 iterates 16%
 /// more; 5 saves 4% of the iterations and no time).
 ///
-/// Session 21 moved the fit's tridiagonal reduction and its reflector sweeps to f32 (see
-/// `tridiagonal` and `tps_fit`) and re-ran the study: the default row came out 5.02% / 1.26% /
-/// 0.413% / −0.09% with 221 iterations (against 0.415% and 222 above), every other row with the
-/// 1e-2 tolerance within 0.013 points of its mean, and the fast path still agrees with the plain
-/// f64 equations to 0.000%. (The 3e-2 row moved most, to 0.814% mean and 1.69% p90: Anderson
-/// follows rounding, as above.)
+/// Session 21 moved the fit's tridiagonal reduction, its reflector sweeps and the kernel's
+/// logarithms to f32 (see `tridiagonal` and `tps_fit`) and re-ran the study: the default row came
+/// out 5.02% / 1.26% / 0.415% / −0.09% with 221 iterations (222 above), the rows without Anderson
+/// exactly as above, every Anderson row within 0.011 points of its mean (the most: memory 2,
+/// 0.432% → 0.422%, and the 3e-2 tolerance, 0.782% → 0.771%), and the fast path still agrees with
+/// the plain f64 equations to 0.000%.
 pub const TEMPERATURES: usize = 15;
 /// Soft-assign / TPS-fit alternations per temperature of the default schedule.
 pub const ITERS_PER_T: usize = 2;

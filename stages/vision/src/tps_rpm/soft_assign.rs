@@ -360,6 +360,16 @@ impl Isa {
     }
 }
 
+/// `out_j = ln x_j` for positive normal `x_j` (within 2 ulp, clamped to ±80; 0 and subnormals give
+/// −80), on the CPU's fastest path: the TPS kernel's logarithms.
+pub(super) fn ln_clamped(x: &[f32], out: &mut [f32]) {
+    match Isa::detect() {
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2Fma(k) => k.potentials(x, out),
+        Isa::Portable => Portable.potentials(x, out),
+    }
+}
+
 /// `e^x` of every value in place, for values at most 0 (the soft-assign's exponential, below 2·10⁻⁷
 /// relative error; values under −87 and NaN give 0), on the CPU's fastest path.
 pub(super) fn exp_non_positive_in_place(values: &mut [f32]) {

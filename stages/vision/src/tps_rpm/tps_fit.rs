@@ -23,6 +23,7 @@
 
 use nalgebra::Matrix3;
 
+use super::soft_assign::ln_clamped;
 use super::tridiagonal::{PackedLower, Reduction, Reflector, tridiagonalise};
 
 /// The TPS kernel `U(r) = r² log r`, written with `r²` (`U = ½ r² log r²`), 0 at `r = 0`.
@@ -607,16 +608,29 @@ impl TpsFit {
     }
 }
 
-/// `K`'s lower triangle column by column (column j holds rows j..n), `K_ij = U(|x_i − x_j|)`.
+/// `K`'s lower triangle column by column (column j holds rows j..n), `K_ij = U(|x_i − x_j|)`, with
+/// the logarithms vectorised in f32: the system `A` is reduced in f32 anyway, and scalar f64 `ln`
+/// was 2–3 % of a registration.
 fn kernel_lower(controls: &[[f64; 2]]) -> Vec<f64> {
     let n = controls.len();
     let mut kernel = Vec::with_capacity(n * (n + 1) / 2);
+    let (mut r2, mut logs) = (vec![0.0f32; n], vec![0.0f32; n]);
     for (j, q) in controls.iter().enumerate() {
+        let rows = n - j;
+        let start = kernel.len();
         kernel.extend(
             controls[j..]
                 .iter()
-                .map(|p| tps_kernel((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2))),
+                .map(|p| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)),
         );
+        for (r, &d) in r2.iter_mut().zip(&kernel[start..]) {
+            *r = d as f32;
+        }
+        ln_clamped(&r2[..rows], &mut logs[..rows]);
+        // U = ½ r² ln r², 0 at r = 0 (where the clamped logarithm is finite).
+        for (u, &l) in kernel[start..].iter_mut().zip(&logs[..rows]) {
+            *u = if *u > 0.0 { 0.5 * *u * f64::from(l) } else { 0.0 };
+        }
     }
     kernel
 }
@@ -905,6 +919,33 @@ mod tests {
         }
     }
 
+    /// The kernel's vectorised f32 logarithms against `tps_kernel` in f64, coincident points
+    /// included.
+    #[test]
+    fn the_kernel_matches_the_plain_one_to_f32_precision() {
+        let mut controls = points(37);
+        controls.push(controls[5]);
+        let n = controls.len();
+        let lower = kernel_lower(&controls);
+        let mut offset = 0;
+        for j in 0..n {
+            for i in j..n {
+                let (p, q) = (controls[i], controls[j]);
+                let r2 = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2);
+                let want = tps_kernel(r2);
+                let got = lower[offset + i - j];
+                // f32 rounding of r² and of its logarithm, scaled by ½ r².
+                assert!(
+                    (got - want).abs() <= 1e-6 * want.abs() + 1e-7 * r2,
+                    "K[{i}][{j}]: {got} vs {want}"
+                );
+            }
+            offset += n - j;
+        }
+        let column_5 = 5 * n - 10;
+        assert_eq!(lower[column_5 + (n - 1 - 5)], 0.0, "coincident points");
+    }
+
     /// `A = Q₂ᵀ K Q₂` and `B = Q₁ᵀ K Q₂` from the compact WY update against `Qᵀ K Q` formed
     /// with `Q` written out, including the sets too small for three reflectors.
     #[test]
@@ -918,7 +959,10 @@ mod tests {
                 reflectors.apply(&mut e);
                 e[i]
             });
-            let k = DMatrix::from_row_slice(n, n, &kernel_matrix(&controls));
+            // The kernel as `kernel_lower` computes it (f32 logarithms, checked on its own below).
+            let lower = kernel_lower(&controls);
+            let start = |j: usize| j * n - j * j.saturating_sub(1) / 2;
+            let k = DMatrix::from_fn(n, n, |i, j| lower[start(i.min(j)) + i.abs_diff(j)]);
             let want = q.transpose() * k * &q;
             let (system, cross) = projected_kernel(&controls, &reflectors);
             let cols = n.min(AFFINE);
