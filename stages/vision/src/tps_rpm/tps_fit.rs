@@ -108,7 +108,7 @@ impl Reflectors {
 /// columns. The sweeps run in f32 on 8-lane vectors (spelled out: the compiler's f32 version was
 /// slower than its f64 one), half the multiply-adds of f64: the targets they carry come from the
 /// soft-assign's f32 sums and `V` is f32 already, so f64 arithmetic kept no digit the input had.
-/// On the schedule study's pairs the default row moved by 0.002 points of mean disagreement.
+/// On the schedule study's pairs the default row's mean disagreement moved by 0.002 points.
 struct Tridiagonal {
     diagonal: Vec<f64>,
     off_diagonal: Vec<f64>,
@@ -118,7 +118,7 @@ struct Tridiagonal {
 /// Reflectors per block of [`Tridiagonal`].
 const BLOCK: usize = 4;
 
-/// Up to [`BLOCK`] consecutive reflectors `G_k ⋯ G_{k+b−1} = I − W S Wᵀ`.
+/// Up to [`BLOCK`] consecutive reflectors `H_k ⋯ H_{k+b−1} = I − W S Wᵀ`.
 struct ReflectorBlock {
     /// The first row `W` covers, `k + 1`: every row above is 0 in every column.
     start: usize,
@@ -646,23 +646,59 @@ fn projected_kernel(controls: &[[f64; 2]], reflectors: &Reflectors) -> (PackedLo
     let n = controls.len();
     let cols = reflectors.taus.len();
     let kernel = kernel_lower(controls);
-    let column_start = |j: usize| j * n - j * j.saturating_sub(1) / 2;
     let zero = vec![0.0; n];
     let y: [&[f64]; AFFINE] = std::array::from_fn(|k| reflectors.vectors.get(k).map_or(&zero[..], |v| &v[..]));
-    // T's forward recurrence: T_kk = τ_k, T[..k, k] = −τ_k T[..k, ..k] Yᵀ[..k] y_k.
+    let t = wy_triangle(y, &reflectors.taus);
+    let z = kernel_times(&kernel, y);
+    let w = low_rank_factor(&z, y, &t);
+    let w: [&[f64]; AFFINE] = std::array::from_fn(|k| &w[k][..]);
+    let projected =
+        |i: usize, j: usize, kij: f64| kij - (0..AFFINE).map(|k| w[k][i] * y[k][j] + y[k][i] * w[k][j]).sum::<f64>();
+    let cross = (0..cols)
+        .flat_map(|a| (cols..n).map(move |j| (a, j)))
+        .map(|(a, j)| projected(a, j, kernel[lower_start(n, a) + j - a]))
+        .collect();
+    let system = PackedLower::from_columns(n - cols, |c, out| {
+        let j = c + cols;
+        let column = &kernel[lower_start(n, j)..lower_start(n, j + 1)];
+        low_rank_column(
+            column,
+            w.map(|w| &w[j..]),
+            y.map(|y| &y[j..]),
+            w.map(|w| w[j]),
+            y.map(|y| y[j]),
+            out,
+        );
+    });
+    (system, cross)
+}
+
+/// Where column j starts in an unpadded lower triangle of n rows stored column by column
+/// ([`kernel_lower`]'s layout).
+fn lower_start(n: usize, j: usize) -> usize {
+    j * n - j * j.saturating_sub(1) / 2
+}
+
+/// `T` of the compact WY form `H₀ H₁ H₂ = I − Y T Yᵀ` (upper triangular), by the forward
+/// recurrence `T_kk = τ_k`, `T[..k, k] = −τ_k T[..k, ..k] Yᵀ[..k] y_k`.
+fn wy_triangle(y: [&[f64]; AFFINE], taus: &[f64]) -> [[f64; AFFINE]; AFFINE] {
     let mut t = [[0.0; AFFINE]; AFFINE];
-    for k in 0..cols {
-        let tau = reflectors.taus[k];
+    for (k, &tau) in taus.iter().enumerate().take(AFFINE) {
         t[k][k] = tau;
         let g: [f64; AFFINE] = std::array::from_fn(|i| if i < k { dot(y[i], y[k]) } else { 0.0 });
         for row in t.iter_mut().take(k) {
             row[k] = -tau * row.iter().zip(&g).take(k).map(|(t, g)| t * g).sum::<f64>();
         }
     }
+    t
+}
+
+/// `Z = K Y` from `K`'s lower triangle ([`kernel_lower`]), in one pass over it.
+fn kernel_times(kernel: &[f64], y: [&[f64]; AFFINE]) -> [Vec<f64>; AFFINE] {
+    let n = y[0].len();
     let mut z: [Vec<f64>; AFFINE] = std::array::from_fn(|_| vec![0.0; n]);
     for j in 0..n {
-        let start = column_start(j);
-        let column = &kernel[start..start + n - j];
+        let column = &kernel[lower_start(n, j)..lower_start(n, j + 1)];
         let yj = y.map(|y| y[j]);
         let [z0, z1, z2] = &mut z;
         let (z0, z1, z2) = (&mut z0[j..], &mut z1[j..], &mut z2[j..]);
@@ -676,40 +712,24 @@ fn projected_kernel(controls: &[[f64; 2]], reflectors: &Reflectors) -> (PackedLo
             zk[0] += below[k] + column[0] * yj[k];
         }
     }
-    // M = Tᵀ (Yᵀ Z) T, symmetric (Yᵀ Z = Yᵀ K Y).
+    z
+}
+
+/// `W = Z T − ½ Y M` with `M = Tᵀ (Yᵀ Z) T` (symmetric: `Yᵀ Z = Yᵀ K Y`), so that
+/// `Qᵀ K Q = K − W Yᵀ − Y Wᵀ`.
+fn low_rank_factor(z: &[Vec<f64>; AFFINE], y: [&[f64]; AFFINE], t: &[[f64; AFFINE]; AFFINE]) -> [Vec<f64>; AFFINE] {
+    let n = y[0].len();
     let yz: [[f64; AFFINE]; AFFINE] = std::array::from_fn(|a| std::array::from_fn(|b| dot(y[a], &z[b])));
     let gram: [[f64; AFFINE]; AFFINE] = std::array::from_fn(|a| std::array::from_fn(|b| 0.5 * (yz[a][b] + yz[b][a])));
     let gt: [[f64; AFFINE]; AFFINE] =
         std::array::from_fn(|a| std::array::from_fn(|b| (0..AFFINE).map(|l| gram[a][l] * t[l][b]).sum()));
     let m: [[f64; AFFINE]; AFFINE] =
         std::array::from_fn(|a| std::array::from_fn(|b| (0..AFFINE).map(|l| t[l][a] * gt[l][b]).sum()));
-    let w: [Vec<f64>; AFFINE] = std::array::from_fn(|k| {
+    std::array::from_fn(|k| {
         (0..n)
             .map(|i| (0..AFFINE).map(|l| z[l][i] * t[l][k] - 0.5 * y[l][i] * m[l][k]).sum())
             .collect()
-    });
-    let w: [&[f64]; AFFINE] = std::array::from_fn(|k| &w[k][..]);
-    let projected =
-        |i: usize, j: usize, kij: f64| kij - (0..AFFINE).map(|k| w[k][i] * y[k][j] + y[k][i] * w[k][j]).sum::<f64>();
-    let rank = n - cols;
-    let cross = (0..cols)
-        .flat_map(|a| (cols..n).map(move |j| (a, j)))
-        .map(|(a, j)| projected(a, j, kernel[column_start(a) + j - a]))
-        .collect();
-    let system = PackedLower::from_columns(rank, |c, out| {
-        let j = c + cols;
-        let start = column_start(j);
-        let column = &kernel[start..start + n - j];
-        low_rank_column(
-            column,
-            w.map(|w| &w[j..]),
-            y.map(|y| &y[j..]),
-            w.map(|w| w[j]),
-            y.map(|y| y[j]),
-            out,
-        );
-    });
-    (system, cross)
+    })
 }
 
 /// For one column of `K` below its diagonal (`column`, rows below `j`; `y` the same rows of `Y`,
@@ -927,8 +947,8 @@ mod tests {
         controls.push(controls[5]);
         let n = controls.len();
         let lower = kernel_lower(&controls);
-        let mut offset = 0;
         for j in 0..n {
+            let offset = lower_start(n, j);
             for i in j..n {
                 let (p, q) = (controls[i], controls[j]);
                 let r2 = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2);
@@ -940,10 +960,8 @@ mod tests {
                     "K[{i}][{j}]: {got} vs {want}"
                 );
             }
-            offset += n - j;
         }
-        let column_5 = 5 * n - 10;
-        assert_eq!(lower[column_5 + (n - 1 - 5)], 0.0, "coincident points");
+        assert_eq!(lower[lower_start(n, 5) + (n - 1 - 5)], 0.0, "coincident points");
     }
 
     /// `A = Q₂ᵀ K Q₂` and `B = Q₁ᵀ K Q₂` from the compact WY update against `Qᵀ K Q` formed
@@ -961,8 +979,7 @@ mod tests {
             });
             // The kernel as `kernel_lower` computes it (f32 logarithms, checked on its own below).
             let lower = kernel_lower(&controls);
-            let start = |j: usize| j * n - j * j.saturating_sub(1) / 2;
-            let k = DMatrix::from_fn(n, n, |i, j| lower[start(i.min(j)) + i.abs_diff(j)]);
+            let k = DMatrix::from_fn(n, n, |i, j| lower[lower_start(n, i.min(j)) + i.abs_diff(j)]);
             let want = q.transpose() * k * &q;
             let (system, cross) = projected_kernel(&controls, &reflectors);
             let cols = n.min(AFFINE);
