@@ -661,14 +661,13 @@ fn projected_kernel(controls: &[[f64; 2]], reflectors: &Reflectors) -> (PackedLo
     let system = PackedLower::from_columns(n - cols, |c, out| {
         let j = c + cols;
         let column = &kernel[lower_start(n, j)..lower_start(n, j + 1)];
-        low_rank_column(
-            column,
-            w.map(|w| &w[j..]),
-            y.map(|y| &y[j..]),
-            w.map(|w| w[j]),
-            y.map(|y| y[j]),
-            out,
-        );
+        let update = ColumnUpdate {
+            w: w.map(|w| &w[j..]),
+            y: y.map(|y| &y[j..]),
+            wj: w.map(|w| w[j]),
+            yj: y.map(|y| y[j]),
+        };
+        low_rank_column(column, update, out);
     });
     (system, cross)
 }
@@ -798,46 +797,35 @@ fn symmetric_column_plain(
     sums
 }
 
-/// One column of `K − W Yᵀ − Y Wᵀ` from row `j` down (`w`, `y` those rows; `wj`, `yj` row `j`),
-/// rounded to f32 into `out`.
-fn low_rank_column(
-    column: &[f64],
-    w: [&[f64]; AFFINE],
-    y: [&[f64]; AFFINE],
+/// The rank-6 update of one column `j` of `K`, from row `j` down: `w` and `y` those rows of `W`
+/// and `Y`, `wj` and `yj` row `j`.
+#[derive(Clone, Copy)]
+struct ColumnUpdate<'a> {
+    w: [&'a [f64]; AFFINE],
+    y: [&'a [f64]; AFFINE],
     wj: [f64; AFFINE],
     yj: [f64; AFFINE],
-    out: &mut [f32],
-) {
+}
+
+/// One column of `K − W Yᵀ − Y Wᵀ`, rounded to f32 into `out`.
+fn low_rank_column(column: &[f64], update: ColumnUpdate<'_>, out: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     if wide_vectors() {
         // SAFETY: `wide_vectors` says this CPU has AVX2 and FMA.
-        return unsafe { low_rank_column_avx2(column, w, y, wj, yj, out) };
+        return unsafe { low_rank_column_avx2(column, update, out) };
     }
-    low_rank_column_plain(column, w, y, wj, yj, out)
+    low_rank_column_plain(column, update, out)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-fn low_rank_column_avx2(
-    column: &[f64],
-    w: [&[f64]; AFFINE],
-    y: [&[f64]; AFFINE],
-    wj: [f64; AFFINE],
-    yj: [f64; AFFINE],
-    out: &mut [f32],
-) {
-    low_rank_column_plain(column, w, y, wj, yj, out)
+fn low_rank_column_avx2(column: &[f64], update: ColumnUpdate<'_>, out: &mut [f32]) {
+    low_rank_column_plain(column, update, out)
 }
 
 #[inline(always)]
-fn low_rank_column_plain(
-    column: &[f64],
-    w: [&[f64]; AFFINE],
-    y: [&[f64]; AFFINE],
-    wj: [f64; AFFINE],
-    yj: [f64; AFFINE],
-    out: &mut [f32],
-) {
+fn low_rank_column_plain(column: &[f64], update: ColumnUpdate<'_>, out: &mut [f32]) {
+    let ColumnUpdate { w, y, wj, yj } = update;
     let n = out.len();
     let (column, [w0, w1, w2], [y0, y1, y2]) = (&column[..n], w.map(|w| &w[..n]), y.map(|y| &y[..n]));
     for i in 0..n {
