@@ -118,6 +118,10 @@ struct Tridiagonal {
 /// Reflectors per block of [`Tridiagonal`].
 const BLOCK: usize = 4;
 
+// The AVX2 block loops are written for blocks of this size.
+#[cfg(target_arch = "x86_64")]
+const _: () = assert!(BLOCK == avx2::BLOCK);
+
 /// Up to [`BLOCK`] consecutive reflectors `H_k ⋯ H_{k+b−1} = I − W S Wᵀ`.
 struct ReflectorBlock {
     /// The first row `W` covers, `k + 1`: every row above is 0 in every column.
@@ -229,10 +233,12 @@ use avx2::{project_avx2, update_avx2};
 /// The sweeps' block loops on 8-lane f32 vectors; the last partial vector is masked.
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    use super::BLOCK;
     use std::arch::x86_64::*;
 
     const W: usize = 8;
+
+    /// Reflectors per block; the parent's `BLOCK`, checked equal there.
+    pub(super) const BLOCK: usize = 4;
 
     /// Lanes `0..len` of eight set (all where `len >= 8`).
     #[target_feature(enable = "avx2,fma")]
@@ -307,7 +313,12 @@ mod avx2 {
                 j += W;
             }
         }
-        super::update(columns.each_ref().map(|c| &c[j..n]), [&mut x0[j..n], &mut x1[j..n]], u);
+        for i in j..n {
+            let w = columns.each_ref().map(|c| c[i]);
+            for (x, u) in [&mut x0[i], &mut x1[i]].into_iter().zip(u) {
+                *x -= (w[0] * u[0] + w[1] * u[1]) + (w[2] * u[2] + w[3] * u[3]);
+            }
+        }
     }
 }
 

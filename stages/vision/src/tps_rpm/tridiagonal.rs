@@ -251,7 +251,7 @@ fn column_pair(
     if wide {
         // SAFETY: `wide` comes from `wide_vectors`, which says this CPU has AVX2 and FMA; the
         // lengths are checked above.
-        return unsafe { avx2::column_pair(columns, rows, y, scalars) };
+        return unsafe { avx2::column_pair(columns, [rows.v, rows.w, rows.x], y, scalars) };
     }
     let _ = wide;
     column_pair_portable(columns, rows, y, scalars)
@@ -288,7 +288,6 @@ fn wide_vectors() -> bool {
 
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    use super::Rows;
     use std::arch::x86_64::*;
 
     const W: usize = 8;
@@ -300,14 +299,14 @@ mod avx2 {
     #[target_feature(enable = "avx2,fma")]
     pub(super) unsafe fn column_pair(
         columns: [&mut [f32]; 2],
-        rows: Rows<'_>,
+        [v, w, x]: [&[f32]; 3],
         y: &mut [f32],
         scalars: [[f32; 3]; 2],
     ) -> [f32; 2] {
         let len = y.len();
         let [c0, c1] = columns;
         let a = [c0.as_mut_ptr(), c1.as_mut_ptr()];
-        let (pv, pw, px, py) = (rows.v.as_ptr(), rows.w.as_ptr(), rows.x.as_ptr(), y.as_mut_ptr());
+        let (pv, pw, px, py) = (v.as_ptr(), w.as_ptr(), x.as_ptr(), y.as_mut_ptr());
         let vc = scalars.map(|s| _mm256_set1_ps(s[0]));
         let wc = scalars.map(|s| _mm256_set1_ps(s[1]));
         let xc = scalars.map(|s| _mm256_set1_ps(s[2]));
