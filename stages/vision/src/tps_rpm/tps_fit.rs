@@ -1,6 +1,7 @@
-//! The regularised TPS fit of TPS-RPM, in f64 except for the system's tridiagonal reduction (f32,
-//! see `tridiagonal`) and the sweeps that apply its reflectors (f32, see [`Tridiagonal`]), with
-//! everything that depends only on the control points computed once per registration.
+//! The regularised TPS fit of TPS-RPM, in f64 except for the kernel's logarithms, the system's
+//! tridiagonal reduction (see `tridiagonal`) and the sweeps that apply its reflectors (see
+//! [`Tridiagonal`]), which are f32, with everything that depends only on the control points
+//! computed once per registration.
 //!
 //! Chui's formulation: with the QR decomposition `P = [1 x] = [Q₁ Q₂] [R; 0]`, the non-affine
 //! coefficients are `c = Q₂ γ` with `(A + λ₁ I) γ = Q₂ᵀ y`, `A = Q₂ᵀ K Q₂` (symmetric positive
@@ -12,9 +13,8 @@
 //!   is one symmetric rank-6 update of `K`'s lower triangle (compact WY, see [`projected_kernel`];
 //!   forming `K Q₂` and `Q₂ᵀ K Q₂` as products was O(n³)).
 //! - `A` is tridiagonalised once per registration, `A = V T Vᵀ` (Householder, see
-//!   `tridiagonal`), so the
-//!   system of every temperature is `V (T + λ₁ I) Vᵀ γ = Q₂ᵀ y`: two applications of `V` and a
-//!   tridiagonal solve (O(r)), with no factorisation per temperature. One tridiagonalisation
+//!   `tridiagonal`), so the system of every temperature is `V (T + λ₁ I) Vᵀ γ = Q₂ᵀ y`: two
+//!   applications of `V` and a tridiagonal solve (O(r)), with no factorisation per temperature. One tridiagonalisation
 //!   (4/3 r³) costs less than half of the fifteen Cholesky factorisations (r³/3 each) it replaces.
 //! - `K c` never needs `K`: `Qᵀ K c = Qᵀ K Q₂ γ` is `[B γ; A γ]` with `B = Q₁ᵀ K Q₂` (3×r, kept)
 //!   and `A γ = Q₂ᵀ y − λ₁ γ` from the system itself.
