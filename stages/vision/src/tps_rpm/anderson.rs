@@ -15,7 +15,7 @@
 //! convergence, where f32 rounding is all the least squares would see (a tolerance of 0 runs
 //! Sinkhorn that far). This module does not run Sinkhorn itself (see `soft_assign`).
 
-use super::kernels::{Kernels, POTENTIAL_LIMIT};
+use super::kernels::{Kernels, POTENTIAL_LIMIT, dot64};
 
 /// Anderson's state over one soft-assign: the current potentials and the last `memory`
 /// differences of residuals and of map values, allocated once per registration.
@@ -179,25 +179,6 @@ pub(super) const PLAIN_BELOW: f32 = 1e-4;
 
 /// The ridge of the least-squares system, relative to its trace.
 const RIDGE: f64 = 1e-10;
-
-/// `Σ a_i b_i` in f64, in four independent sums so they pipeline and vectorise.
-fn dot64(a: &[f32], b: &[f32]) -> f64 {
-    let n = a.len().min(b.len());
-    let (a4, b4) = (a[..n].chunks_exact(4), b[..n].chunks_exact(4));
-    let tail: f64 = a4
-        .remainder()
-        .iter()
-        .zip(b4.remainder())
-        .map(|(&x, &y)| f64::from(x) * f64::from(y))
-        .sum();
-    let mut acc = [0.0f64; 4];
-    for (x, y) in a4.zip(b4) {
-        for lane in 0..4 {
-            acc[lane] += f64::from(x[lane]) * f64::from(y[lane]);
-        }
-    }
-    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
-}
 
 /// Solves the `n × n` system `a x = b` (row-major) by Gaussian elimination with partial pivoting,
 /// leaving `x` in `b`; false when a pivot vanishes or the solution is not finite.

@@ -77,6 +77,37 @@ pub(super) struct BandedRows<'a> {
     pub outliers: &'a [f32],
 }
 
+/// `Σ a_i b_i` in f64, in four independent sums so they pipeline and vectorise.
+pub(super) fn dot64(a: &[f32], b: &[f32]) -> f64 {
+    let n = a.len().min(b.len());
+    let (a4, b4) = (a[..n].chunks_exact(4), b[..n].chunks_exact(4));
+    let tail: f64 = a4
+        .remainder()
+        .iter()
+        .zip(b4.remainder())
+        .map(|(&x, &y)| f64::from(x) * f64::from(y))
+        .sum();
+    let mut acc = [0.0f64; 4];
+    for (x, y) in a4.zip(b4) {
+        for lane in 0..4 {
+            acc[lane] += f64::from(x[lane]) * f64::from(y[lane]);
+        }
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+}
+
+/// Whether this CPU has AVX2 and FMA, detected once (always false off x86-64): the one check every
+/// vectorised path of TPS-RPM takes.
+pub(super) fn wide_vectors() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        static WIDE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+        *WIDE.get_or_init(|| std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma"))
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    false
+}
+
 /// `1 / s`, or 1 where `s` is not positive (a row or column with no mass stays as it is).
 #[inline(always)]
 pub(super) fn reciprocal(s: f32) -> f32 {

@@ -1,5 +1,6 @@
 //! The soft-assign's row loops (see `kernels`) with AVX2 and FMA intrinsics, 8 lanes of f32, for
-//! x86-64 CPUs that have both (checked at run time by [`Avx2Fma::detect`]).
+//! x86-64 CPUs that have both (checked at run time by [`Avx2Fma::detect`], through
+//! `kernels::wide_vectors`).
 
 use super::kernels::{BandedRows, Kernels};
 
@@ -10,7 +11,7 @@ pub(super) struct Avx2Fma(());
 impl Avx2Fma {
     /// The token, where this CPU has AVX2 and FMA.
     pub(super) fn detect() -> Option<Self> {
-        (std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")).then_some(Self(()))
+        super::kernels::wide_vectors().then_some(Self(()))
     }
 }
 

@@ -23,6 +23,9 @@
 
 use nalgebra::Matrix3;
 
+use super::kernels::dot64;
+#[cfg(target_arch = "x86_64")]
+use super::kernels::wide_vectors;
 use super::soft_assign::ln_clamped;
 use super::tridiagonal::{PackedLower, Reduction, Reflector, tridiagonalise};
 
@@ -150,7 +153,7 @@ impl ReflectorBlock {
         for (j, h) in reflectors.iter().enumerate() {
             let t = h.tau;
             s[j][j] = t;
-            let g: [f64; BLOCK] = std::array::from_fn(|i| if i < j { dot_f32(&columns[i], &columns[j]) } else { 0.0 });
+            let g: [f64; BLOCK] = std::array::from_fn(|i| if i < j { dot64(&columns[i], &columns[j]) } else { 0.0 });
             for row in s.iter_mut().take(j) {
                 let sum: f64 = row.iter().zip(&g).take(j).map(|(s, g)| s * g).sum();
                 row[j] = -t * sum;
@@ -196,13 +199,6 @@ impl ReflectorBlock {
         }
         update(self.columns.each_ref().map(|c| &c[..]), x, u)
     }
-}
-
-/// Whether the sweeps and the projected kernel may run on AVX2 and FMA (detected once at run time).
-#[cfg(target_arch = "x86_64")]
-fn wide_vectors() -> bool {
-    static WIDE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    *WIDE.get_or_init(|| std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma"))
 }
 
 /// `[Wᵀ x0, Wᵀ x1]` for the columns of `W` in one pass over them, plainly (any CPU).
@@ -370,11 +366,6 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
         }
     }
     (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
-}
-
-/// [`dot`] of two f32 vectors, in f64.
-fn dot_f32(a: &[f32], b: &[f32]) -> f64 {
-    a.iter().zip(b).map(|(&x, &y)| f64::from(x) * f64::from(y)).sum()
 }
 
 /// The LDLᵀ factorisation of the symmetric tridiagonal `T + λ I`: pivots and multipliers.

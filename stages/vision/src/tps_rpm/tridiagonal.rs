@@ -23,6 +23,8 @@
 //! The pass runs on AVX2 and FMA when the CPU has them (detected at run time), on plain loops
 //! otherwise. This module does not solve systems or apply `V`; see `tps_fit`.
 
+use super::kernels::wide_vectors;
+
 /// A symmetric n×n matrix by its lower triangle, column-major: column j holds rows j..n, then
 /// [`PAD`] zeros, so a pass may run whole vectors past the last row.
 pub(super) struct PackedLower {
@@ -273,17 +275,6 @@ fn column_pair_portable(columns: [&mut [f32]; 2], rows: Rows<'_>, y: &mut [f32],
         }
     }
     sums
-}
-
-/// Whether the pass may run on AVX2 and FMA (detected once at run time).
-fn wide_vectors() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        static WIDE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-        *WIDE.get_or_init(|| std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma"))
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    false
 }
 
 #[cfg(target_arch = "x86_64")]
