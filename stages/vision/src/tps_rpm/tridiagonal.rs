@@ -249,10 +249,11 @@ fn column_pair(
 ) -> [f32; 2] {
     let len = y.len();
     assert!(columns.iter().all(|c| c.len() == len) && [rows.v, rows.w, rows.x].iter().all(|r| r.len() >= len));
+    // The pass hands over whole vectors (the columns' padding); anything else runs plainly.
     #[cfg(target_arch = "x86_64")]
-    if wide {
+    if wide && len.is_multiple_of(LANES) {
         // SAFETY: `wide` comes from `wide_vectors`, which says this CPU has AVX2 and FMA; the
-        // lengths are checked above.
+        // lengths are checked above and are whole vectors.
         return unsafe { avx2::column_pair(columns, [rows.v, rows.w, rows.x], y, scalars) };
     }
     let _ = wide;
@@ -283,10 +284,11 @@ mod avx2 {
 
     const W: usize = 8;
 
-    /// [`super::column_pair_portable`] on 8-lane vectors, the last partial vector masked.
+    /// [`super::column_pair_portable`] on 8-lane vectors, whole vectors only.
     ///
     /// # Safety
-    /// The CPU must have AVX2 and FMA; every slice must hold at least `y.len()` values.
+    /// The CPU must have AVX2 and FMA; every slice must hold at least `y.len()` values, a multiple
+    /// of 8.
     #[target_feature(enable = "avx2,fma")]
     pub(super) unsafe fn column_pair(
         columns: [&mut [f32]; 2],
@@ -295,6 +297,7 @@ mod avx2 {
         scalars: [[f32; 3]; 2],
     ) -> [f32; 2] {
         let len = y.len();
+        debug_assert!(len.is_multiple_of(W), "whole vectors only");
         let [c0, c1] = columns;
         let a = [c0.as_mut_ptr(), c1.as_mut_ptr()];
         let (pv, pw, px, py) = (v.as_ptr(), w.as_ptr(), x.as_ptr(), y.as_mut_ptr());
@@ -303,8 +306,7 @@ mod avx2 {
         let xc = scalars.map(|s| _mm256_set1_ps(s[2]));
         let mut acc = [_mm256_setzero_ps(); 2];
         let mut j = 0;
-        // SAFETY (both loops): lanes j..j + W are inside every slice (the caller's lengths), or
-        // masked off.
+        // SAFETY: lanes j..j + W are inside every slice (the caller's lengths).
         unsafe {
             while j + W <= len {
                 let (v, w, x) = (
@@ -321,23 +323,6 @@ mod avx2 {
                 }
                 _mm256_storeu_ps(py.add(j), yy);
                 j += W;
-            }
-            if j < len {
-                let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
-                let m = _mm256_cmpgt_epi32(_mm256_set1_epi32((len - j) as i32), lanes);
-                let (v, w, x) = (
-                    _mm256_maskload_ps(pv.add(j), m),
-                    _mm256_maskload_ps(pw.add(j), m),
-                    _mm256_maskload_ps(px.add(j), m),
-                );
-                let mut yy = _mm256_maskload_ps(py.add(j), m);
-                for c in 0..2 {
-                    let e = _mm256_fnmadd_ps(wc[c], v, _mm256_fnmadd_ps(vc[c], w, _mm256_maskload_ps(a[c].add(j), m)));
-                    _mm256_maskstore_ps(a[c].add(j), m, e);
-                    acc[c] = _mm256_fmadd_ps(e, x, acc[c]);
-                    yy = _mm256_fmadd_ps(e, xc[c], yy);
-                }
-                _mm256_maskstore_ps(py.add(j), m, yy);
             }
         }
         acc.map(|v| {
@@ -456,7 +441,7 @@ mod tests {
         if !wide_vectors() {
             return;
         }
-        for len in [1, 7, 8, 9, 23, 64] {
+        for len in [8, 16, 24, 64] {
             let f = |s: f32| (0..len).map(|i| ((i as f32 + s) * 0.37).sin()).collect::<Vec<f32>>();
             let (v, w, x) = (f(0.1), f(1.7), f(2.9));
             let scalars = [[0.3, -0.2, 0.9], [1.1, 0.4, -0.6]];
