@@ -26,6 +26,11 @@ fn deform(p: PixelPoint) -> PixelPoint {
     PixelPoint::new(ax, ay + 15.0 * (x / 150.0).powi(2))
 }
 
+/// The largest distance between the points of `a` and `b` taken pairwise, in px.
+fn worst_distance(a: &[PixelPoint], b: &[PixelPoint]) -> f64 {
+    a.iter().zip(b).map(|(p, q)| p.distance(*q)).fold(0.0, f64::max)
+}
+
 fn shifted(pts: &[PixelPoint], dx: f64) -> Vec<PixelPoint> {
     pts.iter().map(|p| PixelPoint::new(p.x + dx, p.y + 0.5 * dx)).collect()
 }
@@ -37,12 +42,7 @@ fn recovers_affine_plus_bend() {
     let reg = register(&a, &b, &TpsRpmConfig::default()).unwrap();
     // Tolerance: the warped points lie within 2 px of the true deformed points (rope spans ~330 px,
     // neighbouring points are ~6 px apart), and the matching is exact for at least 95% of points.
-    let worst = reg
-        .warped
-        .iter()
-        .zip(&b)
-        .map(|(w, t)| w.distance(*t))
-        .fold(0.0, f64::max);
+    let worst = worst_distance(&reg.warped, &b);
     assert!(worst < 2.0, "worst warp error {worst} px");
     let exact = reg.matches.iter().enumerate().filter(|(i, j)| i == *j).count();
     assert!(exact >= 57, "{exact}/60 exact matches");
@@ -88,12 +88,7 @@ fn tolerates_outliers_and_different_sizes() {
     }
     let reg = register(&a, &b, &TpsRpmConfig::default()).unwrap();
     let truth: Vec<PixelPoint> = a.iter().map(|&p| deform(p)).collect();
-    let worst = reg
-        .warped
-        .iter()
-        .zip(&truth)
-        .map(|(w, t)| w.distance(*t))
-        .fold(0.0, f64::max);
+    let worst = worst_distance(&reg.warped, &truth);
     assert!(worst < 5.0, "worst warp error {worst} px with outliers");
     assert!(reg.matches.iter().all(|&j| j < 54), "a point was matched to an outlier");
 }
@@ -468,12 +463,7 @@ fn agrees_with_plain_implementation() {
             let fast = register(&x, &y, cfg).unwrap();
             let (warped, matches) = plain_register(&x, &y, cfg);
             assert_eq!(fast.matches, matches);
-            let worst = fast
-                .warped
-                .iter()
-                .zip(&warped)
-                .map(|(p, q)| p.distance(*q))
-                .fold(0.0, f64::max);
+            let worst = worst_distance(&fast.warped, &warped);
             assert!(worst < 0.05, "fast and plain warps differ by {worst} px");
         }
     }

@@ -14,8 +14,9 @@
 //!   forming `K Q₂` and `Q₂ᵀ K Q₂` as products was O(n³)).
 //! - `A` is tridiagonalised once per registration, `A = V T Vᵀ` (Householder, see
 //!   `tridiagonal`), so the system of every temperature is `V (T + λ₁ I) Vᵀ γ = Q₂ᵀ y`: two
-//!   applications of `V` and a tridiagonal solve (O(r)), with no factorisation per temperature. One tridiagonalisation
-//!   (4/3 r³) costs less than half of the fifteen Cholesky factorisations (r³/3 each) it replaces.
+//!   applications of `V` and a tridiagonal solve (O(r)), with no factorisation per temperature.
+//!   One tridiagonalisation (4/3 r³) costs less than half of the fifteen Cholesky factorisations
+//!   (r³/3 each) it replaces.
 //! - `K c` never needs `K`: `Qᵀ K c = Qᵀ K Q₂ γ` is `[B γ; A γ]` with `B = Q₁ᵀ K Q₂` (3×r, kept)
 //!   and `A γ = Q₂ᵀ y − λ₁ γ` from the system itself.
 //!
@@ -226,7 +227,8 @@ fn update(columns: [&[f32]; BLOCK], x: [&mut [f32]; 2], u: &[[f32; BLOCK]; 2]) {
 #[cfg(target_arch = "x86_64")]
 use avx2::{project_avx2, update_avx2};
 
-/// The sweeps' block loops on 8-lane f32 vectors; the last partial vector is masked.
+/// The sweeps' block loops on 8-lane f32 vectors: the projection masks its last partial vector (a
+/// load), the update finishes plainly (masked stores are slow on AMD).
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     use std::arch::x86_64::*;
