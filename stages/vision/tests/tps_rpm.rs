@@ -427,7 +427,9 @@ fn plain_rope_distance(a: &[PixelPoint], b: &[PixelPoint], cfg: &TpsRpmConfig) -
     0.5 * (one_way(a, b) + one_way(b, a))
 }
 
-/// Fixed pairs: a bent and rotated copy, the reverse, a mirrored shorter rope.
+/// Fixed pairs: a bent and rotated copy, the reverse, a mirrored shorter rope, and a bent copy of a
+/// rope whose point count is not a whole number of 8-lane vectors (the soft-assign pads its
+/// columns).
 fn fixed_pairs() -> Vec<(Vec<PixelPoint>, Vec<PixelPoint>)> {
     let a = rope(24);
     let b: Vec<PixelPoint> = a.iter().map(|&p| deform(p)).collect();
@@ -436,7 +438,14 @@ fn fixed_pairs() -> Vec<(Vec<PixelPoint>, Vec<PixelPoint>)> {
         .map(|p| PixelPoint::new(p.x + 25.0, 500.0 - p.y))
         .collect();
     let d: Vec<PixelPoint> = rope(64).iter().map(|&p| deform(deform(p))).collect();
-    vec![(a.clone(), b.clone()), (b, a.clone()), (a.clone(), c), (rope(64), d)]
+    let e: Vec<PixelPoint> = rope(37).iter().map(|&p| deform(p)).collect();
+    vec![
+        (a.clone(), b.clone()),
+        (b, a.clone()),
+        (a.clone(), c),
+        (rope(64), d),
+        (rope(37), e),
+    ]
 }
 
 #[test]

@@ -70,9 +70,13 @@ pub(super) struct SoftAssign {
     isa: Isa,
     rows: usize,
     cols: usize,
-    /// `g_ij`, rows × cols, row-major.
+    /// `cols` rounded up to whole vectors: the row length of `gibbs` and of every per-column
+    /// buffer. The padding columns sit at infinity, so their weights are 0 and their scales stay
+    /// 0, and every row loop runs whole vectors with no scalar tail.
+    stride: usize,
+    /// `g_ij`, rows × stride, row-major.
     gibbs: Vec<f32>,
-    /// Each row's columns that may be non-zero, `lo..hi`; 0 elsewhere in the row.
+    /// Each row's columns that may be non-zero, `lo..hi` (within `stride`); 0 elsewhere in the row.
     bands: Vec<(usize, usize)>,
     /// The outlier column's weight `o_i` of each row (in that row's shifted scale).
     row_outlier: Vec<f32>,
@@ -102,29 +106,34 @@ pub(super) struct SoftAssign {
 impl SoftAssign {
     pub(super) fn new(shape: Shape) -> Self {
         let Shape { rows, cols, .. } = shape;
+        let stride = cols.div_ceil(LANES) * LANES;
         let extra = |n: usize| if shape.bidirectional { vec![0.0; n] } else { Vec::new() };
+        let far = || vec![f32::INFINITY; stride];
+        let mut v = vec![1.0; stride];
+        v[cols..].fill(0.0);
         Self {
             isa: Isa::detect(),
             rows,
             cols,
-            gibbs: vec![0.0; rows * cols],
-            bands: vec![(0, cols); rows],
+            stride,
+            gibbs: vec![0.0; rows * stride],
+            bands: vec![(0, stride); rows],
             row_outlier: vec![0.0; rows],
             col_outlier: 0.0,
             u: vec![1.0; rows],
-            v: vec![1.0; cols],
+            v,
             v_temperature: None,
             iterations: 0,
             anderson: Anderson::new(shape.anderson, cols),
-            col_acc: [vec![0.0; cols], vec![0.0; cols], vec![0.0; cols]],
+            col_acc: [vec![0.0; stride], vec![0.0; stride], vec![0.0; stride]],
             row_x: vec![0.0; rows],
             row_y: vec![0.0; rows],
-            col_x: vec![0.0; cols],
-            col_y: vec![0.0; cols],
+            col_x: far(),
+            col_y: far(),
             row2_x: extra(rows),
             row2_y: extra(rows),
-            col2_x: extra(cols),
-            col2_y: extra(cols),
+            col2_x: if shape.bidirectional { far() } else { Vec::new() },
+            col2_y: if shape.bidirectional { far() } else { Vec::new() },
         }
     }
 
@@ -152,13 +161,14 @@ impl SoftAssign {
                 if previous != t {
                     let power = (previous / t) as f32;
                     // The targets' sums are free until the targets are taken.
-                    let potentials = &mut self.col_acc[1];
-                    k.potentials(&self.v, potentials);
+                    let potentials = &mut self.col_acc[1][..self.cols];
+                    let v = &mut self.v[..self.cols];
+                    k.potentials(v, potentials);
                     potentials.iter_mut().for_each(|p| *p *= power);
-                    k.scales(potentials, &mut self.v);
+                    k.scales(potentials, v);
                 }
             }
-            _ => self.v.fill(1.0),
+            _ => self.v[..self.cols].fill(1.0),
         }
         self.v_temperature = Some(t);
     }
@@ -184,11 +194,11 @@ impl SoftAssign {
             let (lo, hi) = match axis {
                 Some(axis) => {
                     hint = self.band(i, axis, shift, scale, hint);
-                    whole_vectors(hint, self.cols)
+                    whole_vectors(hint, self.stride)
                 }
-                None => (0, self.cols),
+                None => (0, self.stride),
             };
-            let row = &mut self.gibbs[i * self.cols..(i + 1) * self.cols];
+            let row = &mut self.gibbs[i * self.stride..(i + 1) * self.stride];
             row[..lo].fill(0.0);
             k.gibbs(&mut row[lo..hi], shift, scale);
             row[hi..].fill(0.0);
@@ -197,14 +207,14 @@ impl SoftAssign {
         }
         // The column sums start at 0; each iteration's column step leaves them at 0 again.
         self.col_acc[0].fill(0.0);
-        self.anderson.restart(k, &self.v);
+        self.anderson.restart(k, &self.v[..self.cols]);
         for done in 1..=plan.max_iters {
             self.iterations += 1;
             // The last iteration is a plain one, so the scales end column-normalised.
             if self.sinkhorn_iteration(k) <= plan.tolerance || done == plan.max_iters {
                 break;
             }
-            self.anderson.step(k, &mut self.v);
+            self.anderson.step(k, &mut self.v[..self.cols]);
         }
     }
 
@@ -214,7 +224,7 @@ impl SoftAssign {
         if !self.row2_x.is_empty() {
             return None;
         }
-        [&self.col_x, &self.col_y]
+        [&self.col_x[..self.cols], &self.col_y[..self.cols]]
             .iter()
             .position(|c| c.windows(2).all(|w| w[0] <= w[1]))
     }
@@ -225,21 +235,22 @@ impl SoftAssign {
     /// Found by walking from `hint`, the previous row's band.
     fn band(&self, i: usize, axis: usize, shift: f32, scale: f32, hint: (usize, usize)) -> (usize, usize) {
         let (centre, columns) = match axis {
-            0 => (self.row_x[i], &self.col_x),
-            _ => (self.row_y[i], &self.col_y),
+            0 => (self.row_x[i], &self.col_x[..self.cols]),
+            _ => (self.row_y[i], &self.col_y[..self.cols]),
         };
         let reach = (shift.max(0.0) + 90.0 / scale).sqrt();
         if !(centre.is_finite() && reach.is_finite()) {
-            return (0, self.cols);
+            return (0, self.stride);
         }
         let lo = partition_from(columns, hint.0, |c| c < centre - reach);
         let hi = partition_from(columns, hint.1.max(lo), |c| c <= centre + reach);
         (lo, hi)
     }
 
-    /// Writes row `i`'s pair costs into its row of `gibbs`; returns their minimum.
+    /// Writes row `i`'s pair costs into its row of `gibbs` (infinite in the padding); returns
+    /// their minimum.
     fn fill_costs<K: Kernels>(&mut self, k: K, i: usize) -> f32 {
-        let row = &mut self.gibbs[i * self.cols..(i + 1) * self.cols];
+        let row = &mut self.gibbs[i * self.stride..(i + 1) * self.stride];
         let lowest = k.costs([self.row_x[i], self.row_y[i]], &self.col_x, &self.col_y, row);
         if self.row2_x.is_empty() {
             return lowest;
@@ -253,12 +264,13 @@ impl SoftAssign {
         let [col_sum, _, _] = &mut self.col_acc;
         let rows = BandedRows {
             gibbs: &self.gibbs,
-            cols: self.cols,
+            cols: self.stride,
             bands: &self.bands,
             outliers: &self.row_outlier,
         };
         k.sinkhorn_rows(rows, &self.v, &mut self.u, col_sum);
-        k.column_scales(col_sum, self.col_outlier, &mut self.v)
+        // The padding's sums stay 0 and its scales 0.
+        k.column_scales(&mut col_sum[..self.cols], self.col_outlier, &mut self.v[..self.cols])
     }
 
     /// The target of each row: `(Σ_j m_ij b_j + m_i,out f(a_i)) / (Σ_j m_ij + m_i,out)`, the mass a
@@ -273,16 +285,17 @@ impl SoftAssign {
 
     fn row_targets_with<K: Kernels>(&mut self, k: K, warped_a: &[[f64; 2]], out: &mut [[f64; 2]]) {
         let [vx, vy, _] = &mut self.col_acc;
+        // The padding's weighted coordinates stay 0 (its scales are 0, its coordinates infinite).
         for (((wx, wy), &v), (&x, &y)) in vx
             .iter_mut()
             .zip(vy.iter_mut())
-            .zip(&self.v)
+            .zip(&self.v[..self.cols])
             .zip(self.col_x.iter().zip(&self.col_y))
         {
             *wx = v * x;
             *wy = v * y;
         }
-        for (i, (row, &(lo, hi))) in self.gibbs.chunks_exact(self.cols).zip(&self.bands).enumerate() {
+        for (i, (row, &(lo, hi))) in self.gibbs.chunks_exact(self.stride).zip(&self.bands).enumerate() {
             // Outside its band a row is 0.
             let (row, v, vx, vy) = (&row[lo..hi], &self.v[lo..hi], &vx[lo..hi], &vy[lo..hi]);
             let o = f64::from(self.row_outlier[i]);
@@ -313,7 +326,7 @@ impl SoftAssign {
         mass.fill(0.0);
         sx.fill(0.0);
         sy.fill(0.0);
-        for (i, row) in self.gibbs.chunks_exact(self.cols).enumerate() {
+        for (i, row) in self.gibbs.chunks_exact(self.stride).enumerate() {
             let u = self.u[i];
             k.axpy(u, row, mass);
             k.axpy(u * a[i][0] as f32, row, sx);
@@ -335,9 +348,14 @@ impl SoftAssign {
     /// The inner block of the match matrix, `m_ij = u_i g_ij v_j`, rows × cols, row-major.
     pub(super) fn matrix(&self) -> Vec<f64> {
         self.gibbs
-            .chunks_exact(self.cols)
+            .chunks_exact(self.stride)
             .zip(&self.u)
-            .flat_map(|(row, &u)| row.iter().zip(&self.v).map(move |(&g, &v)| f64::from(u * g * v)))
+            .flat_map(|(row, &u)| {
+                row[..self.cols]
+                    .iter()
+                    .zip(&self.v)
+                    .map(move |(&g, &v)| f64::from(u * g * v))
+            })
             .collect()
     }
 }
@@ -403,10 +421,12 @@ fn partition_from(sorted: &[f32], start: usize, below: impl Fn(f32) -> bool) -> 
     at
 }
 
-/// The band `lo..hi` rounded out to whole vectors of 8 lanes, within `cols`.
-fn whole_vectors((lo, hi): (usize, usize), cols: usize) -> (usize, usize) {
-    const LANES: usize = 8;
-    (lo / LANES * LANES, (hi.div_ceil(LANES) * LANES).min(cols))
+/// The widest vectors' lanes of f32 (AVX2): the unit rows are padded and bands rounded to.
+const LANES: usize = 8;
+
+/// The band `lo..hi` rounded out to whole vectors, within `stride`.
+fn whole_vectors((lo, hi): (usize, usize), stride: usize) -> (usize, usize) {
+    (lo / LANES * LANES, (hi.div_ceil(LANES) * LANES).min(stride))
 }
 
 fn split(points: &[[f64; 2]], x: &mut [f32], y: &mut [f32]) {
