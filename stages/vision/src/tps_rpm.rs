@@ -65,6 +65,7 @@ pub fn exp_non_positive_in_place(values: &mut [f32]) {
 use ropeline_schemas::PixelPoint;
 
 use crate::points::farthest_point_order;
+pub use soft_assign::SoftMatrix;
 use soft_assign::{Shape, Sides, SinkhornPlan, SoftAssign};
 use tps_fit::TpsFit;
 
@@ -423,8 +424,8 @@ pub struct Registration {
     pub inverse: Option<Warp>,
     /// Final soft correspondence between the points the annealing worked on (rows: the points of
     /// `a` listed in `soft_rows`, columns: those of `b` in `soft_cols`; every point when the sets
-    /// are at most [`TpsRpmConfig::max_points`]), row-major, outlier row/column dropped.
-    pub soft: Vec<f64>,
+    /// are at most [`TpsRpmConfig::max_points`]), outlier row/column dropped.
+    pub soft: SoftMatrix,
     /// Indices into `a` of the rows of `soft`.
     pub soft_rows: Vec<usize>,
     /// Indices into `b` of the columns of `soft`.
@@ -468,15 +469,52 @@ fn sq(p: [f64; 2], q: [f64; 2]) -> f64 {
     (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)
 }
 
-fn nearest(p: [f64; 2], set: &[[f64; 2]]) -> usize {
-    let mut best = (0, f64::INFINITY);
-    for (j, q) in set.iter().enumerate() {
-        let d = sq(p, *q);
-        if d < best.1 {
-            best = (j, d);
-        }
+/// A point set in order along x, for nearest-point queries that look only at the points whose x
+/// is within the best distance found so far, and still answer exactly what a scan in index order
+/// does (the first of equally near points): the scan over every pair was a few per cent of a
+/// registration at 400 points.
+struct NearestIndex<'a> {
+    points: &'a [[f64; 2]],
+    /// Indices into `points`, by x (then index).
+    by_x: Vec<usize>,
+}
+
+impl<'a> NearestIndex<'a> {
+    fn new(points: &'a [[f64; 2]]) -> Self {
+        let mut by_x: Vec<usize> = (0..points.len()).collect();
+        by_x.sort_by(|&i, &j| points[i][0].total_cmp(&points[j][0]).then(i.cmp(&j)));
+        Self { points, by_x }
     }
-    best.0
+
+    /// The index of the point nearest to `p` (the lowest index among equally near ones).
+    fn nearest(&self, p: [f64; 2]) -> usize {
+        let mut best = (usize::MAX, f64::INFINITY);
+        let mut consider = |j: usize| {
+            let d = sq(p, self.points[j]);
+            if d < best.1 || (d == best.1 && j < best.0) {
+                best = (j, d);
+            }
+            best.1
+        };
+        // A point further along x than the best distance is further in all (the rounded sum of
+        // squares is at least its x term); one exactly as far may tie, so the walk goes on.
+        let beyond = |j: usize, best: f64| (self.points[j][0] - p[0]).powi(2) > best;
+        let start = self.by_x.partition_point(|&j| self.points[j][0] < p[0]);
+        let mut reach = f64::INFINITY;
+        for &j in &self.by_x[start..] {
+            if beyond(j, reach) {
+                break;
+            }
+            reach = consider(j);
+        }
+        for &j in self.by_x[..start].iter().rev() {
+            if beyond(j, reach) {
+                break;
+            }
+            reach = consider(j);
+        }
+        best.0
+    }
 }
 
 /// One side of a registration: every point (normalised) and the subsample the annealing uses.
@@ -614,7 +652,7 @@ pub fn register(a: &[PixelPoint], b: &[PixelPoint], cfg: &TpsRpmConfig) -> Resul
     side_b.sort_along(axis);
     let mut annealing = Annealing::new(&side_a, &side_b, cfg);
     annealing.run(cfg);
-    Ok(finish(a, b, &side_a, &side_b, &annealing, norm))
+    Ok(finish(a, b, &side_a, &side_b, annealing, norm))
 }
 
 /// The warp at every point of `side`: from the fit's own values at its control points (in the
@@ -636,17 +674,19 @@ fn finish(
     b: &[PixelPoint],
     side_a: &Side,
     side_b: &Side,
-    annealing: &Annealing,
+    annealing: Annealing,
     norm: Normalisation,
 ) -> Registration {
     let forward = Warp::of(&annealing.forward, norm);
     let fa = warp_all(side_a, &annealing.forward, &forward);
-    let matches: Vec<usize> = fa.iter().map(|&p| nearest(p, &side_b.all)).collect();
+    let index_b = NearestIndex::new(&side_b.all);
+    let matches: Vec<usize> = fa.iter().map(|&p| index_b.nearest(p)).collect();
     let inverse = annealing.inverse.as_ref().map(|g| Warp::of(g, norm));
     let inverse_matches = annealing.inverse.as_ref().zip(inverse.as_ref()).map(|(fit, warp)| {
+        let index_a = NearestIndex::new(&side_a.all);
         warp_all(side_b, fit, warp)
             .into_iter()
-            .map(|p| nearest(p, &side_a.all))
+            .map(|p| index_a.nearest(p))
             .collect()
     });
     Registration {
@@ -654,12 +694,12 @@ fn finish(
         deformation: matches.iter().enumerate().map(|(i, &j)| a[i].distance(b[j])).collect(),
         forward,
         inverse,
-        soft: annealing.soft.matrix(),
+        sinkhorn_iterations: annealing.soft.iterations(),
+        soft: annealing.soft.into_matrix(),
         soft_rows: side_a.used.clone(),
         soft_cols: side_b.used.clone(),
         matches,
         inverse_matches,
-        sinkhorn_iterations: annealing.soft.iterations(),
     }
 }
 
@@ -686,4 +726,45 @@ pub fn points_from_flat(flat: &[f32]) -> Vec<PixelPoint> {
     flat.chunks_exact(2)
         .map(|p| PixelPoint::new(f64::from(p[0]), f64::from(p[1])))
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The scan in index order the index must reproduce.
+    fn scan(p: [f64; 2], set: &[[f64; 2]]) -> usize {
+        let mut best = (0, f64::INFINITY);
+        for (j, q) in set.iter().enumerate() {
+            let d = sq(p, *q);
+            if d < best.1 {
+                best = (j, d);
+            }
+        }
+        best.0
+    }
+
+    #[test]
+    fn the_nearest_index_answers_what_a_scan_does_ties_included() {
+        // A rope-like set on a coarse grid, so many points are equally near and some coincide.
+        let set: Vec<[f64; 2]> = (0..300)
+            .map(|i| {
+                let t = f64::from(i) * 0.05;
+                [
+                    (t.cos() * 4.0).round() * 0.5,
+                    (t * 0.7).sin().mul_add(3.0, 0.0).round() * 0.5,
+                ]
+            })
+            .collect();
+        let index = NearestIndex::new(&set);
+        let mut queries: Vec<[f64; 2]> = set.clone();
+        queries.extend((0..400).map(|i| {
+            let t = f64::from(i) * 0.031;
+            [t.sin() * 2.5 + 0.25, (t * 1.3).cos() * 2.0]
+        }));
+        queries.extend([[0.25, 0.25], [100.0, -100.0], [-3.0, 0.0]]);
+        for p in queries {
+            assert_eq!(index.nearest(p), scan(p, &set), "query {p:?}");
+        }
+    }
 }

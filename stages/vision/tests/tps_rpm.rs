@@ -513,7 +513,10 @@ fn subsampling_is_opt_in_and_still_matches_every_point() {
     };
     let reg = register(&a, &b, &cfg).unwrap();
     assert_eq!((reg.soft_rows.len(), reg.soft_cols.len()), (64, 64));
-    assert_eq!(reg.soft.len(), 64 * 64);
+    assert_eq!(
+        (reg.soft.rows(), reg.soft.cols(), reg.soft.to_dense().len()),
+        (64, 64, 64 * 64)
+    );
     assert_eq!((reg.matches.len(), reg.deformation.len()), (200, 200));
     assert!(reg.matches.iter().all(|&j| j < 200));
     // The subsample's points are warped the same way as the rest: through the warp itself.

@@ -313,7 +313,11 @@ mod avx2 {
             }
         }
         let tail = Portable.dot3(&g[i..n], &a[i..n], &b[i..n], &c[i..n]);
-        std::array::from_fn(|k| sum(_mm256_add_ps(acc[0][k], acc[1][k])) + tail[k])
+        let mut out = tail;
+        for (k, out) in out.iter_mut().enumerate() {
+            *out += sum(_mm256_add_ps(acc[0][k], acc[1][k]));
+        }
+        out
     }
 
     #[inline]

@@ -345,8 +345,54 @@ impl SoftAssign {
         }
     }
 
-    /// The inner block of the match matrix, `m_ij = u_i g_ij v_j`, rows × cols, row-major.
-    pub(super) fn matrix(&self) -> Vec<f64> {
+    /// The inner block of the match matrix as it stands, its buffers moved, not copied.
+    pub(super) fn into_matrix(self) -> SoftMatrix {
+        SoftMatrix {
+            rows: self.rows,
+            cols: self.cols,
+            stride: self.stride,
+            gibbs: self.gibbs,
+            u: self.u,
+            v: self.v,
+        }
+    }
+}
+
+/// A registration's final soft correspondence (the inner block of the match matrix, outlier row
+/// and column dropped), kept as Sinkhorn left it, `m_ij = u_i g_ij v_j`: the rope distance never
+/// reads it, and writing out the dense matrix (1.3 MB of f64 at 400 points) was a few per cent of
+/// a registration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SoftMatrix {
+    rows: usize,
+    cols: usize,
+    stride: usize,
+    gibbs: Vec<f32>,
+    u: Vec<f32>,
+    v: Vec<f32>,
+}
+
+impl SoftMatrix {
+    /// Rows: one per point of `a` the annealing worked on.
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+
+    /// Columns: one per point of `b` the annealing worked on.
+    pub fn cols(&self) -> usize {
+        self.cols
+    }
+
+    /// `m_ij`, or `None` outside the matrix.
+    pub fn get(&self, i: usize, j: usize) -> Option<f64> {
+        if i >= self.rows || j >= self.cols {
+            return None;
+        }
+        Some(f64::from(self.u[i] * self.gibbs[i * self.stride + j] * self.v[j]))
+    }
+
+    /// The whole matrix, rows × cols, row-major.
+    pub fn to_dense(&self) -> Vec<f64> {
         self.gibbs
             .chunks_exact(self.stride)
             .zip(&self.u)
@@ -465,17 +511,21 @@ mod tests {
             warm_start: false,
         };
         soft.assign(&sides, 0.05, 0.09, &plan);
-        let m = soft.matrix();
+        let (col_outlier, row_outlier) = (soft.col_outlier, soft.row_outlier.clone());
+        let soft = soft.into_matrix();
+        let m = soft.to_dense();
+        assert_eq!(m.len(), a.len() * b.len());
+        assert_eq!(soft.get(3, 5), Some(m[3 * b.len() + 5]));
+        assert_eq!((soft.get(a.len(), 0), soft.get(0, b.len())), (None, None));
         // After the last column step every column (with its outlier-row entry) sums to 1, and
         // after enough iterations every row (with its outlier-column entry) does too.
         for j in 0..b.len() {
-            let col: f64 =
-                (0..a.len()).map(|i| m[i * b.len() + j]).sum::<f64>() + f64::from(soft.col_outlier * soft.v[j]);
+            let col: f64 = (0..a.len()).map(|i| m[i * b.len() + j]).sum::<f64>() + f64::from(col_outlier * soft.v[j]);
             assert!((col - 1.0).abs() < 1e-4, "column {j} sums to {col}");
         }
         for i in 0..a.len() {
             let row: f64 =
-                m[i * b.len()..(i + 1) * b.len()].iter().sum::<f64>() + f64::from(soft.u[i] * soft.row_outlier[i]);
+                m[i * b.len()..(i + 1) * b.len()].iter().sum::<f64>() + f64::from(soft.u[i] * row_outlier[i]);
             assert!((row - 1.0).abs() < 1e-3, "row {i} sums to {row}");
         }
     }

@@ -294,7 +294,13 @@ mod avx2 {
             .min(columns.iter().map(Vec::len).min().unwrap_or(0));
         let pw = columns.each_ref().map(|c| c.as_ptr());
         let (p0, p1) = (x0.as_mut_ptr(), x1.as_mut_ptr());
-        let uv = u.map(|u| u.map(|e| _mm256_set1_ps(e)));
+        // Plain loops, not `map` closures: those were at times left out of line, off AVX2.
+        let mut uv = [[_mm256_setzero_ps(); BLOCK]; 2];
+        for (uv, u) in uv.iter_mut().zip(u) {
+            for (v, &e) in uv.iter_mut().zip(u) {
+                *v = _mm256_set1_ps(e);
+            }
+        }
         let mut j = 0;
         // SAFETY: every access covers lanes j..j + W with j + W <= n, inside every slice.
         // (Masked stores are slow on some CPUs, so the tail is plain.)

@@ -301,9 +301,11 @@ mod avx2 {
         let [c0, c1] = columns;
         let a = [c0.as_mut_ptr(), c1.as_mut_ptr()];
         let (pv, pw, px, py) = (v.as_ptr(), w.as_ptr(), x.as_ptr(), y.as_mut_ptr());
-        let vc = scalars.map(|s| _mm256_set1_ps(s[0]));
-        let wc = scalars.map(|s| _mm256_set1_ps(s[1]));
-        let xc = scalars.map(|s| _mm256_set1_ps(s[2]));
+        // Plain constructors, not `map` closures: those were at times left out of line, off AVX2.
+        let [s0, s1] = scalars;
+        let vc = [_mm256_set1_ps(s0[0]), _mm256_set1_ps(s1[0])];
+        let wc = [_mm256_set1_ps(s0[1]), _mm256_set1_ps(s1[1])];
+        let xc = [_mm256_set1_ps(s0[2]), _mm256_set1_ps(s1[2])];
         let mut acc = [_mm256_setzero_ps(); 2];
         let mut j = 0;
         // SAFETY: lanes j..j + W are inside every slice (the caller's lengths).
@@ -325,11 +327,14 @@ mod avx2 {
                 j += W;
             }
         }
-        acc.map(|v| {
-            let half = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps::<1>(v));
-            let pair = _mm_add_ps(half, _mm_movehl_ps(half, half));
-            _mm_cvtss_f32(_mm_add_ss(pair, _mm_shuffle_ps::<1>(pair, pair)))
-        })
+        [sum(acc[0]), sum(acc[1])]
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    fn sum(v: __m256) -> f32 {
+        let half = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps::<1>(v));
+        let pair = _mm_add_ps(half, _mm_movehl_ps(half, half));
+        _mm_cvtss_f32(_mm_add_ss(pair, _mm_shuffle_ps::<1>(pair, pair)))
     }
 }
 
