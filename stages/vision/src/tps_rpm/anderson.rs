@@ -24,10 +24,11 @@ pub(super) struct Anderson {
     cols: usize,
     /// The iterate the last Sinkhorn iteration started from, `ln v`.
     x: Vec<f32>,
-    /// `F(x)` and its residual of the previous step.
-    g_prev: Vec<f32>,
-    f_prev: Vec<f32>,
-    /// Whether `g_prev` and `f_prev` hold a step of this soft-assign.
+    /// `F(x)` and its residual of the latest step (until `differences` runs, the step before).
+    g_last: Vec<f32>,
+    f_last: Vec<f32>,
+    /// Whether a step of this soft-assign came before the latest one, so the differences
+    /// `differences` wrote into the ring's next slot are real.
     have_prev: bool,
     /// `memory` rows of `cols`: `Δf` and `Δg` of the last steps, a ring.
     df: Vec<f32>,
@@ -37,9 +38,8 @@ pub(super) struct Anderson {
     /// Rows of the ring in use, and the row the next step writes.
     len: usize,
     next: usize,
-    /// Scratch: this step's `F(x)` and residual, the least-squares system.
+    /// Scratch: this step's `F(x)`, the least-squares system.
     g: Vec<f32>,
-    f: Vec<f32>,
     system: Vec<f64>,
     rhs: Vec<f64>,
 }
@@ -50,8 +50,8 @@ impl Anderson {
             memory,
             cols,
             x: vec![0.0; cols],
-            g_prev: vec![0.0; cols],
-            f_prev: vec![0.0; cols],
+            g_last: vec![0.0; cols],
+            f_last: vec![0.0; cols],
             have_prev: false,
             df: vec![0.0; memory * cols],
             dg: vec![0.0; memory * cols],
@@ -59,7 +59,6 @@ impl Anderson {
             len: 0,
             next: 0,
             g: vec![0.0; cols],
-            f: vec![0.0; cols],
             system: vec![0.0; memory * memory],
             rhs: vec![0.0; memory],
         }
@@ -83,11 +82,7 @@ impl Anderson {
             return;
         }
         k.potentials(v, &mut self.g);
-        let mut largest = 0.0f32;
-        for ((f, &g), &x) in self.f.iter_mut().zip(&self.g).zip(&self.x) {
-            *f = g - x;
-            largest = largest.max(f.abs());
-        }
+        let largest = self.differences();
         if largest < PLAIN_BELOW {
             // Near f32's rounding the residuals are noise the least squares would extrapolate:
             // plain steps from here, the history forgotten.
@@ -100,45 +95,42 @@ impl Anderson {
         if self.have_prev {
             self.remember();
         }
-        self.g_prev.copy_from_slice(&self.g);
-        self.f_prev.copy_from_slice(&self.f);
         self.have_prev = true;
         let solved = self.solve();
-        let x = &mut self.x;
-        x.copy_from_slice(&self.g);
-        if solved {
-            for (row, &w) in self.rhs[..self.len].iter().enumerate() {
-                let dg = &self.dg[row * self.cols..(row + 1) * self.cols];
-                let w = w as f32;
-                for (x, &d) in x.iter_mut().zip(dg) {
-                    *x -= w * d;
-                }
-            }
-            if !x.iter().all(|x| x.is_finite()) {
-                x.copy_from_slice(&self.g);
-            }
-        }
-        for x in x.iter_mut() {
-            *x = x.clamp(-POTENTIAL_LIMIT, POTENTIAL_LIMIT);
-        }
-        k.scales(x, v);
+        self.combine(solved);
+        k.scales(&self.x, v);
     }
 
-    /// Pushes this step's `Δf = f − f_prev` and `Δg = g − g_prev` into the ring and updates the
-    /// Gram matrix's row and column of the slot written.
-    fn remember(&mut self) {
+    /// One pass over the columns: this step's residual `f = g − x` (into `f_last`, and `g` into
+    /// `g_last`), its largest entry (returned), and `Δf`, `Δg` from the previous step
+    /// into the ring's next slot (taken into the ring by `remember` only when there was a previous
+    /// step of this soft-assign; otherwise the slot is outside the ring and unread).
+    fn differences(&mut self) -> f32 {
         let (cols, slot) = (self.cols, self.next);
         let df = &mut self.df[slot * cols..(slot + 1) * cols];
         let dg = &mut self.dg[slot * cols..(slot + 1) * cols];
-        for (((df, dg), (&f, &fp)), (&g, &gp)) in df
+        let mut largest = 0.0f32;
+        for ((((df, dg), (fp, gp)), &g), &x) in df
             .iter_mut()
             .zip(dg.iter_mut())
-            .zip(self.f.iter().zip(&self.f_prev))
-            .zip(self.g.iter().zip(&self.g_prev))
+            .zip(self.f_last.iter_mut().zip(self.g_last.iter_mut()))
+            .zip(&self.g)
+            .zip(&self.x)
         {
-            *df = f - fp;
-            *dg = g - gp;
+            let f = g - x;
+            largest = largest.max(f.abs());
+            *df = f - *fp;
+            *dg = g - *gp;
+            *fp = f;
+            *gp = g;
         }
+        largest
+    }
+
+    /// Takes the slot `differences` wrote into the ring and updates the Gram matrix's row and
+    /// column of it.
+    fn remember(&mut self) {
+        let (cols, slot) = (self.cols, self.next);
         self.len = (self.len + 1).min(self.memory);
         self.next = (self.next + 1) % self.memory;
         let m = self.memory;
@@ -147,6 +139,27 @@ impl Anderson {
             let dot = dot64(new, &self.df[other * cols..(other + 1) * cols]);
             self.gram[slot * m + other] = dot;
             self.gram[other * m + slot] = dot;
+        }
+    }
+
+    /// `x = g − Σ γ_k Δg_k` (just `g` when the least squares failed or the step is not finite),
+    /// within the potentials' limits, in one pass.
+    fn combine(&mut self, solved: bool) {
+        let cols = self.cols;
+        let weights = if solved { &self.rhs[..self.len] } else { &[][..] };
+        let mut finite = true;
+        for (j, (x, &g)) in self.x.iter_mut().zip(&self.g).enumerate() {
+            let mut e = g;
+            for (row, &w) in weights.iter().enumerate() {
+                e -= w as f32 * self.dg[row * cols + j];
+            }
+            finite &= e.is_finite();
+            *x = e.clamp(-POTENTIAL_LIMIT, POTENTIAL_LIMIT);
+        }
+        if !finite {
+            for (x, &g) in self.x.iter_mut().zip(&self.g) {
+                *x = g.clamp(-POTENTIAL_LIMIT, POTENTIAL_LIMIT);
+            }
         }
     }
 
@@ -167,7 +180,7 @@ impl Anderson {
                 self.system[i * n + j] = self.gram[i * m + j];
             }
             self.system[i * n + i] += RIDGE * trace;
-            self.rhs[i] = dot64(&self.df[i * self.cols..(i + 1) * self.cols], &self.f);
+            self.rhs[i] = dot64(&self.df[i * self.cols..(i + 1) * self.cols], &self.f_last);
         }
         solve_in_place(&mut self.system[..n * n], &mut self.rhs[..n])
     }

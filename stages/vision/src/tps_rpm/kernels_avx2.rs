@@ -383,7 +383,30 @@ mod avx2 {
                 i += W;
             }
         }
-        Portable.gibbs(&mut row[i..], shift, scale);
+        if i < n {
+            // The padding lanes hold the shift: exponent 0.
+            let x = _mm256_mul_ps(_mm256_sub_ps(shift_v, load_partial(&row[i..], shift)), scale_v);
+            store_partial(exp_non_positive(x), &mut row[i..]);
+        }
+    }
+
+    /// The last `values.len() < 8` values in a vector's low lanes, `fill` in the rest: a tail
+    /// through the vector code costs one vector, not one scalar polynomial per value.
+    #[target_feature(enable = "avx2,fma")]
+    fn load_partial(values: &[f32], fill: f32) -> __m256 {
+        let mut lanes = [fill; W];
+        lanes[..values.len()].copy_from_slice(values);
+        // SAFETY: `lanes` holds eight f32.
+        unsafe { _mm256_loadu_ps(lanes.as_ptr()) }
+    }
+
+    /// The low `out.len() < 8` lanes of `v` into `out`.
+    #[target_feature(enable = "avx2,fma")]
+    fn store_partial(v: __m256, out: &mut [f32]) {
+        let mut lanes = [0.0f32; W];
+        // SAFETY: `lanes` holds eight f32.
+        unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), v) };
+        out.copy_from_slice(&lanes[..out.len()]);
     }
 
     /// The portable `exp_non_positive`, 8 lanes at a time.
@@ -464,7 +487,9 @@ mod avx2 {
                 i += W;
             }
         }
-        Portable.potentials(&scales[i..n], &mut out[i..n]);
+        if i < n {
+            store_partial(ln_positive(load_partial(&scales[i..n], 1.0)), &mut out[i..n]);
+        }
     }
 
     #[target_feature(enable = "avx2,fma")]
@@ -482,7 +507,10 @@ mod avx2 {
                 i += W;
             }
         }
-        Portable.scales(&potentials[i..n], &mut out[i..n]);
+        if i < n {
+            let p = _mm256_min_ps(_mm256_max_ps(load_partial(&potentials[i..n], 0.0), low), limit);
+            store_partial(exp_within_limit(p), &mut out[i..n]);
+        }
     }
 }
 
@@ -599,17 +627,20 @@ mod tests {
                 std::f32::consts::FRAC_1_SQRT_2 * 1.000_001,
             ])
             .collect();
-        let (mut p_plain, mut p_simd) = (vec![0.0; scales.len()], vec![0.0; scales.len()]);
-        Portable.potentials(&scales, &mut p_plain);
-        simd.potentials(&scales, &mut p_simd);
-        for ((s, p), q) in scales.iter().zip(&p_plain).zip(&p_simd) {
-            assert!((p - q).abs() <= 2e-7 * p.abs().max(1.0), "ln {s}: {p} vs {q}");
-        }
-        let (mut s_plain, mut s_simd) = (vec![0.0; scales.len()], vec![0.0; scales.len()]);
-        Portable.scales(&p_plain, &mut s_plain);
-        simd.scales(&p_plain, &mut s_simd);
-        for ((p, a), b) in p_plain.iter().zip(&s_plain).zip(&s_simd) {
-            assert!((a - b).abs() <= 4e-7 * a, "exp {p}: {a} vs {b}");
+        // Whole vectors, and tails that hold the edge values (from index 1000 on).
+        for scales in [&scales[..], &scales[..1005], &scales[998..1004]] {
+            let (mut p_plain, mut p_simd) = (vec![0.0; scales.len()], vec![0.0; scales.len()]);
+            Portable.potentials(scales, &mut p_plain);
+            simd.potentials(scales, &mut p_simd);
+            for ((s, p), q) in scales.iter().zip(&p_plain).zip(&p_simd) {
+                assert!((p - q).abs() <= 2e-7 * p.abs().max(1.0), "ln {s}: {p} vs {q}");
+            }
+            let (mut s_plain, mut s_simd) = (vec![0.0; scales.len()], vec![0.0; scales.len()]);
+            Portable.scales(&p_plain, &mut s_plain);
+            simd.scales(&p_plain, &mut s_simd);
+            for ((p, a), b) in p_plain.iter().zip(&s_plain).zip(&s_simd) {
+                assert!((a - b).abs() <= 4e-7 * a, "exp {p}: {a} vs {b}");
+            }
         }
         let mut edge = vec![0.0, 1.0, 87.5, 200.0, f32::INFINITY, f32::NAN, 3.0, 0.5, 2.0];
         simd.gibbs(&mut edge, 0.0, 1.0);
