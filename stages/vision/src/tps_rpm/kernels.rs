@@ -40,6 +40,13 @@ pub(super) trait Kernels: Copy {
             *s = exp_within_limit(p.clamp(-POTENTIAL_LIMIT, POTENTIAL_LIMIT));
         }
     }
+    /// `[g_i · a, g_i · b, g_i · c]` of every row `g_i` of `rows.gibbs` over its band, into `out`
+    /// (one per row): the targets' sums. One call per pass, as for [`Kernels::sinkhorn_rows`].
+    fn row_sums3(self, rows: BandedRows<'_>, [a, b, c]: [&[f32]; 3], out: &mut [[f32; 3]]) {
+        for ((row, &(lo, hi)), out) in rows.gibbs.chunks_exact(rows.cols).zip(rows.bands).zip(out) {
+            *out = self.dot3(&row[lo..hi], &a[lo..hi], &b[lo..hi], &c[lo..hi]);
+        }
+    }
     /// One Sinkhorn row pass over `rows.gibbs` (row-major, `rows.cols` wide), each row only over
     /// its band: `u_i = 1 / (Σ_j g_ij v_j + o_i)` (see [`reciprocal`]) and `col_sum_j += u_i g_ij`,
     /// `col_sum` zeroed by the caller. One call per pass, so the vectorised version keeps the

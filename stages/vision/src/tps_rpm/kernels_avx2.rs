@@ -56,6 +56,11 @@ impl Kernels for Avx2Fma {
         unsafe { avx2::scales(potentials, out) }
     }
 
+    fn row_sums3(self, rows: BandedRows<'_>, columns: [&[f32]; 3], out: &mut [[f32; 3]]) {
+        // SAFETY: as in `dot`.
+        unsafe { avx2::row_sums3(rows, columns, out) }
+    }
+
     fn sinkhorn_rows(self, rows: BandedRows<'_>, v: &[f32], u: &mut [f32], col_sum: &mut [f32]) {
         // SAFETY: as in `dot`.
         unsafe { avx2::sinkhorn_rows(rows, v, u, col_sum) }
@@ -160,6 +165,67 @@ mod avx2 {
                 axpy(*ui, row, &mut col_sum[lo..hi]);
             }
         }
+    }
+
+    /// `Kernels::row_sums3`, [`BLOCK`] rows at a time over the union of their bands (as in
+    /// [`sinkhorn_rows`]): the three columns' loads are shared by the block's rows.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn row_sums3(rows: BandedRows<'_>, columns: [&[f32]; 3], out: &mut [[f32; 3]]) {
+        let (cols, count) = (rows.cols, rows.bands.len().min(out.len()));
+        let mut first = 0;
+        while first + BLOCK <= count {
+            let bands = &rows.bands[first..first + BLOCK];
+            let lo = bands.iter().map(|b| b.0).min().unwrap_or(0);
+            let hi = bands.iter().map(|b| b.1).max().unwrap_or(0).max(lo);
+            let row = |r: usize| &rows.gibbs[(first + r) * cols + lo..(first + r) * cols + hi];
+            let g = [row(0), row(1), row(2), row(3)];
+            let sums = block_dots3(g, [&columns[0][lo..hi], &columns[1][lo..hi], &columns[2][lo..hi]]);
+            out[first..first + BLOCK].copy_from_slice(&sums);
+            first += BLOCK;
+        }
+        for (i, out) in out.iter_mut().enumerate().take(count).skip(first) {
+            let (lo, hi) = rows.bands[i];
+            let row = &rows.gibbs[i * cols + lo..i * cols + hi];
+            // SAFETY: this function has the features `dot3` needs.
+            *out = unsafe { dot3(row, &columns[0][lo..hi], &columns[1][lo..hi], &columns[2][lo..hi]) };
+        }
+    }
+
+    /// `[g_r · a, g_r · b, g_r · c]` for each of the block's rows, all of `a`'s length.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn block_dots3(g: [&[f32]; BLOCK], [a, b, c]: [&[f32]; 3]) -> [[f32; 3]; BLOCK] {
+        let n = a.len();
+        assert!(g.iter().all(|row| row.len() == n) && b.len() == n && c.len() == n);
+        let (pa, pb, pc) = (a.as_ptr(), b.as_ptr(), c.as_ptr());
+        let pg = [g[0].as_ptr(), g[1].as_ptr(), g[2].as_ptr(), g[3].as_ptr()];
+        let mut acc = [[_mm256_setzero_ps(); 3]; BLOCK];
+        let mut j = 0;
+        // SAFETY: every load reads lanes j..j+W with j + W <= n, inside every slice.
+        unsafe {
+            while j + W <= n {
+                let (va, vb, vc) = (
+                    _mm256_loadu_ps(pa.add(j)),
+                    _mm256_loadu_ps(pb.add(j)),
+                    _mm256_loadu_ps(pc.add(j)),
+                );
+                for (acc, p) in acc.iter_mut().zip(pg) {
+                    let gv = _mm256_loadu_ps(p.add(j));
+                    acc[0] = _mm256_fmadd_ps(gv, va, acc[0]);
+                    acc[1] = _mm256_fmadd_ps(gv, vb, acc[1]);
+                    acc[2] = _mm256_fmadd_ps(gv, vc, acc[2]);
+                }
+                j += W;
+            }
+        }
+        let mut out = [[0.0f32; 3]; BLOCK];
+        for ((out, acc), row) in out.iter_mut().zip(&acc).zip(g) {
+            let tail = Portable.dot3(&row[j..], &a[j..], &b[j..], &c[j..]);
+            for ((o, &acc), t) in out.iter_mut().zip(acc).zip(tail) {
+                *o = sum(acc) + t;
+            }
+        }
+        out
     }
 
     /// `Σ_j g_r[j] v[j]` for each of the block's rows, all of `v`'s length.
@@ -597,6 +663,25 @@ mod tests {
             simd.sinkhorn_rows(banded_rows, &v, &mut u_simd, &mut s_simd);
             for (p, s) in u_plain.iter().zip(&u_simd).chain(s_plain.iter().zip(&s_simd)) {
                 assert!((p - s).abs() <= 1e-5 * p.abs().max(1.0), "{rows} rows: {p} vs {s}");
+            }
+            // The targets' sums: each row's three dot products over the whole row.
+            let (vx, vy): (Vec<f32>, Vec<f32>) = v.iter().enumerate().map(|(j, &v)| (v * j as f32, -v)).unzip();
+            let (mut t_plain, mut t_simd) = (vec![[0.0; 3]; rows], vec![[0.0; 3]; rows]);
+            Portable.row_sums3(banded_rows, [&v, &vx, &vy], &mut t_plain);
+            simd.row_sums3(banded_rows, [&v, &vx, &vy], &mut t_simd);
+            for (i, (p, s)) in t_plain.iter().zip(&t_simd).enumerate() {
+                let row = &banded[i * cols..(i + 1) * cols];
+                let want = [&v, &vx, &vy].map(|c| row.iter().zip(c).map(|(g, c)| g * c).sum::<f32>());
+                for ((p, s), w) in p.iter().zip(s).zip(want) {
+                    assert!(
+                        (p - w).abs() <= 1e-4 * w.abs().max(1.0),
+                        "{rows} rows, row {i}: {p} vs {w}"
+                    );
+                    assert!(
+                        (s - w).abs() <= 1e-4 * w.abs().max(1.0),
+                        "{rows} rows, row {i}: {s} vs {w}"
+                    );
+                }
             }
             // The pass itself: u is the reciprocal row mass, the sums add u-weighted rows.
             for i in 0..rows {

@@ -91,6 +91,8 @@ pub(super) struct SoftAssign {
     anderson: Anderson,
     /// Column sums, then the targets' weighted coordinates.
     col_acc: [Vec<f32>; 3],
+    /// Each row's `[Σ_j g_ij v_j, Σ_j g_ij v_j x_j, Σ_j g_ij v_j y_j]`, for its target.
+    row_sums: Vec<[f32; 3]>,
     /// `f(a_i)` (or `a_i`) per row and `b_j` (or `g(b_j)`) per column, x and y apart.
     row_x: Vec<f32>,
     row_y: Vec<f32>,
@@ -126,6 +128,7 @@ impl SoftAssign {
             iterations: 0,
             anderson: Anderson::new(shape.anderson, cols),
             col_acc: [vec![0.0; stride], vec![0.0; stride], vec![0.0; stride]],
+            row_sums: vec![[0.0; 3]; rows],
             row_x: vec![0.0; rows],
             row_y: vec![0.0; rows],
             col_x: far(),
@@ -295,15 +298,20 @@ impl SoftAssign {
             *wx = v * x;
             *wy = v * y;
         }
-        for (i, (row, &(lo, hi))) in self.gibbs.chunks_exact(self.stride).zip(&self.bands).enumerate() {
-            // Outside its band a row is 0.
-            let (row, v, vx, vy) = (&row[lo..hi], &self.v[lo..hi], &vx[lo..hi], &vy[lo..hi]);
+        let rows = BandedRows {
+            gibbs: &self.gibbs,
+            cols: self.stride,
+            bands: &self.bands,
+            outliers: &self.row_outlier,
+        };
+        k.row_sums3(rows, [&self.v, vx, vy], &mut self.row_sums);
+        for (i, (sums, out)) in self.row_sums.iter().zip(out.iter_mut()).enumerate() {
             let o = f64::from(self.row_outlier[i]);
-            let [mass, sx, sy] = k.dot3(row, v, vx, vy).map(f64::from);
+            let [mass, sx, sy] = sums.map(f64::from);
             let mass = mass + o;
             let sx = sx + o * warped_a[i][0];
             let sy = sy + o * warped_a[i][1];
-            out[i] = if mass > 1e-30 {
+            *out = if mass > 1e-30 {
                 [sx / mass, sy / mass]
             } else {
                 warped_a[i]
