@@ -15,7 +15,7 @@
 //! convergence, where f32 rounding is all the least squares would see (a tolerance of 0 runs
 //! Sinkhorn that far). This module does not run Sinkhorn itself (see `soft_assign`).
 
-use super::kernels::{Kernels, POTENTIAL_LIMIT, dot64};
+use super::kernels::{Kernels, POTENTIAL_LIMIT};
 
 /// Anderson's state over one soft-assign: the current potentials and the last `memory`
 /// differences of residuals and of map values, allocated once per registration.
@@ -93,10 +93,10 @@ impl Anderson {
             return;
         }
         if self.have_prev {
-            self.remember();
+            self.remember(k);
         }
         self.have_prev = true;
-        let solved = self.solve();
+        let solved = self.solve(k);
         self.combine(solved);
         k.scales(&self.x, v);
     }
@@ -129,14 +129,14 @@ impl Anderson {
 
     /// Takes the slot `differences` wrote into the ring and updates the Gram matrix's row and
     /// column of it.
-    fn remember(&mut self) {
+    fn remember<K: Kernels>(&mut self, k: K) {
         let (cols, slot) = (self.cols, self.next);
         self.len = (self.len + 1).min(self.memory);
         self.next = (self.next + 1) % self.memory;
         let m = self.memory;
         let new = &self.df[slot * cols..(slot + 1) * cols];
         for other in 0..self.len {
-            let dot = dot64(new, &self.df[other * cols..(other + 1) * cols]);
+            let dot = k.dot64(new, &self.df[other * cols..(other + 1) * cols]);
             self.gram[slot * m + other] = dot;
             self.gram[other * m + slot] = dot;
         }
@@ -146,18 +146,23 @@ impl Anderson {
     /// within the potentials' limits, in one pass.
     fn combine(&mut self, solved: bool) {
         let cols = self.cols;
-        let weights = if solved { &self.rhs[..self.len] } else { &[][..] };
-        let mut finite = true;
-        for (j, (x, &g)) in self.x.iter_mut().zip(&self.g).enumerate() {
-            let mut e = g;
-            for (row, &w) in weights.iter().enumerate() {
-                e -= w as f32 * self.dg[row * cols + j];
+        let x = &mut self.x;
+        x.copy_from_slice(&self.g);
+        if solved {
+            for (dg, &w) in self.dg.chunks_exact(cols).zip(&self.rhs[..self.len]) {
+                let w = w as f32;
+                for (x, &d) in x.iter_mut().zip(dg) {
+                    *x -= w * d;
+                }
             }
-            finite &= e.is_finite();
-            *x = e.clamp(-POTENTIAL_LIMIT, POTENTIAL_LIMIT);
+        }
+        let mut finite = true;
+        for x in x.iter_mut() {
+            finite &= x.is_finite();
+            *x = x.clamp(-POTENTIAL_LIMIT, POTENTIAL_LIMIT);
         }
         if !finite {
-            for (x, &g) in self.x.iter_mut().zip(&self.g) {
+            for (x, &g) in x.iter_mut().zip(&self.g) {
                 *x = g.clamp(-POTENTIAL_LIMIT, POTENTIAL_LIMIT);
             }
         }
@@ -166,7 +171,7 @@ impl Anderson {
     /// The weights `γ` minimising `|f − Δf γ|²` over the ring's rows, by the normal equations
     /// with a small ridge (the rows are nearly dependent once Sinkhorn has almost converged),
     /// left in `rhs[..len]`; false when there is no history yet or the system is singular.
-    fn solve(&mut self) -> bool {
+    fn solve<K: Kernels>(&mut self, k: K) -> bool {
         let (m, n) = (self.memory, self.len);
         if n == 0 {
             return false;
@@ -180,7 +185,7 @@ impl Anderson {
                 self.system[i * n + j] = self.gram[i * m + j];
             }
             self.system[i * n + i] += RIDGE * trace;
-            self.rhs[i] = dot64(&self.df[i * self.cols..(i + 1) * self.cols], &self.f_last);
+            self.rhs[i] = k.dot64(&self.df[i * self.cols..(i + 1) * self.cols], &self.f_last);
         }
         solve_in_place(&mut self.system[..n * n], &mut self.rhs[..n])
     }

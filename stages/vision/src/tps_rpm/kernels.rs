@@ -13,6 +13,10 @@
 pub(super) trait Kernels: Copy {
     /// `Σ a_i b_i` over the shorter of the two.
     fn dot(self, a: &[f32], b: &[f32]) -> f32;
+    /// `Σ a_i b_i` accumulated in f64, over the shorter of the two (see [`dot64`]).
+    fn dot64(self, a: &[f32], b: &[f32]) -> f64 {
+        dot64(a, b)
+    }
     /// `[g · a, g · b, g · c]` over the shortest of the four, in one pass over `g`.
     fn dot3(self, g: &[f32], a: &[f32], b: &[f32], c: &[f32]) -> [f32; 3] {
         [self.dot(g, a), self.dot(g, b), self.dot(g, c)]

@@ -21,6 +21,11 @@ impl Kernels for Avx2Fma {
         unsafe { avx2::dot(a, b) }
     }
 
+    fn dot64(self, a: &[f32], b: &[f32]) -> f64 {
+        // SAFETY: as in `dot`.
+        unsafe { avx2::dot64(a, b) }
+    }
+
     fn dot3(self, g: &[f32], a: &[f32], b: &[f32], c: &[f32]) -> [f32; 3] {
         // SAFETY: as in `dot`.
         unsafe { avx2::dot3(g, a, b, c) }
@@ -351,6 +356,32 @@ mod avx2 {
         sum(total) + Portable.dot(&a[i..n], &b[i..n])
     }
 
+    /// `Kernels::dot64`: four f32 at a time widened to f64, two accumulators.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn dot64(a: &[f32], b: &[f32]) -> f64 {
+        const HALF: usize = W / 2;
+        let n = a.len().min(b.len());
+        let (pa, pb) = (a.as_ptr(), b.as_ptr());
+        let mut acc = [_mm256_setzero_pd(); 2];
+        let mut i = 0;
+        // SAFETY: every load reads lanes i..i+8 (two halves of four) with i + 8 <= n, inside both.
+        unsafe {
+            while i + W <= n {
+                for (k, acc) in acc.iter_mut().enumerate() {
+                    let j = i + k * HALF;
+                    let x = _mm256_cvtps_pd(_mm_loadu_ps(pa.add(j)));
+                    let y = _mm256_cvtps_pd(_mm_loadu_ps(pb.add(j)));
+                    *acc = _mm256_fmadd_pd(x, y, *acc);
+                }
+                i += W;
+            }
+        }
+        let total = _mm256_add_pd(acc[0], acc[1]);
+        let half = _mm_add_pd(_mm256_castpd256_pd128(total), _mm256_extractf128_pd::<1>(total));
+        let lanes = _mm_cvtsd_f64(_mm_add_sd(half, _mm_unpackhi_pd(half, half)));
+        lanes + super::super::kernels::dot64(&a[i..n], &b[i..n])
+    }
+
     /// Three dot products sharing the loads of `g`, two accumulators each.
     #[target_feature(enable = "avx2,fma")]
     pub(super) unsafe fn dot3(g: &[f32], a: &[f32], b: &[f32], c: &[f32]) -> [f32; 3] {
@@ -603,6 +634,12 @@ mod tests {
             let (a, b) = rows(seed);
             let (want, got) = (Portable.dot(&a, &b), simd.dot(&a, &b));
             assert!((want - got).abs() < 1e-4, "dot {want} vs {got} at length {}", a.len());
+            let (want, got) = (Portable.dot64(&a, &b), simd.dot64(&a, &b));
+            assert!(
+                (want - got).abs() < 1e-12 * a.len() as f64,
+                "dot64 {want} vs {got} at length {}",
+                a.len()
+            );
             let c: Vec<f32> = a.iter().zip(&b).map(|(x, y)| x - 0.5 * y).collect();
             let (want, got) = (Portable.dot3(&a, &b, &c, &a), simd.dot3(&a, &b, &c, &a));
             for (w, g) in want.iter().zip(got) {

@@ -189,7 +189,8 @@ impl SoftAssign {
         self.start_scales(k, t, plan.warm_start);
         let inv2t = 1.0 / (2.0 * t);
         let scale = inv2t as f32;
-        let axis = self.sorted_axis();
+        // Where every column is within reach of every row, every band is the whole row.
+        let axis = self.sorted_axis().filter(|&axis| !self.all_within_reach(axis, scale));
         // Neighbouring rows have neighbouring bands: each search starts where the last one ended.
         let mut hint = (0, 0);
         for i in 0..self.rows {
@@ -230,6 +231,25 @@ impl SoftAssign {
         [&self.col_x[..self.cols], &self.col_y[..self.cols]]
             .iter()
             .position(|c| c.windows(2).all(|w| w[0] <= w[1]))
+    }
+
+    /// Whether no row and column are so far apart along `axis` that their weight could underflow
+    /// (the smallest reach `band` allows is `√(90 / scale)`; this asks for `√(80 / scale)`), so
+    /// the band of every row would be the whole row: at the higher temperatures, where the search
+    /// per row would find just that.
+    fn all_within_reach(&self, axis: usize, scale: f32) -> bool {
+        let (rows, columns) = match axis {
+            0 => (&self.row_x, &self.col_x[..self.cols]),
+            _ => (&self.row_y, &self.col_y[..self.cols]),
+        };
+        let (Some(&first), Some(&last)) = (columns.first(), columns.last()) else {
+            return true;
+        };
+        let (low, high) = rows.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &r| {
+            (lo.min(r), hi.max(r))
+        });
+        let span = (last - low).max(high - first);
+        span * span * scale <= 80.0
     }
 
     /// Row `i`'s columns outside which every weight is exactly 0: those closer than `reach` along

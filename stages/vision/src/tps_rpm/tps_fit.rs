@@ -419,20 +419,32 @@ impl TridiagonalFactor {
     /// multiply-adds, and two independent chains in one loop take the time of one.
     fn solve_both(&self, x: &mut [f64], y: &mut [f64]) {
         let n = x.len().min(y.len()).min(self.pivots.len());
+        if n == 0 {
+            return;
+        }
         let (x, y) = (&mut x[..n], &mut y[..n]);
-        for i in 1..n {
-            let m = self.multipliers[i - 1];
-            x[i] -= m * x[i - 1];
-            y[i] -= m * y[i - 1];
+        // The running values stay in registers: read back from memory, each step of the chain
+        // also waited on a store-to-load forward.
+        let (mut px, mut py) = (x[0], y[0]);
+        for ((xi, yi), &m) in x[1..].iter_mut().zip(y[1..].iter_mut()).zip(&self.multipliers) {
+            px = *xi - m * px;
+            py = *yi - m * py;
+            (*xi, *yi) = (px, py);
         }
         for ((xi, yi), p) in x.iter_mut().zip(y.iter_mut()).zip(&self.pivots) {
             *xi /= p;
             *yi /= p;
         }
-        for i in (0..n.saturating_sub(1)).rev() {
-            let m = self.multipliers[i];
-            x[i] -= m * x[i + 1];
-            y[i] -= m * y[i + 1];
+        let (mut nx, mut ny) = (x[n - 1], y[n - 1]);
+        for ((xi, yi), &m) in x[..n - 1]
+            .iter_mut()
+            .zip(y[..n - 1].iter_mut())
+            .zip(&self.multipliers[..n - 1])
+            .rev()
+        {
+            nx = *xi - m * nx;
+            ny = *yi - m * ny;
+            (*xi, *yi) = (nx, ny);
         }
     }
 }
