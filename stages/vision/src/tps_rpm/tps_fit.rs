@@ -85,6 +85,33 @@ impl Reflectors {
         }
     }
 
+    /// `H_k` on two columns at once: one pass over `v_k` for both projections, one for both
+    /// updates (the two columns are the fit's x and y, always reflected together).
+    fn reflect_both(&self, k: usize, [x, y]: [&mut [f64]; 2]) {
+        let v = &self.vectors[k][k..];
+        let (x, y) = (&mut x[k..], &mut y[k..]);
+        let (sx, sy) = dot_both(v, x, y);
+        let (sx, sy) = (self.taus[k] * sx, self.taus[k] * sy);
+        for ((xi, yi), vi) in x.iter_mut().zip(y.iter_mut()).zip(v) {
+            *xi -= sx * vi;
+            *yi -= sy * vi;
+        }
+    }
+
+    /// `[x, y] ← Qᵀ [x, y]`.
+    fn apply_transpose_both(&self, [x, y]: [&mut [f64]; 2]) {
+        for k in 0..self.taus.len() {
+            self.reflect_both(k, [&mut *x, &mut *y]);
+        }
+    }
+
+    /// `[x, y] ← Q [x, y]`.
+    fn apply_both(&self, [x, y]: [&mut [f64]; 2]) {
+        for k in (0..self.taus.len()).rev() {
+            self.reflect_both(k, [&mut *x, &mut *y]);
+        }
+    }
+
     /// `x ← Qᵀ x`.
     fn apply_transpose(&self, x: &mut [f64]) {
         for k in 0..self.taus.len() {
@@ -376,6 +403,29 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
 }
 
+/// `(v · x, v · y)` in four independent sums each, as [`dot`].
+#[inline(always)]
+fn dot_both(v: &[f64], x: &[f64], y: &[f64]) -> (f64, f64) {
+    let n = v.len().min(x.len()).min(y.len());
+    let (v4, x4, y4) = (v[..n].chunks_exact(4), x[..n].chunks_exact(4), y[..n].chunks_exact(4));
+    let (mut tx, mut ty) = (0.0, 0.0);
+    for ((a, b), c) in v4.remainder().iter().zip(x4.remainder()).zip(y4.remainder()) {
+        tx += a * b;
+        ty += a * c;
+    }
+    let (mut ax, mut ay) = ([0.0; 4], [0.0; 4]);
+    for ((a, b), c) in v4.zip(x4).zip(y4) {
+        for lane in 0..4 {
+            ax[lane] += a[lane] * b[lane];
+            ay[lane] += a[lane] * c[lane];
+        }
+    }
+    (
+        (ax[0] + ax[1]) + (ax[2] + ax[3]) + tx,
+        (ay[0] + ay[1]) + (ay[2] + ay[3]) + ty,
+    )
+}
+
 /// The LDLᵀ factorisation of the symmetric tridiagonal `T + λ I`: pivots and multipliers.
 struct TridiagonalFactor {
     pivots: Vec<f64>,
@@ -554,14 +604,12 @@ impl TpsFit {
 
     /// Refits the TPS to the targets with the set bending weight and affine weight `l2`.
     pub(super) fn fit(&mut self, l2: f64) {
-        for column in &mut self.targets {
-            self.reflectors.apply_transpose(column);
-        }
+        let [tx, ty] = &mut self.targets;
+        self.reflectors.apply_transpose_both([tx, ty]);
         self.fit_bending();
         self.fit_affine(l2);
-        for column in &mut self.kc {
-            self.reflectors.apply(column);
-        }
+        let [kx, ky] = &mut self.kc;
+        self.reflectors.apply_both([kx, ky]);
         for (i, (w, p)) in self.warped.iter_mut().zip(&self.controls).enumerate() {
             let d = &self.d;
             w[0] = d[0][0] + p[0] * d[1][0] + p[1] * d[2][0] + self.kc[0][i];
