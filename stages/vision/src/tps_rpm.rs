@@ -176,6 +176,15 @@ pub const T_FINAL: f64 = 0.0005;
 /// exactly as above, every Anderson row within 0.011 points of its mean (the most: memory 2,
 /// 0.432% → 0.422%, and the 3e-2 tolerance, 0.782% → 0.771%), and the fast path still agrees with
 /// the plain f64 equations to 0.000%.
+///
+/// Session 22 (the soft-assign's padded rows and blocked targets, Anderson's dot products on
+/// AVX2) re-ran the study: the default row came out exactly as above with 222 iterations, the
+/// rows without Anderson unchanged, the Anderson rows within 0.013 points of their means. It also
+/// weighed 20 × 1 with Anderson again, the cheapest schedule the criterion admits, about a fifth
+/// faster than the default at 100–400 points: against 200 × 5 (instead of 400 × 5) its 90th
+/// percentile is 1.65%, outside the criterion, and its worst pairs are misregistrations, not one
+/// match apart (3.07 against 3.62 px, 21.4 against 23.5 px; the default gives the second 22.3 px
+/// and is nowhere more than 5.04% off), so the default stays 15 × 2.
 pub const TEMPERATURES: usize = 15;
 /// Soft-assign / TPS-fit alternations per temperature of the default schedule.
 pub const ITERS_PER_T: usize = 2;

@@ -24,6 +24,11 @@
 //! added nothing, so the band saves time and changes no result (rounding differs
 //! at most by where the vector lanes split the sums).
 //!
+//! Every row of `g` (and every per-column buffer) is padded to a whole number of 8-lane vectors
+//! with columns at infinity, whose weights are exactly 0 and whose scales are kept at 0, so no row
+//! loop ends in a scalar tail: at 100 points (rows of 100) the tails had been a quarter of the
+//! exponentials' time, and the padding took about 9% off a registration.
+//!
 //! The loops over rows are [`Kernels`]: AVX2 and FMA intrinsics when the CPU has them (detected at
 //! run time, never required at build time), plain loops otherwise.
 
