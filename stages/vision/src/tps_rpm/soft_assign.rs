@@ -332,7 +332,7 @@ impl SoftAssign {
         k.row_sums3(rows, [&self.v, vx, vy], &mut self.row_sums);
         for (i, (sums, out)) in self.row_sums.iter().zip(out.iter_mut()).enumerate() {
             let o = f64::from(self.row_outlier[i]);
-            let [mass, sx, sy] = sums.map(f64::from);
+            let [mass, sx, sy] = [f64::from(sums[0]), f64::from(sums[1]), f64::from(sums[2])];
             let mass = mass + o;
             let sx = sx + o * warped_a[i][0];
             let sy = sy + o * warped_a[i][1];

@@ -206,7 +206,8 @@ fn pass(a: &mut PackedLower, s: usize, update: Update<'_>, x: &[f32], y: &mut [f
             let (first, second) = (a.at(below, j), a.at(below, j + 1));
             let (head, tail) = a.data.split_at_mut(second);
             let columns = [&mut head[first..first + len], &mut tail[..len]];
-            let scalars = [0, 1].map(|r| [v[j + r], w[j + r], x[j + r]]);
+            // Written out: the `map` closure was compiled out of line, a call per pair.
+            let scalars = [[v[j], w[j], x[j]], [v[j + 1], w[j + 1], x[j + 1]]];
             let rows = Rows {
                 v: &v[below..below + len],
                 w: &w[below..below + len],
