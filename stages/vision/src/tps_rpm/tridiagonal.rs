@@ -22,8 +22,8 @@
 //!
 //! Measured and not taken (session 22, in-process alternation on the bench's pairs): LAPACK's
 //! blocked form (`sytrd`/`latrd`, panels of 16: each step's product reads the matrix without
-//! writing it, and the panel's rank-2 updates are applied together) came out 0.97–1.02× of this
-//! one at 100–400 points. Its read-only product runs at the same L2 bandwidth as the fused pass,
+//! writing it, and the panel's rank-2 updates are applied together) took 0.97–1.02× this one's
+//! time at 100–400 points. Its read-only product runs at the same L2 bandwidth as the fused pass,
 //! and the corrections for the panel's own reflectors took back what the halved traffic gave.
 //!
 //! The pass runs on AVX2 and FMA when the CPU has them (detected at run time), on plain loops
