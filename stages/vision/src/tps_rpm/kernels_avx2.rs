@@ -4,6 +4,8 @@
 
 use super::kernels::{BandedRows, Kernels};
 
+pub(super) use avx2::sum as sum_lanes;
+
 /// AVX2 and FMA, 8 lanes of f32.
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Avx2Fma(());
@@ -86,8 +88,9 @@ mod avx2 {
 
     const W: usize = 8;
 
+    /// The eight lanes of `v` added up (also the tridiagonal reduction's, as `sum_lanes`).
     #[target_feature(enable = "avx2,fma")]
-    fn sum(v: __m256) -> f32 {
+    pub(crate) fn sum(v: __m256) -> f32 {
         let half = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps::<1>(v));
         let quarter = _mm_add_ps(half, _mm_movehl_ps(half, half));
         _mm_cvtss_f32(_mm_add_ss(quarter, _mm_movehdup_ps(quarter)))

@@ -85,12 +85,12 @@ impl Reflectors {
         }
     }
 
-    /// `H_k` on two columns at once: one pass over `v_k` for both projections, one for both
-    /// updates (the two columns are the fit's x and y, always reflected together).
+    /// `H_k` on two columns at once: both projections, then one pass for both updates (the two
+    /// columns are the fit's x and y, always reflected together).
     fn reflect_both(&self, k: usize, [x, y]: [&mut [f64]; 2]) {
         let v = &self.vectors[k][k..];
         let (x, y) = (&mut x[k..], &mut y[k..]);
-        let (sx, sy) = dot_both(v, x, y);
+        let (sx, sy) = (dot(v, x), dot(v, y));
         let (sx, sy) = (self.taus[k] * sx, self.taus[k] * sy);
         for ((xi, yi), vi) in x.iter_mut().zip(y.iter_mut()).zip(v) {
             *xi -= sx * vi;
@@ -401,29 +401,6 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
         }
     }
     (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
-}
-
-/// `(v · x, v · y)` in four independent sums each, as [`dot`].
-#[inline(always)]
-fn dot_both(v: &[f64], x: &[f64], y: &[f64]) -> (f64, f64) {
-    let n = v.len().min(x.len()).min(y.len());
-    let (v4, x4, y4) = (v[..n].chunks_exact(4), x[..n].chunks_exact(4), y[..n].chunks_exact(4));
-    let (mut tx, mut ty) = (0.0, 0.0);
-    for ((a, b), c) in v4.remainder().iter().zip(x4.remainder()).zip(y4.remainder()) {
-        tx += a * b;
-        ty += a * c;
-    }
-    let (mut ax, mut ay) = ([0.0; 4], [0.0; 4]);
-    for ((a, b), c) in v4.zip(x4).zip(y4) {
-        for lane in 0..4 {
-            ax[lane] += a[lane] * b[lane];
-            ay[lane] += a[lane] * c[lane];
-        }
-    }
-    (
-        (ax[0] + ax[1]) + (ax[2] + ax[3]) + tx,
-        (ay[0] + ay[1]) + (ay[2] + ay[3]) + ty,
-    )
 }
 
 /// The LDLᵀ factorisation of the symmetric tridiagonal `T + λ I`: pivots and multipliers.

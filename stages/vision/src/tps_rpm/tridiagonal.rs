@@ -289,6 +289,8 @@ fn column_pair_portable(columns: [&mut [f32]; 2], rows: Rows<'_>, y: &mut [f32],
 mod avx2 {
     use std::arch::x86_64::*;
 
+    use crate::tps_rpm::kernels_avx2::sum_lanes;
+
     const W: usize = 8;
 
     /// [`super::column_pair_portable`] on 8-lane vectors, whole vectors only.
@@ -334,14 +336,7 @@ mod avx2 {
                 j += W;
             }
         }
-        [sum(acc[0]), sum(acc[1])]
-    }
-
-    #[target_feature(enable = "avx2,fma")]
-    fn sum(v: __m256) -> f32 {
-        let half = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps::<1>(v));
-        let pair = _mm_add_ps(half, _mm_movehl_ps(half, half));
-        _mm_cvtss_f32(_mm_add_ss(pair, _mm_shuffle_ps::<1>(pair, pair)))
+        [sum_lanes(acc[0]), sum_lanes(acc[1])]
     }
 }
 
