@@ -4,6 +4,12 @@
 //! on first use, and ends with the summary section (schemas, channels, statistics, chunk and
 //! metadata indexes). A crash loses at most the chunk being filled: mcap writes every chunk whole,
 //! with its message indexes, before starting the next.
+//!
+//! Every file stands alone: a frame that two back-to-back actions share is sent once, so at
+//! rotation the latest camera frame (RGB and depth, the next action's before frame) is written
+//! again at the start of the new file. Ingest reads each file by itself (and `--partition` sends
+//! consecutive files of one recording to different machines), so without the copy the first
+//! transition of every rotated file would name a frame that lies in the previous file.
 
 use std::collections::HashMap;
 use std::fs::{File, OpenOptions};
@@ -93,6 +99,60 @@ struct OpenLog {
     first_log_time: Option<u64>,
 }
 
+/// The latest message of a camera topic, kept to be written again at the start of the next file.
+struct CarriedMessage {
+    sequence: u32,
+    log_time: u64,
+    publish_time: u64,
+    data: Vec<u8>,
+}
+
+/// The latest camera frame: its RGB image and, once it arrived, its depth image.
+#[derive(Default)]
+struct CarriedFrame {
+    rgb: Option<CarriedMessage>,
+    depth: Option<CarriedMessage>,
+}
+
+impl CarriedFrame {
+    fn slot(&mut self, topic: McapTopic) -> Option<&mut Option<CarriedMessage>> {
+        match topic {
+            McapTopic::Rgb => Some(&mut self.rgb),
+            McapTopic::Depth => Some(&mut self.depth),
+            _ => None,
+        }
+    }
+
+    /// Keeps a copy of `data` if `topic` is a camera topic, reusing the slot's buffer.
+    fn keep(&mut self, topic: McapTopic, sequence: u32, log_time: u64, publish_time: u64, data: &[u8]) {
+        let Some(slot) = self.slot(topic) else { return };
+        let kept = slot.get_or_insert_with(|| CarriedMessage {
+            sequence,
+            log_time,
+            publish_time,
+            data: Vec::new(),
+        });
+        kept.sequence = sequence;
+        kept.log_time = log_time;
+        kept.publish_time = publish_time;
+        kept.data.clear();
+        kept.data.extend_from_slice(data);
+    }
+
+    /// What to write again, RGB before depth (ingest attaches a depth image to the RGB frame of
+    /// its sequence number); a depth image of an older frame than the RGB one is left out.
+    fn messages(&self) -> impl Iterator<Item = (McapTopic, &CarriedMessage)> {
+        let rgb = self.rgb.as_ref();
+        let depth = self
+            .depth
+            .as_ref()
+            .filter(|d| rgb.is_some_and(|r| r.sequence == d.sequence));
+        rgb.map(|m| (McapTopic::Rgb, m))
+            .into_iter()
+            .chain(depth.map(|m| (McapTopic::Depth, m)))
+    }
+}
+
 /// Writes messages into a rotating series of MCAP files.
 pub struct Recorder {
     config: RecorderConfig,
@@ -100,6 +160,8 @@ pub struct Recorder {
     next_index: u32,
     open: Option<OpenLog>,
     closed: Vec<PathBuf>,
+    /// The latest camera frame, written again at the start of each file opened by rotation.
+    carried: CarriedFrame,
 }
 
 impl Recorder {
@@ -115,6 +177,7 @@ impl Recorder {
             next_index: 0,
             open: None,
             closed: Vec::new(),
+            carried: CarriedFrame::default(),
         };
         recorder.open_next()?;
         Ok(recorder)
@@ -136,8 +199,23 @@ impl Recorder {
     ) -> Result<(), RecordError> {
         if self.open.is_none() {
             self.open_next()?;
+            self.write_carried()?;
         }
-        let Some(log) = self.open.as_mut() else { return Ok(()) };
+        let sequence = self.write_message(topic, sequence, log_time, publish_time, data)?;
+        self.carried.keep(topic, sequence, log_time, publish_time, data);
+        Ok(())
+    }
+
+    /// Writes one message into the open file; the sequence number it was given.
+    fn write_message(
+        &mut self,
+        topic: McapTopic,
+        sequence: Option<u32>,
+        log_time: u64,
+        publish_time: u64,
+        data: &[u8],
+    ) -> Result<u32, RecordError> {
+        let Some(log) = self.open.as_mut() else { return Ok(0) };
         let path = log.path.clone();
         let channel_id = channel(log, topic).map_err(|source| RecordError::Write {
             path: path.clone(),
@@ -157,7 +235,19 @@ impl Recorder {
             .map_err(|source| RecordError::Write { path, source })?;
         log.message_bytes += data.len() as u64;
         log.first_log_time.get_or_insert(log_time);
-        Ok(())
+        Ok(sequence)
+    }
+
+    /// Writes the carried frame at the start of a file opened by rotation, before anything else,
+    /// so the file's log times still never go backwards.
+    fn write_carried(&mut self) -> Result<(), RecordError> {
+        let carried = std::mem::take(&mut self.carried);
+        let written = carried.messages().try_for_each(|(topic, m)| {
+            self.write_message(topic, Some(m.sequence), m.log_time, m.publish_time, &m.data)
+                .map(|_| ())
+        });
+        self.carried = carried;
+        written
     }
 
     /// Closes the current file if it is over its size or time budget; the next message starts the
@@ -253,4 +343,98 @@ fn channel(log: &mut OpenLog, topic: McapTopic) -> Result<u16, mcap::McapError> 
         .add_channel(schema_id, topic.name(), message_encoding, &Default::default())?;
     log.channels.insert(topic, id);
     Ok(id)
+}
+
+#[cfg(test)]
+mod tests {
+    use ropeline_schemas::{CameraCalibration, ImageSize};
+
+    use super::*;
+    use crate::logread::{LogContents, read_log};
+
+    fn metadata() -> LogMetadata {
+        LogMetadata {
+            robot: "r".into(),
+            rope: "red".into(),
+            table: "green".into(),
+            robot_seed: 0,
+            collector_seed: 0,
+            software_version: "test".into(),
+            bus_version: 1,
+            calibration: CameraCalibration::top_down(ImageSize::new(4, 4), 1.0).unwrap(),
+            round: 0,
+        }
+    }
+
+    /// A recorder that rotates after every message byte: each `rotate_if_due` closes the file.
+    fn recorder(dir: &Path) -> Recorder {
+        let mut config = RecorderConfig::new(dir, "t");
+        config.rotate_bytes = Some(1);
+        Recorder::create(config, metadata()).unwrap()
+    }
+
+    fn read(files: &[PathBuf]) -> Vec<LogContents> {
+        files
+            .iter()
+            .map(|f| read_log(&std::fs::read(f).unwrap()).unwrap())
+            .collect()
+    }
+
+    fn topics_and_sequences(log: &LogContents) -> Vec<(McapTopic, u32)> {
+        log.messages.iter().map(|m| (m.topic.unwrap(), m.sequence)).collect()
+    }
+
+    #[test]
+    fn a_rotated_file_starts_with_the_latest_frame_of_the_previous_one() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut r = recorder(dir.path());
+        r.write(McapTopic::Rgb, Some(7), 10, 10, b"rgb7").unwrap();
+        r.write(McapTopic::Depth, Some(7), 10, 10, b"depth7").unwrap();
+        r.write(McapTopic::ActionResult, None, 20, 20, b"{}").unwrap();
+        r.write(McapTopic::Rgb, Some(8), 30, 30, b"rgb8").unwrap();
+        r.write(McapTopic::Depth, Some(8), 30, 30, b"depth8").unwrap();
+        assert!(r.rotate_if_due(30).unwrap().is_some());
+        r.write(McapTopic::ActionRequest, None, 31, 31, b"{}").unwrap();
+        let logs = read(&r.finish().unwrap());
+        assert_eq!(logs.len(), 2);
+        assert_eq!(
+            topics_and_sequences(&logs[1]),
+            [
+                (McapTopic::Rgb, 8),
+                (McapTopic::Depth, 8),
+                (McapTopic::ActionRequest, 0)
+            ]
+        );
+        let carried = &logs[1].messages[..2];
+        assert_eq!((carried[0].data.as_slice(), carried[0].log_time), (&b"rgb8"[..], 30));
+        assert_eq!((carried[1].data.as_slice(), carried[1].log_time), (&b"depth8"[..], 30));
+        assert_eq!(logs[1].metadata, logs[0].metadata);
+    }
+
+    #[test]
+    fn a_depth_image_of_an_older_frame_is_not_carried_ahead_of_its_rgb() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut r = recorder(dir.path());
+        r.write(McapTopic::Rgb, Some(7), 10, 10, b"rgb7").unwrap();
+        r.write(McapTopic::Depth, Some(7), 10, 10, b"depth7").unwrap();
+        r.write(McapTopic::Rgb, Some(8), 30, 30, b"rgb8").unwrap();
+        r.rotate_if_due(30).unwrap();
+        r.write(McapTopic::Depth, Some(8), 30, 30, b"depth8").unwrap();
+        let logs = read(&r.finish().unwrap());
+        assert_eq!(
+            topics_and_sequences(&logs[1]),
+            [(McapTopic::Rgb, 8), (McapTopic::Depth, 8)]
+        );
+    }
+
+    #[test]
+    fn no_file_is_opened_for_the_carried_frame_alone() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut r = recorder(dir.path());
+        r.write(McapTopic::Rgb, Some(1), 10, 10, b"rgb1").unwrap();
+        r.rotate_if_due(10).unwrap();
+        let files = r.finish().unwrap();
+        assert_eq!(files.len(), 1);
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
 }

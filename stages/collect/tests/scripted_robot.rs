@@ -106,8 +106,24 @@ fn collects_actions_and_resets_into_closed_indexed_files() {
             .data,
     )
     .unwrap();
-    for w in messages.windows(2) {
-        assert!(w[1].log_time >= w[0].log_time);
+    for log in &logs {
+        for w in log.messages.windows(2) {
+            assert!(w[1].log_time >= w[0].log_time);
+        }
+        // Each file stands alone: every result's frames are in the file that holds the result.
+        let in_file: BTreeSet<u32> = log
+            .messages
+            .iter()
+            .filter(|m| m.topic == Some(McapTopic::Rgb))
+            .map(|m| m.sequence)
+            .collect();
+        for r in log.decoded::<ActionResult>(McapTopic::ActionResult).unwrap() {
+            assert!(
+                in_file.contains(&(r.frame_before as u32)) && in_file.contains(&(r.frame_after as u32)),
+                "action {}: a frame is in another file",
+                r.action_id
+            );
+        }
     }
     assert!(summary.robot_time_ns >= 120 * 30_000_000_000);
 }
