@@ -114,6 +114,10 @@ pub struct Cutter<'c> {
     window: VecDeque<WindowFrame>,
     generation: u32,
     last_seq: Option<u32>,
+    /// The sequence number of the file's first camera frame.
+    first_seq: Option<u32>,
+    /// Whether an action or reset result came before in this file.
+    seen_a_result: bool,
     pending: Vec<(ActionResult, u64)>,
     episode: Episode,
     closed: Vec<Episode>,
@@ -144,6 +148,8 @@ impl<'c> Cutter<'c> {
             window: VecDeque::new(),
             generation: 0,
             last_seq: None,
+            first_seq: None,
+            seen_a_result: false,
             pending: Vec::new(),
             episode: Episode::new(0),
             closed: Vec::new(),
@@ -314,6 +320,7 @@ impl<'c> Cutter<'c> {
             self.on_camera_restart();
         }
         self.last_seq = Some(h.sequence);
+        self.first_seq.get_or_insert(h.sequence);
         let frame = WindowFrame {
             generation: self.generation,
             seq: h.sequence,
@@ -384,6 +391,7 @@ impl<'c> Cutter<'c> {
             Ok(r) => r,
             Err(e) => return self.damage(offset, DamageKind::BadMessage, format!("action result: {e}; skipped")),
         };
+        let first_in_file = !std::mem::replace(&mut self.seen_a_result, true);
         if !result.ok {
             self.report.counts.failed_actions += 1;
             self.requests.remove(&result.action_id);
@@ -405,6 +413,9 @@ impl<'c> Cutter<'c> {
             return self.damage(offset, DamageKind::BadAction, msg);
         }
         if self.find(result.frame_before).is_none() {
+            if first_in_file && self.precedes_this_file(result.frame_before) {
+                return self.lost_at_rotation(&result);
+            }
             let msg = format!(
                 "action result {}: its before frame {} is not in the log (or not within the last {} frames); skipped",
                 result.action_id, result.frame_before, self.config.frame_window
@@ -415,7 +426,31 @@ impl<'c> Cutter<'c> {
         self.complete_pending();
     }
 
+    /// Whether `frame_id` was taken before the file's first camera frame: the frame lies in an
+    /// earlier file of the recording.
+    fn precedes_this_file(&self, frame_id: u64) -> bool {
+        let seq = frame_id as u32;
+        self.generation == 0 && self.first_seq.is_none_or(|first| seq < first)
+    }
+
+    /// The file's first action starts from a frame of the previous file: a log written by a
+    /// collector that did not repeat the shared frame when it rotated. Not damage (the file holds
+    /// all it was given), but a transition the file cannot give by itself; counted and explained.
+    fn lost_at_rotation(&mut self, result: &ActionResult) {
+        self.requests.remove(&result.action_id);
+        self.report.counts.lost_at_rotation += 1;
+        let note = format!(
+            "action result {}: its before frame {} lies in the previous file of this recording (the log was \
+             rotated there by a collector that did not repeat the shared frame at the start of the new file); \
+             this transition cannot be cut from this file alone and is not ingested",
+            result.action_id, result.frame_before
+        );
+        tracing::warn!(file = %self.report.path, "{note}");
+        self.report.note = Some(note);
+    }
+
     fn on_reset(&mut self, offset: u64, data: &[u8]) {
+        self.seen_a_result = true;
         if let Err(e) = ResetResult::from_json(data) {
             self.damage(
                 offset,
@@ -459,7 +494,9 @@ impl<'c> Cutter<'c> {
         }
     }
 
-    fn perceive_at(&mut self, i: usize) -> bool {
+    /// Segments window frame `i` once; a frame that cannot be segmented is reported (with the
+    /// action that needed it) and its transition is not cut.
+    fn perceive_at(&mut self, i: usize, action_id: u64) -> bool {
         let Some(meta) = &self.meta else { return false };
         let (mut seg, n) = (meta.segment, self.config.point_count);
         if self.config.depth_min_height_m > 0.0 {
@@ -469,7 +506,14 @@ impl<'c> Cutter<'c> {
         if f.perceived.is_none() {
             match frames::perceive(&f.rgb, f.depth.as_deref(), f.size, &seg, n) {
                 Ok(p) => f.perceived = Some(p),
-                Err(_) => return false,
+                Err(e) => {
+                    let (offset, seq) = (f.offset, f.seq);
+                    let msg = format!(
+                        "frame {seq} of action {action_id} cannot be segmented: {e}; the action is not ingested"
+                    );
+                    self.damage(offset, DamageKind::BadMessage, msg);
+                    return false;
+                }
             }
         }
         true
@@ -479,7 +523,7 @@ impl<'c> Cutter<'c> {
         let Some((request, request_offset)) = self.requests.remove(&result.action_id) else {
             return;
         };
-        if !(self.perceive_at(b) && self.perceive_at(a)) {
+        if !(self.perceive_at(b, result.action_id) && self.perceive_at(a, result.action_id)) {
             return;
         }
         let Some(row) = self.transition_row(&request, request_offset, result, result_offset, b, a) else {

@@ -79,6 +79,14 @@ pub struct FileCounts {
     /// Transitions whose grasp slipped (the `slipped` flag); absent in reports written before it.
     #[serde(default)]
     pub slipped_transitions: u64,
+    /// Transitions lost because the file's first action starts from a frame of the previous file
+    /// (logs rotated by a collector that did not repeat that frame); not damage, see `note`.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub lost_at_rotation: u64,
+}
+
+fn is_zero(n: &u64) -> bool {
+    *n == 0
 }
 
 /// The report of one file.
@@ -89,7 +97,8 @@ pub struct FileReport {
     pub hash: String,
     pub bytes: u64,
     pub status: FileStatus,
-    /// Why it was skipped, or the I/O error that failed it.
+    /// Why it was skipped, the I/O error that failed it, or why its first transition was lost at
+    /// a rotation (`counts.lost_at_rotation`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub note: Option<String>,
     /// Where reading failed with an I/O error part-way (status `failed`).
@@ -172,6 +181,9 @@ pub struct Totals {
     /// Transitions whose grasp slipped; absent in reports written before it.
     #[serde(default)]
     pub slipped_transitions: u64,
+    /// Transitions lost where an older collector rotated a log (see `FileCounts::lost_at_rotation`).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub lost_at_rotation: u64,
 }
 
 impl RunReport {
@@ -191,6 +203,7 @@ impl RunReport {
             t.frames_copied += f.counts.frames_copied;
             t.damage += f.damage_total();
             t.slipped_transitions += f.counts.slipped_transitions;
+            t.lost_at_rotation += f.counts.lost_at_rotation;
         }
         self.totals = t;
     }
@@ -208,12 +221,16 @@ impl RunReport {
             0 => String::new(),
             n => format!(", {n} quarantined"),
         };
+        let lost = match t.lost_at_rotation {
+            0 => String::new(),
+            n => format!(", {n} lost at rotation (logs of an older collector, see docs/ingest.md)"),
+        };
         let snap = match self.snapshots.last() {
             Some(s) => format!("snapshot {s}"),
             None => "store unchanged".into(),
         };
         format!(
-            "ingest: {} files ({} ingested, {} skipped, {} damaged, {} failed{quarantined}), {:.1} MB, {} episodes, {} transitions ({} slipped), {} frames, {} problems; {snap}",
+            "ingest: {} files ({} ingested, {} skipped, {} damaged, {} failed{quarantined}), {:.1} MB, {} episodes, {} transitions ({} slipped), {} frames, {} problems{lost}; {snap}",
             self.files.len(),
             t.ingested,
             t.skipped,

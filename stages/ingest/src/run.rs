@@ -385,6 +385,9 @@ fn annotation(r: &FileReport) -> String {
         "slipped_transitions": r.counts.slipped_transitions,
         "damage": r.damage_total(),
     });
+    if r.counts.lost_at_rotation > 0 {
+        value["lost_at_rotation"] = serde_json::json!(r.counts.lost_at_rotation);
+    }
     if matches!(r.status, FileStatus::Failed | FileStatus::Quarantined) {
         value["partial"] = serde_json::Value::Bool(true);
         value["io_error_offset"] = serde_json::json!(r.io_error_offset);

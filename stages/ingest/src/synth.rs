@@ -41,6 +41,9 @@ pub enum Fault {
     Slipped(u64),
     /// Action `n`'s result is logged as robots did before `slipped` existed, without the field.
     ResultWithoutSlipped(u64),
+    /// The log is a file that a collector which did not repeat the shared frame rotated into:
+    /// the first action's before frame lies in the previous file, so it is not written here.
+    RotatedWithoutSharedFrame,
 }
 
 /// What to write.
@@ -144,7 +147,11 @@ pub fn write_synthetic_log(path: &Path, spec: &SynthSpec) -> Result<SynthSummary
     }
     let mut summary = SynthSummary::default();
     let mut rope_y = spec.size.height / 2;
-    let mut last = w.frame(rope_y, None)?;
+    let mut last = if spec.faults.contains(&Fault::RotatedWithoutSharedFrame) {
+        w.frame_of_the_previous_file()
+    } else {
+        w.frame(rope_y, None)?
+    };
     let mut since_reset = 0;
     let mut reset_id = 0;
     for id in 0..spec.actions {
@@ -266,6 +273,13 @@ impl W {
     }
 
     /// Logs one frame showing the rope at row `rope_y` (or an image of `size`); returns its id.
+    /// A frame id taken before this file began: counted, not written.
+    fn frame_of_the_previous_file(&mut self) -> u32 {
+        self.t += STEP_NS;
+        self.seq += 1;
+        self.seq - 1
+    }
+
     fn frame(&mut self, rope_y: u32, size: Option<ImageSize>) -> Result<u32, mcap::McapError> {
         self.t += STEP_NS;
         let size = size.unwrap_or(self.size);

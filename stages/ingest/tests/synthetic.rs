@@ -94,6 +94,58 @@ fn a_clean_log_becomes_episodes_transitions_and_frames_once() {
 }
 
 #[test]
+fn a_file_rotated_by_an_older_collector_loses_only_its_first_transition_and_says_why() {
+    let dir = tempfile::tempdir().unwrap();
+    let spec = SynthSpec {
+        actions: 10,
+        reset_every: 100,
+        faults: vec![Fault::RotatedWithoutSharedFrame],
+        ..Default::default()
+    };
+    let path = log(dir.path(), "rotated.mcap", &spec);
+    let store = Store::open_or_init(dir.path().join("store").to_str().unwrap()).unwrap();
+    let report = run(&store, &[path], &opts());
+    let f = &report.files[0];
+    assert_eq!(f.status, FileStatus::Ingested, "{}", report.to_json());
+    assert_eq!((f.counts.transitions, f.counts.lost_at_rotation), (9, 1));
+    assert_eq!(f.damage_total(), 0);
+    let note = f.note.as_deref().unwrap_or_default();
+    assert!(
+        note.contains("action result 0") && note.contains("previous file") && note.contains("rotated"),
+        "{note}"
+    );
+    assert!(!report.any_damage());
+    assert_eq!(report.totals.lost_at_rotation, 1);
+    assert!(
+        report.human_summary().contains("1 lost at rotation"),
+        "{}",
+        report.human_summary()
+    );
+    assert_eq!(rows(&store).1.len(), 9);
+}
+
+#[test]
+fn a_missing_before_frame_later_in_a_file_is_still_damage() {
+    let dir = tempfile::tempdir().unwrap();
+    let spec = SynthSpec {
+        actions: 10,
+        reset_every: 100,
+        faults: vec![Fault::ResultWithoutFrames(0), Fault::ResultWithoutFrames(5)],
+        ..Default::default()
+    };
+    let path = log(dir.path(), "missing.mcap", &spec);
+    let store = Store::open_or_init(dir.path().join("store").to_str().unwrap()).unwrap();
+    let report = run(&store, &[path], &opts());
+    let f = &report.files[0];
+    assert_eq!(f.status, FileStatus::Damaged, "{}", report.to_json());
+    assert_eq!(
+        f.counts.lost_at_rotation, 0,
+        "frames that never existed are not a rotation"
+    );
+    assert_eq!(f.damage_counts.get(&DamageKind::MissingFrame), Some(&2));
+}
+
+#[test]
 fn faults_are_reported_and_the_rest_is_ingested() {
     let dir = tempfile::tempdir().unwrap();
     let faults = vec![
