@@ -4,7 +4,10 @@
 
 export CARGO_TARGET_DIR ?= $(HOME)/.cache/ropeline/target
 CARGO ?= cargo
-BIN := $(CARGO_TARGET_DIR)/release/ropeline
+# The verbs build the release binary and run it; `BIN=path/to/ropeline` on the command line runs
+# that binary instead and builds nothing (the tests of the README's commands run their own build).
+BIN ?= $(CARGO_TARGET_DIR)/release/ropeline
+BUILD := $(if $(filter command line,$(origin BIN)),,release)
 GENERATED := data/generated
 
 # Variables of the verbs (override on the command line: `make collect ACTIONS=500 SEED=3`).
@@ -17,6 +20,9 @@ ACTIONS ?= 3000
 SEED ?= 0
 ROPE ?= red
 TABLE ?= green
+# ROTATE_MB: start a new log file after this many MiB of messages (`make collect`, `make demo`;
+# default: [collect] rotate_mb, 1024).
+ROTATE = $(if $(ROTATE_MB),--rotate-mb $(ROTATE_MB))
 
 # FUZZ_SECONDS: how long `make fuzz` runs each target; its instrumented build has a cache of its own.
 FUZZ_SECONDS ?= 60
@@ -57,27 +63,27 @@ lint:
 fmt:
 	$(CARGO) fmt --all
 
-collect: release
+collect: $(BUILD)
 	$(BIN) collect --spawn-sim --actions $(ACTIONS) --seed $(SEED) --rope $(ROPE) --table $(TABLE) --out $(OUT) \
-	  $(if $(ROBOTS),--robots $(ROBOTS)) $(if $(FRAME_RATE),--frame-rate-hz $(FRAME_RATE))
+	  $(if $(ROBOTS),--robots $(ROBOTS)) $(if $(FRAME_RATE),--frame-rate-hz $(FRAME_RATE)) $(ROTATE)
 
-ingest: release
+ingest: $(BUILD)
 	$(BIN) --store $(STORE) ingest $(RAW)
 
-index: release
+index: $(BUILD)
 	$(BIN) --store $(STORE) index build
 
-shard: release
+shard: $(BUILD)
 	$(BIN) --store $(STORE) shard
 
 # Builds the shards if they are missing; resumes a killed run; `MINUTES=30` bounds a scheduled slot.
-train: release
+train: $(BUILD)
 	$(if $(GRID),ROPELINE_SHARD_PICK_GRID=$(GRID)) $(BIN) --store $(STORE) train --model-dir $(MODEL) $(if $(MINUTES),--max-minutes $(MINUTES)) $(if $(OFFSETS),--bin-offsets)
 
 # The paper's evaluation: starts the simulator's robot nodes itself, writes the report (HTML, PNG
 # figures, report.json) into OUT (default data/generated/eval; `make eval OUT=<dir>`).
 EVAL_OUT := $(if $(filter command line,$(origin OUT)),$(OUT),$(GENERATED)/eval)
-eval: release
+eval: $(BUILD)
 	$(BIN) --store $(STORE) eval --model-dir $(MODEL) --out $(EVAL_OUT)
 
 # One active-collection round (docs/active-rounds.md): starts the simulator's robot node itself,
@@ -85,7 +91,7 @@ eval: release
 # into STORE/_rounds/<k>/. ROUND=k reruns (a no-op when finished) or resumes round k; ACTIONS and
 # TRAIN_MODE (fine-tune, retrain) are passed on only when given on the command line.
 .PHONY: active-round
-active-round: release
+active-round: $(BUILD)
 	$(BIN) --store $(STORE) active-round --model-dir $(MODEL) $(if $(ROUND),--round $(ROUND)) \
 		$(if $(filter command line,$(origin ACTIONS)),--actions $(ACTIONS)) $(if $(TRAIN_MODE),--train-mode $(TRAIN_MODE))
 
@@ -99,7 +105,7 @@ EXP_N ?= 1500
 define collect_once
 	@[ -d $(2) ] || { rm -rf $(2).partial && $(BIN) collect --spawn-sim --actions $(1) --seed 0 --out $(2).partial --no-progress && mv $(2).partial $(2); }
 endef
-active-experiment: release
+active-experiment: $(BUILD)
 	$(call collect_once,$(EXP_N),$(EXP)/random-n/raw)
 	$(BIN) --store $(EXP)/random-n/store ingest --no-progress $(EXP)/random-n/raw
 	$(BIN) --store $(EXP)/random-n/store train --model-dir $(EXP)/random-n/model
@@ -117,7 +123,7 @@ active-experiment: release
 # robots side by side; REMOVE_RAW=1 deletes each chunk's raw logs once ingest has taken them.
 SCALE ?= 1
 REPRODUCE_OUT := $(if $(filter command line,$(origin OUT)),$(OUT),$(GENERATED)/reproduce)
-reproduce: release
+reproduce: $(BUILD)
 	$(BIN) reproduce --scale $(SCALE) --out $(REPRODUCE_OUT) $(if $(ROBOTS),--robots $(ROBOTS)) \
 		$(if $(REMOVE_RAW),--remove-raw)
 
@@ -131,8 +137,8 @@ nightly:
 	@test -x $(BIN) || { echo "nightly: $(BIN) is missing; run 'make release' first" >&2; exit 1; }
 	$(BIN) --store $(STORE) nightly $(RAW) --model-dir $(MODEL) $(if $(MINUTES),--max-minutes $(MINUTES))
 
-demo: release
-	$(BIN) collect --spawn-sim --actions $(ACTIONS) --seed $(SEED) --rope $(ROPE) --table $(TABLE) --out $(RAW)
+demo: $(BUILD)
+	$(BIN) collect --spawn-sim --actions $(ACTIONS) --seed $(SEED) --rope $(ROPE) --table $(TABLE) --out $(RAW) $(ROTATE)
 	$(BIN) --store $(STORE) ingest $(RAW) --report $(GENERATED)/ingest-report.json
 	$(BIN) --store $(STORE) store info
 	$(BIN) --store $(STORE) store check

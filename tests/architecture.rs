@@ -12,8 +12,8 @@
 //!   node that serves it) sends or answers Zenoh queries;
 //! - no query engine outside `stages/sql`: only `ropeline-sql` depends on `datafusion`, so no
 //!   other crate pays its compile time or its API;
-//! - no side folder laid out by its writer: `_indexes`, `_shards`, `_rounds`, `_goal_buffers` and
-//!   `_evaluations` are named in `stages/store/src/layout.rs` only.
+//! - no side folder laid out by its writer: `_indexes`, `_shards`, `_rounds`, `_goal_buffers`,
+//!   `_evaluations` and `_locks` are named in `stages/store/src/layout.rs` only.
 //!
 //! Each failure names the files and lines that break the rule.
 
@@ -372,6 +372,7 @@ fn side_folders_are_laid_out_by_the_store_only() {
         "\"_rounds",
         "\"_goal_buffers",
         "\"_evaluations",
+        "\"_locks",
     ];
     let mut offenders = Vec::new();
     for (path, lines) in source_code_lines() {

@@ -135,6 +135,11 @@ fn wait_for_size(dir: &Path, bytes: u64, child: &mut Child) {
 
 /// Every message of every file, in order, checking each closed file's summary and indexes.
 fn read_all(dir: &Path, expect_closed: bool) -> Vec<LoggedMessage> {
+    read_files(dir, expect_closed).concat()
+}
+
+/// The messages of each file, in file order, checking each closed file's summary and indexes.
+fn read_files(dir: &Path, expect_closed: bool) -> Vec<Vec<LoggedMessage>> {
     let mut all = Vec::new();
     for file in mcap_files(dir) {
         let bytes = std::fs::read(&file).unwrap();
@@ -161,9 +166,53 @@ fn read_all(dir: &Path, expect_closed: bool) -> Vec<LoggedMessage> {
             }
             assert_eq!(meta["rope"], "red");
         }
-        all.extend(log.messages);
+        all.push(log.messages);
     }
     all
+}
+
+/// Each file holds every frame its actions name (a file stands alone, as ingest reads it); the
+/// actions and resets of all files.
+fn check_each_file_complete(dir: &Path) -> (usize, usize) {
+    read_files(dir, true)
+        .iter()
+        .map(|messages| check_complete(messages))
+        .fold((0, 0), |(a, r), (fa, fr)| (a + fa, r + fr))
+}
+
+/// `ropeline ingest` of the logs in `raw` into a new store: the transitions it reports (the run
+/// must exit 0, every file ingested whole).
+fn ingest_transitions(raw: &Path) -> u64 {
+    let work = tempfile::tempdir().unwrap();
+    let store = work.path().join("store");
+    let report = work.path().join("report.json");
+    let out = Command::new(BIN)
+        .arg("--store")
+        .arg(&store)
+        .args(["ingest", "--no-progress"])
+        .arg(raw)
+        .arg("--report")
+        .arg(&report)
+        .env("ROPELINE_JOBS_DIR", work.path().join("jobs"))
+        .env_remove("ROPELINE_FAILPOINT")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "ingest exited with {}: {stderr}", out.status);
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    let totals = &report["totals"];
+    assert_eq!(totals["damaged"], 0, "{stderr}");
+    assert_eq!(totals["damage"], 0, "{stderr}");
+    assert!(totals.get("lost_at_rotation").is_none(), "{stderr}");
+    totals["transitions"].as_u64().unwrap()
+}
+
+/// Actions that completed without a physics failure: each is one transition in the store.
+fn ok_results(dir: &Path) -> u64 {
+    of::<ActionResult>(&read_all(dir, true), McapTopic::ActionResult)
+        .iter()
+        .filter(|r| r.ok)
+        .count() as u64
 }
 
 fn of<T: JsonMessage>(messages: &[LoggedMessage], topic: McapTopic) -> Vec<T> {
@@ -239,10 +288,12 @@ fn collects_hundreds_of_actions_with_resets_into_valid_mcap() {
         files.len() >= 2,
         "16 MiB rotation should give several files, got {files:?}"
     );
-    let messages = read_all(out.path(), true);
-    let (actions, resets) = check_complete(&messages);
+    assert!(files.len() >= 11, "at least ten rotations, got {} files", files.len());
+    let (actions, resets) = check_each_file_complete(out.path());
     assert_eq!(actions, 200);
     assert!(resets >= 3, "a reset every 50 actions, got {resets}");
+    assert_eq!(ingest_transitions(out.path()), ok_results(out.path()));
+    let messages = read_all(out.path(), true);
     // ~30 frames per action at 1 Hz of robot time.
     assert!(frame_ids(&messages, McapTopic::Rgb).len() > 200 * 20);
     assert!(messages.iter().any(|m| m.topic == Some(McapTopic::State)));
@@ -393,7 +444,7 @@ fn a_robot_restart_mid_run_is_survived_without_losing_actions() {
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let sim = sim_serve(&endpoint, 8);
     let mut collector = collect_cmd(out.path(), 120, 8)
-        .args(["--connect", &endpoint])
+        .args(["--connect", &endpoint, "--rotate-mb", "32"])
         .spawn()
         .unwrap();
     wait_for_size(out.path(), 2 << 20, &mut collector);
@@ -402,9 +453,15 @@ fn a_robot_restart_mid_run_is_survived_without_losing_actions() {
     let _sim = sim_serve(&endpoint, 8);
     let status = wait_exit(&mut collector, Duration::from_secs(180));
     assert!(status.success(), "collector exited with {status}");
-    let messages = read_all(out.path(), true);
-    let (actions, _) = check_complete(&messages);
+    assert!(mcap_files(out.path()).len() >= 3, "the run rotates across the restart");
+    let (actions, _) = check_each_file_complete(out.path());
     assert_eq!(actions, 120);
+    assert_eq!(
+        ingest_transitions(out.path()),
+        ok_results(out.path()),
+        "only the action in flight is lost"
+    );
+    let messages = read_all(out.path(), true);
     let events: Vec<CollectorEvent> = of(&messages, McapTopic::CollectorEvents);
     assert!(events.iter().any(|e| e.kind == "robot_silent"), "{events:?}");
     assert!(events.iter().any(|e| e.kind == "robot_restarted"), "{events:?}");

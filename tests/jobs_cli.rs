@@ -1,7 +1,10 @@
 //! End to end: the scheduled-job runner around `ropeline shard` / `index build` — two runs at once
-//! on one store (the second exits 4 naming the lock and its holder), a run after the first ended,
-//! a SIGKILLed holder that leaves no stale lock, and the per-run log with its summary line.
+//! on one store (the second exits 4 naming the lock and its holder), also when started from two
+//! working directories with two jobs folders (a local store's lock lives in the store), a URL
+//! store's lock kept per jobs folder, a run after the first ended, a SIGKILLed holder that leaves
+//! no stale lock, and the per-run log with its summary line.
 
+use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
@@ -10,7 +13,7 @@ const BIN: &str = env!("CARGO_BIN_EXE_ropeline");
 const EXIT_LOCKED: i32 = 4;
 
 struct Env {
-    _dir: tempfile::TempDir,
+    dir: tempfile::TempDir,
     store: PathBuf,
     jobs: PathBuf,
 }
@@ -21,7 +24,7 @@ impl Env {
         let dir = tempfile::tempdir().unwrap();
         let store = dir.path().join("store");
         let jobs = dir.path().join("jobs");
-        let env = Env { _dir: dir, store, jobs };
+        let env = Env { dir, store, jobs };
         ok(&env.run(&["store", "init"]));
         ok(&env.run(&[
             "store",
@@ -41,17 +44,7 @@ impl Env {
     }
 
     fn command(&self, args: &[&str], failpoint: Option<&str>) -> Command {
-        let mut cmd = Command::new(BIN);
-        cmd.arg("--store")
-            .arg(&self.store)
-            .args(args)
-            .env("ROPELINE_JOBS_DIR", &self.jobs)
-            .env_remove("ROPELINE_FAILPOINT")
-            .env_remove("ROPELINE_CONFIG");
-        if let Some(f) = failpoint {
-            cmd.env("ROPELINE_FAILPOINT", f);
-        }
-        cmd
+        command_at(self.dir.path(), &self.jobs, &self.store, args, failpoint)
     }
 
     fn run(&self, args: &[&str]) -> Output {
@@ -59,40 +52,64 @@ impl Env {
     }
 
     /// Starts `args` holding its job lock for `ms` before working; returns once the lock is held.
-    /// The caller waits for the child (clippy does not see through the return).
-    #[allow(clippy::zombie_processes)]
     fn start_holding(&self, args: &[&str], ms: u64) -> Child {
-        let mut child = self
-            .command(args, Some(&format!("jobs.hold_lock_ms:{ms}")))
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("spawn ropeline");
-        let want = format!("pid {}", child.id());
-        let deadline = Instant::now() + Duration::from_secs(30);
-        loop {
-            if self
-                .lock_files()
-                .iter()
-                .any(|p| std::fs::read_to_string(p).is_ok_and(|t| t.contains(&want)))
-            {
-                return child;
-            }
-            if Instant::now() > deadline {
-                let _ = child.kill();
-                let _ = child.wait();
-                panic!("the first run never took its lock");
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
+        hold(self.command(args, Some(&hold_for(ms))), &self.store.join("_locks"))
     }
 
+    /// The lock files beside the store.
     fn lock_files(&self) -> Vec<PathBuf> {
-        files_in(&self.jobs.join("locks"))
+        files_in(&self.store.join("_locks"))
     }
 
     fn logs(&self) -> Vec<PathBuf> {
         files_in(&self.jobs.join("logs"))
+    }
+}
+
+/// `ropeline --store <store> <args>` started in `cwd`, with `jobs` as its jobs folder.
+fn command_at(cwd: &Path, jobs: &Path, store: impl AsRef<OsStr>, args: &[&str], failpoint: Option<&str>) -> Command {
+    let mut cmd = Command::new(BIN);
+    cmd.current_dir(cwd)
+        .arg("--store")
+        .arg(store)
+        .args(args)
+        .env("ROPELINE_JOBS_DIR", jobs)
+        .env_remove("ROPELINE_FAILPOINT")
+        .env_remove("ROPELINE_CONFIG");
+    if let Some(f) = failpoint {
+        cmd.env("ROPELINE_FAILPOINT", f);
+    }
+    cmd
+}
+
+fn hold_for(ms: u64) -> String {
+    format!("jobs.hold_lock_ms:{ms}")
+}
+
+/// Starts `cmd` (a run with the hold-lock failpoint); returns once a lock file in `locks` names it
+/// as its holder. The caller waits for the child (clippy does not see through the return).
+#[allow(clippy::zombie_processes)]
+fn hold(mut cmd: Command, locks: &Path) -> Child {
+    let mut child = cmd
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn ropeline");
+    let want = format!("pid {}", child.id());
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        if files_in(locks)
+            .iter()
+            .any(|p| std::fs::read_to_string(p).is_ok_and(|t| t.contains(&want)))
+        {
+            return child;
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("the first run never took its lock in {}", locks.display());
+        }
+        std::thread::sleep(Duration::from_millis(20));
     }
 }
 
@@ -140,8 +157,13 @@ fn a_second_run_of_a_job_on_the_same_store_exits_4_and_a_run_after_the_first_suc
         "stdout:\n{stdout}\nstderr:\n{stderr}"
     );
     assert!(started.elapsed() < Duration::from_secs(2), "the locked run waited");
-    let lock = &env.lock_files()[0];
+    let lock = env.store.join("_locks").join("shard.lock");
+    assert_eq!(env.lock_files(), std::slice::from_ref(&lock));
     assert!(stderr.contains(&lock.display().to_string()), "{stderr}");
+    assert!(
+        !env.jobs.join("locks").exists(),
+        "a local store's lock went to the jobs folder"
+    );
     assert!(stderr.contains(&format!("pid {first_pid}")), "{stderr}");
     assert!(stderr.contains("started 20"), "{stderr}");
     assert!(stderr.contains("already running"), "{stderr}");
@@ -216,4 +238,88 @@ fn a_failed_job_logs_its_error_and_exits_1() {
     let log = std::fs::read_to_string(summary.split(", log ").nth(1).unwrap()).unwrap();
     assert!(log.contains("\nerror: "), "{log}");
     assert!(log.contains(summary), "{log}");
+}
+
+#[test]
+fn runs_from_two_working_directories_share_the_lock_beside_a_local_store() {
+    let env = Env::new();
+    let (a, b) = (env.dir.path().join("site-a"), env.dir.path().join("site-b/deeper"));
+    std::fs::create_dir_all(&a).unwrap();
+    std::fs::create_dir_all(&b).unwrap();
+    let (jobs_a, jobs_b) = (a.join("jobs"), b.join("jobs"));
+    let lock = env.store.join("_locks").join("shard.lock");
+
+    // Site A names the store by a relative path, site B by a file:// URL; each has its own jobs
+    // folder, so only a lock kept with the store can stop the second run.
+    let first = hold(
+        command_at(&a, &jobs_a, "../store", SHARD, Some(&hold_for(3000))),
+        &env.store.join("_locks"),
+    );
+    let first_pid = first.id();
+    let url = format!("file://{}", env.store.display());
+    let second = command_at(&b, &jobs_b, &url, SHARD, None).output().unwrap();
+    let (stdout, stderr) = text(&second);
+    assert_eq!(
+        second.status.code(),
+        Some(EXIT_LOCKED),
+        "stdout:\n{stdout}\nstderr:\n{stderr}"
+    );
+    assert!(
+        stderr.contains(&format!("lock file {} held by pid {first_pid}", lock.display())),
+        "{stderr}"
+    );
+    assert!(
+        last_line(&stdout).ends_with(&format!("already running (exit 4), lock {}", lock.display())),
+        "{stdout}"
+    );
+    assert_eq!(env.lock_files(), std::slice::from_ref(&lock));
+    for jobs in [&jobs_a, &jobs_b] {
+        assert!(!jobs.join("locks").exists(), "a lock under {}", jobs.display());
+    }
+
+    // The first run goes on; its log is in its own jobs folder, and the refused run wrote none.
+    let first_out = ok(&first.wait_with_output().unwrap());
+    let summary = last_line(&first_out);
+    assert!(summary.starts_with("job shard: ok in "), "{first_out}");
+    let log = PathBuf::from(summary.split(", log ").nth(1).unwrap());
+    assert_eq!(files_in(&jobs_a.join("logs")), [log], "{summary}");
+    assert!(files_in(&jobs_b.join("logs")).is_empty());
+
+    // The store's own bookkeeping ignores the lock folder: check passes, vacuum and gc leave it.
+    ok(&env.run(&["store", "check"]));
+    ok(&env.run(&["store", "vacuum", "--keep", "1"]));
+    ok(&env.run(&["store", "gc", "--min-age-secs", "0"]));
+    assert!(lock.is_file(), "the store's bookkeeping removed {}", lock.display());
+    let again = ok(&command_at(&b, &jobs_b, &url, SHARD, None).output().unwrap());
+    assert!(last_line(&again).starts_with("job shard: ok in "), "{again}");
+}
+
+#[test]
+fn a_url_store_is_locked_per_jobs_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let (cwd, jobs) = (dir.path(), dir.path().join("jobs"));
+    // A memory:// store lives in its process and these raw logs do not exist, so each run fails
+    // once it has its lock (exit 1): what is tested is where the lock is and whom it stops.
+    let store = "memory://jobs-cli-url-lock";
+    let raw = dir.path().join("no-raw");
+    let ingest = ["ingest", raw.to_str().unwrap()];
+    let locks = jobs.join("locks");
+    let first = hold(command_at(cwd, &jobs, store, &ingest, Some(&hold_for(3000))), &locks);
+    let second = command_at(cwd, &jobs, store, &ingest, None).output().unwrap();
+    let (_, stderr) = text(&second);
+    assert_eq!(second.status.code(), Some(EXIT_LOCKED), "{stderr}");
+    let lock = files_in(&locks);
+    assert_eq!(lock.len(), 1, "{lock:?}");
+    let name = lock[0].file_name().unwrap().to_str().unwrap();
+    assert!(name.starts_with("ingest-") && name.ends_with(".lock"), "{name}");
+    assert!(stderr.contains(&lock[0].display().to_string()), "{stderr}");
+    // Another jobs folder (another machine's) does not see it: that run gets as far as its work.
+    let other = command_at(cwd, &dir.path().join("other-jobs"), store, &ingest, None)
+        .output()
+        .unwrap();
+    let (stdout, stderr) = text(&other);
+    assert_eq!(other.status.code(), Some(1), "stdout:\n{stdout}\nstderr:\n{stderr}");
+    assert!(last_line(&stdout).starts_with("job ingest: failed in "), "{stdout}");
+    let first = first.wait_with_output().unwrap();
+    assert_eq!(first.status.code(), Some(1), "{:?}", text(&first));
 }

@@ -258,6 +258,14 @@ fn an_active_round_and_a_nightly_run_write_the_same_files_through_the_library_an
     assert_eq!(run.report.round, 1);
     assert!(run.report.summary.is_some(), "the round ran");
     assert!(run.log.is_file(), "the job wrote its log");
+    assert!(
+        by_lib.join("_locks/active-round.lock").is_file(),
+        "the job's lock is not beside its store"
+    );
+    assert!(
+        !env.path("jobs/locks").exists(),
+        "a local store's lock went to the jobs folder"
+    );
     assert_same_files(&by_cli, &by_lib, 20);
 
     // A nightly run over new raw logs: ingest, index, shard, train, each a no-op where nothing is new.

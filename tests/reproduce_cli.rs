@@ -46,15 +46,15 @@ fn kill_when(jobs: &Path, out: &Path, what: &str, when: impl Fn() -> bool) {
     }
     child.kill().unwrap();
     child.wait().unwrap();
-    wait_for_job_locks(jobs);
+    wait_for_job_locks(&out.join("store"));
 }
 
-/// Waits until no process holds a job lock under `jobs`. A child forked by the killed run (a
-/// simulator node starting) shares its open files until it execs, so on a loaded machine the
-/// lock can outlive the killed process by a moment.
-fn wait_for_job_locks(jobs: &Path) {
+/// Waits until no process holds a job lock of the run's store (its locks live beside it, in
+/// `_locks/`). A child forked by the killed run (a simulator node starting) shares its open files
+/// until it execs, so on a loaded machine the lock can outlive the killed process by a moment.
+fn wait_for_job_locks(store: &Path) {
     use std::os::fd::AsRawFd;
-    let Ok(entries) = std::fs::read_dir(jobs.join("locks")) else {
+    let Ok(entries) = std::fs::read_dir(store.join("_locks")) else {
         return;
     };
     for entry in entries {

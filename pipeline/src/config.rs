@@ -17,10 +17,33 @@ use serde::{Deserialize, Serialize};
 pub struct Config {
     pub store: StoreConfig,
     pub jobs: JobsConfig,
+    pub collect: CollectSection,
     /// `[ingest]`: see `ropeline_ingest::IngestConfig`.
     pub ingest: ropeline_ingest::IngestConfig,
     pub shard: ShardSection,
     pub train: TrainSection,
+}
+
+/// `[collect]`: how collections (`ropeline collect`, active rounds, `ropeline reproduce`) write
+/// their MCAP logs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CollectSection {
+    /// Start a new log file once this many MiB of messages went into the current one.
+    pub rotate_mb: u64,
+}
+
+impl Default for CollectSection {
+    fn default() -> Self {
+        CollectSection { rotate_mb: 1024 }
+    }
+}
+
+impl CollectSection {
+    /// The rotation size in bytes (at least 1 MiB).
+    pub fn rotate_bytes(&self) -> u64 {
+        self.rotate_mb.max(1) << 20
+    }
 }
 
 /// `[shard]`: how `ropeline shard` (and `ropeline train`) cut a snapshot into training shards.
@@ -251,11 +274,12 @@ impl StoreConfig {
     }
 }
 
-/// `[jobs]`: where scheduled jobs keep their logs and locks.
+/// `[jobs]`: where scheduled jobs keep their logs (and the locks of URL stores).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct JobsConfig {
-    /// Directory for per-run log files and job locks.
+    /// Directory for per-run log files, and for the job locks of URL stores (a local store keeps
+    /// its jobs' locks in its own `_locks/` side folder).
     pub dir: String,
 }
 

@@ -8,6 +8,7 @@ use ropeline_schemas::bus::DEFAULT_ROBOT;
 use ropeline_schemas::link::DEFAULT_ENDPOINT;
 use ropeline_vision::{SegmentConfig, TableColour};
 
+use crate::config::CollectSection;
 use crate::jobs::collect::{CollectJob, PolicyKind, RobotTarget};
 use crate::simnode::SimNodeSpec;
 
@@ -38,9 +39,9 @@ pub struct Args {
     /// Table preset: green, white.
     #[arg(long)]
     pub table: Option<String>,
-    /// Start a new log file after this many MiB of messages.
-    #[arg(long, default_value_t = 1024)]
-    pub rotate_mb: u64,
+    /// Start a new log file after this many MiB of messages (default: `[collect] rotate_mb`, 1024).
+    #[arg(long)]
+    pub rotate_mb: Option<u64>,
     /// Start a new log file after this many hours of robot time.
     #[arg(long)]
     pub rotate_robot_hours: Option<f64>,
@@ -88,28 +89,31 @@ pub struct Args {
     pub sim_config: Option<PathBuf>,
 }
 
-/// The job the flags describe.
-pub fn job(args: &Args) -> anyhow::Result<CollectJob> {
+/// The job the flags describe, with `config`'s `[collect]` settings where no flag is given.
+pub fn job(args: &Args, config: &CollectSection) -> anyhow::Result<CollectJob> {
     let robot = if args.spawn_sim {
         RobotTarget::Spawn(sim_spec(args))
     } else {
         RobotTarget::Connect(args.connect.clone())
     };
     Ok(CollectJob {
-        config: collect_config(args, Vec::new())?,
+        config: collect_config(args, config)?,
         robot,
         policy: args.policy,
         seed: args.seed,
     })
 }
 
-fn collect_config(args: &Args, connect: Vec<String>) -> anyhow::Result<CollectConfig> {
+fn collect_config(args: &Args, section: &CollectSection) -> anyhow::Result<CollectConfig> {
     let mut recorder = RecorderConfig::new(&args.out, format!("{}-s{}", args.robot, args.seed));
     recorder.compression = args.compression;
     recorder.chunk_bytes = args.chunk_mb.max(1) << 20;
-    recorder.rotate_bytes = Some(args.rotate_mb.max(1) << 20);
+    recorder.rotate_bytes = Some(match args.rotate_mb {
+        Some(mb) => mb.max(1) << 20,
+        None => section.rotate_bytes(),
+    });
     recorder.rotate_log_ns = args.rotate_robot_hours.map(|h| (h * 3.6e12) as u64);
-    let mut config = CollectConfig::new(connect, &args.robot, recorder);
+    let mut config = CollectConfig::new(Vec::new(), &args.robot, recorder);
     if !args.spawn_sim {
         config.tls = args.tls.files()?;
     }

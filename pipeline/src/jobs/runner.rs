@@ -1,15 +1,20 @@
 //! The job runner: what makes every job safe to run from cron or a systemd timer, and alike.
 //!
 //! Around a job's work, [`run`]:
-//! 1. takes an OS advisory lock (`flock`) on `<[jobs] dir>/locks/<job>-<hash of the store root>.lock`,
-//!    so two runs of one job on one store never overlap. A second run fails at once with
-//!    [`Locked`] (exit [`EXIT_LOCKED`](crate::EXIT_LOCKED)), naming the lock file and the holder's
-//!    pid and start time (written into the lock file by the holder). The kernel drops the lock when
-//!    the holder's process ends, however it ends, so a `kill -9` never leaves a stale lock; the file
-//!    itself stays and means nothing on its own.
-//! 2. writes a log file per run, `<[jobs] dir>/logs/<job>-<UTC timestamp>-<pid>.log`: a start line,
-//!    every line the job said through its [`JobContext`], the error chain if it failed, and the
-//!    summary. A job run inside another (the nightly chain's steps) says its lines into both logs.
+//! 1. takes an OS advisory lock (`flock`) per job and store, so two runs of one job on one store
+//!    never overlap. For a local store (a path or a `file://` URL) the lock file is
+//!    `<store>/_locks/<job>.lock`, in the store's own side folder, so runs started from any working
+//!    directory or with any `[jobs] dir` see each other. A URL store has no local folder to lock
+//!    in: its lock is `<[jobs] dir>/locks/<job>-<hash of the URL>.lock`, which guards one machine
+//!    (across machines, the store's commit protocol is what keeps the data whole). A second run
+//!    fails at once with [`Locked`] (exit [`EXIT_LOCKED`](crate::EXIT_LOCKED)), naming the lock
+//!    file and the holder's pid and start time (written into the lock file by the holder). The
+//!    kernel drops the lock when the holder's process ends, however it ends, so a `kill -9` never
+//!    leaves a stale lock; the file itself stays and means nothing on its own.
+//! 2. writes a log file per run, `<[jobs] dir>/logs/<job>-<UTC timestamp>-<pid>.log`, whatever the
+//!    store: a start line, every line the job said through its [`JobContext`], the error chain if
+//!    it failed, and the summary. A job run inside another (the nightly chain's steps) says its
+//!    lines into both logs.
 //! 3. ends with a one-line summary on stdout (and in the log):
 //!    `job ingest: ok in 12.3 s (exit 0), log <path>`.
 //!
@@ -27,6 +32,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
+use ropeline_store::{SideFolder, StoreLayout};
 
 use crate::config::Config;
 use crate::{EXIT_ERROR, EXIT_LOCKED, Outcome};
@@ -142,7 +148,7 @@ pub fn run_within<R: JobReport>(
     let (started_utc, started_stamp) = utc_stamps();
     let dir = PathBuf::from(&config.jobs.dir);
     let root = &config.store.root;
-    let _lock = if options.lock {
+    let lock = if options.lock {
         match JobLock::acquire(&dir, job, root, &started_utc)? {
             Ok(lock) => Some(lock),
             Err(locked) => {
@@ -163,11 +169,14 @@ pub fn run_within<R: JobReport>(
     let log_path = logs.join(format!("{job}-{started_stamp}-{}.log", std::process::id()));
     let mut log = File::create(&log_path).with_context(|| format!("creating the job log {}", log_path.display()))?;
     let argv: Vec<String> = std::env::args().collect();
+    let held = match &lock {
+        Some(lock) => format!("held ({})", lock.path.display()),
+        None => "none (--no-lock)".to_string(),
+    };
     let _ = writeln!(
         log,
-        "job {job}: started {started_utc}, pid {}, store {root}, lock {}\ncommand: {}",
+        "job {job}: started {started_utc}, pid {}, store {root}, lock {held}\ncommand: {}",
         std::process::id(),
-        if options.lock { "held" } else { "none (--no-lock)" },
         argv.join(" ")
     );
     let own: SharedLog = Arc::new(Mutex::new(log));
@@ -212,23 +221,30 @@ pub fn run_within<R: JobReport>(
 /// A held job lock; released (by the kernel) when dropped or when the process dies.
 struct JobLock {
     file: File,
+    path: PathBuf,
 }
 
 impl JobLock {
-    /// `Ok(Ok(lock))` when taken, `Ok(Err(Locked))` when another process holds it.
-    fn acquire(dir: &Path, job: &str, root: &str, started_utc: &str) -> Result<std::result::Result<JobLock, Locked>> {
-        let locks = dir.join("locks");
-        std::fs::create_dir_all(&locks).with_context(|| format!("creating the job lock folder {}", locks.display()))?;
-        let key = store_key(root);
-        let hash = blake3::hash(key.as_bytes()).to_hex();
-        let path = locks.join(format!("{}-{}.lock", job.replace(' ', "-"), &hash[..16]));
+    /// `Ok(Ok(lock))` when taken, `Ok(Err(Locked))` when another process holds it. `jobs_dir` is
+    /// where a URL store's locks go.
+    fn acquire(
+        jobs_dir: &Path,
+        job: &str,
+        root: &str,
+        started_utc: &str,
+    ) -> Result<std::result::Result<JobLock, Locked>> {
+        let place = LockPlace::of(jobs_dir, job, root);
+        let folder = place.path.parent().unwrap_or(Path::new("."));
+        std::fs::create_dir_all(folder)
+            .with_context(|| format!("creating the job lock folder {}: {}", folder.display(), place.fix))?;
+        let path = place.path;
         let mut file = OpenOptions::new()
             .read(true)
             .write(true)
             .create(true)
             .truncate(false)
             .open(&path)
-            .with_context(|| format!("opening the job lock file {}", path.display()))?;
+            .with_context(|| format!("opening the job lock file {}: {}", path.display(), place.fix))?;
         // SAFETY: flock on a file descriptor this function owns.
         let rc = unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
         if rc != 0 {
@@ -242,18 +258,48 @@ impl JobLock {
                     holder,
                 }));
             }
-            return Err(err).with_context(|| format!("locking the job lock file {}", path.display()));
+            return Err(err).with_context(|| format!("locking the job lock file {}: {}", path.display(), place.fix));
         }
         let info = format!(
-            "pid {}\nstarted {started_utc}\njob {job}\nstore {key}\n",
-            std::process::id()
+            "pid {}\nstarted {started_utc}\njob {job}\nstore {}\n",
+            std::process::id(),
+            store_key(root)
         );
         file.set_len(0)
             .and_then(|()| file.seek(SeekFrom::Start(0)))
             .and_then(|_| file.write_all(info.as_bytes()))
             .and_then(|()| file.flush())
             .with_context(|| format!("writing the holder into the job lock file {}", path.display()))?;
-        Ok(Ok(JobLock { file }))
+        Ok(Ok(JobLock { file, path }))
+    }
+}
+
+/// Where a job's lock file lives, and what to do when it cannot be made there.
+struct LockPlace {
+    path: PathBuf,
+    fix: &'static str,
+}
+
+impl LockPlace {
+    /// Beside a local store, in its locks side folder; for a URL store, in `jobs_dir`, named by a
+    /// hash of the URL (the lock guards this machine only).
+    fn of(jobs_dir: &Path, job: &str, root: &str) -> LockPlace {
+        let job = job.replace(' ', "-");
+        match StoreLayout::of(root).local_folder(SideFolder::Locks) {
+            Some(folder) => LockPlace {
+                path: folder.join(format!("{job}.lock")),
+                fix: "a local store's job locks live in the store, so its folder must be writable \
+                      (or pass --no-lock to run without the lock)",
+            },
+            None => {
+                let hash = blake3::hash(store_key(root).as_bytes()).to_hex();
+                LockPlace {
+                    path: jobs_dir.join("locks").join(format!("{job}-{}.lock", &hash[..16])),
+                    fix: "set [jobs] dir (or ROPELINE_JOBS_DIR) to a writable folder \
+                          (or pass --no-lock to run without the lock)",
+                }
+            }
+        }
     }
 }
 
@@ -266,8 +312,9 @@ impl Drop for JobLock {
     }
 }
 
-/// The store root as one key per store: URLs as given, local paths absolute with symlinks resolved
-/// as far as the path exists (the store may not exist yet on the first ingest).
+/// The store root as one key per store, for the holder's lines and a URL store's lock name: URLs as
+/// given, local paths absolute with symlinks resolved as far as the path exists (the store may not
+/// exist yet on the first ingest).
 fn store_key(root: &str) -> String {
     if root.contains("://") {
         return root.to_string();
@@ -335,21 +382,60 @@ mod tests {
     }
 
     #[test]
+    fn a_local_store_is_locked_in_its_own_folder_and_a_url_store_in_the_jobs_folder() {
+        let jobs = Path::new("/var/lib/ropeline/jobs");
+        let locks = Path::new("/data/store").join(SideFolder::Locks.name());
+        assert_eq!(
+            LockPlace::of(jobs, "shard", "/data/store").path,
+            locks.join("shard.lock")
+        );
+        assert_eq!(
+            LockPlace::of(jobs, "index build", "file:///data/store").path,
+            locks.join("index-build.lock")
+        );
+        let url = LockPlace::of(jobs, "ingest", "s3://lab/store").path;
+        assert_eq!(url.parent().unwrap(), jobs.join("locks"));
+        let name = url.file_name().unwrap().to_str().unwrap();
+        assert!(name.starts_with("ingest-") && name.ends_with(".lock"), "{name}");
+        assert_ne!(url, LockPlace::of(jobs, "ingest", "s3://lab/other").path);
+    }
+
+    #[test]
     fn a_second_lock_on_the_same_job_and_store_is_refused() {
         let dir = tempfile::tempdir().unwrap();
-        let first = JobLock::acquire(dir.path(), "shard", "/s", "t0").unwrap().ok().unwrap();
-        let second = JobLock::acquire(dir.path(), "shard", "/s", "t1").unwrap();
+        let (jobs, other_jobs) = (dir.path().join("jobs"), dir.path().join("other-jobs"));
+        let s = dir.path().join("s").display().to_string();
+        let t = dir.path().join("t").display().to_string();
+        let first = JobLock::acquire(&jobs, "shard", &s, "t0").unwrap().ok().unwrap();
+        // Another jobs folder does not hide a local store's lock: the lock is in the store.
+        let second = JobLock::acquire(&other_jobs, "shard", &s, "t1").unwrap();
         let locked = second.err().unwrap();
         assert!(
             locked.holder.contains(&format!("pid {}", std::process::id())),
             "{}",
             locked.holder
         );
+        assert!(locked.lock_file.starts_with(&s), "{}", locked.lock_file.display());
         assert!(locked.to_string().contains(&locked.lock_file.display().to_string()));
         // Another job, or another store, is not blocked.
-        assert!(JobLock::acquire(dir.path(), "train", "/s", "t1").unwrap().is_ok());
-        assert!(JobLock::acquire(dir.path(), "shard", "/t", "t1").unwrap().is_ok());
+        assert!(JobLock::acquire(&jobs, "train", &s, "t1").unwrap().is_ok());
+        assert!(JobLock::acquire(&jobs, "shard", &t, "t1").unwrap().is_ok());
         drop(first);
-        assert!(JobLock::acquire(dir.path(), "shard", "/s", "t2").unwrap().is_ok());
+        assert!(JobLock::acquire(&jobs, "shard", &s, "t2").unwrap().is_ok());
+    }
+
+    #[test]
+    fn a_url_store_is_locked_per_jobs_folder() {
+        let dir = tempfile::tempdir().unwrap();
+        let (jobs, other_jobs) = (dir.path().join("jobs"), dir.path().join("other-jobs"));
+        let root = "memory://runner-lock-test";
+        let _first = JobLock::acquire(&jobs, "shard", root, "t0").unwrap().ok().unwrap();
+        let locked = JobLock::acquire(&jobs, "shard", root, "t1").unwrap().err().unwrap();
+        assert!(
+            locked.lock_file.starts_with(jobs.join("locks")),
+            "{}",
+            locked.lock_file.display()
+        );
+        assert!(JobLock::acquire(&other_jobs, "shard", root, "t1").unwrap().is_ok());
     }
 }

@@ -1,12 +1,15 @@
 //! The store's side folders: derived data kept beside the tables (indexes, shard sets, active
-//! rounds, goal buffers, evaluation records). Manifests never name them; engines never read them.
+//! rounds, goal buffers, evaluation records) and the scheduled jobs' lock files. Manifests never
+//! name them; engines never read them; `store check`, vacuum and gc never look in them.
 //!
 //! This is the one place that says where each lives, so no stage lays them out on its own:
 //! - for a local store (a path or a `file://` URL) each is `<root>/<folder name>`;
 //! - for a URL store the folders that hold files other programs open (indexes, shards, rounds,
 //!   goal buffers) must be given a local directory by the user (the command's flag), because they
 //!   are memory-mapped or streamed from local disk; small records (evaluations) are written
-//!   through the object store itself ([`Store::put_side_object`](crate::Store::put_side_object)).
+//!   through the object store itself ([`Store::put_side_object`](crate::Store::put_side_object));
+//!   job locks have no place in a URL store (an `flock` needs a local file), so the job runner
+//!   keeps those on the machine that runs the job.
 
 use std::path::{Path, PathBuf};
 
@@ -25,15 +28,18 @@ pub enum SideFolder {
     GoalBuffers,
     /// One JSON record per finished evaluation.
     Evaluations,
+    /// The scheduled jobs' lock files, one per job, so every run on this store sees the others.
+    Locks,
 }
 
 impl SideFolder {
-    pub const ALL: [SideFolder; 5] = [
+    pub const ALL: [SideFolder; 6] = [
         SideFolder::Indexes,
         SideFolder::Shards,
         SideFolder::Rounds,
         SideFolder::GoalBuffers,
         SideFolder::Evaluations,
+        SideFolder::Locks,
     ];
 
     /// The folder's name under the store root.
@@ -44,6 +50,7 @@ impl SideFolder {
             SideFolder::Rounds => "_rounds",
             SideFolder::GoalBuffers => "_goal_buffers",
             SideFolder::Evaluations => "_evaluations",
+            SideFolder::Locks => "_locks",
         }
     }
 
@@ -55,6 +62,7 @@ impl SideFolder {
             SideFolder::Rounds => "the rounds",
             SideFolder::GoalBuffers => "the goal buffers",
             SideFolder::Evaluations => "the evaluation records",
+            SideFolder::Locks => "the job locks",
         }
     }
 }
@@ -81,17 +89,19 @@ impl StoreLayout {
         self.local.as_deref()
     }
 
+    /// `folder` of a local store; `None` for a URL store, whose caller has a place of its own.
+    pub fn local_folder(&self, folder: SideFolder) -> Option<PathBuf> {
+        self.local.as_ref().map(|root| root.join(folder.name()))
+    }
+
     /// `folder` of a local store; for a URL store an error naming `flag`, the option that gives
     /// the folder explicitly.
     pub fn local_dir(&self, folder: SideFolder, flag: &str) -> Result<PathBuf> {
-        match &self.local {
-            Some(root) => Ok(root.join(folder.name())),
-            None => Err(StoreError::SideFolderNotLocal {
-                root: self.root.clone(),
-                what: folder.what(),
-                flag: flag.to_owned(),
-            }),
-        }
+        self.local_folder(folder).ok_or_else(|| StoreError::SideFolderNotLocal {
+            root: self.root.clone(),
+            what: folder.what(),
+            flag: flag.to_owned(),
+        })
     }
 
     /// `explicit` when given, else [`local_dir`](Self::local_dir).
@@ -128,6 +138,10 @@ mod tests {
                 .unwrap(),
             Path::new("/data/store/_shards")
         );
+        assert_eq!(
+            layout.local_folder(SideFolder::Locks),
+            Some(Path::new("/data/store").join(SideFolder::Locks.name()))
+        );
     }
 
     #[test]
@@ -145,5 +159,33 @@ mod tests {
             .dir_or(SideFolder::Shards, Some(PathBuf::from("/tmp/s")), "--shard-dir")
             .unwrap();
         assert_eq!(given, Path::new("/tmp/s"));
+        assert_eq!(layout.local_folder(SideFolder::Locks), None);
+    }
+
+    /// A side folder is invisible to the store's own bookkeeping: a check finds nothing wrong,
+    /// and vacuum and gc leave it alone.
+    #[test]
+    fn check_vacuum_and_gc_leave_side_folders_alone() {
+        let dir = tempfile::tempdir().unwrap();
+        let root = dir.path().join("store");
+        let store = crate::Store::init(root.to_str().unwrap()).unwrap();
+        let layout = StoreLayout::of(root.to_str().unwrap());
+        let mut kept = Vec::new();
+        for folder in SideFolder::ALL {
+            let dir = layout.local_folder(folder).unwrap();
+            std::fs::create_dir_all(&dir).unwrap();
+            let file = dir.join("kept.bin");
+            std::fs::write(&file, b"side data").unwrap();
+            kept.push(file);
+        }
+        let latest = store.latest().unwrap();
+        let report = store.check(latest).unwrap();
+        assert!(report.is_ok() && report.files_checked == 0, "{report:?}");
+        let vacuum = store.vacuum(1, false).unwrap();
+        assert!(vacuum.deleted_files.is_empty(), "{vacuum:?}");
+        store.gc_staging(std::time::Duration::ZERO).unwrap();
+        for file in kept {
+            assert_eq!(std::fs::read(&file).unwrap(), b"side data", "{}", file.display());
+        }
     }
 }

@@ -88,7 +88,7 @@ pub fn run(job: &ActiveRoundJob, config: &Config, ctx: &JobContext) -> Result<Ro
         &mut state,
         &dir,
         |s| &mut s.collected,
-        |s| steps::collect(s, &dir, progress, ctx),
+        |s| steps::collect(s, &dir, progress, config.collect.rotate_bytes(), ctx),
     )?;
     let ingested = state::step(
         &mut state,

@@ -150,7 +150,14 @@ fn sim_config(target: &Target) -> Result<SimConfig> {
 
 /// Collects the round's actions into `raw.partial/`, renamed to `raw/` once complete. Whatever an
 /// earlier, unfinished attempt left is removed first.
-pub(super) fn collect(state: &RoundState, dir: &Path, progress: bool, ctx: &JobContext) -> Result<Collected> {
+/// The log rotates after `rotate_bytes` of messages.
+pub(super) fn collect(
+    state: &RoundState,
+    dir: &Path,
+    progress: bool,
+    rotate_bytes: u64,
+    ctx: &JobContext,
+) -> Result<Collected> {
     let plan = &state.plan;
     let (raw, partial) = (dir.join("raw"), dir.join("raw.partial"));
     for d in [&raw, &partial] {
@@ -167,7 +174,7 @@ pub(super) fn collect(state: &RoundState, dir: &Path, progress: bool, ctx: &JobC
     let seed = o.round_seed(plan.round);
     let (_node, connect) = robot(o, seed)?;
     let mut recorder = RecorderConfig::new(&partial, format!("round{}-{}-s{seed}", plan.round, o.robot));
-    recorder.rotate_bytes = Some(1 << 30);
+    recorder.rotate_bytes = Some(rotate_bytes);
     let mut cc = CollectConfig::new(connect, &o.robot, recorder);
     cc.actions = o.actions;
     cc.seed = seed;

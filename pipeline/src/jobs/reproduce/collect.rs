@@ -45,7 +45,14 @@ pub fn chunk_dir(raw: &Path, index: u32) -> PathBuf {
 }
 
 /// Collects every chunk of `plan` not yet complete under `raw`, `robots` side by side.
-pub fn collect_random(plan: &Plan, raw: &Path, robots: usize, ctx: &JobContext) -> Result<Collected> {
+/// Each chunk's log rotates after `rotate_bytes` of messages.
+pub fn collect_random(
+    plan: &Plan,
+    raw: &Path,
+    robots: usize,
+    rotate_bytes: u64,
+    ctx: &JobContext,
+) -> Result<Collected> {
     std::fs::create_dir_all(raw).with_context(|| format!("creating {}", raw.display()))?;
     let chunks = plan.chunks();
     let next = AtomicUsize::new(0);
@@ -58,7 +65,7 @@ pub fn collect_random(plan: &Plan, raw: &Path, robots: usize, ctx: &JobContext) 
                 while !failed.load(Ordering::SeqCst)
                     && let Some(&(index, actions)) = chunks.get(next.fetch_add(1, Ordering::SeqCst))
                 {
-                    let got = existing_or_collect(plan, raw, index, actions, ctx);
+                    let got = existing_or_collect(plan, raw, index, actions, rotate_bytes, ctx);
                     if got.is_err() {
                         failed.store(true, Ordering::SeqCst);
                     }
@@ -83,7 +90,14 @@ pub fn collect_random(plan: &Plan, raw: &Path, robots: usize, ctx: &JobContext) 
     })
 }
 
-fn existing_or_collect(plan: &Plan, raw: &Path, index: u32, actions: u64, ctx: &JobContext) -> Result<Chunk> {
+fn existing_or_collect(
+    plan: &Plan,
+    raw: &Path,
+    index: u32,
+    actions: u64,
+    rotate_bytes: u64,
+    ctx: &JobContext,
+) -> Result<Chunk> {
     let dir = chunk_dir(raw, index);
     let marker = dir.join(CHUNK_FILE);
     if marker.is_file() {
@@ -100,7 +114,7 @@ fn existing_or_collect(plan: &Plan, raw: &Path, index: u32, actions: u64, ctx: &
         std::fs::remove_dir_all(&partial).with_context(|| format!("removing the unfinished {}", partial.display()))?;
     }
     let seed = plan.chunk_seed(index);
-    let job = chunk_job(&partial, seed, actions, plan.reset_every);
+    let job = chunk_job(&partial, seed, actions, plan.reset_every, rotate_bytes);
     let summary = crate::jobs::collect::run(&job).with_context(|| format!("collecting chunk {index} (seed {seed})"))?;
     if summary.stopped {
         anyhow::bail!("collection of chunk {index} was stopped by a signal; rerun to go on");
@@ -126,9 +140,10 @@ fn existing_or_collect(plan: &Plan, raw: &Path, index: u32, actions: u64, ctx: &
     Ok(chunk)
 }
 
-fn chunk_job(dir: &Path, seed: u64, actions: u64, reset_every: u64) -> CollectJob {
+fn chunk_job(dir: &Path, seed: u64, actions: u64, reset_every: u64, rotate_bytes: u64) -> CollectJob {
     let robot = "sim0";
-    let recorder = RecorderConfig::new(dir, format!("{robot}-s{seed}"));
+    let mut recorder = RecorderConfig::new(dir, format!("{robot}-s{seed}"));
+    recorder.rotate_bytes = Some(rotate_bytes);
     let mut config = CollectConfig::new(Vec::new(), robot, recorder);
     config.actions = actions;
     config.seed = seed;

@@ -30,6 +30,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use ropeline_schemas::Source;
+use ropeline_store::{SideFolder, StoreLayout};
 use serde::{Deserialize, Serialize};
 
 use crate::Outcome;
@@ -94,6 +95,14 @@ pub fn store_root(out: &Path) -> PathBuf {
     out.join("store")
 }
 
+/// Bytes of the run's store on disk, less its job locks: the lock this run holds says who is
+/// running, not what the stage made.
+fn store_bytes(out: &Path) -> u64 {
+    let store = store_root(out);
+    let locks = StoreLayout::of(&store.display().to_string()).local_folder(SideFolder::Locks);
+    disk_bytes(&store).saturating_sub(locks.map_or(0, |l| disk_bytes(&l)))
+}
+
 /// The configuration the run's own lock and log are taken under: the user's, with the run's store,
 /// so two runs on one `out` never overlap and runs on different ones may.
 pub fn lock_config(user: &Config, out: &Path) -> Config {
@@ -136,7 +145,7 @@ pub fn run(job: &ReproduceJob, user: &Config, ctx: &JobContext) -> Result<Reprod
     let collected = stages.run(
         ctx,
         "collect-random",
-        || collect::collect_random(plan, &raw, job.robots, ctx),
+        || collect::collect_random(plan, &raw, job.robots, config.collect.rotate_bytes(), ctx),
         |c| c.log_bytes,
     )?;
     ctx.say(format!(
@@ -152,7 +161,7 @@ pub fn run(job: &ReproduceJob, user: &Config, ctx: &JobContext) -> Result<Reprod
         ctx,
         "ingest-random",
         || ingest_random(job, &raw, &collected, &config, ctx),
-        |_| disk_bytes(&store_root(&job.out)),
+        |_| store_bytes(&job.out),
     )?;
     if stop_after("ingest-random") {
         return Ok(stopped_with(&ingested));
