@@ -1,12 +1,15 @@
 //! The store on S3, against a real S3 server on 127.0.0.1 (moto's standalone server, from a Python
 //! environment the test sets up itself, `tests/s3/setup.sh`): init, ingest of a log read from the
-//! bucket, `store check` and `store files`, training from the store, and two writers committing
-//! at once. Credentials and the endpoint come from the usual `AWS_*` environment variables, as a
+//! bucket, `store check` and `store files`, training from the store, two writers committing at
+//! once, and servers lacking the conditional writes commits need (a proxy in front of moto that
+//! takes them away, `tests/s3/proxy.rs`). Credentials and the endpoint come from the usual `AWS_*` environment variables, as a
 //! user gives them; nothing leaves loopback.
 //!
 //! Set `ROPELINE_SKIP_PYTHON=1` to skip it on a machine with no package index.
 
 mod common;
+#[path = "s3/proxy.rs"]
+mod proxy;
 
 use std::net::TcpStream;
 use std::path::{Path, PathBuf};
@@ -14,6 +17,7 @@ use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use common::{BIN, ok};
+use proxy::{Lack, Proxy};
 
 const BUCKET: &str = "ropeline-test";
 
@@ -131,6 +135,22 @@ impl S3Server {
 
     fn run(&self, args: &[&str]) -> Output {
         self.ropeline(args).output().unwrap()
+    }
+
+    /// `ropeline <args>` against this server through `proxy`.
+    fn run_through(&self, proxy: &Proxy, args: &[&str]) -> Output {
+        self.ropeline(args)
+            .env("AWS_ENDPOINT", proxy.endpoint())
+            .output()
+            .unwrap()
+    }
+
+    /// The keys in the bucket under `prefix`, sorted.
+    fn keys(&self, prefix: &str) -> Vec<String> {
+        let listed = self.python(&format!(
+            "print('\\n'.join(sorted(o['Key'] for o in s3.list_objects_v2(Bucket='{BUCKET}', Prefix='{prefix}').get('Contents', []))))"
+        ));
+        listed.lines().filter(|l| !l.is_empty()).map(str::to_string).collect()
     }
 }
 
@@ -331,4 +351,93 @@ fn an_s3_store_without_credentials_is_refused_before_any_request() {
         "{text}"
     );
     assert!(started.elapsed() < Duration::from_secs(30), "no request was retried");
+}
+
+/// A write refused for lack of a server feature: exit 1, one message naming the store, what is
+/// missing and the servers that have it, without the server's raw XML.
+fn assert_refused(out: &Output, store: &str, lacking: &[&str]) {
+    let text = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{text}");
+    for needed in [
+        store,
+        "nothing was committed",
+        "AWS S3",
+        "MinIO",
+        "Ceph RGW",
+        "Cloudflare R2",
+        "moto",
+    ]
+    .iter()
+    .chain(lacking)
+    {
+        assert!(text.contains(needed), "the error says {needed:?}: {text}");
+    }
+    assert!(
+        !text.contains("<Error>") && !text.contains("<?xml"),
+        "no raw XML: {text}"
+    );
+}
+
+/// The manifest of a fresh store, and nothing else, under `prefix`.
+fn only_the_first_manifest(prefix: &str) -> Vec<String> {
+    vec![format!("{prefix}_snapshots/00000000000000000000.json")]
+}
+
+#[test]
+fn a_server_that_ignores_if_none_match_is_refused_before_anything_is_committed() {
+    let Some(server) = S3Server::start() else { return };
+    // Through a proxy that takes nothing away the store works, so what follows is the lack's doing.
+    let faithful = Proxy::start(server.port, Lack::Nothing);
+    let store = url("faithful");
+    ok(server.run_through(&faithful, &["--store", &store, "store", "init"]));
+    ok(server.run_through(&faithful, &common::synth_args(&store, "2", "1")));
+    ok(server.run(&["--store", &store, "store", "check"]));
+
+    let proxy = Proxy::start(server.port, Lack::IfNoneMatch);
+    let store = url("overwriting");
+    let init = server.run_through(&proxy, &["--store", &store, "store", "init"]);
+    assert_refused(
+        &init,
+        &store,
+        &["conditional puts (a PutObject", "create-if-absent copies (a copy"],
+    );
+    assert!(proxy.altered() > 0, "the proxy dropped If-None-Match");
+    assert_eq!(
+        server.keys("overwriting/"),
+        Vec::<String>::new(),
+        "no manifest, and the probe's objects are deleted"
+    );
+
+    // A store made on the full server, then written through the lacking one.
+    ok(server.run(&["--store", &store, "store", "init"]));
+    let write = server.run_through(&proxy, &common::synth_args(&store, "2", "1"));
+    assert_refused(&write, &store, &["conditional puts (a PutObject"]);
+    assert_eq!(server.keys("overwriting/"), only_the_first_manifest("overwriting/"));
+    // The same write on the full server commits.
+    ok(synth(&server, &store, "1").output().unwrap());
+    let snapshots = ok(server.run(&["--store", &store, "store", "snapshots"]));
+    assert_eq!(snapshots.lines().count(), 2, "{snapshots}");
+}
+
+#[test]
+fn a_server_without_upload_part_copy_is_refused_at_once() {
+    let Some(server) = S3Server::start() else { return };
+    let proxy = Proxy::start(server.port, Lack::UploadPartCopy);
+    let store = url("no-part-copy");
+    let started = Instant::now();
+    let init = server.run_through(&proxy, &["--store", &store, "store", "init"]);
+    assert_refused(
+        &init,
+        &store,
+        &["create-if-absent copies (the server answered 501 Not Implemented to UploadPartCopy)"],
+    );
+    assert_eq!(proxy.altered(), 1, "the 501 was not retried");
+    assert!(started.elapsed() < Duration::from_secs(20), "{:?}", started.elapsed());
+    assert_eq!(server.keys("no-part-copy/"), Vec::<String>::new());
+
+    ok(server.run(&["--store", &store, "store", "init"]));
+    let write = server.run_through(&proxy, &common::synth_args(&store, "2", "1"));
+    assert_refused(&write, &store, &["501 Not Implemented to UploadPartCopy"]);
+    assert_eq!(proxy.altered(), 2, "one probe per process, its 501 not retried");
+    assert_eq!(server.keys("no-part-copy/"), only_the_first_manifest("no-part-copy/"));
 }

@@ -348,3 +348,98 @@ fn files_lists_the_live_files_and_vacuum_deletes_only_unnamed_ones() {
         assert_eq!(err.trim().lines().count(), 1, "{bad:?}: {err}");
     }
 }
+
+/// The latest manifest of the local store at `store`.
+fn latest_manifest(store: &Path) -> serde_json::Value {
+    let mut manifests: Vec<PathBuf> = std::fs::read_dir(store.join("_snapshots"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    manifests.sort();
+    serde_json::from_slice(&std::fs::read(manifests.last().unwrap()).unwrap()).unwrap()
+}
+
+#[test]
+fn a_rerun_with_nothing_to_write_finishes_the_moves_a_killed_ingest_left() {
+    use ropeline_ingest::synth::{SynthSpec, write_synthetic_log};
+    let dir = tempfile::tempdir().unwrap();
+    let store = dir.path().join("store");
+    let log = dir.path().join("run.mcap");
+    let spec = SynthSpec {
+        actions: 4,
+        ..Default::default()
+    };
+    write_synthetic_log(&log, &spec).unwrap();
+    let jobs = dir.path().join("jobs");
+    let ingest = |failpoint: &[(&str, &str)]| {
+        let mut env = vec![("ROPELINE_JOBS_DIR", jobs.to_str().unwrap())];
+        env.extend_from_slice(failpoint);
+        ropeline_env(&store, &["ingest", "--no-progress", log.to_str().unwrap()], &env)
+    };
+    // Killed between its commit and its moves.
+    let killed = ingest(&[("ROPELINE_FAILPOINT", "store.commit.after_manifest")]);
+    assert!(!killed.status.success(), "{killed:?}");
+    let manifest = latest_manifest(&store);
+    let named: Vec<String> = manifest["files"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f["path"].as_str().unwrap().to_string())
+        .collect();
+    let missing: Vec<&String> = named.iter().filter(|p| !store.join(p).is_file()).collect();
+    assert!(
+        !named.is_empty() && missing.len() == named.len(),
+        "no file was moved: {missing:?}"
+    );
+
+    // `store check` reports them, and only reads.
+    let text = ok(&ropeline(&store, &["store", "check"]));
+    assert!(
+        text.contains(&format!("{} committed file(s) not yet moved", missing.len())) && text.contains("--finish-moves"),
+        "{text}"
+    );
+    for path in &missing {
+        assert!(text.contains(path.as_str()), "{path} is listed: {text}");
+    }
+    let json: serde_json::Value = serde_json::from_str(&ok(&ropeline(&store, &["store", "check", "--json"]))).unwrap();
+    assert_eq!(json["pending_moves"].as_array().unwrap().len(), missing.len(), "{json}");
+    assert!(
+        missing.iter().all(|p| !store.join(p).exists()),
+        "the check moved nothing"
+    );
+
+    // The rerun has nothing to write, and still finishes the moves.
+    let rerun = ingest(&[]);
+    assert!(
+        ok(&rerun).contains("1 files (0 ingested, 1 skipped"),
+        "{}",
+        String::from_utf8_lossy(&rerun.stdout)
+    );
+    assert_eq!(latest_manifest(&store)["id"], manifest["id"], "nothing was committed");
+    for path in &named {
+        assert!(store.join(path).is_file(), "{path} is in its table folder");
+    }
+    let text = ok(&ropeline(&store, &["store", "check"]));
+    assert!(
+        text.contains("match the manifest") && !text.contains("not yet moved"),
+        "{text}"
+    );
+}
+
+#[test]
+fn check_with_finish_moves_moves_the_pending_files_into_their_table_folders() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = dir.path().join("store");
+    ok(&synth(&store, 1));
+    let killed = synth_crashing_at(&store, 2, "store.commit.after_manifest");
+    assert!(!killed.status.success());
+    assert_eq!(table_files(&store).len(), 3, "moves are pending");
+    let out = ropeline(&store, &["store", "check", "--finish-moves"]);
+    let text = ok(&out);
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("moved 3 committed file(s)"),
+        "{out:?}"
+    );
+    assert!(!text.contains("not yet moved"), "{text}");
+    assert_eq!(table_files(&store).len(), 6);
+}

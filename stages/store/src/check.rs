@@ -5,7 +5,7 @@ use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use serde::Serialize;
 
 use crate::error::{Result, StoreError};
-use crate::manifest::{FileEntry, SnapshotId};
+use crate::manifest::{FileEntry, PendingMove, SnapshotId};
 use crate::store::{Store, check_fields};
 
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
@@ -38,9 +38,15 @@ pub struct CheckReport {
     pub files_checked: usize,
     pub bytes_checked: u64,
     pub problems: Vec<Problem>,
+    /// Committed files still only at their staged paths (a writer was stopped between its commit
+    /// and its moves). No damage: ropeline's readers and `store files` read the staged copies, and
+    /// the next writer, or [`Store::finish_moves`], moves them; an engine reading the manifest's
+    /// paths would miss them until then.
+    pub pending_moves: Vec<PendingMove>,
 }
 
 impl CheckReport {
+    /// Whether every file is sound (pending moves are not damage).
     pub fn is_ok(&self) -> bool {
         self.problems.is_empty()
     }
@@ -56,6 +62,7 @@ impl Store {
             files_checked: 0,
             bytes_checked: 0,
             problems: Vec::new(),
+            pending_moves: snap.unfinished_moves()?.into_iter().cloned().collect(),
         };
         for entry in &snap.manifest().files {
             report.files_checked += 1;

@@ -45,6 +45,14 @@ pub enum StoreError {
         "commit conflict: this write started from snapshot {base}, but another writer committed snapshot {winner} first; nothing was committed, rerun the job to apply it on top"
     )]
     CommitConflict { base: SnapshotId, winner: SnapshotId },
+    #[error(
+        "the object store at {root} lacks what the store's commit needs: {missing}; nothing was \
+         committed. Commits need conditional puts (PutObject with `If-None-Match: *`) and \
+         create-if-absent copies (a multipart copy, UploadPartCopy, completed with \
+         `If-None-Match: *`), which AWS S3, MinIO, Ceph RGW, Cloudflare R2 and moto have: put the \
+         store on one of those"
+    )]
+    ServerLacksFeatures { root: String, missing: String },
     #[error("cannot commit: {0}")]
     InvalidChange(String),
     #[error("batch for table {table} does not match its schema: {reason}")]

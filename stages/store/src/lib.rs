@@ -21,6 +21,7 @@ pub mod fsutil;
 pub mod layout;
 pub mod manifest;
 pub mod parquet_io;
+mod probe;
 mod root;
 mod snapshot_id;
 mod store;

@@ -14,6 +14,9 @@ pub struct ResolvedRoot {
     pub display: String,
     pub store: Arc<dyn ObjectStore>,
     pub prefix: ObjectPath,
+    /// Whether the server may lack the conditional writes the commit needs (an S3-compatible
+    /// server), so a writer probes for them first (see `probe`).
+    pub probe_commit_support: bool,
 }
 
 /// Whether to create a missing local directory.
@@ -48,6 +51,7 @@ fn resolve_url(root: &str, create: CreateDir) -> Result<ResolvedRoot> {
             display: root.into(),
             store: memory_store(url.host_str().unwrap_or_default()),
             prefix: ObjectPath::from(url.path().trim_matches('/')),
+            probe_commit_support: false,
         }),
         #[cfg(feature = "s3")]
         "s3" | "s3a" => resolve_s3(root, &url),
@@ -58,10 +62,13 @@ fn resolve_url(root: &str, create: CreateDir) -> Result<ResolvedRoot> {
                     url.scheme()
                 ))
             })?;
+            // S3-compatible servers are the ones that differ in the conditional writes they
+            // implement; GCS and Azure are each one service.
             Ok(ResolvedRoot {
                 display: root.into(),
                 store: Arc::from(store),
                 prefix,
+                probe_commit_support: false,
             })
         }
     }
@@ -82,8 +89,9 @@ const S3_CREDENTIAL_SOURCES: &[&str] = &[
 /// An S3 (or S3-compatible) bucket, configured from the usual `AWS_*` environment variables:
 /// `AWS_ACCESS_KEY_ID`, `AWS_SECRET_ACCESS_KEY`, `AWS_REGION`/`AWS_DEFAULT_REGION`, and for a
 /// server other than AWS `AWS_ENDPOINT` (with `AWS_ALLOW_HTTP=true` for plain HTTP). Commits need
-/// conditional writes (`If-None-Match: *`, on AWS since 2024, MinIO, R2, moto), which object_store
-/// uses for creating a manifest and, through multipart uploads, for moving a staged file.
+/// conditional writes (`If-None-Match: *`, on AWS since 2024, MinIO, Ceph RGW, R2, moto), which
+/// object_store uses for creating a manifest and, through multipart copies (UploadPartCopy), for
+/// moving a staged file; a writer probes the server for both before its first write (`probe`).
 #[cfg(feature = "s3")]
 fn resolve_s3(root: &str, url: &url::Url) -> Result<ResolvedRoot> {
     use object_store::aws::{AmazonS3Builder, S3CopyIfNotExists};
@@ -99,7 +107,9 @@ fn resolve_s3(root: &str, url: &url::Url) -> Result<ResolvedRoot> {
             S3_CREDENTIAL_SOURCES.join(", ")
         )));
     }
-    let mut builder = AmazonS3Builder::from_env().with_url(url.as_str());
+    let mut builder = AmazonS3Builder::from_env()
+        .with_url(url.as_str())
+        .with_http_connector(NotImplementedIsFinal);
     if std::env::var_os("AWS_COPY_IF_NOT_EXISTS").is_none() {
         builder = builder.with_copy_if_not_exists(S3CopyIfNotExists::Multipart);
     }
@@ -112,7 +122,75 @@ fn resolve_s3(root: &str, url: &url::Url) -> Result<ResolvedRoot> {
         display: root.into(),
         store: Arc::new(store),
         prefix: ObjectPath::from(url.path().trim_matches('/')),
+        probe_commit_support: true,
     })
+}
+
+/// The S3 client's HTTP connector: reqwest's, except that a 501 Not Implemented answer becomes an
+/// error object_store does not retry. object_store retries every 5xx answer (ten times, with
+/// backoff, by default), which for a request the server does not implement only delays the
+/// failure by minutes; the store turns the error into one naming the missing feature.
+#[cfg(feature = "s3")]
+#[derive(Debug)]
+struct NotImplementedIsFinal;
+
+#[cfg(feature = "s3")]
+impl object_store::client::HttpConnector for NotImplementedIsFinal {
+    fn connect(&self, options: &object_store::ClientOptions) -> object_store::Result<object_store::client::HttpClient> {
+        use object_store::client::{HttpClient, HttpConnector, ReqwestConnector};
+        let inner = HttpConnector::connect(&ReqwestConnector::default(), options)?;
+        Ok(HttpClient::new(FinalNotImplemented(inner)))
+    }
+}
+
+#[cfg(feature = "s3")]
+#[derive(Debug)]
+struct FinalNotImplemented(object_store::client::HttpClient);
+
+#[cfg(feature = "s3")]
+#[async_trait::async_trait]
+impl object_store::client::HttpService for FinalNotImplemented {
+    async fn call(
+        &self,
+        request: object_store::client::HttpRequest,
+    ) -> Result<object_store::client::HttpResponse, object_store::client::HttpError> {
+        use object_store::client::{HttpError, HttpErrorKind};
+        let operation = s3_operation(&request);
+        let response = self.0.execute(request).await?;
+        if response.status().as_u16() == 501 {
+            // `Unknown` is the kind object_store never retries.
+            return Err(HttpError::new(
+                HttpErrorKind::Unknown,
+                crate::probe::NotImplemented { request: operation },
+            ));
+        }
+        Ok(response)
+    }
+}
+
+/// The S3 operation of a request, as far as the store's writes go (for the error's wording).
+#[cfg(feature = "s3")]
+fn s3_operation(request: &object_store::client::HttpRequest) -> String {
+    let method = request.method().as_str();
+    let query = request.uri().query().unwrap_or_default();
+    let has_query = |key: &str| {
+        query
+            .split('&')
+            .any(|kv| kv == key || kv.starts_with(&format!("{key}=")))
+    };
+    let headers = request.headers();
+    let operation = match method {
+        "PUT" if has_query("partNumber") && headers.contains_key("x-amz-copy-source") => "UploadPartCopy",
+        "PUT" if has_query("partNumber") => "UploadPart",
+        "PUT" if headers.contains_key("x-amz-copy-source") => "CopyObject",
+        "PUT" if headers.contains_key("if-none-match") => "PutObject with `If-None-Match: *`",
+        "PUT" => "PutObject",
+        "POST" if has_query("uploads") => "CreateMultipartUpload",
+        "POST" if has_query("uploadId") => "CompleteMultipartUpload",
+        "DELETE" if has_query("uploadId") => "AbortMultipartUpload",
+        _ => return format!("a {method} request"),
+    };
+    operation.to_string()
 }
 
 fn resolve_local(path: &std::path::Path, display: &str, create: CreateDir) -> Result<ResolvedRoot> {
@@ -139,6 +217,7 @@ fn resolve_local(path: &std::path::Path, display: &str, create: CreateDir) -> Re
         display: display.into(),
         store: Arc::new(fs),
         prefix: ObjectPath::default(),
+        probe_commit_support: false,
     })
 }
 

@@ -1,7 +1,7 @@
 //! The store: opening roots, listing and pinning snapshots, committing transactions.
 
 use std::collections::{BTreeMap, BTreeSet};
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 use arrow::array::{Array, RecordBatch, UInt32Array};
 use arrow::datatypes::Schema;
@@ -32,6 +32,11 @@ pub struct Store {
     prefix: ObjectPath,
     rt: tokio::runtime::Runtime,
     write_options: WriteOptions,
+    /// Whether the server may lack the commit's conditional writes (see `probe`).
+    probe_commit_support: bool,
+    /// The probe's finding, once made: `None` when the server has what the commit needs,
+    /// otherwise what it lacks. A probe that failed for another reason is not kept.
+    commit_support: OnceLock<Option<String>>,
 }
 
 impl std::fmt::Debug for Store {
@@ -41,7 +46,8 @@ impl std::fmt::Debug for Store {
 }
 
 impl Store {
-    /// Creates a new, empty store (snapshot 0) at `root`.
+    /// Creates a new, empty store (snapshot 0) at `root`. On a server that lacks what commits
+    /// need, nothing is created ([`StoreError::ServerLacksFeatures`]).
     pub fn init(root: &str) -> Result<Store> {
         let store = Self::connect(root, CreateDir::Yes)?;
         if let Some(latest) = store.latest_opt()? {
@@ -50,6 +56,7 @@ impl Store {
                 latest,
             });
         }
+        store.ensure_commit_support()?;
         let m = Manifest::empty(SnapshotId(0), now_rfc3339());
         store.create_manifest(&m).map_err(|e| match e {
             StoreError::CommitConflict { winner, .. } => StoreError::AlreadyAStore {
@@ -70,12 +77,19 @@ impl Store {
         Ok(store)
     }
 
-    /// Opens the store at `root`, creating it first if there is none.
+    /// Opens the store at `root` for writing, creating it first if there is none: the writer's
+    /// open. It checks that the server has what commits need ([`StoreError::ServerLacksFeatures`]
+    /// otherwise) and finishes the moves a writer stopped after its commit left pending
+    /// ([`finish_moves`](Self::finish_moves)), so a run that then has nothing to write still
+    /// leaves every committed file in its table folder.
     pub fn open_or_init(root: &str) -> Result<Store> {
-        match Self::open(root) {
-            Err(StoreError::NotAStore { .. }) => Self::init(root),
-            other => other,
-        }
+        let store = match Self::open(root) {
+            Err(StoreError::NotAStore { .. }) => Self::init(root)?,
+            other => other?,
+        };
+        store.ensure_commit_support()?;
+        store.finish_moves()?;
+        Ok(store)
     }
 
     fn connect(root: &str, create: CreateDir) -> Result<Store> {
@@ -93,7 +107,58 @@ impl Store {
             prefix: resolved.prefix,
             rt,
             write_options: WriteOptions::default(),
+            probe_commit_support: resolved.probe_commit_support,
+            commit_support: OnceLock::new(),
         })
+    }
+
+    /// Refuses to write to a server that lacks the conditional put or the create-if-absent copy
+    /// of the commit protocol, probing it once per handle; stores on local disks and in memory
+    /// have both.
+    fn ensure_commit_support(&self) -> Result<()> {
+        if !self.probe_commit_support {
+            return Ok(());
+        }
+        let finding = match self.commit_support.get() {
+            Some(finding) => finding,
+            None => {
+                let dir = self.path(&crate::probe::probe_dir());
+                let missing = self
+                    .rt
+                    .block_on(crate::probe::missing_features(self.os.as_ref(), &dir))
+                    .map_err(|e| self.os_err(e))?;
+                let finding = (!missing.is_empty()).then(|| missing.join("; and "));
+                self.commit_support.get_or_init(|| finding)
+            }
+        };
+        match finding {
+            None => Ok(()),
+            Some(missing) => Err(StoreError::ServerLacksFeatures {
+                root: self.display.clone(),
+                missing: missing.clone(),
+            }),
+        }
+    }
+
+    /// Finishes the latest snapshot's pending moves (those a writer stopped between its commit
+    /// and its moves left undone), so every file its manifest names is in its table folder.
+    /// Returns how many files were still in staging. Any writer does it before writing.
+    pub fn finish_moves(&self) -> Result<usize> {
+        let latest = self.manifest(self.latest()?)?;
+        let unfinished = self.unfinished_moves(&latest)?.len();
+        self.finish_pending_moves(&latest)?;
+        Ok(unfinished)
+    }
+
+    /// The pending moves of `m` whose file is not in its table folder.
+    fn unfinished_moves<'m>(&self, m: &'m Manifest) -> Result<Vec<&'m PendingMove>> {
+        let mut out = Vec::new();
+        for mv in &m.pending_moves {
+            if self.exists(&mv.path)?.is_none() {
+                out.push(mv);
+            }
+        }
+        Ok(out)
     }
 
     pub fn with_write_options(mut self, opts: WriteOptions) -> Self {
@@ -123,14 +188,28 @@ impl Store {
     }
 
     fn os_err(&self, source: object_store::Error) -> StoreError {
+        if let Some(lacking) = self.lacking(&source) {
+            return lacking;
+        }
         StoreError::ObjectStore {
             root: self.display.clone(),
             source,
         }
     }
 
+    /// A request the server answered 501 Not Implemented, as the error that says so.
+    fn lacking(&self, source: &object_store::Error) -> Option<StoreError> {
+        crate::probe::not_implemented(source).map(|n| StoreError::ServerLacksFeatures {
+            root: self.display.clone(),
+            missing: n.to_string(),
+        })
+    }
+
     /// A failed write of `rel`, named, so a full disk or a denied write says what was lost.
     fn write_err(&self, rel: &str, source: object_store::Error) -> StoreError {
+        if let Some(lacking) = self.lacking(&source) {
+            return lacking;
+        }
         StoreError::WriteFailed {
             root: self.display.clone(),
             path: rel.to_owned(),
@@ -191,8 +270,10 @@ impl Store {
         self.snapshot(self.latest()?)
     }
 
-    /// Starts a write on top of the latest snapshot (finishing a previous writer's pending moves).
+    /// Starts a write on top of the latest snapshot (finishing a previous writer's pending moves),
+    /// refused before anything is staged on a server that lacks what the commit needs.
     pub fn begin(&self, operation: &str) -> Result<Transaction<'_>> {
+        self.ensure_commit_support()?;
         let base = self.manifest(self.latest()?)?;
         self.finish_pending_moves(&base)?;
         Ok(Transaction {
@@ -230,6 +311,7 @@ impl Store {
 
     /// The atomic commit point: the manifest appears whole or not at all, and only once.
     fn create_manifest(&self, m: &Manifest) -> Result<()> {
+        self.ensure_commit_support()?;
         let opts = PutOptions {
             mode: PutMode::Create,
             ..Default::default()
@@ -251,6 +333,9 @@ impl Store {
     /// Moves a committed snapshot's staged files into their table folders. Idempotent: safe to
     /// run from any process after any crash.
     fn finish_pending_moves(&self, m: &Manifest) -> Result<()> {
+        if !m.pending_moves.is_empty() {
+            self.ensure_commit_support()?;
+        }
         for mv in &m.pending_moves {
             if self.exists(&mv.path)?.is_some() {
                 self.delete_if_present(&mv.staged_path)?;
@@ -337,6 +422,7 @@ impl Store {
 
     /// Renames `from` to `to` unless `to` exists.
     pub(crate) fn rename_unless_present(&self, from: &str, to: &str) -> Result<Renamed> {
+        self.ensure_commit_support()?;
         let opts = RenameOptions {
             target_mode: RenameTargetMode::Create,
             ..Default::default()
@@ -402,6 +488,15 @@ impl Snapshot<'_> {
 
     pub fn manifest(&self) -> &Manifest {
         &self.manifest
+    }
+
+    /// The moves of this snapshot's files from staging into their table folders that are not
+    /// done yet (a writer was stopped between its commit and its moves): until the next writer
+    /// finishes them, these files are only at their staged paths, so an engine that reads the
+    /// manifest's paths must read them through [`live_objects`](Self::live_objects) or
+    /// [`file_locations`](Self::file_locations) instead.
+    pub fn unfinished_moves(&self) -> Result<Vec<&PendingMove>> {
+        self.store.unfinished_moves(&self.manifest)
     }
 
     /// Where each live file of `table` (every table when `None`) can be read now, as the root

@@ -1,14 +1,17 @@
 //! `ropeline store init|info|check|snapshots|gc|synth`.
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use ropeline_schemas::{ImageSize, Table};
 use ropeline_store::{SnapshotId, Store};
 
+mod check;
 mod files;
+mod units;
 
 use crate::Outcome;
 use crate::config::Config;
 use crate::synth::{self, SynthSpec};
+use units::human_bytes;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -28,12 +31,17 @@ pub enum StoreCommand {
         #[arg(long)]
         json: bool,
     },
-    /// Verify every file's hash, size, schema and row count against the manifest.
+    /// Verify every file's hash, size, schema and row count against the manifest, and list the
+    /// committed files whose move into their table folder is still pending.
     Check {
         #[arg(long)]
         snapshot: Option<u64>,
         #[arg(long)]
         json: bool,
+        /// First finish the latest snapshot's pending moves, as the next writer would (this
+        /// writes to the store; without it the check only reads).
+        #[arg(long)]
+        finish_moves: bool,
     },
     /// List every committed snapshot.
     Snapshots {
@@ -99,7 +107,14 @@ pub fn run(args: Args, config: &Config) -> Result<Outcome> {
             Ok(Outcome::Success)
         }
         StoreCommand::Info { snapshot, json } => info(&open(config)?, snapshot, json),
-        StoreCommand::Check { snapshot, json } => check(&open(config)?, snapshot, json),
+        StoreCommand::Check {
+            snapshot,
+            json,
+            finish_moves,
+        } => {
+            let store = open(config)?;
+            check::check(&store, pick(&store, snapshot)?, json, finish_moves)
+        }
         StoreCommand::Snapshots { json } => snapshots(&open(config)?, json),
         StoreCommand::Files { table, snapshot, json } => files::files(&open(config)?, table.as_deref(), snapshot, json),
         StoreCommand::Vacuum { keep, dry_run, json } => files::vacuum(&open(config)?, keep, dry_run, json),
@@ -211,38 +226,6 @@ fn info(store: &Store, snapshot: Option<u64>, json: bool) -> Result<Outcome> {
     Ok(Outcome::Success)
 }
 
-fn check(store: &Store, snapshot: Option<u64>, json: bool) -> Result<Outcome> {
-    let id = pick(store, snapshot)?;
-    let report = store
-        .check(id)
-        .with_context(|| format!("checking snapshot {id} of {}", store.root()))?;
-    // Sources ingest gave up on are no damage to the store's files, but they need a person.
-    let quarantined = ropeline_ingest::quarantine_lines(&store.snapshot(id)?);
-    if json {
-        let mut value = serde_json::to_value(&report)?;
-        value["quarantined_sources"] = serde_json::json!(quarantined);
-        println!("{}", serde_json::to_string_pretty(&value)?);
-    } else if report.is_ok() {
-        println!(
-            "snapshot {id}: {} files, {} verified: hashes, sizes, schemas and row counts match the manifest",
-            report.files_checked,
-            human_bytes(report.bytes_checked)
-        );
-    } else {
-        println!(
-            "snapshot {id}: {} problem(s) in {} files:",
-            report.problems.len(),
-            report.files_checked
-        );
-        for p in &report.problems {
-            println!("  {p}");
-        }
-        println!("restore the listed files from a backup, or re-run the job that wrote them with --force");
-    }
-    quarantined.iter().filter(|_| !json).for_each(|line| println!("{line}"));
-    Ok(Outcome::clean_if(report.is_ok() && quarantined.is_empty()))
-}
-
 fn snapshots(store: &Store, json: bool) -> Result<Outcome> {
     let ids = store.snapshots()?;
     let mut rows = Vec::new();
@@ -270,19 +253,4 @@ fn snapshots(store: &Store, json: bool) -> Result<Outcome> {
         println!("{}", serde_json::to_string_pretty(&rows)?);
     }
     Ok(Outcome::Success)
-}
-
-pub fn human_bytes(b: u64) -> String {
-    const UNITS: [&str; 5] = ["B", "KiB", "MiB", "GiB", "TiB"];
-    let mut v = b as f64;
-    let mut u = 0;
-    while v >= 1024.0 && u + 1 < UNITS.len() {
-        v /= 1024.0;
-        u += 1;
-    }
-    if u == 0 {
-        format!("{b} B")
-    } else {
-        format!("{v:.1} {}", UNITS[u])
-    }
 }
