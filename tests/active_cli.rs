@@ -128,8 +128,18 @@ fn round_zero(env: &Env, store: &Path) {
             "--out",
         ])
         .arg(&raw);
-    ok(collect.output().unwrap());
-    env.ok(store, &["ingest", "--no-progress", raw.to_str().unwrap()]);
+    let collected = ok(collect.output().unwrap());
+    let ingested = env.ok(store, &["ingest", "--no-progress", raw.to_str().unwrap()]);
+    // "collected 80 actions (F failed, ...": every completed action is one transition.
+    let failed: u64 = collected
+        .split_once("actions (")
+        .and_then(|(_, rest)| rest.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no failed count in {collected}"));
+    assert!(
+        ingested.contains(&format!(" {} transitions", 80 - failed)),
+        "transitions = completed actions: {ingested}"
+    );
     let base = env.base();
     env.ok(
         store,
