@@ -95,7 +95,7 @@ active-round: $(BUILD)
 	$(BIN) --store $(STORE) active-round --model-dir $(MODEL) $(if $(ROUND),--round $(ROUND)) \
 		$(if $(filter command line,$(origin ACTIONS)),--actions $(ACTIONS)) $(if $(TRAIN_MODE),--train-mode $(TRAIN_MODE))
 
-# The experiment the paper could not run (issue 8): a model trained on EXP_N random + EXP_N active
+# The experiment the paper could not run: a model trained on EXP_N random + EXP_N active
 # interactions against one trained on 2·EXP_N random ones (and one on EXP_N random alone), all
 # imitating the same demonstrations from the same starts, in one report under EXP/eval. Each
 # collection is written aside and renamed when complete, so a rerun skips what is done (delete a
