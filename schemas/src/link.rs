@@ -57,14 +57,14 @@ pub struct TlsFiles {
     /// The CA that signs every peer's certificate (the listener checks clients against it, clients
     /// check the listener).
     pub ca: PathBuf,
-    /// This session's certificate, signed by the CA. A listener's must name the address it is
+    /// The session's certificate, signed by the CA. A listener's must name the address it is
     /// reached at (an IP or DNS subject alternative name).
     pub certificate: PathBuf,
-    /// This session's private key.
+    /// The session's private key.
     pub private_key: PathBuf,
 }
 
-/// Who may exchange messages with this session.
+/// Who may exchange messages with the session.
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
 pub enum AccessControl {
     /// Every connected peer (on loopback, or behind TLS: every peer with a certificate of the CA).

@@ -222,7 +222,7 @@ pub struct RobotClient {
     tx: Sender<Incoming>,
     rx: Receiver<Incoming>,
     _subscriber: Subscriber<()>,
-    /// The robot's published keys, declared to this session (see [`published_keys`]).
+    /// The robot's published keys, declared to the collector's Zenoh session (see [`published_keys`]).
     _published: Vec<zenoh::key_expr::KeyExpr<'static>>,
     next_query_id: u64,
     /// How long one blocking request (and the frame after it) may take.

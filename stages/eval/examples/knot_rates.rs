@@ -1,4 +1,4 @@
-//! Measures the knot ceilings of issue 14 on the simulator: (a) the knot planner closed loop on the
+//! Measures the knot ceilings on the simulator: (a) the knot planner closed loop on the
 //! true state and (b) open-loop replay of one demonstration's actions, each from seeded
 //! perturbations of the straight start.
 //!

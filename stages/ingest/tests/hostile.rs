@@ -1,4 +1,4 @@
-//! Hostile input (issue 18): single flipped bits and truncations of a real small log never abort
+//! Hostile input: single flipped bits and truncations of a real small log never abort
 //! or panic ingest, always end as "ok" or "damage", leave a consistent store, and cost no more
 //! than the chunk the damage is in.
 //!

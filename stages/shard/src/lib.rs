@@ -1,4 +1,4 @@
-//! Training shards for the inverse model (issue 6).
+//! Training shards for the inverse model.
 //!
 //! From a pinned store snapshot, [`build`] makes the training and validation sets of
 //! (before image, after image, action labels) samples: transitions filtered by source (and,

@@ -3,7 +3,7 @@
 //!
 //! Why not burn's `Conv2d`: burn-flex runs the `cpu` preset's small strided convolutions in small
 //! tiles, and their gradients as dilated and transposed convolutions, at about a tenth of the
-//! machine's matrix-multiply rate (issue 15). Here every layer is one copy into columns and one
+//! machine's matrix-multiply rate (`docs/benchmarks.md`). Here every layer is one copy into columns and one
 //! `faer` product forward, and two products and one scatter backward.
 //!
 //! Activations are channels-last (`[image, y, x, channel]`), so that a pixel's channels are
@@ -410,7 +410,7 @@ impl Layer {
 /// Adds the bias to every row of `out` (`bias.len()` channels per row) and applies ELU (α = 1) in
 /// place: burn's formula, `e^z − 1` for z ≤ 0. The exponentials are vectorised
 /// ([`exp_non_positive_in_place`], within 2·10⁻⁷ of libm's `expf`): with libm's scalar `expf` they
-/// were most of a training step (issue 15).
+/// were most of a training step (`docs/benchmarks.md`).
 fn bias_and_elu(out: &mut [f32], bias: &[f32]) {
     for row in out.chunks_exact_mut(bias.len()) {
         for (v, b) in row.iter_mut().zip(bias) {

@@ -95,96 +95,22 @@ pub const T_INIT: f64 = 0.5;
 pub const T_FINAL: f64 = 0.0005;
 /// Temperatures of the default schedule, geometric from [`T_INIT`] to [`T_FINAL`].
 ///
-/// The schedule ([`TEMPERATURES`], [`ITERS_PER_T`], [`SINKHORN_ITERS`], [`SINKHORN_TOLERANCE`],
-/// [`SINKHORN_WARM_START`], [`SINKHORN_ANDERSON`]) was chosen by measurement (issue 15; the `schedule_study` test in
-/// `tests/tps_rpm.rs`): 54 rope pairs as the evaluation sees them (simulator images of random-action
-/// walks on three rope/table presets and of L, S and W shapes against a near miss, the straight
-/// rope and one random action; segmented and sampled at 64 points as `image_rope_distance` does),
-/// the rope distance of each candidate against a very long schedule (400 temperatures × 5 fits ×
-/// Sinkhorn to a 1e-5 tolerance, which 200 × 5 agrees with to 0.04% on average, 1.9% at worst;
-/// its f32 fast path agrees with the plain f64 equations to 0.000%). Relative disagreement per
-/// pair (pairs under 0.5 px left out), the bias of the mean distance, Sinkhorn iterations and
-/// milliseconds per registration (dev-profile test build, one thread, on a loaded 2-core machine;
-/// after the `→`, session 19's code; the Anderson rows, session 20's final code, the machine
-/// otherwise idle):
+/// The default schedule ([`TEMPERATURES`], [`ITERS_PER_T`], [`SINKHORN_ITERS`],
+/// [`SINKHORN_TOLERANCE`], [`SINKHORN_WARM_START`], [`SINKHORN_ANDERSON`]) is 15 temperatures × 2
+/// fits, Sinkhorn warm-started, stopped at a tolerance of 1e-2 or after 100 iterations, with
+/// Anderson acceleration over 3 steps.
 ///
-/// | temperatures × fits × Sinkhorn (tolerance, start) | max | p90 | mean | bias | Sinkhorn its | ms |
-/// | --- | --- | --- | --- | --- | --- | --- |
-/// | 66 × 3 × 20 (fixed, cold): the previous default | 35.3% | 19.0% | 6.39% | −1.67% | 3960 | 17.2 → 8.6 |
-/// | 20 × 1 × 10 (fixed, cold): the usual numpy schedule | 34.5% | 23.1% | 9.59% | −5.92% | 200 | 1.8 → 0.97 |
-/// | 20 × 2 × 20 (fixed, cold) | 35.3% | 19.5% | 7.07% | −3.13% | 800 | 3.4 → 2.0 |
-/// | 100 × 5 × 50 (fixed, cold) | 32.4% | 9.1% | 2.70% | −0.83% | 24963 | 59.7 → 21.4 |
-/// | 200 × 5 × 1000 (1e-5, cold) | 1.90% | 0.00% | 0.036% | +0.05% | 462890 | 769 → 270 |
-/// | 100 × 5 × 1000 (1e-4, warm) | 2.33% | 0.09% | 0.130% | +0.07% | 35118 | 88.3 → 25.1 |
-/// | 50 × 3 × 1000 (1e-4, warm) | 2.33% | 0.22% | 0.130% | +0.05% | 24185 | 50.8 → 16.1 |
-/// | 20 × 2 × 1000 (1e-3, warm) | 4.33% | 0.99% | 0.365% | −0.06% | 3961 | 10.7 → 2.8 |
-/// | 20 × 1 × 1000 (1e-2, warm) | 15.0% | 1.46% | 0.865% | −0.31% | 1099 | 4.4 → 1.2 |
-/// | 30 × 1 × 1000 (1e-2, warm) | 4.74% | 1.07% | 0.435% | −0.09% | 934 | 6.2 → 1.3 |
-/// | 10 × 2 × 1000 (1e-2, warm) | 15.7% | 1.85% | 0.882% | −0.37% | 1184 | 4.1 → 1.2 |
-/// | 12 × 3 × 1000 (1e-2, warm) | 5.05% | 1.26% | 0.380% | −0.06% | 920 | 3.6 → 1.3 |
-/// | 15 × 2 × 1000 (1e-2, warm): the default until session 20 | 4.75% | 1.26% | 0.381% | −0.10% | 942 | 3.6 → 1.3 |
-/// | 20 × 2 × 1000 (1e-2, warm) | 4.42% | 1.36% | 0.416% | −0.05% | 846 | 4.1 |
-/// | 20 × 2 × 50 (1e-2, warm) | 11.5% | 4.53% | 1.30% | +0.45% | 729 | 3.8 → 1.4 |
-/// | 20 × 2 × 1000 (3e-2, warm) | 12.9% | 1.58% | 0.862% | −0.24% | 454 | 3.3 → 1.2 |
-/// | 15 × 2 × 1000 (1e-2, warm, Anderson 2) | 5.61% | 1.26% | 0.432% | −0.12% | 317 | 0.88 |
-/// | 15 × 2 × 1000 (1e-2, warm, Anderson 3) | 5.61% | 1.26% | 0.426% | −0.11% | 272 | 0.85 |
-/// | 15 × 2 × 1000 (1e-2, warm, Anderson 5) | 5.61% | 1.26% | 0.427% | −0.11% | 261 | 0.88 |
-/// | 15 × 2 × 200 (1e-2, warm, Anderson 3) | 5.61% | 1.26% | 0.426% | −0.11% | 227 | 0.81 |
-/// | **15 × 2 × 100 (1e-2, warm, Anderson 3): the default** | 5.02% | 1.26% | 0.415% | −0.09% | 222 | 0.82 |
-/// | 15 × 2 × 50 (1e-2, warm, Anderson 3) | 5.02% | 1.26% | 0.414% | −0.09% | 219 | 0.81 |
-/// | 15 × 2 × 1000 (3e-2, warm, Anderson 3) | 15.7% | 1.36% | 0.755% | −0.33% | 230 | 0.82 |
-/// | 15 × 2 × 1000 (3e-3, warm, Anderson 3) | 5.53% | 1.08% | 0.431% | −0.11% | 396 | 1.00 |
-/// | 12 × 2 × 1000 (1e-2, warm, Anderson 3) | 15.0% | 1.34% | 0.704% | −0.23% | 276 | 0.81 |
-/// | 12 × 3 × 1000 (1e-2, warm, Anderson 3) | 5.24% | 1.08% | 0.383% | −0.06% | 319 | 1.03 |
-/// | 20 × 1 × 1000 (1e-2, warm, Anderson 3) | 15.0% | 1.36% | 0.827% | −0.39% | 238 | 0.72 |
-/// | 30 × 1 × 1000 (1e-2, warm, Anderson 3) | 4.78% | 1.07% | 0.423% | −0.11% | 238 | 0.84 |
-/// | 10 × 2 × 1000 (1e-2, warm, Anderson 3) | 17.0% | 1.54% | 0.867% | −0.43% | 299 | 0.79 |
+/// The criterion it meets: on 54 rope pairs as the evaluation sees them, against a very long
+/// schedule (400 × 5, Sinkhorn to 1e-5), the mean relative disagreement of the rope distance per
+/// pair and the bias of the mean distance are within 1 % and the 90th percentile is under 1.5 %
+/// (the default: 0.415 % mean, −0.09 % bias, 1.26 % p90, 5.02 % worst, 222 Sinkhorn iterations per
+/// registration). Sinkhorn converging is what buys agreement: every fixed-count schedule, numpy's
+/// usual 20 × 1 × 10 included, is 3–10 % off on average. Of the schedules that pass, 15 × 2 keeps a
+/// margin that the cheaper 20 × 1 and 12 × 2 lack (twice as far from the reference, single pairs
+/// 15 % off).
 ///
-/// What buys agreement is Sinkhorn converging, not more temperatures: every fixed-count schedule,
-/// the previous default included, is 3-10% off on average and up to 35% on single pairs, because
-/// at low temperatures Sinkhorn needs hundreds of iterations. Warm starts (the column scales
-/// carried from one soft-assign to the next) and stopping at a tolerance get there in ~30
-/// iterations per soft-assign. No schedule cheaper than the very long one itself keeps every
-/// single pair within 1% (200 × 5 reaches 1.9%: a 1.2 px pair one match apart), so the criterion
-/// is the mean relative disagreement and the bias of the mean distance within 1%, with the 90th
-/// percentile under 1.5%; of those, 15 × 2 and 12 × 3 are the cheapest (tied within the timing
-/// noise), and 15 × 2 is taken.
-///
-/// Session 19 re-ran the study after the faster fit and soft-assign (the figures after each `→`,
-/// the machine otherwise idle; the 20 × 2 × 1000 row is not in the study's list). Every agreement
-/// figure came out the same to the digits shown and every iteration count within 6 (rounding in
-/// f32 sums taken in another order). The times are 1.7–4.8× lower, but the old ones were taken on
-/// a loaded machine: the paired bench runs in `docs/benchmarks.md` measure the change.
-///
-/// Session 20 added Anderson acceleration of Sinkhorn (see `anderson`): at the same tolerance it
-/// cuts the iterations 3.5× (942 → 272 per registration) and moves the agreement by less than
-/// the noise between schedules (mean 0.381% → 0.426%; the worst pair 4.75% → 5.61%). Anderson
-/// follows rounding more closely than plain Sinkhorn: builds that only sum f32 in another order
-/// moved its rows' means by up to 0.04 points. With Anderson only 6 of the study's 3,240
-/// soft-assigns run past 100 iterations, all at the last temperature and all to the cap of 1,000
-/// without meeting the tolerance; a cap of 100 stops them early at the same agreement (0.415%
-/// mean), so the default's cap is now 100: 942 → 222 iterations. With Sinkhorn cheap, the 30 fits
-/// of 15 × 2 cost more than its iterations, so fewer fits became cheaper: 20 × 1 and 12 × 2 with
-/// Anderson also meet the criterion, at 20 and 24 fits, but at 0.83% and 0.70% mean they are
-/// twice as far from the very long schedule, with one pair 15% off. The default keeps 15 × 2 and
-/// the margin the previous default had, now with Anderson over 3 steps (a memory of 2 iterates 16%
-/// more; 5 saves 4% of the iterations and no time).
-///
-/// Session 21 moved the fit's tridiagonal reduction, its reflector sweeps and the kernel's
-/// logarithms to f32 (see `tridiagonal` and `tps_fit`) and re-ran the study: the default row came
-/// out 5.02% / 1.26% / 0.415% / −0.09% with 221 iterations (222 above), the rows without Anderson
-/// exactly as above, every Anderson row within 0.011 points of its mean (the most: memory 2,
-/// 0.432% → 0.422%, and the 3e-2 tolerance, 0.782% → 0.771%), and the fast path still agrees with
-/// the plain f64 equations to 0.000%.
-///
-/// Session 22 (the soft-assign's padded rows and blocked targets, Anderson's dot products on
-/// AVX2) re-ran the study: the default row came out exactly as above with 222 iterations, the
-/// rows without Anderson unchanged, the Anderson rows within 0.013 points of their means. It also
-/// weighed 20 × 1 with Anderson again, the cheapest schedule the criterion admits, about a fifth
-/// faster than the default at 100–400 points: against 200 × 5 (instead of 400 × 5) its 90th
-/// percentile is 1.65%, outside the criterion, and its worst pairs are misregistrations, not one
-/// match apart (3.07 against 3.62 px, 21.4 against 23.5 px; the default gives the second 22.3 px
-/// and is nowhere more than 5.04% off), so the default stays 15 × 2.
+/// The study is the `schedule_study` test in `tests/tps_rpm.rs`; its table and findings are in
+/// `docs/tps-rpm.md`.
 pub const TEMPERATURES: usize = 15;
 /// Soft-assign / TPS-fit alternations per temperature of the default schedule.
 pub const ITERS_PER_T: usize = 2;

@@ -26,7 +26,7 @@ const Z95: f64 = 1.959_963_984_540_054;
 pub struct ReproduceReport {
     pub results: Results,
     pub stages: Vec<StageRecord>,
-    /// The full run's goals (issue 16), each decided from the results and stages, with why a missed
+    /// The full run's goals, each decided from the results and stages, with why a missed
     /// one was missed where a ceiling says.
     pub goals: Vec<GoalCheck>,
 }
@@ -194,7 +194,7 @@ fn time_goal(stages: &[StageRecord]) -> GoalCheck {
         met: Some(met),
         sentence: format!(
             "the stages' wall times sum to {hours:.1} h ({}; {spanned:.1} h from each stage's first start to its end, \
-             across interruptions; the machine was shared)",
+             across interruptions)",
             if met { "met" } else { "missed" }
         ),
     }

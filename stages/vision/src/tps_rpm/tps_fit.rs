@@ -8,7 +8,7 @@
 //! definite: the TPS kernel is conditionally positive definite on the null space of `Pᵀ`), and the
 //! affine part solves the 3×3 ridge system `(RᵀR + λ₂ I)(d − I) = Rᵀ Q₁ᵀ (y − K c) − RᵀR`.
 //!
-//! Where the time goes and why it is laid out this way (issue 15):
+//! Where the time goes and why it is laid out this way (measurements: `docs/tps-rpm.md`):
 //! - `Q` is kept as its three Householder reflectors, so `Qᵀ y` and `Q z` are O(n), and `Qᵀ K Q`
 //!   is one symmetric rank-6 update of `K`'s lower triangle (compact WY, see [`projected_kernel`];
 //!   forming `K Q₂` and `Q₂ᵀ K Q₂` as products was O(n³)).

@@ -3,7 +3,7 @@
 //! per registration, sequential).
 //!
 //! Why not `faer`'s: at 397 rows its f64 reduction took 5.4–6.3 ms, 29% of a 400-point
-//! registration (issue 15), and its f32 one was no faster. Each step of the reduction is one pass
+//! registration, and its f32 one was no faster. Each step of the reduction is one pass
 //! over the trailing matrix, and at this size the pass is bound by moving the matrix through the
 //! cache, not by arithmetic. Here:
 //! - The matrix is the lower triangle only, column by column (half the bytes of a full matrix),
@@ -20,7 +20,7 @@
 //!   moves the fit's non-affine part `K c` by 6·10⁻⁵ of its size at the smallest bending weight
 //!   (the soft-assign's targets are f32 already).
 //!
-//! Measured and not taken (session 22, in-process alternation on the bench's pairs): LAPACK's
+//! Measured no faster (in-process alternation on the bench's pairs, `docs/tps-rpm.md`): LAPACK's
 //! blocked form (`sytrd`/`latrd`, panels of 16: each step's product reads the matrix without
 //! writing it, and the panel's rank-2 updates are applied together) took 0.97–1.02× this one's
 //! time at 100–400 points. Its read-only product runs at the same L2 bandwidth as the fused pass,
