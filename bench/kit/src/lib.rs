@@ -1,11 +1,13 @@
 //! What every `make bench` program shares, so that each one only times its own work:
 //!
 //! - [`Results`]: the bench's figures, each beside the baseline measured in the same run, written
-//!   to `bench/results/<bench>.json` (the files the README's throughput table links to), or under
+//!   to `bench/results/<bench>.json` (the files `docs/benchmarks.md` links to), or under
 //!   `$ROPELINE_BENCH_DIR` when set;
 //! - [`reference_python`] and [`run_reference`]: the venv that `bench/setup.sh` makes (numpy,
 //!   FAISS, pinned in `bench/requirements.txt`) and a reference script run in it;
-//! - [`allocate_like_the_binary`]: the allocator settings the `ropeline` binary runs with.
+//! - [`allocate_like_the_binary`]: the allocator settings the `ropeline` binary runs with;
+//! - [`provenance`]: where a run's figures come from (commit, CPU model, compiler, date), which
+//!   every JSON's `settings` records.
 //!
 //! It is not a timing harness and holds no figures of its own; a bench that cannot reach its
 //! reference says why and still writes its own figures.
@@ -15,6 +17,9 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use serde_json::{Map, Value, json};
+
+mod provenance;
+pub use provenance::{Provenance, provenance};
 
 /// The workspace's `bench/` folder.
 pub fn bench_dir() -> PathBuf {
@@ -52,6 +57,11 @@ impl Results {
             "cpus".into(),
             json!(std::thread::available_parallelism().map_or(1, |n| n.get())),
         );
+        let origin = provenance(&bench_dir());
+        settings.insert("commit".into(), json!(origin.commit));
+        settings.insert("cpu_model".into(), json!(origin.cpu_model));
+        settings.insert("rustc".into(), json!(origin.rustc));
+        settings.insert("date".into(), json!(origin.date));
         Self {
             bench: bench.to_owned(),
             settings,
