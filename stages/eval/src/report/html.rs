@@ -11,9 +11,9 @@ use super::records::{Rendered, ReportJson};
 use crate::results::{EvalSettings, KnotResult, MethodCurve, ShapeResult};
 
 const STYLE: &str = "body{font-family:sans-serif;margin:2em auto;max-width:1200px;color:#222}\
-table{border-collapse:collapse;margin:1em 0}th,td{border:1px solid #bbb;padding:4px 10px;text-align:left}\
+table{border-collapse:collapse;margin:1em 0;display:block;max-width:100%;overflow-x:auto}th,td{border:1px solid #bbb;padding:4px 10px;text-align:left}\
 th{background:#eee}td.num{text-align:right;font-variant-numeric:tabular-nums}\
-figure{margin:1.5em 0}figure img{max-width:100%;border:1px solid #ddd}figcaption{color:#555}\
+figure{margin:1.5em 0}figure img{max-width:100%;box-sizing:border-box;border:1px solid #ddd}figcaption{color:#555}\
 p.note{color:#855;font-style:italic}";
 
 /// The whole page.
