@@ -212,13 +212,22 @@ impl<'a> CameraImageRef<'a> {
     }
 }
 
-fn split_stamp(ns: i64) -> (i32, u32) {
+/// The `header.stamp` of an encoded `sensor_msgs/msg/Image` (or of any message that starts with
+/// a `std_msgs/Header`), ns, without decoding the rest.
+pub fn header_stamp_ns(buf: &[u8]) -> Result<i64, BusCodecError> {
+    let mut r = CdrReader::new(buf)?;
+    let sec = r.i32()?;
+    let nanosec = r.u32()?;
+    join_stamp(sec, nanosec)
+}
+
+pub(crate) fn split_stamp(ns: i64) -> (i32, u32) {
     let ns = ns.max(0);
     let sec = (ns / 1_000_000_000).min(i64::from(i32::MAX)) as i32;
     (sec, (ns % 1_000_000_000) as u32)
 }
 
-fn join_stamp(sec: i32, nanosec: u32) -> Result<i64, BusCodecError> {
+pub(crate) fn join_stamp(sec: i32, nanosec: u32) -> Result<i64, BusCodecError> {
     if sec < 0 || nanosec >= 1_000_000_000 {
         return Err(BusCodecError::BadStamp { sec, nanosec });
     }
@@ -227,14 +236,14 @@ fn join_stamp(sec: i32, nanosec: u32) -> Result<i64, BusCodecError> {
 
 /// Little-endian CDR (XCDR1) writer: primitives aligned to their size, relative to the byte after
 /// the 4-byte encapsulation header.
-struct CdrWriter {
+pub(crate) struct CdrWriter {
     buf: Vec<u8>,
 }
 
 const CDR_HEADER: [u8; 4] = [0x00, 0x01, 0x00, 0x00];
 
 impl CdrWriter {
-    fn with_capacity(n: usize) -> Self {
+    pub(crate) fn with_capacity(n: usize) -> Self {
         let mut buf = Vec::with_capacity(n);
         buf.extend_from_slice(&CDR_HEADER);
         Self { buf }
@@ -244,38 +253,56 @@ impl CdrWriter {
             self.buf.push(0);
         }
     }
-    fn u8(&mut self, v: u8) {
+    pub(crate) fn u8(&mut self, v: u8) {
         self.buf.push(v);
     }
-    fn u32(&mut self, v: u32) {
+    pub(crate) fn bool(&mut self, v: bool) {
+        self.buf.push(u8::from(v));
+    }
+    pub(crate) fn u32(&mut self, v: u32) {
         self.align(4);
         self.buf.extend_from_slice(&v.to_le_bytes());
     }
-    fn i32(&mut self, v: i32) {
+    pub(crate) fn i32(&mut self, v: i32) {
         self.align(4);
         self.buf.extend_from_slice(&v.to_le_bytes());
     }
-    fn string(&mut self, s: &str) {
+    pub(crate) fn f64(&mut self, v: f64) {
+        self.align(8);
+        self.buf.extend_from_slice(&v.to_le_bytes());
+    }
+    /// A `float64[N]`: no length prefix.
+    pub(crate) fn f64_array(&mut self, values: &[f64]) {
+        for &v in values {
+            self.f64(v);
+        }
+    }
+    /// A `float64[]`: its length, then the values.
+    pub(crate) fn f64_sequence(&mut self, values: &[f64]) {
+        self.u32(values.len() as u32);
+        self.f64_array(values);
+    }
+    pub(crate) fn string(&mut self, s: &str) {
         self.u32(s.len() as u32 + 1);
         self.buf.extend_from_slice(s.as_bytes());
         self.buf.push(0);
     }
-    fn bytes(&mut self, b: &[u8]) {
+    pub(crate) fn bytes(&mut self, b: &[u8]) {
         self.u32(b.len() as u32);
         self.buf.extend_from_slice(b);
     }
-    fn finish(self) -> Vec<u8> {
+    pub(crate) fn finish(self) -> Vec<u8> {
         self.buf
     }
 }
 
-struct CdrReader<'a> {
+pub(crate) struct CdrReader<'a> {
     buf: &'a [u8],
     pos: usize,
 }
 
 impl<'a> CdrReader<'a> {
-    fn new(buf: &'a [u8]) -> Result<Self, BusCodecError> {
+    pub(crate) fn new(buf: &'a [u8]) -> Result<Self, BusCodecError> {
         if buf.len() < 4 {
             return Err(BusCodecError::Truncated {
                 offset: 0,
@@ -303,18 +330,18 @@ impl<'a> CdrReader<'a> {
         let pad = (n - (self.pos - 4) % n) % n;
         self.take(pad).map(|_| ())
     }
-    fn u8(&mut self) -> Result<u8, BusCodecError> {
+    pub(crate) fn u8(&mut self) -> Result<u8, BusCodecError> {
         Ok(self.take(1)?[0])
     }
-    fn u32(&mut self) -> Result<u32, BusCodecError> {
+    pub(crate) fn u32(&mut self) -> Result<u32, BusCodecError> {
         self.align(4)?;
         let b = self.take(4)?;
         Ok(u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
     }
-    fn i32(&mut self) -> Result<i32, BusCodecError> {
+    pub(crate) fn i32(&mut self) -> Result<i32, BusCodecError> {
         Ok(self.u32()? as i32)
     }
-    fn string(&mut self) -> Result<String, BusCodecError> {
+    pub(crate) fn string(&mut self) -> Result<String, BusCodecError> {
         let at = self.pos;
         let len = self.u32()? as usize;
         let raw = self.take(len)?;
@@ -325,9 +352,38 @@ impl<'a> CdrReader<'a> {
             _ => Err(BusCodecError::BadString(at)),
         }
     }
-    fn bytes(&mut self) -> Result<&'a [u8], BusCodecError> {
+    pub(crate) fn bytes(&mut self) -> Result<&'a [u8], BusCodecError> {
         let len = self.u32()? as usize;
         self.take(len)
+    }
+    pub(crate) fn bool(&mut self) -> Result<bool, BusCodecError> {
+        Ok(self.u8()? != 0)
+    }
+    pub(crate) fn f64(&mut self) -> Result<f64, BusCodecError> {
+        self.align(8)?;
+        let b = self.take(8)?;
+        Ok(f64::from_le_bytes(b.try_into().unwrap_or_default()))
+    }
+    /// A `float64[N]`.
+    pub(crate) fn f64_array<const N: usize>(&mut self) -> Result<[f64; N], BusCodecError> {
+        let mut out = [0.0; N];
+        for v in &mut out {
+            *v = self.f64()?;
+        }
+        Ok(out)
+    }
+    /// A `float64[]` (its length is checked against the bytes left before anything is allocated).
+    pub(crate) fn f64_sequence(&mut self) -> Result<Vec<f64>, BusCodecError> {
+        let at = self.pos;
+        let len = self.u32()? as usize;
+        if len.saturating_mul(8) > self.buf.len() - self.pos {
+            return Err(BusCodecError::Truncated {
+                offset: at,
+                needed: len.saturating_mul(8),
+                len: self.buf.len(),
+            });
+        }
+        (0..len).map(|_| self.f64()).collect()
     }
 }
 

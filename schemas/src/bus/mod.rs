@@ -43,17 +43,37 @@
 //!
 //! [`keys`] names the keys, [`cdr`] encodes camera frames (ROS 2 CDR) and their attachment,
 //! [`messages`] holds the JSON requests, results and events, [`topics`] the MCAP topics and the
-//! log's metadata record; [`error`] is the one error type they share. Everything is re-exported
+//! log's metadata record; [`error`] is the one error type they share. A robot may also speak a
+//! ROS 2 key space ([`KeySpace::Ros2`]): [`ros2keys`] names its topics, services and liveliness
+//! tokens, [`typehash`] gives their types' RIHS01 hashes, [`ros2msg`] their CDR messages and
+//! [`wire`] says how each key space carries the same JSON messages. Everything is re-exported
 //! here, so `schemas::bus::X` names any of it.
+//!
+//! # ROS 2 key spaces
+//!
+//! With [`KeySpace::Ros2`] the robot `<robot>` is the ROS 2 node `/<robot>/ropeline_robot`: its
+//! camera on `/<robot>/camera/color/image_raw` (`sensor_msgs/msg/Image`), depth and
+//! `camera_info` beside it, state and events as `std_msgs/msg/String` holding the JSON above,
+//! and the queryables as ROS 2 services of type `ropeline_interfaces/srv/JsonCall`, in rmw_zenoh's
+//! key layout (`<domain_id>/<name>/<type>/<RIHS01 hash>`, liveliness tokens under `@ros2_lv`)
+//! or zenoh-bridge-ros2dds's (the name alone). See [`ros2keys`] for the table.
 
 pub mod cdr;
 pub mod error;
 pub mod keys;
 pub mod messages;
+pub mod ros2keys;
+pub mod ros2msg;
 pub mod topics;
+pub mod typehash;
+pub mod wire;
 
 pub use cdr::*;
 pub use error::*;
 pub use keys::*;
 pub use messages::*;
+pub use ros2keys::*;
+pub use ros2msg::*;
 pub use topics::*;
+pub use typehash::{RIHS01_PREFIX, RosType};
+pub use wire::*;
