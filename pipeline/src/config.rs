@@ -17,11 +17,33 @@ use serde::{Deserialize, Serialize};
 pub struct Config {
     pub store: StoreConfig,
     pub jobs: JobsConfig,
+    pub robot: RobotSection,
     pub collect: CollectSection,
     /// `[ingest]`: see `ropeline_ingest::IngestConfig`.
     pub ingest: ropeline_ingest::IngestConfig,
     pub shard: ShardSection,
     pub train: TrainSection,
+}
+
+/// `[robot]`: how the commands that drive a robot on the bus (`ropeline collect`, active rounds)
+/// talk to it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RobotSection {
+    /// The robot's key space: `"ropeline"` (ropeline's own), `"rmw_zenoh"` (a ROS 2 robot on
+    /// rmw_zenoh) or `"ros2dds"` (a ROS 2 robot behind zenoh-bridge-ros2dds); see docs/ros2.md.
+    pub key_space: String,
+    /// The ROS 2 domain id (`ROS_DOMAIN_ID`) of an rmw_zenoh robot.
+    pub domain_id: u32,
+}
+
+impl Default for RobotSection {
+    fn default() -> Self {
+        RobotSection {
+            key_space: "ropeline".into(),
+            domain_id: 0,
+        }
+    }
 }
 
 /// `[collect]`: how collections (`ropeline collect`, active rounds, `ropeline reproduce`) write

@@ -4,6 +4,7 @@
 //! This crate wires stages together; it holds no stage logic of its own. A stage's work lives in
 //! its crate under `stages/`, reachable from here only through that crate's public API.
 
+pub mod bus_args;
 pub mod cmd;
 pub mod config;
 pub mod jobs;

@@ -113,7 +113,8 @@ fn run(cli: Cli) -> anyhow::Result<Outcome> {
         Command::Sql(args) => cmd::sql::run(args, config),
         Command::Sim(args) => cmd::sim::run(args).map(|()| Outcome::Success),
         Command::Collect(args) => {
-            let summary = jobs::collect::run_robots(&cmd::collect::job(&args, &config.collect)?, args.robots)?;
+            let summary =
+                jobs::collect::run_robots(&cmd::collect::job(&args, &config.collect, &config.robot)?, args.robots)?;
             for line in jobs::collect::lines(&summary) {
                 shown.say(line);
             }

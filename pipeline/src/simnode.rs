@@ -8,6 +8,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
+use ropeline_schemas::bus::KeySpace;
 
 /// What the spawned node simulates.
 #[derive(Debug, Clone, PartialEq)]
@@ -21,6 +22,8 @@ pub struct SimNodeSpec {
     pub frame_rate_hz: f64,
     /// A `SimConfig` JSON file.
     pub sim_config: Option<PathBuf>,
+    /// The key space it serves (ropeline's, or a ROS 2 one).
+    pub key_space: KeySpace,
 }
 
 impl SimNodeSpec {
@@ -35,6 +38,7 @@ impl SimNodeSpec {
             height: 240,
             frame_rate_hz: 1.0,
             sim_config: None,
+            key_space: KeySpace::Ropeline,
         }
     }
 }
@@ -78,6 +82,10 @@ pub fn spawn(spec: &SimNodeSpec) -> Result<SimNode> {
     .args(["--frame-rate-hz", &spec.frame_rate_hz.to_string()]);
     if let Some(path) = &spec.sim_config {
         cmd.arg("--sim-config").arg(path);
+    }
+    cmd.args(["--key-space", spec.key_space.name()]);
+    if let Some(domain) = spec.key_space.domain_id() {
+        cmd.args(["--domain-id", &domain.to_string()]);
     }
     // Its own process group: a Ctrl-C to the parent must not kill the robot mid-action.
     std::os::unix::process::CommandExt::process_group(&mut cmd, 0);

@@ -11,7 +11,8 @@ use std::io::Write;
 
 use ropeline_schemas::ImageSize;
 use ropeline_schemas::bus::{
-    ActionRequest, ActionResult, CameraImage, FrameHeader, JsonMessage, ResetRequest, RobotEvent, RobotInfo,
+    ActionRequest, ActionResult, CameraImage, CameraInfo, FrameHeader, JsonMessage, KeySpace, ResetRequest, RobotEvent,
+    RobotInfo, Ros2Attachment, json_call_request_from_cdr, json_call_response_from_cdr,
 };
 
 /// A fuzz target's body.
@@ -50,6 +51,20 @@ pub fn bus_message(data: &[u8]) {
     let _ = RobotInfo::from_json(data);
     let _ = CameraImage::from_cdr(data);
     let _ = FrameHeader::decode(data);
+    // The ROS 2 key spaces' decoders, as the client and the robot node run them.
+    let _ = Ros2Attachment::decode(data);
+    let _ = CameraInfo::from_cdr(data);
+    let _ = json_call_response_from_cdr(data);
+    let _ = json_call_request_from_cdr(data);
+    for space in [KeySpace::from_name("rmw_zenoh", 0), KeySpace::from_name("ros2dds", 0)]
+        .into_iter()
+        .flatten()
+    {
+        let (attachment, image) = data.split_at(data.len().min(33));
+        let _ = space.frame_header(Some(attachment), image);
+        let _ = space.frame_header(None, data);
+        let _ = space.json_topic_json(data);
+    }
 }
 
 /// A store manifest.

@@ -9,6 +9,7 @@ use ropeline_schemas::bus::DEFAULT_ROBOT;
 use crate::config::{Config, TrainKnobs};
 use crate::jobs::active::{ActiveRoundJob, GoalsFrom, RoundOptions, Target, TrainMode, TrainOptions};
 
+use crate::bus_args::KeySpaceArgs;
 use crate::link_args::TlsArgs;
 
 #[derive(Debug, Clone, clap::Args)]
@@ -49,6 +50,9 @@ pub struct Args {
     /// Certificates for a robot behind TLS (--connect tls/HOST:PORT).
     #[command(flatten)]
     pub tls: TlsArgs,
+    /// The robot's key space, for a robot on the bus (--connect).
+    #[command(flatten)]
+    pub key_space: KeySpaceArgs,
     #[arg(long, default_value = DEFAULT_ROBOT)]
     pub robot: String,
     /// Rope preset of the simulator: red, white_jute, black_cotton.
@@ -76,7 +80,7 @@ pub struct Args {
 }
 
 /// The round options the flags ask for.
-fn round_options(args: &Args) -> Result<RoundOptions> {
+fn round_options(args: &Args, config: &Config) -> Result<RoundOptions> {
     let target = if args.connect.is_empty() {
         Target::Simulator {
             rope: args.rope.clone(),
@@ -85,9 +89,12 @@ fn round_options(args: &Args) -> Result<RoundOptions> {
             height: args.height,
         }
     } else {
+        let key_space = args.key_space.key_space(&config.robot)?;
         Target::Robot {
             connect: args.connect.clone(),
             tls: args.tls.files()?,
+            key_space: key_space.name().to_owned(),
+            domain_id: key_space.domain_id().unwrap_or(0),
         }
     };
     let goals = match &args.goals {
@@ -130,7 +137,7 @@ pub fn job(args: &Args, config: &Config) -> Result<ActiveRoundJob> {
             .model_dir
             .clone()
             .unwrap_or_else(|| PathBuf::from(&config.train.model_dir)),
-        options: round_options(args)?,
+        options: round_options(args, config)?,
         progress: !args.no_progress,
     })
 }

@@ -4,11 +4,12 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use ropeline_collect::{CollectConfig, Compression, RecorderConfig};
-use ropeline_schemas::bus::DEFAULT_ROBOT;
+use ropeline_schemas::bus::{DEFAULT_ROBOT, KeySpace};
 use ropeline_schemas::link::DEFAULT_ENDPOINT;
 use ropeline_vision::{SegmentConfig, TableColour};
 
-use crate::config::CollectSection;
+use crate::bus_args::KeySpaceArgs;
+use crate::config::{CollectSection, RobotSection};
 use crate::jobs::collect::{CollectJob, PolicyKind, RobotTarget};
 use crate::simnode::SimNodeSpec;
 
@@ -87,17 +88,24 @@ pub struct Args {
     /// A SimConfig JSON file for --spawn-sim.
     #[arg(long)]
     pub sim_config: Option<PathBuf>,
+    /// The robot's key space (with --spawn-sim, the one the simulator serves).
+    #[command(flatten)]
+    pub key_space: KeySpaceArgs,
 }
 
 /// The job the flags describe, with `config`'s `[collect]` settings where no flag is given.
-pub fn job(args: &Args, config: &CollectSection) -> anyhow::Result<CollectJob> {
+pub fn job(args: &Args, config: &CollectSection, robot: &RobotSection) -> anyhow::Result<CollectJob> {
+    let key_space = args.key_space.key_space(robot)?;
     let robot = if args.spawn_sim {
-        RobotTarget::Spawn(sim_spec(args))
+        RobotTarget::Spawn(sim_spec(args, key_space))
     } else {
         RobotTarget::Connect(args.connect.clone())
     };
     Ok(CollectJob {
-        config: collect_config(args, config)?,
+        config: CollectConfig {
+            key_space,
+            ..collect_config(args, config)?
+        },
         robot,
         policy: args.policy,
         seed: args.seed,
@@ -134,7 +142,7 @@ fn collect_config(args: &Args, section: &CollectSection) -> anyhow::Result<Colle
     Ok(config)
 }
 
-fn sim_spec(args: &Args) -> SimNodeSpec {
+fn sim_spec(args: &Args, key_space: KeySpace) -> SimNodeSpec {
     SimNodeSpec {
         robot: args.robot.clone(),
         seed: args.sim_seed.unwrap_or(args.seed),
@@ -144,5 +152,6 @@ fn sim_spec(args: &Args) -> SimNodeSpec {
         height: args.height,
         frame_rate_hz: args.frame_rate_hz,
         sim_config: args.sim_config.clone(),
+        key_space,
     }
 }

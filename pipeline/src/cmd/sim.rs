@@ -6,10 +6,12 @@ use std::sync::atomic::AtomicBool;
 
 use anyhow::Context;
 use ropeline_robot::{NodeConfig, RobotNode};
-use ropeline_schemas::bus::DEFAULT_ROBOT;
+use ropeline_schemas::bus::{DEFAULT_ROBOT, KeySpace};
 use ropeline_schemas::link::{AccessControl, DEFAULT_ENDPOINT};
 use ropeline_sim::{RopePreset, RopeWorld, SimConfig, TablePreset};
 
+use crate::bus_args::KeySpaceArgs;
+use crate::config::RobotSection;
 use crate::link_args::{TlsArgs, read_acl_file};
 
 #[derive(Debug, clap::Args)]
@@ -70,6 +72,12 @@ pub struct ServeArgs {
     /// killed with SIGKILL does not leave its robot node running).
     #[arg(long)]
     pub exit_with_parent: bool,
+    /// Serve as a ROS 2 robot on rmw_zenoh (`--key-space rmw_zenoh`): ROS 2 topics and services,
+    /// liveliness tokens, every message in ROS 2 CDR (docs/ros2.md).
+    #[arg(long, conflicts_with = "key_space")]
+    pub ros2: bool,
+    #[command(flatten)]
+    pub key_space: KeySpaceArgs,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -126,11 +134,21 @@ pub fn run_serve(args: ServeArgs) -> anyhow::Result<()> {
         rope: args.rope.clone(),
         table: args.table.clone(),
         seed: args.seed,
+        key_space: key_space(&args)?,
     };
     let node = RobotNode::open(world, node).context("starting the robot node")?;
     eprintln!("robot {} listening on {}", args.robot, args.listen.join(", "));
     node.serve(stop)?;
     Ok(())
+}
+
+/// The key space served: `--ros2` is rmw_zenoh's in the given domain (0 by default).
+fn key_space(args: &ServeArgs) -> anyhow::Result<KeySpace> {
+    let mut flags = args.key_space.clone();
+    if args.ros2 {
+        flags.key_space = Some("rmw_zenoh".into());
+    }
+    flags.key_space(&RobotSection::default())
 }
 
 /// Asks the kernel to send SIGTERM (handled above: finish the action, then stop) when the parent

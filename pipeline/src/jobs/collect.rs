@@ -13,7 +13,8 @@ use crate::simnode::{self, SimNodeSpec};
 pub enum PolicyKind {
     /// The paper's self-supervised random policy.
     Random,
-    /// Actions arriving on `ropeline/v1/<robot>/collector/actions`.
+    /// Actions arriving on the robot's `collector/actions` key (`ropeline/v1/<robot>/collector/actions`,
+    /// or `/<robot>/collector/actions` as `std_msgs/msg/String` in a ROS 2 key space).
     Zenoh,
 }
 
@@ -58,7 +59,7 @@ pub fn run(job: &CollectJob) -> Result<CollectSummary> {
         PolicyKind::Zenoh => collect_with(
             config,
             |session, keys| {
-                ZenohPolicy::subscribe(session, keys.collector_actions())
+                ZenohPolicy::subscribe_keys(session, keys)
                     .map_err(|e| ropeline_collect::CollectError::Config(format!("subscribing to actions: {e}")))
             },
             &stop,

@@ -28,15 +28,15 @@ use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, Sender};
 use ropeline_schemas::bus::{
-    ActionRequest, ActionResult, BusError, CameraImage, CaptureResult, FrameHeader, JsonMessage, LogMetadata,
-    McapTopic, PixelEncoding, ResetRequest, ResetResult, RobotInfo, RobotKeys,
+    ActionRequest, ActionResult, BusError, CameraImage, CaptureResult, FrameHeader, GID_LEN, JsonMessage, KeySpace,
+    LogMetadata, McapTopic, PixelEncoding, ResetRequest, ResetResult, RobotInfo, RobotKeys, gid_of,
 };
 use ropeline_schemas::link::{LinkConfig, LinkConfigError};
 use ropeline_schemas::{Action, Source};
 use ropeline_vision::{RopeColour, SegmentConfig, TableColour};
 use zenoh::Wait;
 use zenoh::pubsub::Subscriber;
-use zenoh::query::ConsolidationMode;
+use zenoh::query::{ConsolidationMode, QueryTarget};
 
 use crate::recorder::{RecordError, Recorder, RecorderConfig};
 
@@ -67,6 +67,8 @@ pub enum ClientError {
     NoRobot { key: String },
     #[error("robot refused {key} ({}): {}", .error.kind, .error.message)]
     Refused { key: String, error: BusError },
+    #[error("could not encode the request to {key}: {message}")]
+    BadRequest { key: String, message: String },
     #[error("robot sent an unreadable reply on {key}: {message}")]
     BadReply { key: String, message: String },
     #[error("frame {frame_id} did not arrive within {timeout:?}")]
@@ -228,6 +230,8 @@ pub struct RobotClient {
     /// How long one blocking request (and the frame after it) may take.
     pub timeout: Duration,
     info: Option<RobotInfo>,
+    /// The GID this client's queries carry in a ROS 2 key space.
+    gid: [u8; GID_LEN],
     next_action_id: u64,
     next_reset_id: u64,
     /// RGB frames that arrived while a blocking request waited for its reply, oldest first.
@@ -240,30 +244,45 @@ impl RobotClient {
     /// subscribes to the RGB frames of `robot`. Nothing is asked of the robot until the first
     /// request.
     pub fn open(connect: &[String], robot: &str) -> Result<Self, ClientError> {
-        Self::connect(&LinkConfig::plain(&[], connect), robot, Listen::Frames)
+        Self::connect(
+            &LinkConfig::plain(&[], connect),
+            robot_keys(robot, KeySpace::Ropeline)?,
+            Listen::Frames,
+        )
     }
 
     /// [`Self::open`] over `link`'s endpoints and security (TLS with a client certificate).
     pub fn open_link(link: &LinkConfig, robot: &str) -> Result<Self, ClientError> {
-        Self::connect(link, robot, Listen::Frames)
+        Self::connect(link, robot_keys(robot, KeySpace::Ropeline)?, Listen::Frames)
     }
 
     /// A streaming client: connects to `connect` (retrying in the background until the robot is
     /// up) and subscribes to every key of `robot`. The caller must keep handling samples
     /// ([`Self::await_reply`], [`Self::handle_samples_until`]): a full channel holds the robot up.
     pub fn open_streaming(link: &LinkConfig, robot: &str) -> Result<Self, ClientError> {
-        Self::connect(link, robot, Listen::Everything)
+        Self::connect(link, robot_keys(robot, KeySpace::Ropeline)?, Listen::Everything)
     }
 
-    fn connect(link: &LinkConfig, robot: &str, listen: Listen) -> Result<Self, ClientError> {
-        let keys = RobotKeys::new(robot).map_err(|e| ClientError::BadRobotName(e.to_string()))?;
+    /// [`Self::open_link`] for a robot in any key space (a ROS 2 robot's, say).
+    pub fn open_keys(link: &LinkConfig, keys: RobotKeys) -> Result<Self, ClientError> {
+        Self::connect(link, keys, Listen::Frames)
+    }
+
+    /// [`Self::open_streaming`] for a robot in any key space.
+    pub fn open_streaming_keys(link: &LinkConfig, keys: RobotKeys) -> Result<Self, ClientError> {
+        Self::connect(link, keys, Listen::Everything)
+    }
+
+    fn connect(link: &LinkConfig, keys: RobotKeys, listen: Listen) -> Result<Self, ClientError> {
         let session = open_session(link)?;
+        let gid = gid_of(&format!("ropeline client {}", session.zid()));
         let (tx, rx) = match listen {
             Listen::Frames => crossbeam_channel::unbounded(),
             Listen::Everything => crossbeam_channel::bounded(STREAMING_CAPACITY),
         };
         let sample_tx = tx.clone();
         let topics = PublishedTopics::new(&keys);
+        let space = keys.space();
         let published = published_keys(&session, &topics, listen)?;
         let key = match listen {
             Listen::Frames => keys.rgb(),
@@ -272,7 +291,7 @@ impl RobotClient {
         let subscriber = session
             .declare_subscriber(key)
             .callback(move |sample| {
-                let _ = sample_tx.send(classify(&topics, &sample));
+                let _ = sample_tx.send(classify(&topics, space, &sample));
             })
             .wait()
             .map_err(zenoh_err)?;
@@ -286,6 +305,7 @@ impl RobotClient {
             next_query_id: 0,
             timeout: DEFAULT_TIMEOUT,
             info: None,
+            gid,
             next_action_id: 0,
             next_reset_id: 0,
             held_frames: VecDeque::new(),
@@ -370,19 +390,46 @@ impl RobotClient {
             query_id,
             tx: self.tx.clone(),
         };
+        let space = self.keys.space();
         let mut get = self
             .session
             .get(&key)
             .consolidation(ConsolidationMode::None)
             .timeout(timeout);
+        // A ROS 2 service is a complete queryable, and rmw_zenoh's servers read the request's
+        // sequence number and client GID from its attachment.
+        if space.is_ros2() {
+            get = get.target(QueryTarget::AllComplete);
+        }
+        if let Some(a) = space.call_attachment(query_id as i64, wall_clock_ns(), self.gid) {
+            get = get.attachment(a);
+        }
+        // A ROS 2 request always carries a JsonCall (an empty JSON object where ropeline's
+        // carries no payload).
+        let payload = match (payload, space.is_ros2()) {
+            (Some(p), _) => Some(p),
+            (None, true) => Some(b"{}".to_vec()),
+            (None, false) => None,
+        };
         if let Some(p) = payload {
-            get = get.payload(p);
+            let wire = space.request_payload(&p).map_err(|e| ClientError::BadRequest {
+                key: key.clone(),
+                message: e.to_string(),
+            })?;
+            get = get.payload(wire);
         }
         get.callback(move |reply| {
-            let reply = match reply.result() {
+            let arrived = match reply.result() {
                 Ok(sample) => Ok(sample.payload().to_bytes().into_owned()),
                 Err(err) => Err(err.payload().to_bytes().into_owned()),
             };
+            let reply = space.reply_json(arrived).unwrap_or_else(|e| {
+                Err(BusError {
+                    kind: "malformed_reply".into(),
+                    message: format!("not a ropeline_interfaces/srv/JsonCall response: {e}"),
+                }
+                .to_json())
+            });
             let _ = guard.tx.send(Incoming::Reply {
                 query_id: guard.query_id,
                 reply,
@@ -704,7 +751,7 @@ impl PublishedTopics {
     }
 }
 
-fn classify(topics: &PublishedTopics, sample: &zenoh::sample::Sample) -> Incoming {
+fn classify(topics: &PublishedTopics, space: KeySpace, sample: &zenoh::sample::Sample) -> Incoming {
     let key = sample.key_expr().as_str();
     let Some(topic) = topics.topic(key) else {
         return Incoming::Ignored {
@@ -712,18 +759,44 @@ fn classify(topics: &PublishedTopics, sample: &zenoh::sample::Sample) -> Incomin
             why: "not a robot topic",
         };
     };
-    let frame = sample
-        .attachment()
-        .and_then(|a| FrameHeader::decode(&a.to_bytes()).ok());
-    if matches!(topic, McapTopic::Rgb | McapTopic::Depth) && frame.is_none() {
+    let payload = sample.payload().to_bytes();
+    let attachment = sample.attachment().map(|a| a.to_bytes());
+    if matches!(topic, McapTopic::Rgb | McapTopic::Depth) {
+        let Ok(frame) = space.frame_header(attachment.as_deref(), &payload) else {
+            return Incoming::Ignored {
+                key: key.to_owned(),
+                why: "camera sample without a frame header",
+            };
+        };
+        return Incoming::Sample(BusSample {
+            topic,
+            payload: payload.into_owned(),
+            frame: Some(frame),
+        });
+    }
+    // State and events are JSON; a ROS 2 key space carries it in a std_msgs/msg/String.
+    let Ok(json) = space.json_topic_json(&payload) else {
         return Incoming::Ignored {
             key: key.to_owned(),
-            why: "camera sample without a frame header",
+            why: "not a std_msgs/msg/String in ROS 2 CDR",
         };
-    }
+    };
     Incoming::Sample(BusSample {
         topic,
-        payload: sample.payload().to_bytes().into_owned(),
-        frame,
+        payload: json,
+        frame: None,
     })
+}
+
+/// The keys of `robot` in `space`, or why the name does not fit.
+fn robot_keys(robot: &str, space: KeySpace) -> Result<RobotKeys, ClientError> {
+    RobotKeys::in_space(robot, space).map_err(|e| ClientError::BadRobotName(e.to_string()))
+}
+
+/// Nanoseconds since the Unix epoch on the wall clock (the source timestamp of a ROS 2 request).
+fn wall_clock_ns() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| i64::try_from(d.as_nanos()).unwrap_or(i64::MAX))
+        .unwrap_or(0)
 }

@@ -8,8 +8,8 @@ use std::time::{Duration, Instant};
 use indicatif::{ProgressBar, ProgressStyle};
 use ropeline_schemas::ImageSize;
 use ropeline_schemas::bus::{
-    ActionRequest, ActionResult, CameraImageRef, CollectorEvent, EventKind, JsonMessage, LogMetadata, McapTopic,
-    ResetRequest, RobotEvent, RobotInfo, RobotKeys, RobotState,
+    ActionRequest, ActionResult, CameraImageRef, CollectorEvent, EventKind, JsonMessage, KeySpace, LogMetadata,
+    McapTopic, ResetRequest, RobotEvent, RobotInfo, RobotKeys, RobotState,
 };
 use ropeline_schemas::link::{LinkConfig, TlsFiles};
 use ropeline_vision::{SegmentConfig, reset_threshold_pixels, segment};
@@ -57,6 +57,9 @@ pub struct CollectConfig {
     pub progress: bool,
     /// Collection round written into every log's metadata: 0 random collection, k active round k.
     pub round: u32,
+    /// The robot's key space: ropeline's, or a ROS 2 robot's (rmw_zenoh or zenoh-bridge-ros2dds).
+    /// The logs are the same whichever it is.
+    pub key_space: KeySpace,
 }
 
 impl CollectConfig {
@@ -75,10 +78,16 @@ impl CollectConfig {
             robot_wait: Duration::from_secs(300),
             progress: false,
             round: 0,
+            key_space: KeySpace::Ropeline,
         }
     }
 
     /// The collector's links to the robot: connecting only, with its certificates if any.
+    /// The robot's keys in the configured key space.
+    pub fn keys(&self) -> Result<RobotKeys, CollectError> {
+        RobotKeys::in_space(&self.robot, self.key_space).map_err(|e| CollectError::Config(e.to_string()))
+    }
+
     pub fn link(&self) -> LinkConfig {
         LinkConfig {
             tls: self.tls.clone(),
@@ -169,8 +178,7 @@ pub fn collect(
     controller: &mut dyn Controller,
     stop: &AtomicBool,
 ) -> Result<CollectSummary, CollectError> {
-    RobotKeys::new(&config.robot).map_err(|e| CollectError::Config(e.to_string()))?;
-    let client = RobotClient::open_streaming(&config.link(), &config.robot)?;
+    let client = RobotClient::open_streaming_keys(&config.link(), config.keys()?)?;
     let mut c = Collector {
         config,
         client,
@@ -198,7 +206,7 @@ pub fn collect_with<P: Controller>(
     stop: &AtomicBool,
 ) -> Result<CollectSummary, CollectError> {
     // A separate session for the policy keeps the robot client's incoming queue for robot data only.
-    let keys = RobotKeys::new(&config.robot).map_err(|e| CollectError::Config(e.to_string()))?;
+    let keys = config.keys()?;
     let session = open_session(&config.link())?;
     let mut policy = make_policy(&session, &keys)?;
     let out = collect(config, &mut policy, stop);
@@ -355,7 +363,7 @@ impl Collector<'_> {
     /// Replaces the Zenoh session; samples still queued on the old one are recorded first.
     fn reopen_client(&mut self) -> Result<(), CollectError> {
         self.drain_for(Duration::from_millis(1))?;
-        let fresh = RobotClient::open_streaming(&self.config.link(), &self.config.robot)?;
+        let fresh = RobotClient::open_streaming_keys(&self.config.link(), self.config.keys()?)?;
         let old = std::mem::replace(&mut self.client, fresh);
         let _ = old.close();
         Ok(())

@@ -9,7 +9,7 @@ use crossbeam_channel::Receiver;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use ropeline_schemas::action::{MAX_LENGTH_M, MIN_LENGTH_M};
-use ropeline_schemas::bus::{ActionProposal, JsonMessage};
+use ropeline_schemas::bus::{ActionProposal, JsonMessage, RobotKeys};
 use ropeline_schemas::{Action, ImageSize, PixelPoint, Source};
 use ropeline_vision::RopeMask;
 use zenoh::Wait;
@@ -113,6 +113,28 @@ impl ZenohPolicy {
             .declare_subscriber(key)
             .callback(move |sample| {
                 let _ = tx.send(sample.payload().to_bytes().into_owned());
+            })
+            .wait()?;
+        Ok(Self {
+            rx,
+            _subscriber: subscriber,
+            poll: Duration::from_millis(200),
+            skipped: 0,
+        })
+    }
+
+    /// Subscribes to the proposals of the robot `keys` names, in its key space (a ROS 2 one carries
+    /// each proposal's JSON in a `std_msgs/msg/String`).
+    pub fn subscribe_keys(session: &zenoh::Session, keys: &RobotKeys) -> Result<Self, zenoh::Error> {
+        let (tx, rx) = crossbeam_channel::unbounded();
+        let space = keys.space();
+        let subscriber = session
+            .declare_subscriber(keys.collector_actions())
+            .callback(move |sample| {
+                let payload = sample.payload().to_bytes();
+                // Undecodable proposals go on as they came and are refused, with a warning, by decide.
+                let json = space.json_topic_json(&payload).unwrap_or_else(|_| payload.into_owned());
+                let _ = tx.send(json);
             })
             .wait()?;
         Ok(Self {

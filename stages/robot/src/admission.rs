@@ -11,10 +11,11 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use crossbeam_channel::{Receiver, Sender, TrySendError};
-use ropeline_schemas::bus::{ActionRequest, BusError, JsonMessage, ResetRequest};
+use ropeline_schemas::bus::{ActionRequest, BusError, JsonMessage, KeySpace, ResetRequest};
 use ropeline_schemas::{Action, ImageSize};
-use zenoh::Wait;
 use zenoh::query::Query;
+
+use crate::reply::Replier;
 
 /// The largest request payload the node reads: far above any real request (a reset to a given rope
 /// state is a few KiB), far below what would matter to memory.
@@ -67,6 +68,7 @@ pub(crate) struct Inbox {
 #[derive(Clone)]
 pub(crate) struct Gate {
     image: ImageSize,
+    replier: Replier,
     requests: Sender<(Admitted, Query)>,
     rejections: Sender<Rejection>,
     unreported: Arc<AtomicU64>,
@@ -74,8 +76,9 @@ pub(crate) struct Gate {
 }
 
 impl Gate {
-    /// A gate for a robot whose camera images are `image`, and the loop's side of it.
-    pub(crate) fn new(image: ImageSize) -> (Self, Inbox) {
+    /// A gate for a robot whose camera images are `image`, answering through `replier`, and the
+    /// loop's side of it.
+    pub(crate) fn new(image: ImageSize, replier: Replier) -> (Self, Inbox) {
         let (requests, requests_rx) = crossbeam_channel::bounded(QUEUE_CAPACITY);
         let (rejections, rejections_rx) = crossbeam_channel::bounded(REJECTION_EVENTS);
         let (unreported, shed) = (Arc::new(AtomicU64::new(0)), Arc::new(AtomicU64::new(0)));
@@ -88,6 +91,7 @@ impl Gate {
         (
             Self {
                 image,
+                replier,
                 requests,
                 rejections,
                 unreported,
@@ -103,7 +107,7 @@ impl Gate {
             Ok(admitted) => admitted,
             Err(error) => {
                 self.note_rejection(&query, &error);
-                reply_error(&query, &error);
+                reply_error(&self.replier, &query, &error);
                 return;
             }
         };
@@ -112,6 +116,7 @@ impl Gate {
             Err(TrySendError::Full((_, query))) => {
                 self.shed.fetch_add(1, Ordering::Relaxed);
                 reply_error(
+                    &self.replier,
                     &query,
                     &BusError {
                         kind: "busy".into(),
@@ -134,15 +139,15 @@ impl Gate {
                 message: format!("a {size}-byte request is over the node's limit of {MAX_REQUEST_BYTES} bytes"),
             });
         }
-        let payload = || query.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
+        let payload = || request_json(self.replier.space, query);
         match endpoint {
             Endpoint::Execute => {
-                let request = ActionRequest::from_json(&payload()).map_err(|e| error("malformed", e))?;
+                let request = ActionRequest::from_json(&payload()?).map_err(|e| error("malformed", e))?;
                 let action = request.validate(self.image).map_err(|e| error("invalid", e))?;
                 Ok(Admitted::Execute(request, action))
             }
             Endpoint::Reset => {
-                let request = ResetRequest::from_json(&payload()).map_err(|e| error("malformed", e))?;
+                let request = ResetRequest::from_json(&payload()?).map_err(|e| error("malformed", e))?;
                 Ok(Admitted::Reset(request))
             }
             Endpoint::Capture => Ok(Admitted::Capture),
@@ -162,6 +167,17 @@ impl Gate {
     }
 }
 
+/// A request's JSON, unwrapped from its key space's encoding.
+fn request_json(space: KeySpace, query: &Query) -> Result<Vec<u8>, BusError> {
+    let payload = query.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
+    space.request_json(&payload).map_err(|e| {
+        error(
+            "malformed",
+            format!("not a ropeline_interfaces/srv/JsonCall request in ROS 2 CDR: {e}"),
+        )
+    })
+}
+
 pub(crate) fn error(kind: &str, e: impl std::fmt::Display) -> BusError {
     BusError {
         kind: kind.to_owned(),
@@ -171,9 +187,6 @@ pub(crate) fn error(kind: &str, e: impl std::fmt::Display) -> BusError {
 
 /// Replies go out with the querier's own congestion control (Zenoh's rule), on the thread that
 /// received the query from that querier's link.
-pub(crate) fn reply_error(query: &Query, error: &BusError) {
-    let sent = query.reply_err(error.to_json()).wait();
-    if let Err(e) = sent {
-        tracing::warn!("could not send an error reply: {e}");
-    }
+pub(crate) fn reply_error(replier: &Replier, query: &Query, error: &BusError) {
+    replier.send(query, Err(&error.to_json()));
 }

@@ -15,6 +15,7 @@
 pub mod admission;
 pub mod local;
 pub mod node;
+mod reply;
 pub mod schedule;
 pub mod scripted;
 #[cfg(feature = "test-ca")]

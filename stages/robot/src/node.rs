@@ -1,6 +1,7 @@
 //! The node: one Zenoh session, publishers for camera/state/events, queryables for
 //! execute/reset/capture/info, and a loop that answers queries one at a time.
 
+use std::cell::Cell;
 use std::collections::VecDeque;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -8,17 +9,20 @@ use std::time::Duration;
 
 use ropeline_schemas::ImageSize;
 use ropeline_schemas::bus::{
-    ActionRequest, ActionResult, BUS_VERSION, BusError, CameraImage, CaptureResult, DEFAULT_ROBOT, EventKind,
-    FrameHeader, JsonMessage, ResetRequest, ResetResult, RobotEvent, RobotInfo, RobotKeys, RobotState,
+    ActionRequest, ActionResult, BUS_VERSION, BusEntity, BusError, CameraImage, CameraInfo, CaptureResult,
+    DEFAULT_ROBOT, EventKind, FrameHeader, GID_LEN, JsonMessage, KeySpace, ResetRequest, ResetResult, RobotEvent,
+    RobotInfo, RobotKeys, RobotState, gid_of,
 };
 use ropeline_schemas::link::{AccessControl, DEFAULT_ENDPOINT, LinkConfig, TlsFiles};
 use zenoh::Wait;
 use zenoh::bytes::ZBytes;
+use zenoh::liveliness::LivelinessToken;
 use zenoh::pubsub::Publisher;
 use zenoh::qos::CongestionControl;
 use zenoh::query::{Query, Queryable};
 
 use crate::admission::{Admitted, Endpoint, Gate, Inbox, QUEUE_CAPACITY, Rejection, error as bus_error, reply_error};
+use crate::reply::Replier;
 use crate::schedule::{Instants, Tick, merge_ticks};
 use crate::world::{SetStateError, World, WorldFrame};
 
@@ -60,6 +64,8 @@ pub struct NodeConfig {
     pub rope: String,
     pub table: String,
     pub seed: u64,
+    /// The key space served: ropeline's, or a ROS 2 one (rmw_zenoh's or zenoh-bridge-ros2dds's).
+    pub key_space: KeySpace,
 }
 
 /// The defaults of `ropeline sim serve`: robot `sim0` on `tcp/127.0.0.1:7447` (loopback only),
@@ -78,6 +84,7 @@ impl Default for NodeConfig {
             rope: "red".into(),
             table: "green".into(),
             seed: 0,
+            key_space: KeySpace::Ropeline,
         }
     }
 }
@@ -91,7 +98,7 @@ impl NodeConfig {
                 )));
             }
         }
-        RobotKeys::new(&self.robot).map_err(|e| RobotError::Config(e.to_string()))
+        RobotKeys::in_space(&self.robot, self.key_space).map_err(|e| RobotError::Config(e.to_string()))
     }
 
     /// The node's links, as its Zenoh session is configured.
@@ -109,6 +116,8 @@ impl NodeConfig {
 struct Rendered {
     rgb: Encoded,
     depth: Encoded,
+    /// The camera's intrinsics (fx = fy, cx, cy), pixels, for `camera_info`.
+    intrinsics: (f64, f64, f64),
     /// The id and stamp it was last published with.
     published: Option<(u64, i64)>,
 }
@@ -140,11 +149,29 @@ impl Encoded {
     }
 }
 
+/// One publisher, with the GID and sequence numbers its samples carry in a ROS 2 key space.
+struct Outlet {
+    publisher: Publisher<'static>,
+    gid: [u8; GID_LEN],
+    next_sequence: Cell<i64>,
+}
+
+impl Outlet {
+    /// The rmw_zenoh attachment of the next sample stamped `stamp_ns` (none in ropeline's space).
+    fn next_attachment(&self, space: KeySpace, stamp_ns: i64) -> Option<Vec<u8>> {
+        let seq = self.next_sequence.get();
+        self.next_sequence.set(seq + 1);
+        space.call_attachment(seq, stamp_ns, self.gid)
+    }
+}
+
 struct Publishers {
-    rgb: Publisher<'static>,
-    depth: Publisher<'static>,
-    state: Publisher<'static>,
-    events: Publisher<'static>,
+    rgb: Outlet,
+    depth: Outlet,
+    /// `sensor_msgs/msg/CameraInfo` with every RGB image, in ROS 2 key spaces only.
+    camera_info: Option<Outlet>,
+    state: Outlet,
+    events: Outlet,
 }
 
 /// A robot node serving one world.
@@ -156,7 +183,10 @@ pub struct RobotNode<W: World> {
     session: zenoh::Session,
     pubs: Publishers,
     inbox: Inbox,
+    replier: Replier,
     _queryables: Vec<Queryable<()>>,
+    /// rmw_zenoh's liveliness tokens of the node and its entities, held while it serves.
+    _tokens: Vec<LivelinessToken>,
     frames: Instants,
     states: Instants,
     next_frame_id: u64,
@@ -178,13 +208,23 @@ impl<W: World> RobotNode<W> {
         let json = link.zenoh_json5().map_err(|e| RobotError::Config(e.to_string()))?;
         let zc = zenoh::Config::from_json5(&json).map_err(zenoh_err)?;
         let session = zenoh::open(zc).wait().map_err(zenoh_err)?;
+        let space = config.key_space;
+        let entities = Entities::new(&keys, &session.zid().to_string());
         let pubs = Publishers {
-            rgb: declare_publisher(&session, keys.rgb())?,
-            depth: declare_publisher(&session, keys.depth())?,
-            state: declare_publisher(&session, keys.state())?,
-            events: declare_publisher(&session, keys.events())?,
+            rgb: entities.outlet(&session, keys.rgb(), BusEntity::Rgb)?,
+            depth: entities.outlet(&session, keys.depth(), BusEntity::Depth)?,
+            camera_info: match keys.camera_info() {
+                Some(key) => Some(entities.outlet(&session, key, BusEntity::CameraInfo)?),
+                None => None,
+            },
+            state: entities.outlet(&session, keys.state(), BusEntity::State)?,
+            events: entities.outlet(&session, keys.events(), BusEntity::Events)?,
         };
-        let (gate, inbox) = Gate::new(world.calibration().image);
+        let replier = Replier {
+            space,
+            gid: entities.gid(&keys.execute(), BusEntity::Execute),
+        };
+        let (gate, inbox) = Gate::new(world.calibration().image, replier);
         let mut queryables = Vec::new();
         for (endpoint, key) in [
             (Endpoint::Execute, keys.execute()),
@@ -196,10 +236,22 @@ impl<W: World> RobotNode<W> {
             let gate = gate.clone();
             let q = session
                 .declare_queryable(key)
+                // rmw_zenoh's clients query complete queryables only.
+                .complete(space.is_ros2())
                 .callback(move |query| gate.admit(endpoint, query))
                 .wait()
                 .map_err(zenoh_err)?;
             queryables.push(q);
+        }
+        let mut tokens = Vec::new();
+        for (_, token) in &entities.tokens {
+            tokens.push(
+                session
+                    .liveliness()
+                    .declare_token(token.clone())
+                    .wait()
+                    .map_err(zenoh_err)?,
+            );
         }
         let image = world.calibration().image;
         Ok(Self {
@@ -212,7 +264,9 @@ impl<W: World> RobotNode<W> {
             session,
             pubs,
             inbox,
+            replier,
             _queryables: queryables,
+            _tokens: tokens,
             next_frame_id: 0,
             rendered: None,
             results: VecDeque::new(),
@@ -245,14 +299,10 @@ impl<W: World> RobotNode<W> {
             Admitted::TrueState => self.on_true_state(),
         };
         match reply {
-            Ok(bytes) => {
-                if let Err(e) = query.reply(query.key_expr().clone(), bytes).wait() {
-                    tracing::warn!("could not send a reply: {e}");
-                }
-            }
+            Ok(bytes) => self.replier.send(query, Ok(&bytes)),
             Err(err) => {
                 self.reject(query.key_expr().to_string(), &err.message);
-                reply_error(query, &err);
+                reply_error(&self.replier, query, &err);
             }
         }
     }
@@ -493,18 +543,32 @@ impl<W: World> RobotNode<W> {
         let id = self.next_frame_id;
         self.next_frame_id += 1;
         let image = self.image;
-        let rendered = self.rendered.get_or_insert_with(|| encode(self.world.render(), image));
+        let metres_per_pixel = self.world.calibration().metres_per_pixel();
+        let rendered = self
+            .rendered
+            .get_or_insert_with(|| encode(self.world.render(), image, metres_per_pixel));
         let header = FrameHeader {
             frame_id: id,
             stamp_ns: t,
-        }
-        .encode()
-        .to_vec();
+        };
+        let space = self.config.key_space;
         let mut sent = true;
-        for (publisher, encoded) in [(&self.pubs.rgb, &rendered.rgb), (&self.pubs.depth, &rendered.depth)] {
-            if let Err(e) = publisher.put(encoded.stamped(t)).attachment(header.clone()).wait() {
+        for (outlet, encoded) in [(&self.pubs.rgb, &rendered.rgb), (&self.pubs.depth, &rendered.depth)] {
+            let attachment = space.frame_attachment(header, outlet.gid);
+            if let Err(e) = outlet.publisher.put(encoded.stamped(t)).attachment(attachment).wait() {
                 tracing::warn!("could not publish frame {id}: {e}");
                 sent = false;
+            }
+        }
+        if let Some(outlet) = &self.pubs.camera_info {
+            let (f, cx, cy) = rendered.intrinsics;
+            let info = CameraInfo::pinhole(t, image, f, f, cx, cy).to_cdr();
+            let mut put = outlet.publisher.put(info);
+            if let Some(a) = outlet.next_attachment(space, t) {
+                put = put.attachment(a);
+            }
+            if let Err(e) = put.wait() {
+                tracing::warn!("could not publish the camera info of frame {id}: {e}");
             }
         }
         // A frame that did not go out is not named again: the next action publishes its own.
@@ -518,38 +582,101 @@ impl<W: World> RobotNode<W> {
             gripper: self.world.gripper(),
             busy_with,
         };
-        if let Err(e) = self.pubs.state.put(state.to_json()).wait() {
-            tracing::warn!("could not publish state: {e}");
-        }
+        self.publish_json(&self.pubs.state, t, &state.to_json(), "state");
     }
 
     fn publish_event(&self, t: i64, event: EventKind) {
         let ev = RobotEvent { stamp_ns: t, event };
-        if let Err(e) = self.pubs.events.put(ev.to_json()).wait() {
-            tracing::warn!("could not publish event: {e}");
+        self.publish_json(&self.pubs.events, t, &ev.to_json(), "an event");
+    }
+
+    /// Publishes a JSON message as the key space carries it.
+    fn publish_json(&self, outlet: &Outlet, t: i64, json: &[u8], what: &str) {
+        let space = self.config.key_space;
+        let payload = match space.json_topic_payload(json) {
+            Ok(p) => p,
+            Err(e) => return tracing::warn!("could not encode {what}: {e}"),
+        };
+        let mut put = outlet.publisher.put(payload);
+        if let Some(a) = outlet.next_attachment(space, t) {
+            put = put.attachment(a);
+        }
+        if let Err(e) = put.wait() {
+            tracing::warn!("could not publish {what}: {e}");
         }
     }
 }
 
-fn encode(frame: WorldFrame, image: ImageSize) -> Rendered {
+fn encode(frame: WorldFrame, image: ImageSize, metres_per_pixel: f64) -> Rendered {
     let size = if frame.size.pixel_count() as usize * 3 == frame.rgb.len() {
         frame.size
     } else {
         image
     };
+    let intrinsics = intrinsics(&frame.depth_m, size, metres_per_pixel);
     Rendered {
         rgb: Encoded::new(CameraImage::rgb(0, size, frame.rgb).to_cdr()),
         depth: Encoded::new(CameraImage::depth(0, size, &frame.depth_m).to_cdr()),
+        intrinsics,
         published: None,
     }
 }
 
-fn declare_publisher(session: &zenoh::Session, key: String) -> Result<Publisher<'static>, RobotError> {
-    session
-        .declare_publisher(key)
-        .congestion_control(CongestionControl::Block)
-        .wait()
-        .map_err(zenoh_err)
+/// The pinhole intrinsics (f, cx, cy) of a camera looking down at the table: a pixel covering
+/// `metres_per_pixel` of table at the depth seen at the image centre (1 m when none is seen)
+/// subtends f = depth / metres_per_pixel pixels; the principal point is the image centre.
+fn intrinsics(depth_m: &[f32], size: ImageSize, metres_per_pixel: f64) -> (f64, f64, f64) {
+    let centre = (size.height / 2) as usize * size.width as usize + (size.width / 2) as usize;
+    let depth = depth_m
+        .get(centre)
+        .map(|&d| f64::from(d))
+        .filter(|d| d.is_finite() && *d > 0.0)
+        .unwrap_or(1.0);
+    let f = if metres_per_pixel > 0.0 {
+        depth / metres_per_pixel
+    } else {
+        1.0
+    };
+    (f, f64::from(size.width) / 2.0, f64::from(size.height) / 2.0)
+}
+
+/// The node's entities in its key space: rmw_zenoh's liveliness tokens, and the GIDs samples carry.
+struct Entities {
+    tokens: Vec<(Option<BusEntity>, String)>,
+}
+
+impl Entities {
+    fn new(keys: &RobotKeys, zid: &str) -> Self {
+        let tokens = match keys.space() {
+            KeySpace::Ros2(space) => space.liveliness_tokens(keys.robot(), zid),
+            KeySpace::Ropeline => Vec::new(),
+        };
+        Self { tokens }
+    }
+
+    /// An entity's GID: from its liveliness token where it has one, else from its key.
+    fn gid(&self, key: &str, entity: BusEntity) -> [u8; GID_LEN] {
+        let token = self
+            .tokens
+            .iter()
+            .find(|(e, _)| *e == Some(entity))
+            .map(|(_, t)| t.as_str());
+        gid_of(token.unwrap_or(key))
+    }
+
+    fn outlet(&self, session: &zenoh::Session, key: String, entity: BusEntity) -> Result<Outlet, RobotError> {
+        let gid = self.gid(&key, entity);
+        let publisher = session
+            .declare_publisher(key)
+            .congestion_control(CongestionControl::Block)
+            .wait()
+            .map_err(zenoh_err)?;
+        Ok(Outlet {
+            publisher,
+            gid,
+            next_sequence: Cell::new(0),
+        })
+    }
 }
 
 fn session_id() -> u64 {

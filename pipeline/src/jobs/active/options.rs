@@ -31,7 +31,26 @@ pub enum Target {
         connect: Vec<String>,
         #[serde(default, skip_serializing_if = "Option::is_none")]
         tls: Option<TlsFiles>,
+        /// The robot's key space (`ropeline`, `rmw_zenoh`, `ros2dds`); rounds recorded before it
+        /// was an option read as ropeline's.
+        #[serde(default = "ropeline_space", skip_serializing_if = "is_ropeline_space")]
+        key_space: String,
+        /// The ROS 2 domain of an rmw_zenoh robot.
+        #[serde(default, skip_serializing_if = "is_zero")]
+        domain_id: u32,
     },
+}
+
+fn ropeline_space() -> String {
+    "ropeline".into()
+}
+
+fn is_ropeline_space(name: &str) -> bool {
+    name == "ropeline"
+}
+
+fn is_zero(n: &u32) -> bool {
+    *n == 0
 }
 
 /// Where the goals come from.

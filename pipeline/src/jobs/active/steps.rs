@@ -6,6 +6,7 @@ use anyhow::{Context, Result, bail};
 use ropeline_active::{GoalBuffer, GoalDirectedPolicy, GoalSource};
 use ropeline_collect::{CollectConfig, Controller, Decision, FrameView, RecorderConfig};
 use ropeline_schemas::Split;
+use ropeline_schemas::bus::KeySpace;
 use ropeline_shard::ShardConfig;
 use ropeline_sim::{RopePreset, SimConfig, TablePreset};
 use ropeline_train::InverseModel;
@@ -181,8 +182,16 @@ pub(super) fn collect(
     cc.reset_every = o.reset_every;
     cc.round = plan.round;
     cc.progress = progress;
-    if let Target::Robot { tls, .. } = &o.target {
+    if let Target::Robot {
+        tls,
+        key_space,
+        domain_id,
+        ..
+    } = &o.target
+    {
         cc.tls = tls.clone();
+        cc.key_space =
+            KeySpace::from_name(key_space, *domain_id).map_err(|e| anyhow::anyhow!("the round's robot: {e}"))?;
     }
     let mut policy = Failpoint::new(GoalDirectedPolicy::new(model, goals, seed, o.actions_per_goal));
     let stop = crate::jobs::collect::stop_on_signals()?;
