@@ -26,3 +26,49 @@ impl KeySpaceArgs {
         KeySpace::from_name(name, domain).map_err(|e| anyhow!("--key-space / [robot] key_space: {e}"))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use ropeline_schemas::bus::Ros2KeySpace;
+
+    use super::*;
+
+    #[test]
+    fn flags_override_the_robot_section_and_bad_names_say_which_exist() {
+        let section = RobotSection {
+            key_space: "rmw_zenoh".into(),
+            domain_id: 7,
+        };
+        let none = KeySpaceArgs::default();
+        assert_eq!(
+            none.key_space(&section).unwrap(),
+            KeySpace::Ros2(Ros2KeySpace::RmwZenoh { domain_id: 7 })
+        );
+        assert_eq!(none.key_space(&RobotSection::default()).unwrap(), KeySpace::Ropeline);
+        let domain = KeySpaceArgs {
+            key_space: None,
+            domain_id: Some(2),
+        };
+        assert_eq!(
+            domain.key_space(&section).unwrap(),
+            KeySpace::Ros2(Ros2KeySpace::RmwZenoh { domain_id: 2 })
+        );
+        let bridge = KeySpaceArgs {
+            key_space: Some("ros2dds".into()),
+            domain_id: None,
+        };
+        assert_eq!(
+            bridge.key_space(&section).unwrap(),
+            KeySpace::Ros2(Ros2KeySpace::Ros2Dds)
+        );
+        let bad = KeySpaceArgs {
+            key_space: Some("dds".into()),
+            domain_id: None,
+        };
+        let err = bad.key_space(&section).unwrap_err().to_string();
+        assert!(
+            err.contains("\"dds\"") && err.contains("rmw_zenoh") && err.contains("ros2dds"),
+            "{err}"
+        );
+    }
+}

@@ -88,3 +88,35 @@ impl RoundOptions {
         self.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(u64::from(k))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_robot_target_keeps_its_key_space_and_older_rounds_read_as_ropelines() {
+        // A round recorded before the key space was an option.
+        let old: Target = serde_json::from_str(r#"{"kind":"robot","connect":["tcp/127.0.0.1:7447"]}"#).unwrap();
+        let Target::Robot {
+            key_space, domain_id, ..
+        } = &old
+        else {
+            panic!("{old:?}")
+        };
+        assert_eq!((key_space.as_str(), *domain_id), ("ropeline", 0));
+        // ... and writes back exactly as it was, so a resumed round's options still match.
+        assert_eq!(
+            serde_json::to_string(&old).unwrap(),
+            r#"{"kind":"robot","connect":["tcp/127.0.0.1:7447"]}"#
+        );
+        let ros = Target::Robot {
+            connect: vec!["tcp/127.0.0.1:7447".into()],
+            tls: None,
+            key_space: "rmw_zenoh".into(),
+            domain_id: 3,
+        };
+        let json = serde_json::to_string(&ros).unwrap();
+        assert!(json.contains(r#""key_space":"rmw_zenoh","domain_id":3"#), "{json}");
+        assert_eq!(serde_json::from_str::<Target>(&json).unwrap(), ros);
+    }
+}
