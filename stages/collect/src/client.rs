@@ -3,6 +3,10 @@
 //! the imitation loop, the evaluation and active rounds all talk to a robot through
 //! [`RobotClient`].
 //!
+//! The robot may speak ropeline's key space or a ROS 2 one ([`RobotClient::open_keys`],
+//! [`RobotClient::open_streaming_keys`] with the robot's [`RobotKeys`]); either way the client
+//! hands out the same JSON messages and frame headers, so nothing above it knows which.
+//!
 //! One Zenoh session connects only to the given endpoints (multicast scouting and gossip off, TLS
 //! with a client certificate where configured; see [`LinkConfig`]). Samples the robot publishes and the replies to queries arrive on one
 //! channel, in the order the session delivered them, so a recording of them keeps the robot's

@@ -1,5 +1,7 @@
 //! The robot node: serves a world (the rope simulator, or any [`World`]) on ropeline's Zenoh key
-//! space (`ropeline_schemas::bus`), the same contract a bridge to a real robot implements.
+//! space (`ropeline_schemas::bus`), the same contract a bridge to a real robot implements, or on a
+//! ROS 2 key space ([`NodeConfig::key_space`]: rmw_zenoh's, with the liveliness tokens that make it
+//! a ROS 2 node, or zenoh-bridge-ros2dds's), carrying the same messages in ROS 2 CDR.
 //!
 //! It publishes camera frames (RGB and depth) at a rate of robot time plus one frame just before
 //! and one just after every action, robot state at a higher rate, and events; it answers
