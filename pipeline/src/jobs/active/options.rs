@@ -31,7 +31,26 @@ pub enum Target {
         connect: Vec<String>,
         #[serde(default, skip_serializing_if = "Option::is_none")]
         tls: Option<TlsFiles>,
+        /// The robot's key space (`ropeline`, `rmw_zenoh`, `ros2dds`); rounds recorded before it
+        /// was an option read as ropeline's.
+        #[serde(default = "ropeline_space", skip_serializing_if = "is_ropeline_space")]
+        key_space: String,
+        /// The ROS 2 domain of an rmw_zenoh robot.
+        #[serde(default, skip_serializing_if = "is_zero")]
+        domain_id: u32,
     },
+}
+
+fn ropeline_space() -> String {
+    "ropeline".into()
+}
+
+fn is_ropeline_space(name: &str) -> bool {
+    name == "ropeline"
+}
+
+fn is_zero(n: &u32) -> bool {
+    *n == 0
 }
 
 /// Where the goals come from.
@@ -67,5 +86,37 @@ impl RoundOptions {
     /// The seed of round `k`'s collector and simulator.
     pub fn round_seed(&self, k: u32) -> u64 {
         self.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(u64::from(k))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_robot_target_keeps_its_key_space_and_older_rounds_read_as_ropelines() {
+        // A round recorded before the key space was an option.
+        let old: Target = serde_json::from_str(r#"{"kind":"robot","connect":["tcp/127.0.0.1:7447"]}"#).unwrap();
+        let Target::Robot {
+            key_space, domain_id, ..
+        } = &old
+        else {
+            panic!("{old:?}")
+        };
+        assert_eq!((key_space.as_str(), *domain_id), ("ropeline", 0));
+        // ... and writes back exactly as it was, so a resumed round's options still match.
+        assert_eq!(
+            serde_json::to_string(&old).unwrap(),
+            r#"{"kind":"robot","connect":["tcp/127.0.0.1:7447"]}"#
+        );
+        let ros = Target::Robot {
+            connect: vec!["tcp/127.0.0.1:7447".into()],
+            tls: None,
+            key_space: "rmw_zenoh".into(),
+            domain_id: 3,
+        };
+        let json = serde_json::to_string(&ros).unwrap();
+        assert!(json.contains(r#""key_space":"rmw_zenoh","domain_id":3"#), "{json}");
+        assert_eq!(serde_json::from_str::<Target>(&json).unwrap(), ros);
     }
 }
