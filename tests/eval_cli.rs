@@ -144,7 +144,25 @@ fn eval_runs_every_method_and_writes_the_report() {
         "{oracle}"
     );
     assert!(oracle["successes"].as_u64().unwrap() >= 1, "{oracle}");
+    assert_eq!(oracle["pull_checked"], oracle["successes"], "every tied trial is pulled: {oracle}");
     assert!(text.contains("knot: *oracle"), "{text}");
+    // Every knot trial's verdict is kept for anyone to check: 2 trials of each of 8 methods.
+    let trials_dir = out.join("knot_trials");
+    let files: Vec<_> = std::fs::read_dir(&trials_dir).unwrap().map(|e| e.unwrap().path()).collect();
+    assert_eq!(files.len(), 1, "{files:?}");
+    let records = json(&files[0]);
+    let records = records.as_array().unwrap();
+    assert_eq!(records.len(), 16);
+    for r in records {
+        assert_eq!(r["final_state"].as_array().unwrap().len(), 30, "{r}");
+        assert_eq!(r["verdict"]["stochastic"]["closures"], 101, "{r}");
+        assert_eq!(r["pull"].is_object(), r["tied"] == true, "a tied trial, and only one, is pulled: {r}");
+    }
+    let oracle_held = records
+        .iter()
+        .filter(|r| r["method"] == "oracle" && r["pull"]["held"] == true)
+        .count();
+    assert_eq!(oracle["pull_held"].as_u64(), Some(oracle_held as u64));
     let coupling = &results["coupling"];
     assert!(coupling["steps"].as_u64().unwrap() >= 2, "{coupling}");
 

@@ -12,7 +12,7 @@ use crate::jobs::imitate::ImitateJob;
 use crate::jobs::policies::METHODS;
 
 use crate::link_args::TlsArgs;
-use ropeline_eval::{CEILINGS, DiscretisedReplay};
+use ropeline_eval::{CEILINGS, DiscretisedOracle, DiscretisedReplay};
 use ropeline_vision::PickDecoding;
 
 #[derive(Debug, Clone, clap::Args)]
@@ -155,12 +155,15 @@ fn parse_ceilings(names: &[String]) -> Result<Vec<String>> {
         .filter(|n| n != "none" && !n.is_empty())
         .collect();
     let known = |n: &str| {
-        CEILINGS.contains(&n) || (n.contains('@') && DiscretisedReplay::parse(n, PickDecoding::OnRope).is_some())
+        CEILINGS.contains(&n)
+            || (n.contains('@')
+                && (DiscretisedReplay::parse(n, PickDecoding::OnRope).is_some()
+                    || DiscretisedOracle::classes_of(n).is_some()))
     };
     if let Some(bad) = names.iter().find(|n| !known(n)) {
         anyhow::bail!(
             "unknown ceiling {bad:?}; use {} or none (a discretised one through other classes as NAME@CELLS/DIRECTIONS/LENGTHS, \
-             e.g. discretised_replay@40/72/10)",
+             e.g. discretised_replay@40/72/10 or discretised_oracle@80/144/10)",
             CEILINGS.join(", ")
         );
     }

@@ -8,7 +8,7 @@ use anyhow::{Context, Result, bail};
 use ropeline_eval::evaluate::Method;
 use ropeline_eval::imitate::GoalMode;
 use ropeline_eval::knot_plan::KnotPlanConfig;
-use ropeline_eval::{CEILINGS, DemoConfig, Discretised, DiscretisedReplay, Oracle, Replay};
+use ropeline_eval::{CEILINGS, DemoConfig, Discretised, DiscretisedOracle, DiscretisedReplay, Oracle, Replay};
 use ropeline_index::baselines::{NearestNeighbourPolicy, TpsRpmPolicy};
 use ropeline_index::{Filter, KnnIndex};
 use ropeline_schemas::policy::Policy;
@@ -84,6 +84,15 @@ impl Learned {
         sim: &SimConfig,
         decoding: PickDecoding,
     ) -> WorldPolicies<'_> {
+        let oracle = Oracle {
+            demo: DemoConfig {
+                sim: sim.clone(),
+                ..DemoConfig::default()
+            },
+            // Closed loop: no hedging against perturbed copies (that is for open-loop replay).
+            knot: KnotPlanConfig::closed_loop(),
+        };
+        let region = self.model.card().model.pick_region;
         WorldPolicies {
             nearest: self.nearest.as_ref(),
             tps: TpsRpmPolicy::new(segment, calibration),
@@ -93,16 +102,9 @@ impl Learned {
                 .iter()
                 .map(|(name, model)| (name.clone(), DecodedModel::new(model, segment, decoding)))
                 .collect(),
-            oracle: Oracle {
-                demo: DemoConfig {
-                    sim: sim.clone(),
-                    ..DemoConfig::default()
-                },
-                // Closed loop: no hedging against perturbed copies (that is for open-loop replay).
-                knot: KnotPlanConfig::closed_loop(),
-            },
-            discretised: Discretised::ALL
-                .map(|parts| DiscretisedReplay::model(decoding, parts, self.model.card().model.pick_region)),
+            discretised_oracles: vec![DiscretisedOracle::model(oracle.clone(), decoding, region)],
+            oracle,
+            discretised: Discretised::ALL.map(|parts| DiscretisedReplay::model(decoding, parts, region)),
             other_classes: Vec::new(),
             decoding,
         }
@@ -120,6 +122,8 @@ pub struct WorldPolicies<'a> {
     discretised: [DiscretisedReplay; 4],
     /// Discretised replays through other classes (`NAME@C/T/L`), made by [`Self::with_ceilings`].
     other_classes: Vec<DiscretisedReplay>,
+    /// The oracle through the model's classes, then through other classes asked for by name.
+    discretised_oracles: Vec<DiscretisedOracle>,
     decoding: PickDecoding,
 }
 
@@ -130,6 +134,8 @@ impl WorldPolicies<'_> {
         for name in names.iter().filter(|n| n.contains('@')) {
             if let Some(replay) = DiscretisedReplay::parse(name, self.decoding) {
                 self.other_classes.push(replay);
+            } else if let Some(oracle) = DiscretisedOracle::parse(name, &self.oracle, self.decoding) {
+                self.discretised_oracles.push(oracle);
             }
         }
         self
@@ -144,6 +150,9 @@ impl WorldPolicies<'_> {
             .find(|d| d.name == name)
         {
             return Ok(Method::ceiling(replay));
+        }
+        if let Some(oracle) = self.discretised_oracles.iter().find(|d| d.name == name) {
+            return Ok(Method::ceiling(oracle));
         }
         let (policy, goal): (&(dyn Policy + Sync), GoalMode) = match name {
             "inverse_model" => (&self.model, GoalMode::EachStep),

@@ -15,6 +15,11 @@
 //!   `discretised_angle`, `discretised_length`: one component through its classes, the others as
 //!   the demonstrator chose them) say which of the three discretisations costs what.
 //!
+//! - [`DiscretisedOracle`]: the oracle's planner closed loop, its candidate actions each put
+//!   through the model's classes and decoding (or other [`Classes`]) before they are tried: what
+//!   a perfect model of that action space reaches when it looks again after every action, as
+//!   the paper's method does. Discretised replay is the same space open loop.
+//!
 //! This module does not run robots or score: the ceilings are [`Ceiling`]s and go through the same
 //! [`imitate`](crate::imitate()) loop as the methods.
 
@@ -27,23 +32,26 @@ use ropeline_sim::RopeWorld;
 use ropeline_vision::RopeMask;
 use ropeline_vision::on_rope::{PickDecoding, decode};
 
+use crate::demo::plan_shape_step_within;
 use crate::demo::{DemoConfig, Demonstration, Shape, plan_shape_step};
 use crate::imitate::{Ceiling, StepView};
-use crate::knot_plan::{KnotPlanConfig, plan_next_action};
+use crate::knot_plan::{KnotPlanConfig, plan_next_action, plan_next_action_within};
 
 /// The ceilings' report names, in report order: the three every evaluation measures, then the
 /// discretised replay's parts apart (asked for by name). Any discretised one may also be asked for
 /// through other classes, `NAME@C/T/L` ([`DiscretisedReplay::parse`]).
-pub const CEILINGS: [&str; 6] = [
+pub const CEILINGS: [&str; 7] = [
     "oracle",
     "replay",
     "discretised_replay",
+    "discretised_oracle",
     "discretised_pick",
     "discretised_angle",
     "discretised_length",
 ];
 
 /// The demonstrator's planner, closed loop on the true state.
+#[derive(Debug, Clone)]
 pub struct Oracle {
     /// The shape demonstrator's settings (its world must be the robot's).
     pub demo: DemoConfig,
@@ -282,6 +290,116 @@ impl Ceiling for DiscretisedReplay {
     }
 }
 
+/// Turns an action into the nearest one an action space can express: through `classes`, or
+/// through the model's own grid over `region` when `classes` is `None`, decoded as `decoding` says
+/// against the current image's rope mask. `None` if the action cannot be encoded.
+fn express(
+    action: &Action,
+    classes: Option<Classes>,
+    region: PickRegion,
+    size: ImageSize,
+    mask: &RopeMask,
+    decoding: PickDecoding,
+) -> Option<Action> {
+    match classes {
+        Some(classes) => classes.quantise(action, size, mask, decoding).ok(),
+        None => {
+            let grid = ActionGrid::new(size).with_region(region);
+            let encoded = grid.encode(action).ok()?;
+            Some(decode(&grid, &encoded, mask, decoding))
+        }
+    }
+}
+
+/// The oracle's planner restricted to an action space (see the [module documentation](self)).
+pub struct DiscretisedOracle {
+    pub oracle: Oracle,
+    pub decoding: PickDecoding,
+    /// `None`: the model's classes, through its own `ActionGrid` over `region`.
+    pub classes: Option<Classes>,
+    pub region: PickRegion,
+    /// `discretised_oracle`, with `@C/T/L` for other classes.
+    pub name: String,
+}
+
+impl DiscretisedOracle {
+    pub const NAME: &str = "discretised_oracle";
+
+    /// Through the model's classes, its pick grid over `region`.
+    pub fn model(oracle: Oracle, decoding: PickDecoding, region: PickRegion) -> Self {
+        Self {
+            oracle,
+            decoding,
+            classes: None,
+            region,
+            name: Self::NAME.to_owned(),
+        }
+    }
+
+    /// The classes a name asks for: `Some(None)` for `discretised_oracle`, `Some(Some(classes))`
+    /// for `discretised_oracle@C/T/L`, `None` for any other name.
+    pub fn classes_of(name: &str) -> Option<Option<Classes>> {
+        match name.split_once('@') {
+            Some((Self::NAME, classes)) => Classes::parse(classes).map(Some),
+            None if name == Self::NAME => Some(None),
+            _ => None,
+        }
+    }
+
+    /// The ceiling a name asks for (see [`Self::classes_of`]), its grid over the whole image.
+    pub fn parse(name: &str, oracle: &Oracle, decoding: PickDecoding) -> Option<Self> {
+        let classes = Self::classes_of(name)?;
+        Some(Self {
+            oracle: oracle.clone(),
+            decoding,
+            classes,
+            region: PickRegion::WHOLE_IMAGE,
+            name: name.to_owned(),
+        })
+    }
+}
+
+impl Ceiling for DiscretisedOracle {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn act(&self, demo: &Demonstration, view: &StepView<'_>) -> Result<Option<Action>, PolicyError> {
+        let state = view.state.ok_or_else(|| {
+            PolicyError::NoAction("the oracle plans on the true state, which only the simulator reports".into())
+        })?;
+        let fail = |what: &str, e: String| PolicyError::NoAction(format!("{} {what}: {e}", self.name));
+        let mut world =
+            RopeWorld::new(self.oracle.demo.sim.clone(), demo.seed).map_err(|e| fail("world", e.to_string()))?;
+        world
+            .set_rope_state(state)
+            .map_err(|e| fail("setting the true state", e.to_string()))?;
+        let within = |a: &Action| {
+            express(
+                a,
+                self.classes,
+                self.region,
+                view.current.size,
+                view.mask,
+                self.decoding,
+            )
+        };
+        match demo.shape {
+            Shape::OverhandKnot => plan_next_action_within(&world, &self.oracle.knot, &within)
+                .map_err(|e| fail("knot planner", e.to_string())),
+            Shape::L | Shape::S | Shape::W => plan_shape_step_within(&world, &demo.target, &self.oracle.demo, &within)
+                .map_err(|e| fail("shape planner", e.to_string())),
+            Shape::HandArrangedKnot => Err(PolicyError::NoAction(
+                "the hand-arranged knot has no planner: no sequence of actions is known to reach it".into(),
+            )),
+        }
+    }
+
+    fn steps(&self, demo: &Demonstration) -> usize {
+        self.oracle.steps(demo)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use ropeline_schemas::policy::Observation;
@@ -435,5 +553,37 @@ mod tests {
         assert_eq!(named.classes, Classes::parse("40/72/10"));
         assert!(DiscretisedReplay::parse("replay@40/72/10", PickDecoding::OnRope).is_none());
         assert!(DiscretisedReplay::parse("discretised_replay@40", PickDecoding::OnRope).is_none());
+    }
+
+    #[test]
+    fn the_discretised_oracle_tries_each_candidate_as_the_space_expresses_it_once() {
+        let rgb = image();
+        let mask = red_rope_mask(&rgb);
+        let grid = ActionGrid::new(SIZE);
+        // Two candidates a pixel apart fall in the same classes: one action is tried for both.
+        let near = [
+            Action::new(SIZE, PixelPoint::new(100.0, 101.0), 0.30, 0.05).unwrap(),
+            Action::new(SIZE, PixelPoint::new(101.0, 101.0), 0.31, 0.05).unwrap(),
+            Action::new(SIZE, PixelPoint::new(180.0, 101.0), 2.00, 0.12).unwrap(),
+        ];
+        let within = |a: &Action| express(a, None, PickRegion::WHOLE_IMAGE, SIZE, &mask, PickDecoding::OnRope);
+        let tried = crate::demo::expressed(&near, &within);
+        assert_eq!(tried.len(), 2, "{tried:?}");
+        for a in &near {
+            let t = within(a).unwrap();
+            assert!(tried.contains(&t));
+            // What is tried is what a model of those classes would output.
+            assert_eq!(grid.encode(a).unwrap(), grid.encode(&t).unwrap());
+            let at = (t.pick().x as u32, t.pick().y as u32);
+            assert!(mask.pixels().any(|p| p == at), "decoded on the rope: {t:?}");
+        }
+        assert_eq!(DiscretisedOracle::classes_of("discretised_oracle"), Some(None));
+        assert_eq!(
+            DiscretisedOracle::classes_of("discretised_oracle@80/144/10"),
+            Some(Classes::parse("80/144/10"))
+        );
+        assert_eq!(DiscretisedOracle::classes_of("oracle@80/144/10"), None);
+        assert_eq!(DiscretisedOracle::classes_of("discretised_oracle@80"), None);
+        assert!(CEILINGS.contains(&DiscretisedOracle::NAME));
     }
 }

@@ -440,12 +440,24 @@ pub fn plan_shape_step(
     target: &[TablePoint],
     cfg: &DemoConfig,
 ) -> Result<Option<Action>, DemoError> {
+    plan_shape_step_within(world, target, cfg, &|a| Some(*a))
+}
+
+/// [`plan_shape_step`] over the candidates as an action space can express them: each candidate
+/// goes through `express` (the nearest action of the space, `None` if it has none) before it is
+/// tried, and a candidate met twice is tried once.
+pub fn plan_shape_step_within(
+    world: &RopeWorld,
+    target: &[TablePoint],
+    cfg: &DemoConfig,
+    express: &dyn Fn(&Action) -> Option<Action>,
+) -> Result<Option<Action>, DemoError> {
     let now = mean_distance(&world.rope_state(), target);
     if now < cfg.tolerance_m {
         return Ok(None);
     }
     let mut best: Option<(f64, Action)> = None;
-    for action in cfg.candidates.actions(world) {
+    for action in expressed(&cfg.candidates.actions(world), express) {
         let mut copy = world.clone();
         // A candidate the simulator cannot run is simply not chosen.
         if copy.execute(&action).is_err() {
@@ -457,6 +469,17 @@ pub fn plan_shape_step(
         }
     }
     Ok(best.filter(|(d, _)| now - d >= cfg.min_gain_m).map(|(_, a)| a))
+}
+
+/// The candidates through `express`, each distinct action once, in first-seen order.
+pub fn expressed(candidates: &[Action], express: &dyn Fn(&Action) -> Option<Action>) -> Vec<Action> {
+    let mut out: Vec<Action> = Vec::with_capacity(candidates.len());
+    for a in candidates.iter().filter_map(express) {
+        if !out.contains(&a) {
+            out.push(a);
+        }
+    }
+    out
 }
 
 /// Plays the human for a drawn shape (L, S, W): a demonstration from a straight rope, varied by

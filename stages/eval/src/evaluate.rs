@@ -20,6 +20,7 @@ use ropeline_sim::RopeState;
 use crate::demo::{Demonstration, Shape, perturb_state};
 use crate::imitate::{Actor, Ceiling, GoalMode, ImitateConfig, ImitateError, ImitationRun, imitate};
 use crate::knot::has_overhand_knot;
+use crate::knot_trials::KnotTrialRecord;
 use crate::results::{
     DrawnAction, ExecutionStrip, KnotResult, MethodCurve, RunFailure, RunRecord, ShapeResult, StepStat, StepStatMm,
     mean_std, wilson95,
@@ -105,7 +106,8 @@ pub struct RunOutcome {
 }
 
 impl RunOutcome {
-    /// Whether the run ended with an overhand knot (only runs that asked for the true state).
+    /// Whether the run ended with an overhand knot by the verdict (only runs that asked for the true
+    /// state; the pull check is in the knot trials' records).
     pub fn knotted(&self) -> Option<bool> {
         let run = self.result.as_ref().ok()?;
         run.final_state().map(has_overhand_knot)
@@ -356,29 +358,27 @@ pub fn step_stats(runs: &[RunRecord]) -> Vec<StepStat> {
         .collect()
 }
 
-/// Knot-tying success per method and ceiling over the knot task's trials (the hand-arranged
-/// extra is not the knot task and is left out), with the held-out demonstrations' share.
-pub fn knot_table(methods: &[Method<'_>], outcomes: &[RunOutcome], demos: &[Demonstration]) -> Vec<KnotResult> {
-    (0..methods.len())
-        .map(|m| {
-            let trials: Vec<&RunOutcome> = outcomes
-                .iter()
-                .filter(|o| o.spec.method == m && demos[o.spec.demo].shape == Shape::OverhandKnot)
-                .collect();
-            let held_out: Vec<&RunOutcome> = trials
-                .iter()
-                .copied()
-                .filter(|o| demos[o.spec.demo].held_out())
-                .collect();
-            let tied = |runs: &[&RunOutcome]| runs.iter().filter(|o| o.knotted() == Some(true)).count();
+/// Knot-tying success per method and ceiling from the knot trials' records
+/// ([`judge_knot_trials`](crate::knot_trials::judge_knot_trials)), with the held-out
+/// demonstrations' share and the pull check's pass rate.
+pub fn knot_table(methods: &[Method<'_>], records: &[KnotTrialRecord]) -> Vec<KnotResult> {
+    methods
+        .iter()
+        .map(|method| {
+            let trials: Vec<&KnotTrialRecord> = records.iter().filter(|r| r.method == method.name).collect();
+            let held_out: Vec<&KnotTrialRecord> = trials.iter().copied().filter(|r| r.held_out).collect();
+            let tied = |rs: &[&KnotTrialRecord]| rs.iter().filter(|r| r.tied).count();
+            let successes = tied(&trials);
             KnotResult {
-                method: methods[m].name.clone(),
+                method: method.name.clone(),
                 trials: trials.len(),
-                successes: tied(&trials),
+                successes,
                 held_out_trials: held_out.len(),
                 held_out_successes: tied(&held_out),
-                ceiling: methods[m].is_ceiling(),
-                interval95: Some(wilson95(tied(&trials), trials.len()).into()),
+                ceiling: method.is_ceiling(),
+                interval95: Some(wilson95(successes, trials.len()).into()),
+                pull_checked: trials.iter().filter(|r| r.tied && r.pull.is_some()).count(),
+                pull_held: trials.iter().filter(|r| r.holds()).count(),
             }
         })
         .filter(|k| k.trials > 0)
@@ -549,7 +549,19 @@ mod tests {
         assert_eq!(shapes[0].curves[0].steps[0].mean_px, 5.0);
         assert_eq!(shapes[1].curves[1].steps[0].mean_px, 21.0);
         assert!(!shapes[0].curves[0].ceiling && shapes[0].curves[1].ceiling);
-        let knot = knot_table(&methods, &outcomes, &demos);
+        let records = crate::knot_trials::judge_knot_trials(
+            &methods,
+            &outcomes,
+            &demos,
+            &ropeline_sim::SimConfig::default(),
+            &crate::knot::PullConfig::default(),
+        );
+        assert_eq!(records.len(), 2, "one knot trial per method");
+        assert!(
+            records.iter().all(|r| r.error.is_some() && !r.tied),
+            "no true state: {records:?}"
+        );
+        let knot = knot_table(&methods, &records);
         assert_eq!(knot.len(), 2);
         assert_eq!((knot[1].trials, knot[1].held_out_trials, knot[1].ceiling), (1, 1, true));
         assert_eq!(

@@ -1,12 +1,11 @@
 //! Is an overhand knot tied in the rope? Decided from the rope's true 3D state, exactly.
 //!
 //! The rope is an open polyline of segment centres, clamped end first. A knot in an open rope is
-//! only defined once its ends are joined, so the detector closes it the way a person checks a knot:
-//! it **lifts both ends straight up above everything and joins them overhead**. Concretely, from each
-//! end a vertical segment rises to a height above the whole rope, and there the two are joined by a
-//! planar path that runs out of the rope's bounding box perpendicular to the line between the ends,
-//! along it far outside, and back. The closing path lies entirely above the rope and is itself
-//! unknotted, so every such choice gives the same knot: the result does not depend on the details.
+//! only defined once its ends are joined, so the detector first closes it ([`Closure`]): the clamp
+//! closure (the clamped end into the table, the free end drawn out along itself, joined beneath
+//! the table) or one far-point closure of the stochastic closure. Which closures the verdict asks,
+//! and why a closure that lifts the ends overhead is not one of them, is in [`verdict`]; the pull
+//! that tells a knot from a tangle is in [`pull`].
 //!
 //! Then, on the closed curve:
 //!
@@ -53,9 +52,18 @@
 //! of fewer than two segments, are reported unknotted with no determinant.
 
 use ropeline_sim::RopeState;
+use serde::{Deserialize, Serialize};
 
-/// What the detector found in one rope state.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub mod closure;
+pub mod pull;
+pub mod verdict;
+
+pub use closure::Closure;
+pub use pull::{PullCheck, PullConfig, pull_check, pull_check_state};
+pub use verdict::{ClosureShare, KnotVerdict, is_tied_polyline, verdict, verdict_polyline};
+
+/// What the detector found in one closure of one rope state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct KnotReport {
     /// Crossings of the closed curve's projection (rope and closure), before reduction.
     pub crossings: usize,
@@ -87,20 +95,27 @@ impl KnotReport {
     }
 }
 
-/// Whether an overhand knot is tied in the rope (see the [module documentation](crate::knot)).
+/// Whether an overhand knot is tied in the rope by the [`verdict`]: a trefoil under the clamp
+/// closure and in a majority of the stochastic closures (the pull check needs a simulator: see
+/// [`pull`]).
 pub fn has_overhand_knot(state: &RopeState) -> bool {
-    analyse(state).is_overhand()
+    is_tied_polyline(&polyline(state))
 }
 
-/// The detector's full report for a rope state: its segment centres, clamped end first.
+/// The detector's report for a rope state under the clamp closure.
 pub fn analyse(state: &RopeState) -> KnotReport {
-    let points: Vec<[f64; 3]> = state.segments.iter().map(|s| [s.x, s.y, s.z]).collect();
-    analyse_polyline(&points)
+    analyse_polyline(&polyline(state), Closure::Clamp)
 }
 
-/// The detector's full report for an open polyline of 3D points (x, y in the table plane, z up).
-pub fn analyse_polyline(points: &[[f64; 3]]) -> KnotReport {
-    let Some(diagram) = Diagram::of_open_polyline(points) else {
+/// A rope state's segment centres, clamped end first.
+pub fn polyline(state: &RopeState) -> Vec<[f64; 3]> {
+    state.segments.iter().map(|s| [s.x, s.y, s.z]).collect()
+}
+
+/// The detector's full report for an open polyline of 3D points (x, y in the table plane, z up)
+/// closed by `closure`.
+pub fn analyse_polyline(points: &[[f64; 3]], closure: Closure) -> KnotReport {
+    let Some(diagram) = Diagram::of_open_polyline(points, closure) else {
         return KnotReport::invalid();
     };
     let reduced = diagram.reduced();
@@ -155,27 +170,23 @@ fn cross(u: [f64; 2], v: [f64; 2]) -> f64 {
     u[0] * v[1] - u[1] * v[0]
 }
 
-/// The closed curve: the rope's edges, then the closure lifted above everything (see the module
-/// documentation). Edges of zero projected length are left out. `None` if any point is not finite.
-fn closed_edges(points: &[[f64; 3]]) -> Option<Vec<Edge>> {
+/// The closed curve: the rope's edges, then the closing path's (see [`Closure`]). Edges of zero
+/// projected length (the closures' verticals among them) are left out. `None` if any point is not
+/// finite.
+fn closed_edges(points: &[[f64; 3]], closure: Closure) -> Option<Vec<Edge>> {
     if points.iter().flatten().any(|v| !v.is_finite()) {
         return None;
     }
-    let (Some(first), Some(last)) = (points.first(), points.last()) else {
+    let Some(&first) = points.first() else {
         return Some(Vec::new());
     };
-    let mut lo = [f64::INFINITY; 3];
-    let mut hi = [f64::NEG_INFINITY; 3];
-    let mut centroid = [0.0; 2];
-    for p in points {
-        for k in 0..3 {
-            lo[k] = lo[k].min(p[k]);
-            hi[k] = hi[k].max(p[k]);
-        }
-        centroid[0] += p[0] / points.len() as f64;
-        centroid[1] += p[1] / points.len() as f64;
+    let mut curve = points.to_vec();
+    let path = closure.path(points);
+    if !path.is_empty() {
+        curve.extend(path);
+        curve.push(first);
     }
-    let mut edges: Vec<Edge> = points
+    let mut edges: Vec<Edge> = curve
         .windows(2)
         .map(|w| Edge {
             a: [w[0][0], w[0][1]],
@@ -184,34 +195,6 @@ fn closed_edges(points: &[[f64; 3]]) -> Option<Vec<Edge>> {
             zb: w[1][2],
         })
         .collect();
-
-    let diagonal = (hi[0] - lo[0]).hypot(hi[1] - lo[1]);
-    let scale = diagonal + hi[2] - lo[2] + 1.0;
-    let top = hi[2] + scale;
-    let far = 2.0 * diagonal + 1.0;
-    let (a, b) = ([first[0], first[1]], [last[0], last[1]]);
-    let ab = [a[0] - b[0], a[1] - b[1]];
-    let gap = ab[0].hypot(ab[1]);
-    // Ends stacked one above the other: the closure is vertical and projects to a point.
-    if gap > 1e-12 * scale && gap.is_finite() {
-        // Out of the bounding box perpendicular to the line between the ends, on the side away from
-        // the rope's centroid (fewer crossings; any side gives the same knot).
-        let mut d = [-ab[1] / gap, ab[0] / gap];
-        let mid = [(a[0] + b[0]) / 2.0 - centroid[0], (a[1] + b[1]) / 2.0 - centroid[1]];
-        if d[0] * mid[0] + d[1] * mid[1] < 0.0 {
-            d = [-d[0], -d[1]];
-        }
-        let b_far = [b[0] + far * d[0], b[1] + far * d[1]];
-        let a_far = [a[0] + far * d[0], a[1] + far * d[1]];
-        for (from, to) in [(b, b_far), (b_far, a_far), (a_far, a)] {
-            edges.push(Edge {
-                a: from,
-                b: to,
-                za: top,
-                zb: top,
-            });
-        }
-    }
     edges.retain(|e| {
         let d = e.dir();
         d[0] != 0.0 || d[1] != 0.0
@@ -220,10 +203,10 @@ fn closed_edges(points: &[[f64; 3]]) -> Option<Vec<Edge>> {
 }
 
 impl Diagram {
-    /// The diagram of an open polyline closed above everything (see the module documentation), its
-    /// code starting at the first point. `None` if any coordinate is not finite.
-    pub fn of_open_polyline(points: &[[f64; 3]]) -> Option<Self> {
-        Some(Self::of_edges(&closed_edges(points)?))
+    /// The diagram of an open polyline closed by `closure`, its code starting at the first point.
+    /// `None` if any coordinate is not finite.
+    pub fn of_open_polyline(points: &[[f64; 3]], closure: Closure) -> Option<Self> {
+        Some(Self::of_edges(&closed_edges(points, closure)?))
     }
 
     fn of_edges(edges: &[Edge]) -> Self {

@@ -282,7 +282,7 @@ pub fn demonstrate_knot(seed: u64, cfg: &DemoConfig) -> Result<Demonstration, De
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::knot::analyse_polyline;
+    use crate::knot::{Closure, analyse_polyline, verdict_polyline};
 
     #[test]
     fn the_trefoil_rope_leaves_the_origin_along_x_evenly_spaced() {
@@ -295,7 +295,7 @@ mod tests {
             let d = distance(w[0], w[1]);
             assert!(d <= seg + 1e-9 && d > 0.9 * seg, "spacing {d}");
         }
-        assert!(analyse_polyline(&points).is_overhand());
+        assert!(verdict_polyline(&points).is_tied());
         assert!(trefoil_rope(0, seg, radius).is_empty());
     }
 
@@ -305,11 +305,18 @@ mod tests {
         for seed in 0..16 {
             let var = Variation::of_seed(seed);
             let frames = keyframes(n, seg, radius, &var.fractions);
-            let crossings: Vec<usize> = frames.iter().map(|f| analyse_polyline(f).crossings).collect();
+            let crossings: Vec<usize> = frames
+                .iter()
+                .map(|f| analyse_polyline(f, Closure::Overhead).crossings)
+                .collect();
             assert!(frames.iter().all(|f| f.len() == n), "seed {seed}");
             let (last, before) = frames.split_last().unwrap();
-            assert!(analyse_polyline(last).is_overhand(), "seed {seed}: {crossings:?}");
-            assert!(before.iter().all(|f| !analyse_polyline(f).is_knotted), "seed {seed}");
+            assert!(verdict_polyline(last).is_tied(), "seed {seed}: {crossings:?}");
+            assert!(
+                before.iter().all(|f| !analyse_polyline(f, Closure::Clamp).is_knotted),
+                "seed {seed}"
+            );
+            assert!(before.iter().all(|f| !verdict_polyline(f).is_tied()), "seed {seed}");
             eprintln!("seed {seed}: fractions {:?} crossings {crossings:?}", var.fractions);
             assert_eq!(crossings[0], 0, "the curve has no crossing");
             assert_eq!(crossings[1], 1, "the loop has one crossing");

@@ -14,6 +14,12 @@
 //! the next one (the rope near the end turning round, a loop of useful size, a tail long enough to
 //! tuck), so a greedy choice of one action at a time reaches the knot.
 //!
+//! The goal is a knot that holds ([`holds_a_knot`]): tied by the [verdict](crate::knot::verdict)
+//! (a trefoil under the clamp closure and in most stochastic closures) and still a knot once its
+//! free end is pulled away from the clamp ([`crate::knot::pull`], tried on a copy of the world). A
+//! state that passes the verdict but comes undone when pulled scores [`LOOSE`], between the
+//! untied stages and the goal, so the planner goes on from it toward a knot that jams.
+//!
 //! Open-loop replay. A demonstration is replayed open loop from starts a few millimetres off, so
 //! the planner hedges (by default; [`KnotPlanConfig::closed_loop`] does not): it carries
 //! [`KnotPlanConfig::robust_samples`] copies of the start, moved by up to
@@ -33,8 +39,8 @@ use std::f64::consts::{PI, TAU};
 use ropeline_schemas::{Action, ActionError, TablePoint};
 use ropeline_sim::{RopeState, RopeWorld, SimError};
 
-use crate::demo::perturb_state;
-use crate::knot::has_overhand_knot;
+use crate::demo::{expressed, perturb_state};
+use crate::knot::{PullConfig, has_overhand_knot, pull_check};
 
 /// Why the planner could not act.
 #[derive(Debug, thiserror::Error)]
@@ -112,7 +118,7 @@ impl KnotPlanConfig {
 pub struct KnotAttempt {
     pub actions: Vec<Action>,
     pub states: Vec<RopeState>,
-    /// Whether the last state holds an overhand knot.
+    /// Whether the last state holds an overhand knot that jams when pulled ([`holds_a_knot`]).
     pub tied: bool,
 }
 
@@ -150,6 +156,9 @@ pub fn knot_progress(state: &RopeState) -> f64 {
 
 /// The score of a tied knot.
 pub const TIED: f64 = 1000.0;
+/// The planner's score of a state the verdict calls tied but whose knot slides apart when the free
+/// end is pulled ([`holds_a_knot`]): above every untied stage, below a knot that holds.
+pub const LOOSE: f64 = 500.0;
 /// Base score of a loop, the later strand over (end over).
 const LOOP: f64 = 100.0;
 /// Base score of the loop with the end passed under one of its strands (strand over end).
@@ -288,16 +297,32 @@ const FAILED: f64 = -100.0;
 /// so that the demonstration is not tuned on the starts it is scored on.
 const ROBUST_SEED_BASE: u64 = 0x6b6e_6f74_0000;
 
-/// The rope after executing `action` on a clone of `world`, `None` if the simulator reports it
+/// The world after executing `action` on a clone of `world`, `None` if the simulator reports it
 /// unstable.
-fn outcome(world: &RopeWorld, action: &Action) -> Option<RopeState> {
+fn outcome(world: &RopeWorld, action: &Action) -> Option<RopeWorld> {
     let mut copy = world.clone();
-    copy.execute(action).ok().map(|_| copy.rope_state())
+    copy.execute(action).ok().map(|_| copy)
 }
 
-/// The knot progress of an outcome ([`FAILED`] for none).
-fn outcome_score(state: Option<&RopeState>) -> f64 {
-    state.map_or(FAILED, knot_progress)
+/// The planner's score of an outcome ([`FAILED`] for none): [`knot_progress`], except that a knot
+/// that comes undone when pulled scores [`LOOSE`], so that the planner goes on to a knot that jams.
+fn outcome_score(world: Option<&RopeWorld>) -> f64 {
+    let Some(world) = world else { return FAILED };
+    match knot_progress(&world.rope_state()) {
+        p if p >= TIED && !pulled_knot_holds(world) => LOOSE,
+        p => p,
+    }
+}
+
+/// Whether the knot in `world` jams when its free end is pulled ([`pull_check`] on a copy; a pull
+/// the simulator reports unstable does not hold).
+fn pulled_knot_holds(world: &RopeWorld) -> bool {
+    pull_check(world, &PullConfig::default()).is_ok_and(|c| c.held)
+}
+
+/// The planner's goal: the verdict calls the rope tied and the knot jams when pulled.
+pub fn holds_a_knot(world: &RopeWorld) -> bool {
+    has_overhand_knot(&world.rope_state()) && pulled_knot_holds(world)
 }
 
 /// Mean distance between corresponding segment centres of two rope states, metres.
@@ -338,10 +363,21 @@ fn combined_score(nominal: f64, copies: &[f64], how: RobustScore) -> f64 {
 /// copies, so that the chosen action's outcome does not hang on millimetres (pushing a straight
 /// rope along itself, for one, buckles it one way or the other).
 fn plan_robust(world: &RopeWorld, copies: &[RopeWorld], cfg: &KnotPlanConfig) -> Result<Action, KnotPlanError> {
+    plan_over(world, copies, cfg, candidates(world, cfg))
+}
+
+/// [`plan_robust`] over the given candidates.
+fn plan_over(
+    world: &RopeWorld,
+    copies: &[RopeWorld],
+    cfg: &KnotPlanConfig,
+    candidates: Vec<Action>,
+) -> Result<Action, KnotPlanError> {
     let mut scored: Vec<(f64, Action, Option<RopeState>)> = Vec::new();
-    for action in candidates(world, cfg) {
-        let state = outcome(world, &action);
-        let score = outcome_score(state.as_ref());
+    for action in candidates {
+        let after = outcome(world, &action);
+        let score = outcome_score(after.as_ref());
+        let state = after.map(|w| w.rope_state());
         if copies.is_empty() && score >= TIED {
             // Nothing scores higher: stop looking.
             return Ok(action);
@@ -386,8 +422,9 @@ fn robust_score(
     action: &Action,
     cfg: &KnotPlanConfig,
 ) -> f64 {
-    let outcomes: Vec<Option<RopeState>> = copies.iter().map(|c| outcome(c, action)).collect();
-    let progress: Vec<f64> = outcomes.iter().map(|o| outcome_score(o.as_ref())).collect();
+    let worlds: Vec<Option<RopeWorld>> = copies.iter().map(|c| outcome(c, action)).collect();
+    let progress: Vec<f64> = worlds.iter().map(|w| outcome_score(w.as_ref())).collect();
+    let outcomes: Vec<Option<RopeState>> = worlds.iter().map(|w| w.as_ref().map(RopeWorld::rope_state)).collect();
     let combined = combined_score(nominal, &progress, cfg.robust_score);
     let Some(nominal_state) = nominal_state else {
         return combined;
@@ -411,10 +448,25 @@ const SPREAD_OF_FAILED_M: f64 = 0.5;
 /// copies are perturbed from the current state; [`tie_overhand_knot`] instead carries copies of
 /// the start along, which is what open-loop replay meets.
 pub fn plan_next_action(world: &RopeWorld, cfg: &KnotPlanConfig) -> Result<Option<Action>, KnotPlanError> {
-    if has_overhand_knot(&world.rope_state()) {
+    if holds_a_knot(world) {
         return Ok(None);
     }
     plan_robust(world, &perturbed_copies(world, cfg), cfg).map(Some)
+}
+
+/// [`plan_next_action`] over the candidates as an action space can express them: each goes
+/// through `express` (the space's nearest action, `None` if it has none) before it is tried, and
+/// a candidate met twice is tried once. The closed-loop ceiling of an action space.
+pub fn plan_next_action_within(
+    world: &RopeWorld,
+    cfg: &KnotPlanConfig,
+    express: &dyn Fn(&Action) -> Option<Action>,
+) -> Result<Option<Action>, KnotPlanError> {
+    if holds_a_knot(world) {
+        return Ok(None);
+    }
+    let within = expressed(&candidates(world, cfg), express);
+    plan_over(world, &perturbed_copies(world, cfg), cfg, within).map(Some)
 }
 
 /// Ties the knot closed loop: plan on the true state, execute, repeat, until the knot is tied or
@@ -446,7 +498,7 @@ fn tie_hedged(world: &mut RopeWorld, cfg: &KnotPlanConfig) -> Result<KnotAttempt
     let mut attempt = KnotAttempt {
         actions: Vec::new(),
         states: vec![world.rope_state()],
-        tied: has_overhand_knot(&world.rope_state()),
+        tied: holds_a_knot(world),
     };
     let mut copies = perturbed_copies(world, cfg);
     while !attempt.tied && attempt.actions.len() < cfg.max_actions {
@@ -454,10 +506,9 @@ fn tie_hedged(world: &mut RopeWorld, cfg: &KnotPlanConfig) -> Result<KnotAttempt
         world.execute(&action)?;
         // A copy the simulator reports unstable has failed for good: stop hedging against it.
         copies.retain_mut(|c| c.execute(&action).is_ok());
-        let state = world.rope_state();
-        attempt.tied = has_overhand_knot(&state);
+        attempt.tied = holds_a_knot(world);
         attempt.actions.push(action);
-        attempt.states.push(state);
+        attempt.states.push(world.rope_state());
     }
     Ok(attempt)
 }

@@ -34,14 +34,14 @@
 //! the determinant can (see [`knot`]).
 //!
 //! ```
-//! use ropeline_eval::knot::{analyse_polyline, has_overhand_knot};
+//! use ropeline_eval::knot::{Closure, analyse_polyline, has_overhand_knot};
 //! use ropeline_sim::{RopeState, SegmentPose};
 //!
 //! let straight: Vec<SegmentPose> =
 //!     (0..30).map(|i| SegmentPose { x: 0.025 * i as f64, y: 0.0, z: 0.0065, orientation: None }).collect();
 //! let state = RopeState { segments: straight, radius_m: 0.0065, segment_length_m: 0.025 };
 //! assert!(!has_overhand_knot(&state));
-//! assert_eq!(analyse_polyline(&[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]).crossings, 0);
+//! assert_eq!(analyse_polyline(&[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]], Closure::Clamp).crossings, 0);
 //! ```
 
 pub mod ceilings;
@@ -53,17 +53,18 @@ pub mod journal;
 pub mod knot;
 pub mod knot_demo;
 pub mod knot_plan;
+pub mod knot_trials;
 pub mod report;
 pub mod results;
 pub mod saved;
 pub mod snap;
 
-pub use ceilings::{CEILINGS, Discretised, DiscretisedReplay, Oracle, Replay};
+pub use ceilings::{CEILINGS, Discretised, DiscretisedOracle, DiscretisedReplay, Oracle, Replay};
 pub use demo::{CandidateGrid, DemoConfig, DemoError, Demonstration, Shape, load_image_folder, save_demo_folder};
 pub use demonstrate::{demonstrate, demonstrate_overhand_knot};
 pub use imitate::{
     Actor, Ceiling, GoalMode, ImitateConfig, ImitateError, ImitationRun, ReplayPolicy, StepView, imitate,
 };
-pub use knot::{KnotReport, analyse, analyse_polyline, has_overhand_knot};
+pub use knot::{KnotReport, KnotVerdict, analyse, analyse_polyline, has_overhand_knot, verdict};
 pub use knot_plan::{KnotAttempt, KnotPlanConfig, KnotPlanError, knot_progress, replay_actions, tie_overhand_knot};
 pub use snap::{Snapped, snap_pick};

@@ -222,6 +222,12 @@ pub struct KnotResult {
     /// reports; [`KnotResult::interval95`] computes it from the counts either way).
     #[serde(default)]
     pub interval95: Option<[f64; 2]>,
+    /// Of the successes, how many were pulled (every one whose pull the simulator could run) and
+    /// how many of those held (see [`crate::knot::pull`]); 0 in reports that predate the check.
+    #[serde(default)]
+    pub pull_checked: usize,
+    #[serde(default)]
+    pub pull_held: usize,
 }
 
 impl KnotResult {

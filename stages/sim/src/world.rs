@@ -192,6 +192,52 @@ impl RopeWorld {
         })
     }
 
+    /// Pulls the rope's free end `distance_m` straight away from the clamp: the gripper closes on
+    /// the free end itself (whatever lies over it) and drags it at its own height, without lifting
+    /// it, along the table-plane direction from the clamped segment to the free end at the
+    /// gripper's speed, lets go, and waits until the rope is at rest. Not lifting matters: an end
+    /// resting inside a loop, lifted, would be threaded through the loop by the lift; dragged, it
+    /// slides out from under whatever lies on it. A knot jams under this pull; a tangle slides
+    /// apart. The robot clock advances as for an action.
+    pub fn pull_free_end(&mut self, distance_m: f64) -> Result<ActionOutcome, SimError> {
+        let started_at_ns = self.clock_ns;
+        let steps_before = self.physics_steps();
+        let free_end = self.physics.segment_count() - 1;
+        let end_point = self.physics.segment_pose(free_end).translation;
+        let clamped = self.physics.segment_pose(0).translation;
+        let away = Vector::new(end_point.x - clamped.x, end_point.y - clamped.y, 0.0);
+        let direction = if away.length() > 1e-6 {
+            away / away.length()
+        } else {
+            let theta = self.config.table.clamp.direction_rad as f32;
+            Vector::new(theta.cos(), theta.sin(), 0.0)
+        };
+        let pulled = end_point + direction * distance_m.max(0.0) as f32;
+
+        let mut elapsed = Elapsed::default();
+        elapsed.add(self.approach_s(end_point));
+        let slipped = self.carry(
+            GraspTarget {
+                segment: free_end,
+                point: end_point,
+            },
+            &[pulled],
+        );
+        elapsed.add(self.travel_s(&[end_point, pulled]) + self.config.timing.release_s);
+        let settled = self.finish(pulled, &mut elapsed);
+        self.clock_ns = self.clock_ns.saturating_add(elapsed.as_ns());
+        let physics_steps = u32::try_from(self.physics_steps() - steps_before).unwrap_or(u32::MAX);
+        self.check_stability()?;
+        Ok(ActionOutcome {
+            grasped_segment: Some(free_end),
+            settled,
+            started_at_ns,
+            settled_at_ns: self.clock_ns,
+            physics_steps,
+            slipped,
+        })
+    }
+
     /// Draws the camera's view of the current state.
     pub fn render(&self) -> RenderedFrame {
         self.renderer.render(&self.physics.capsules())

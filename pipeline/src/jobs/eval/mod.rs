@@ -267,8 +267,16 @@ fn summary_lines(results: &EvalResults) -> Vec<String> {
         let (lo, hi) = k.interval95();
         let star = if k.ceiling { "*" } else { " " };
         out.push(format!(
-            "  knot: {star}{:<20} {}/{} (95% CI {:.2}–{:.2}; held out {}/{})",
-            k.method, k.successes, k.trials, lo, hi, k.held_out_successes, k.held_out_trials
+            "  knot: {star}{:<20} {}/{} (95% CI {:.2}–{:.2}; held out {}/{}; held when pulled {}/{})",
+            k.method,
+            k.successes,
+            k.trials,
+            lo,
+            hi,
+            k.held_out_successes,
+            k.held_out_trials,
+            k.pull_held,
+            k.pull_checked
         ));
     }
     if let Some(c) = results.coupling {

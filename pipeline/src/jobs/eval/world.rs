@@ -9,6 +9,8 @@ use ropeline_collect::RecorderConfig;
 use ropeline_collect::RobotClient;
 use ropeline_eval::evaluate::{self, EvalConfig, RunOutcome, RunSpec};
 use ropeline_eval::journal::{JournalStart, RunJournal, RunKey};
+use ropeline_eval::knot::PullConfig;
+use ropeline_eval::knot_trials::{judge_knot_trials, write_knot_trials};
 use ropeline_eval::results::{KnotResult, PickCoupling, ShapeResult};
 use ropeline_eval::{Demonstration, Shape, save_demo_folder};
 use ropeline_index::baselines::TpsRpmPolicy;
@@ -142,9 +144,12 @@ pub(super) fn evaluate_world(names: &[String], learned: &Learned, plan: &WorldPl
     // summarises exactly what an uninterrupted one would.
     let outcomes = journal.outcomes(&specs, &demos, names)?;
     report_failures(&condition, &outcomes);
+    let knot_trials = judge_knot_trials(&methods, &outcomes, &demos, &sim, &PullConfig::default());
+    let records_path = plan.out.join("knot_trials").join(format!("{condition}.json"));
+    write_knot_trials(&records_path, &knot_trials)?;
     Ok(WorldRun {
         shapes: evaluate::summarise(&demos, &methods, &outcomes),
-        knot: evaluate::knot_table(&methods, &outcomes, &demos),
+        knot: evaluate::knot_table(&methods, &knot_trials),
         demos,
         outcomes,
         calibration: info.calibration,

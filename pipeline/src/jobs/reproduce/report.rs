@@ -89,6 +89,12 @@ pub struct KnotScore {
     pub successes: usize,
     pub trials: usize,
     pub interval95: [f64; 2],
+    /// Of the successes, how many were pulled and how many of those held (the knot verdict's
+    /// physical check; 0 in reports that predate it).
+    #[serde(default)]
+    pub pull_checked: usize,
+    #[serde(default)]
+    pub pull_held: usize,
 }
 
 /// A row of the paper's Fig. 6 and ours under the same condition.
@@ -367,6 +373,8 @@ fn scores(eval: &EvalResults, method: &str) -> MethodScores {
                 successes: k.successes,
                 trials: k.trials,
                 interval95: [lo, hi],
+                pull_checked: k.pull_checked,
+                pull_held: k.pull_held,
             }
         }),
     }
@@ -551,8 +559,8 @@ fn figure_points(results: &Results) -> Vec<ropeline_eval::report::LearningPoint>
 fn fmt_knot(k: &Option<KnotScore>) -> String {
     match k {
         Some(k) => format!(
-            "{}/{} [{:.2}, {:.2}]",
-            k.successes, k.trials, k.interval95[0], k.interval95[1]
+            "{}/{} [{:.2}, {:.2}] (held when pulled {}/{})",
+            k.successes, k.trials, k.interval95[0], k.interval95[1], k.pull_held, k.pull_checked
         ),
         None => "—".into(),
     }
@@ -706,6 +714,8 @@ mod tests {
             successes,
             trials,
             interval95: [lo, hi],
+            pull_checked: successes,
+            pull_held: successes,
         }
     }
 

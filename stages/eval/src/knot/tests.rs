@@ -93,9 +93,10 @@ fn top(points: &[[f64; 3]]) -> f64 {
 }
 
 /// The report, after checking the diagram is well formed and that the reduction kept the knot.
+/// The rope's own diagram is read through the overhead closure, which adds no crossing.
 fn checked(points: &[[f64; 3]]) -> KnotReport {
-    let report = analyse(&rope(points));
-    let diagram = Diagram::of_open_polyline(points).unwrap();
+    let report = overhead(points);
+    let diagram = Diagram::of_open_polyline(points, Closure::Overhead).unwrap();
     well_formed(&diagram);
     let reduced = diagram.reduced();
     well_formed(&reduced);
@@ -104,8 +105,11 @@ fn checked(points: &[[f64; 3]]) -> KnotReport {
         diagram.determinant(),
         "reduction changed the knot"
     );
-    assert_eq!(report, analyse_polyline(points));
     report
+}
+
+fn overhead(points: &[[f64; 3]]) -> KnotReport {
+    analyse_polyline(points, Closure::Overhead)
 }
 
 fn well_formed(d: &Diagram) {
@@ -342,13 +346,13 @@ fn degenerate_ropes_are_unknotted_without_panicking() {
         ],
     ];
     for points in &cases {
-        let r = analyse_polyline(points);
+        let r = overhead(points);
         assert!(!r.is_knotted && !r.is_overhand(), "{points:?}: {r:?}");
     }
     let mut knot = open_trefoil(30, PI / 2.0);
     for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
         knot[7][1] = bad;
-        let r = analyse_polyline(&knot);
+        let r = overhead(&knot);
         assert_eq!(r.determinant, None);
         assert!(!r.is_knotted);
         assert!(!has_overhand_knot(&rope(&knot)));
@@ -409,7 +413,7 @@ proptest! {
         if let Some((i, k)) = bad.filter(|(i, _)| *i < points.len()) {
             points[i][k] = f64::NAN;
         }
-        let r = analyse_polyline(&points);
+        let r = overhead(&points);
         prop_assert!(r.reduced_crossings <= r.crossings);
         if bad.is_some_and(|(i, _)| i < points.len()) {
             prop_assert!(!r.is_knotted);
@@ -420,17 +424,20 @@ proptest! {
     /// reduction, by mirroring, by turning and moving the rope in the plane, and by reversing it.
     #[test]
     fn the_determinant_is_an_invariant(points in polyline(16), angle in 0.0..TAU, shift in prop::array::uniform2(-1.0f64..1.0)) {
-        let diagram = Diagram::of_open_polyline(&points).unwrap();
+        let diagram = Diagram::of_open_polyline(&points, Closure::Overhead).unwrap();
         let det = diagram.determinant();
         prop_assert_eq!(det.exact.unwrap() % 2, 1);
         prop_assert_eq!(diagram.reduced().determinant(), det);
         let (s, c) = angle.sin_cos();
         let moved: Vec<_> =
             points.iter().map(|p| [c * p[0] - s * p[1] + shift[0], s * p[0] + c * p[1] + shift[1], p[2]]).collect();
-        prop_assert_eq!(analyse_polyline(&moved).determinant, analyse_polyline(&points).determinant);
         let mirrored: Vec<_> = points.iter().map(|p| [-p[0], p[1], p[2]]).collect();
-        prop_assert_eq!(analyse_polyline(&mirrored).determinant, analyse_polyline(&points).determinant);
+        for closure in [Closure::Overhead, Closure::Clamp] {
+            let det = |p: &[[f64; 3]]| analyse_polyline(p, closure).determinant;
+            prop_assert_eq!(det(&moved), det(&points));
+            prop_assert_eq!(det(&mirrored), det(&points));
+        }
         let reversed: Vec<_> = points.iter().rev().copied().collect();
-        prop_assert_eq!(analyse_polyline(&reversed).determinant, analyse_polyline(&points).determinant);
+        prop_assert_eq!(overhead(&reversed).determinant, overhead(&points).determinant);
     }
 }

@@ -164,20 +164,22 @@ fn knot_table(knot: &[KnotResult]) -> String {
     }
     let mut out = String::from(
         "<table class=\"knot\">\n<tr><th>method</th><th>successes / trials</th><th>rate (95 % CI)</th>\
-         <th>held out</th></tr>\n",
+         <th>held out</th><th>held when pulled</th></tr>\n",
     );
     for k in knot {
         let star = if k.ceiling { " * (ceiling)" } else { "" };
         let _ = writeln!(
             out,
             "<tr><td>{}{star}</td><td class=\"num\">{} / {}</td><td class=\"num\">{}</td>\
-             <td class=\"num\">{} / {}</td></tr>",
+             <td class=\"num\">{} / {}</td><td class=\"num\">{} / {}</td></tr>",
             esc(&k.method),
             k.successes,
             k.trials,
             success_rate(k),
             k.held_out_successes,
-            k.held_out_trials
+            k.held_out_trials,
+            k.pull_held,
+            k.pull_checked
         );
     }
     out.push_str("</table>\n");

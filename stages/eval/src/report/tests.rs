@@ -85,6 +85,8 @@ fn results() -> EvalResults {
                 held_out_successes: 0,
                 ceiling: false,
                 interval95: None,
+                pull_checked: 0,
+                pull_held: 0,
             },
             KnotResult {
                 method: "no_imitation".into(),
@@ -94,6 +96,8 @@ fn results() -> EvalResults {
                 held_out_successes: 0,
                 ceiling: false,
                 interval95: None,
+                pull_checked: 0,
+                pull_held: 0,
             },
         ],
         generalisation: vec![GeneralisationResult {
@@ -320,6 +324,8 @@ fn odd_input_is_drawn_around_not_an_error() {
         held_out_successes: 0,
         ceiling: false,
         interval95: None,
+        pull_checked: 0,
+        pull_held: 0,
     });
     let mut bad = strip("L");
     bad.robot_images[1].truncate(10); // a frame of the wrong size
