@@ -23,6 +23,40 @@ pub struct IngestJob {
     pub progress: bool,
     /// Only the files whose content hash falls in this part (`--partition i/n`).
     pub partition: Option<Partition>,
+    /// `--ros2-*` flags over `[ingest.ros2]`.
+    pub ros2: Ros2Overrides,
+}
+
+/// The `[ingest.ros2]` keys a command line can set for one run.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Ros2Overrides {
+    pub rgb_topic: Option<String>,
+    pub depth_topic: Option<String>,
+    pub camera_info_topic: Option<String>,
+    pub action_topic: Option<String>,
+    pub table_to_image: Option<[[f64; 3]; 3]>,
+    pub settle_s: Option<f64>,
+}
+
+impl Ros2Overrides {
+    /// `config` with these keys replaced.
+    pub fn apply(&self, config: &mut ropeline_ingest::ros2::Ros2Config) {
+        let set = |key: &mut String, v: &Option<String>| {
+            if let Some(v) = v {
+                key.clone_from(v);
+            }
+        };
+        set(&mut config.rgb_topic, &self.rgb_topic);
+        set(&mut config.depth_topic, &self.depth_topic);
+        set(&mut config.camera_info_topic, &self.camera_info_topic);
+        set(&mut config.action_topic, &self.action_topic);
+        if let Some(h) = self.table_to_image {
+            config.table_to_image = h;
+        }
+        if let Some(s) = self.settle_s {
+            config.settle_s = s;
+        }
+    }
 }
 
 impl IngestJob {
@@ -60,8 +94,10 @@ pub fn run(job: &IngestJob, config: &Config, ctx: &JobContext) -> Result<IngestO
     let store = Store::open_or_init(root)
         .with_context(|| format!("opening store {root}"))?
         .with_write_options(config.store.write_options());
+    let mut ingest_config = config.ingest.clone();
+    job.ros2.apply(&mut ingest_config.ros2);
     let opts = IngestOptions {
-        config: config.ingest.clone(),
+        config: ingest_config,
         force: job.force,
         commit_retries: config.store.commit_retries,
     };

@@ -59,6 +59,7 @@ pub fn run(job: &NightlyJob, config: &Config, ctx: &JobContext) -> Result<Nightl
         report: None,
         progress: false,
         partition: None,
+        ros2: Default::default(),
     };
     let ingested = run_within(ctx, "ingest", config, opts, |c| jobs::ingest::run(&ingest, config, c))?.report;
     let index = IndexBuildJob {

@@ -36,6 +36,9 @@ pub struct IngestConfig {
     /// Where a frame has depth, a rope pixel must also be at least this far above the table
     /// (metres; the table is the image's median depth). 0 segments by colour alone.
     pub depth_min_height_m: f32,
+    /// `[ingest.ros2]`: how rosbag2 recordings map onto the store (unset: they are reported
+    /// unrecognised and not marked ingested).
+    pub ros2: crate::ros2::Ros2Config,
 }
 
 impl Default for IngestConfig {
@@ -52,6 +55,7 @@ impl Default for IngestConfig {
             barely_moved_px: 1.0,
             pick_radius_px: 2.0,
             depth_min_height_m: 0.002,
+            ros2: crate::ros2::Ros2Config::default(),
         }
     }
 }

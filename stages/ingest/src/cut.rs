@@ -180,6 +180,8 @@ impl<'c> Cutter<'c> {
             LogEvent::Channel { offset, channel } => self.on_channel(offset, &channel),
             LogEvent::Message { offset, header, data } => self.on_message(offset, &header, &data),
             LogEvent::Damage(d) => self.report.add_damage(d),
+            // Only a rosbag2 recording's read passes chunks over.
+            LogEvent::Unread { .. } => {}
         }
     }
 
@@ -694,7 +696,29 @@ impl<'c> Cutter<'c> {
         }
         self.report.counts.episodes = self.rows.episodes.len() as u64;
         self.report.counts.frames_not_copied = self.not_copied.values().sum();
+        self.mark_if_unrecognised();
         (self.rows, self.report)
+    }
+
+    /// A file read cleanly that has neither ropeline's metadata record nor any of its topics is no
+    /// ropeline log: it is reported as such, and not marked ingested, so that a later run with the
+    /// settings that read it (a rosbag2 mapping, say) takes it.
+    fn mark_if_unrecognised(&mut self) {
+        if self.meta.is_some() || !self.topics.is_empty() || self.report.damage_total() > 0 {
+            return;
+        }
+        let topics: Vec<&str> = self.channel_names.values().map(String::as_str).collect();
+        let topics = if topics.is_empty() {
+            "none".to_string()
+        } else {
+            let mut t = topics;
+            t.sort_unstable();
+            t.join(", ")
+        };
+        self.report.status = crate::report::FileStatus::Unrecognised;
+        self.report.note = Some(format!(
+            "not a log ingest can read: no ropeline metadata record and none of ropeline's topics (its topics: {topics}); ingest reads ropeline logs and rosbag2 recordings (MCAP profile \"ros2\", mapped by [ingest.ros2], see docs/ros2.md). Nothing was taken and the file is not marked ingested, so a later run reads it again"
+        ));
     }
 
     fn check_topics(&mut self) {

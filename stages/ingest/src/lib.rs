@@ -16,15 +16,21 @@
 //! fails that file only; a file that panics the same way on two runs is `quarantined` and not read
 //! again without `--force` ([`failed_sources`] lists them).
 //!
-//! What it does not do: it does not talk to robots or Zenoh, does not re-encode images, does not
-//! train or index, and does not delete raw logs. It reads the topics and schemas of
-//! `ropeline_schemas::bus` and ignores (but counts) any other topic. Within one file work is
+//! It also reads rosbag2 recordings of a ROS 2 robot (MCAP profile `ros2`, see [`ros2`]), mapped
+//! onto the same tables through `[ingest.ros2]`. A file that is neither a ropeline log nor a
+//! recording that configuration maps is reported `unrecognised` and not marked ingested.
+//!
+//! What it does not do: it does not talk to robots or Zenoh, does not re-encode images (a rosbag2
+//! frame is decoded into the store's `rgb8` layout), does not train or index, and does not delete
+//! raw logs. It reads the topics and schemas of `ropeline_schemas::bus`, or of a recording the
+//! topics `[ingest.ros2]` names, and ignores (but counts) any other topic. Within one file work is
 //! sequential: parallelism is across files.
 
 pub mod config;
 pub mod cut;
 pub mod discover;
 pub mod error;
+pub mod format;
 pub mod frames;
 mod lz4_frame;
 pub mod parse;
@@ -32,6 +38,7 @@ pub mod partition;
 pub mod quality;
 pub mod reader;
 pub mod report;
+pub mod ros2;
 pub mod run;
 pub mod synth;
 
@@ -39,7 +46,7 @@ pub use config::IngestConfig;
 pub use error::IngestError;
 pub use partition::{Partition, PartitionError};
 pub use quality::{QualitySummary, quality_summary};
-pub use report::{Damage, DamageKind, FileReport, FileStatus, RunReport};
+pub use report::{Damage, DamageKind, FileCounts, FileReport, FileStatus, RunReport};
 pub use run::{
     Failure, INGESTED_PREFIX, IngestOptions, OPERATION, Progress, SOURCE_TAG, failed_sources, ingest, ingested_sources,
     quarantine_lines,

@@ -136,32 +136,58 @@ pub fn record(opcode: u8, body: &[u8]) -> Result<Parsed<'_>, ParseError> {
 /// What a chunk index (in the summary) says about where its records are.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ChunkLocation {
+    /// Log times of the chunk's first and last messages.
+    pub start_time: u64,
+    pub end_time: u64,
     pub offset: u64,
     /// The chunk record's length, opcode and length prefix included.
     pub length: u64,
+    /// The channels that have messages in it.
+    pub channels: Vec<u16>,
     /// Where the chunk's message index records are.
     pub message_indexes: Vec<u64>,
 }
 
 pub fn chunk_index_location(body: &[u8]) -> Result<ChunkLocation, ParseError> {
     let mut c = Cursor { buf: body, pos: 0 };
-    c.bytes(16, "chunk index times")?;
+    let (start_time, end_time) = (c.u64()?, c.u64()?);
     let (offset, length) = (c.u64()?, c.u64()?);
     let len = c.u32()?;
     let mut map = Cursor {
         buf: c.bytes(u64::from(len), "message index offsets")?,
         pos: 0,
     };
-    let mut message_indexes = Vec::new();
+    let (mut channels, mut message_indexes) = (Vec::new(), Vec::new());
     while map.pos < map.buf.len() {
-        map.u16()?;
+        channels.push(map.u16()?);
         message_indexes.push(map.u64()?);
     }
     Ok(ChunkLocation {
+        start_time,
+        end_time,
         offset,
         length,
+        channels,
         message_indexes,
     })
+}
+
+/// A message index record: its channel and its messages' log times (each entry is a log time and
+/// an offset into the chunk, 16 bytes; the count is bounded by the record's bytes).
+pub fn message_index(body: &[u8]) -> Result<(u16, Vec<u64>), ParseError> {
+    let mut c = Cursor { buf: body, pos: 0 };
+    let channel = c.u16()?;
+    let len = c.u32()?;
+    let mut entries = Cursor {
+        buf: c.bytes(u64::from(len), "message index entries")?,
+        pos: 0,
+    };
+    let mut times = Vec::with_capacity(entries.buf.len() / 16);
+    while entries.pos + 16 <= entries.buf.len() {
+        times.push(entries.u64()?);
+        entries.u64()?;
+    }
+    Ok((channel, times))
 }
 
 /// The fields of a metadata index that locate its record: (offset, record length).

@@ -68,6 +68,60 @@ pub enum LogEvent {
         data: Bytes,
     },
     Damage(Damage),
+    /// The messages of a chunk [`read_log_selected`] passed over, from its message index: the
+    /// chunk's offset, a channel, and the log times of that channel's messages in it.
+    Unread {
+        chunk: u64,
+        channel: u16,
+        log_times: Vec<u64>,
+    },
+}
+
+/// Which chunks a read decompresses.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub enum ChunkSelection {
+    #[default]
+    All,
+    /// Only the chunks at these offsets; the others are passed over, their messages counted from
+    /// their message index records ([`LogEvent::Unread`]).
+    Only(BTreeSet<u64>),
+}
+
+impl ChunkSelection {
+    fn reads(&self, at: u64) -> bool {
+        match self {
+            ChunkSelection::All => true,
+            ChunkSelection::Only(set) => set.contains(&at),
+        }
+    }
+}
+
+/// What a file's summary section says about its chunks and channels, for choosing chunks to read.
+#[derive(Debug, Clone, Default)]
+pub struct SummaryIndex {
+    pub chunks: Vec<parse::ChunkLocation>,
+    pub channels: Vec<records::Channel>,
+}
+
+/// The summary of a properly closed file (`None` without a readable one).
+pub fn summary_index(path: &Path, limits: ReadLimits) -> std::io::Result<Option<SummaryIndex>> {
+    let mut file = File::open(path)?;
+    let len = file.metadata()?.len();
+    let Ok(Some(index)) = Index::load(&mut file, len, limits)? else {
+        return Ok(None);
+    };
+    let channels = index
+        .declared
+        .iter()
+        .filter_map(|(_, d)| match d {
+            Declared::Channel(c) => Some(c.clone()),
+            Declared::Schema { .. } => None,
+        })
+        .collect();
+    Ok(Some(SummaryIndex {
+        chunks: index.chunks,
+        channels,
+    }))
 }
 
 /// How reading ended.
@@ -76,6 +130,8 @@ pub struct ReadSummary {
     pub bytes_read: u64,
     pub chunks: u64,
     pub chunks_skipped: u64,
+    /// Chunks passed over by a [`ChunkSelection`] (not decompressed; not damage).
+    pub chunks_not_read: u64,
     /// The footer was reached (the file was closed properly).
     pub complete: bool,
 }
@@ -121,6 +177,16 @@ fn failpoint_offset(path: &Path) -> Option<u64> {
 /// stops the read and is returned with the offset it happened at (the events before it were
 /// visited).
 pub fn read_log(path: &Path, limits: ReadLimits, visit: &mut dyn FnMut(LogEvent)) -> Result<ReadSummary, ReadError> {
+    read_log_selected(path, limits, &ChunkSelection::All, visit)
+}
+
+/// [`read_log`], decompressing only the chunks `select` names.
+pub fn read_log_selected(
+    path: &Path,
+    limits: ReadLimits,
+    select: &ChunkSelection,
+    visit: &mut dyn FnMut(LogEvent),
+) -> Result<ReadSummary, ReadError> {
     if file_failpoint(PANIC_FAILPOINT, path) {
         panic!("injected by ROPELINE_FAILPOINT={PANIC_FAILPOINT}");
     }
@@ -154,7 +220,7 @@ pub fn read_log(path: &Path, limits: ReadLimits, visit: &mut dyn FnMut(LogEvent)
         index,
     };
     let mut summary = ReadSummary::default();
-    let result = read_records(&mut r, limits, &mut summary, visit);
+    let result = read_records(&mut r, limits, select, &mut summary, visit);
     summary.bytes_read = r.pos;
     match result {
         Ok(()) => Ok(summary),
@@ -165,6 +231,7 @@ pub fn read_log(path: &Path, limits: ReadLimits, visit: &mut dyn FnMut(LogEvent)
 fn read_records(
     r: &mut Framer,
     limits: ReadLimits,
+    select: &ChunkSelection,
     summary: &mut ReadSummary,
     visit: &mut dyn FnMut(LogEvent),
 ) -> std::io::Result<()> {
@@ -173,6 +240,8 @@ fn read_records(
     }
     let summary_start = r.index.as_ref().map(|ix| ix.summary_start);
     let mut in_summary = false;
+    // The chunk passed over last, while the records after it are its message indexes.
+    let mut passed_over = None;
     while let Some((at, opcode, body)) = r.record(limits, summary, visit)? {
         if opcode == op::FOOTER {
             summary.complete = r.end_magic(visit)?;
@@ -182,7 +251,23 @@ fn read_records(
         // a record there whose opcode a flipped bit changed (a channel into a message) would
         // invent data. It starts after the data end record, or where the footer says.
         in_summary |= opcode == op::DATA_END || summary_start.is_some_and(|s| at >= s);
-        if !in_summary {
+        if in_summary {
+            continue;
+        }
+        if opcode == op::CHUNK && !select.reads(at) {
+            summary.chunks += 1;
+            summary.chunks_not_read += 1;
+            passed_over = Some(at);
+        } else if let (op::MESSAGE_INDEX, Some(chunk)) = (opcode, passed_over) {
+            if let Ok((channel, log_times)) = parse::message_index(&body) {
+                visit(LogEvent::Unread {
+                    chunk,
+                    channel,
+                    log_times,
+                });
+            }
+        } else {
+            passed_over = None;
             dispatch(at, opcode, &body, limits, summary, visit);
         }
     }
@@ -266,12 +351,15 @@ struct Index {
     /// (a message, say) has a damaged opcode and must not be read as what it claims to be.
     message_indexes: BTreeSet<u64>,
     summary_start: u64,
+    /// The chunk indexes, as the summary gives them.
+    chunks: Vec<parse::ChunkLocation>,
 }
 
 /// What the summary section holds that reading uses.
 #[derive(Default)]
 struct SummaryRecords {
     entries: Placed<Known>,
+    chunks: Vec<parse::ChunkLocation>,
     declared: Placed<Declared>,
     message_indexes: BTreeSet<u64>,
 }
@@ -306,7 +394,8 @@ fn summary_records(summary: &[u8], base: u64) -> SummaryRecords {
             op::CHUNK_INDEX => {
                 if let Ok(c) = parse::chunk_index_location(body) {
                     out.entries.push((c.offset, Known::Chunk(c.length)));
-                    out.message_indexes.extend(c.message_indexes);
+                    out.message_indexes.extend(c.message_indexes.iter().copied());
+                    out.chunks.push(c);
                 }
             }
             op::METADATA_INDEX => out
@@ -372,6 +461,7 @@ impl Index {
         }
         let SummaryRecords {
             mut entries,
+            chunks,
             declared,
             message_indexes,
         } = summary_records(&summary, summary_start);
@@ -396,6 +486,7 @@ impl Index {
             declared,
             message_indexes,
             summary_start,
+            chunks,
         })))
     }
 

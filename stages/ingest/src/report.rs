@@ -60,6 +60,11 @@ pub enum FileStatus {
     /// Reading or decoding it failed the same way (`failure`) on two runs, so it is not read again
     /// (`--force` retries it). Rows read before the failure stay committed as partial rows.
     Quarantined,
+    /// Read cleanly, but nothing in it is a log ingest can use with the configuration given: no
+    /// ropeline metadata record and none of ropeline's topics, or a rosbag2 recording that
+    /// `[ingest.ros2]` does not map (`note` says what to set). Nothing is taken and the file is
+    /// not marked ingested, so a run with the right settings reads it.
+    Unrecognised,
 }
 
 /// Rows and events counted for one file.
@@ -68,6 +73,9 @@ pub struct FileCounts {
     pub messages: u64,
     pub chunks: u64,
     pub chunks_skipped: u64,
+    /// Chunks of a rosbag2 recording that hold no frame ingest keeps, not decompressed (not damage).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub chunks_not_read: u64,
     pub episodes: u64,
     pub transitions: u64,
     pub frames_copied: u64,
@@ -173,6 +181,9 @@ pub struct Totals {
     /// Files not read because they failed the same way twice; absent in reports written before it.
     #[serde(default)]
     pub quarantined: u64,
+    /// Files nothing could be taken from with this configuration (see [`FileStatus::Unrecognised`]).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub unrecognised: u64,
     pub bytes: u64,
     pub episodes: u64,
     pub transitions: u64,
@@ -196,6 +207,7 @@ impl RunReport {
                 FileStatus::Damaged => t.damaged += 1,
                 FileStatus::Failed => t.failed += 1,
                 FileStatus::Quarantined => t.quarantined += 1,
+                FileStatus::Unrecognised => t.unrecognised += 1,
             }
             t.bytes += f.bytes;
             t.episodes += f.counts.episodes;
@@ -208,10 +220,11 @@ impl RunReport {
         self.totals = t;
     }
 
-    /// Whether any file was damaged, failed or is quarantined (a quarantined file keeps the run
-    /// from being clean until it is fixed, removed or retried with `--force`).
+    /// Whether any file was damaged, failed, is quarantined or unrecognised (a quarantined file
+    /// keeps the run from being clean until it is fixed, removed or retried with `--force`; an
+    /// unrecognised one until the configuration maps it).
     pub fn any_damage(&self) -> bool {
-        self.totals.damaged + self.totals.failed + self.totals.quarantined > 0
+        self.totals.damaged + self.totals.failed + self.totals.quarantined + self.totals.unrecognised > 0
     }
 
     /// One line for people.
@@ -220,6 +233,10 @@ impl RunReport {
         let quarantined = match t.quarantined {
             0 => String::new(),
             n => format!(", {n} quarantined"),
+        };
+        let unrecognised = match t.unrecognised {
+            0 => String::new(),
+            n => format!(", {n} unrecognised"),
         };
         let lost = match t.lost_at_rotation {
             0 => String::new(),
@@ -230,7 +247,7 @@ impl RunReport {
             None => "store unchanged".into(),
         };
         format!(
-            "ingest: {} files ({} ingested, {} skipped, {} damaged, {} failed{quarantined}), {:.1} MB, {} episodes, {} transitions ({} slipped), {} frames, {} problems{lost}; {snap}",
+            "ingest: {} files ({} ingested, {} skipped, {} damaged, {} failed{quarantined}{unrecognised}), {:.1} MB, {} episodes, {} transitions ({} slipped), {} frames, {} problems{lost}; {snap}",
             self.files.len(),
             t.ingested,
             t.skipped,

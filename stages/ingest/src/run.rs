@@ -13,10 +13,11 @@ use ropeline_schemas::rows::{EpisodeRow, FrameRow, TransitionRow};
 use ropeline_store::{Snapshot, Store, Transaction};
 
 use crate::config::IngestConfig;
-use crate::cut::{Cutter, Rows};
+use crate::cut::Rows;
 use crate::discover::{discover, hash_file};
 use crate::error::IngestError;
-use crate::reader::{LogEvent, ReadError, ReadLimits, read_log};
+use crate::format::FileCutter;
+use crate::reader::{ChunkSelection, LogEvent, ReadError, ReadLimits, read_log_selected};
 use crate::report::{FileReport, FileStatus, RunReport};
 
 /// Annotation key prefix: `ingested/<source hash>` → JSON summary of that source's ingest.
@@ -248,11 +249,12 @@ const EVENT_BATCH_BYTES: usize = 4 << 20;
 fn read_in_batches(
     path: &Path,
     limits: ReadLimits,
+    select: &ChunkSelection,
     out: &Sender<Vec<LogEvent>>,
 ) -> Result<crate::reader::ReadSummary, ReadError> {
     let mut batch = Vec::new();
     let mut bytes = 0usize;
-    let summary = read_log(path, limits, &mut |event: LogEvent| {
+    let summary = read_log_selected(path, limits, select, &mut |event: LogEvent| {
         if let LogEvent::Message { data, .. } = &event {
             bytes += data.len();
         }
@@ -292,7 +294,8 @@ fn ingest_group(
     })?;
     // Every source read gets its annotation; one whose read failed part-way is marked partial
     // (its rows read so far are committed, and the next run replaces them with the whole file's).
-    for (_, r) in &done {
+    // An unrecognised file gets none: nothing was taken, and a run configured to read it must.
+    for (_, r) in done.iter().filter(|(_, r)| r.status != FileStatus::Unrecognised) {
         tx.annotate(&format!("{INGESTED_PREFIX}{}", r.hash), &annotation(r));
     }
     if tx.is_empty() {
@@ -493,7 +496,7 @@ fn read_and_cut(job: &Job, config: &IngestConfig, send: &Sender<Msg>, progress: 
         .map(|n| n.to_string_lossy().to_string())
         .unwrap_or_default();
     let report = FileReport::new(name.clone(), job.hash.clone(), job.bytes, FileStatus::Ingested);
-    let mut cutter = Cutter::new(config, job.hash.clone(), file_name, report);
+    let mut cutter = FileCutter::for_file(&job.path, config, job.hash.clone(), file_name, report);
     let limits = ReadLimits {
         max_record_bytes: config.max_record_mb.max(1) << 20,
     };
@@ -501,8 +504,9 @@ fn read_and_cut(job: &Job, config: &IngestConfig, send: &Sender<Msg>, progress: 
     let mut reported_transitions = 0u64;
     // Reading and decompressing run on their own thread, cutting and perception on this one.
     let (events_in, events_out) = crossbeam_channel::bounded::<Vec<LogEvent>>(2);
+    let select = cutter.chunks_to_read(&job.path, limits);
     let read = std::thread::scope(|scope| {
-        let reader = scope.spawn(move || read_in_batches(&job.path, limits, &events_in));
+        let reader = scope.spawn(move || read_in_batches(&job.path, limits, &select, &events_in));
         // Owned here, so that a panic below drops it and the reader's sends fail instead of
         // blocking the scope's join for ever.
         let events_out = events_out;
@@ -514,7 +518,7 @@ fn read_and_cut(job: &Job, config: &IngestConfig, send: &Sender<Msg>, progress: 
                 reported_bytes = *offset;
             }
             cutter.on_event(event);
-            let t = cutter.report.counts.transitions;
+            let t = cutter.transitions();
             progress
                 .transitions
                 .fetch_add(t - reported_transitions, Ordering::Relaxed);
@@ -543,13 +547,14 @@ fn read_and_cut(job: &Job, config: &IngestConfig, send: &Sender<Msg>, progress: 
         Ok(summary) => {
             report.counts.chunks = summary.chunks;
             report.counts.chunks_skipped = summary.chunks_skipped;
+            report.counts.chunks_not_read = summary.chunks_not_read;
         }
         Err(why) => {
             let n = report.counts.transitions;
             fail(&mut report, why, Some(n));
         }
     }
-    if report.status != FileStatus::Failed && report.damage_total() > 0 {
+    if report.status == FileStatus::Ingested && report.damage_total() > 0 {
         report.status = FileStatus::Damaged;
     }
     let _ = send.send(Msg::Batch {

@@ -244,6 +244,7 @@ pub(super) fn ingest(dir: &Path, config: &Config, progress: bool, ctx: &JobConte
         report: Some(dir.join("ingest-report.json")),
         progress,
         partition: None,
+        ros2: Default::default(),
     };
     let out = jobs::ingest::run(&job, config, ctx)?;
     if out.outcome() != Outcome::Success {

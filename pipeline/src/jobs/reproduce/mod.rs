@@ -274,6 +274,7 @@ fn ingest_random(
         report: Some(job.out.join("stages").join("ingest-random-report.json")),
         progress: job.progress,
         partition: None,
+        ros2: Default::default(),
     };
     let out = jobs::run_within(ctx, "ingest", config, jobs::RunOptions::default(), |c| {
         jobs::ingest::run(&ingest, config, c)
