@@ -144,11 +144,17 @@ fn eval_runs_every_method_and_writes_the_report() {
         "{oracle}"
     );
     assert!(oracle["successes"].as_u64().unwrap() >= 1, "{oracle}");
-    assert_eq!(oracle["pull_checked"], oracle["successes"], "every tied trial is pulled: {oracle}");
+    assert_eq!(
+        oracle["pull_checked"], oracle["successes"],
+        "every tied trial is pulled: {oracle}"
+    );
     assert!(text.contains("knot: *oracle"), "{text}");
     // Every knot trial's verdict is kept for anyone to check: 2 trials of each of 8 methods.
     let trials_dir = out.join("knot_trials");
-    let files: Vec<_> = std::fs::read_dir(&trials_dir).unwrap().map(|e| e.unwrap().path()).collect();
+    let files: Vec<_> = std::fs::read_dir(&trials_dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
     assert_eq!(files.len(), 1, "{files:?}");
     let records = json(&files[0]);
     let records = records.as_array().unwrap();
@@ -156,7 +162,11 @@ fn eval_runs_every_method_and_writes_the_report() {
     for r in records {
         assert_eq!(r["final_state"].as_array().unwrap().len(), 30, "{r}");
         assert_eq!(r["verdict"]["stochastic"]["closures"], 101, "{r}");
-        assert_eq!(r["pull"].is_object(), r["tied"] == true, "a tied trial, and only one, is pulled: {r}");
+        assert_eq!(
+            r["pull"].is_object(),
+            r["tied"] == true,
+            "a tied trial, and only one, is pulled: {r}"
+        );
     }
     let oracle_held = records
         .iter()

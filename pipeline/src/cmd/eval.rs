@@ -44,10 +44,14 @@ pub struct EvalArgs {
     )]
     pub methods: Vec<String>,
     /// Ceilings measured beside the methods (comma-separated, from oracle, replay,
-    /// discretised_replay, and its parts apart: discretised_pick, discretised_angle,
-    /// discretised_length; any discretised one through other classes as NAME@CELLS/DIRECTIONS/LENGTHS,
-    /// e.g. discretised_replay@40/72/10; `none` for none).
-    #[arg(long, value_delimiter = ',', default_value = "oracle,replay,discretised_replay")]
+    /// discretised_replay, discretised_oracle, and the discretised replay's parts apart:
+    /// discretised_pick, discretised_angle, discretised_length; any discretised one through other
+    /// classes as NAME@CELLS/DIRECTIONS/LENGTHS, e.g. discretised_oracle@80/144/10; `none` for none).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "oracle,replay,discretised_replay,discretised_oracle"
+    )]
     pub ceilings: Vec<String>,
     /// How the model's pick class becomes a pick: `on_rope` (masked argmax over cells holding
     /// rope, the rope pixel nearest the cell's centre) or `argmax` (the cell's centre, snapped).

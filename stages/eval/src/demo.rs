@@ -81,7 +81,7 @@ pub enum DemoError {
     #[error("the overhand knot of seed {0} came undone when the rope settled")]
     KnotUndone(u64),
     #[error(
-        "the knot planner did not tie an overhand knot from seed {seed}'s start in {actions} actions; try another seed or raise the planner's max_actions"
+        "the knot planner tied no overhand knot that holds when pulled from any of seed {seed}'s starts (the last attempt took {actions} actions); try another seed or raise the planner's max_actions"
     )]
     KnotNotTied { seed: u64, actions: usize },
     #[error("the knot planner: {0}")]

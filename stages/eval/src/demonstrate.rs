@@ -12,6 +12,21 @@ use crate::knot_plan::{KnotPlanConfig, tie_overhand_knot};
 /// two seeds give two different demonstrations.
 pub const KNOT_START_PERTURBATION_M: f64 = 0.005;
 
+/// Starts tried for one knot demonstration: the seed's own perturbation of the straight rope, then
+/// perturbations drawn from seeds derived from it. A knot that holds when pulled is not reached
+/// from every start within the planner's budget; a person showing the knot would lay the rope
+/// again and retie it, and so does the demonstrator.
+pub const KNOT_START_TRIES: u64 = 4;
+
+/// The perturbation seed of the knot demonstration's `attempt`-th start (0: the seed itself).
+fn knot_start_seed(seed: u64, attempt: u64) -> u64 {
+    if attempt == 0 {
+        seed
+    } else {
+        seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(attempt)
+    }
+}
+
 /// Plays the human: a demonstration of `shape` from a straight (or, for the knot, gently
 /// perturbed) rope, varied by `seed`.
 pub fn demonstrate(shape: Shape, seed: u64, cfg: &DemoConfig) -> Result<Demonstration, DemoError> {
@@ -22,8 +37,10 @@ pub fn demonstrate(shape: Shape, seed: u64, cfg: &DemoConfig) -> Result<Demonstr
     }
 }
 
-/// The knot task's demonstration: the knot planner ties an overhand knot through the robot's
-/// execute path alone, from the straight rope perturbed by `seed`; one image per action.
+/// The knot task's demonstration: the knot planner ties an overhand knot that holds when pulled
+/// through the robot's execute path alone, from the straight rope perturbed by `seed` (or, where
+/// no such knot is reached from there, from up to [`KNOT_START_TRIES`] − 1 other seeded
+/// perturbations); one image per action.
 pub fn demonstrate_overhand_knot(
     seed: u64,
     cfg: &DemoConfig,
@@ -31,24 +48,44 @@ pub fn demonstrate_overhand_knot(
 ) -> Result<Demonstration, DemoError> {
     let mut sim = cfg.sim.clone();
     sim.rope.initial_bend_std_rad = 0.0;
-    let mut world = RopeWorld::new(sim, seed)?;
-    let start = perturb_state(&world.rope_state(), seed, KNOT_START_PERTURBATION_M);
-    world.set_rope_state(&start)?;
-    let image_size = world.image_size();
-    let mut camera = world.clone();
-    let attempt = tie_overhand_knot(&mut world, plan).map_err(|e| DemoError::KnotPlan(e.to_string()))?;
-    if !attempt.tied {
-        return Err(DemoError::KnotNotTied {
-            seed,
-            actions: attempt.actions.len(),
-        });
+    let straight = RopeWorld::new(sim, seed)?;
+    let mut last_actions = 0;
+    for attempt in 0..KNOT_START_TRIES {
+        let mut world = straight.clone();
+        let start = perturb_state(
+            &world.rope_state(),
+            knot_start_seed(seed, attempt),
+            KNOT_START_PERTURBATION_M,
+        );
+        world.set_rope_state(&start)?;
+        let camera = world.clone();
+        let tied = tie_overhand_knot(&mut world, plan).map_err(|e| DemoError::KnotPlan(e.to_string()))?;
+        if tied.tied {
+            return photographed(seed, start, camera, tied.actions);
+        }
+        last_actions = tied.actions.len();
     }
+    Err(DemoError::KnotNotTied {
+        seed,
+        actions: last_actions,
+    })
+}
+
+/// The demonstration of a tied attempt: its actions run again on an exact copy of the start and
+/// photographed after each.
+fn photographed(
+    seed: u64,
+    start: ropeline_sim::RopeState,
+    mut camera: RopeWorld,
+    actions: Vec<ropeline_schemas::Action>,
+) -> Result<Demonstration, DemoError> {
+    let image_size = camera.image_size();
     // The planner does not render: run its actions again on an exact copy of the start (the
     // simulator is deterministic, so this passes through the same states) and photograph each.
     let mut images = vec![camera.render().rgb];
     // The state the start was set to: a robot reset to it starts where the demonstration did.
     let mut states = vec![start];
-    for action in &attempt.actions {
+    for action in &actions {
         camera.execute(action)?;
         images.push(camera.render().rgb);
         states.push(camera.rope_state());
@@ -60,7 +97,7 @@ pub fn demonstrate_overhand_knot(
         image_size,
         images,
         states,
-        actions: attempt.actions,
+        actions,
         target: Vec::new(),
     })
 }

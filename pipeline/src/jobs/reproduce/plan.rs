@@ -106,7 +106,11 @@ impl Plan {
 impl EvalPlan {
     fn for_scale(scale: u32) -> EvalPlan {
         let all_shapes = || vec!["L".into(), "S".into(), "W".into()];
-        let all_ceilings = || vec!["oracle".into(), "replay".into(), "discretised_replay".into()];
+        let all_ceilings = || {
+            ["oracle", "replay", "discretised_replay", "discretised_oracle"]
+                .map(String::from)
+                .to_vec()
+        };
         match scale {
             0..=1 => EvalPlan {
                 shapes: all_shapes(),
