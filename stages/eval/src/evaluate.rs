@@ -20,10 +20,8 @@ use ropeline_sim::RopeState;
 use crate::demo::{Demonstration, Shape, perturb_state};
 use crate::imitate::{Actor, Ceiling, GoalMode, ImitateConfig, ImitateError, ImitationRun, imitate};
 use crate::knot::has_overhand_knot;
-use crate::knot_trials::KnotTrialRecord;
 use crate::results::{
-    DrawnAction, ExecutionStrip, KnotResult, MethodCurve, RunFailure, RunRecord, ShapeResult, StepStat, StepStatMm,
-    mean_std, wilson95,
+    DrawnAction, ExecutionStrip, MethodCurve, RunFailure, RunRecord, ShapeResult, StepStat, StepStatMm, mean_std,
 };
 
 /// One of the compared methods, or a ceiling, and what it is shown.
@@ -358,33 +356,6 @@ pub fn step_stats(runs: &[RunRecord]) -> Vec<StepStat> {
         .collect()
 }
 
-/// Knot-tying success per method and ceiling from the knot trials' records
-/// ([`judge_knot_trials`](crate::knot_trials::judge_knot_trials)), with the held-out
-/// demonstrations' share and the pull check's pass rate.
-pub fn knot_table(methods: &[Method<'_>], records: &[KnotTrialRecord]) -> Vec<KnotResult> {
-    methods
-        .iter()
-        .map(|method| {
-            let trials: Vec<&KnotTrialRecord> = records.iter().filter(|r| r.method == method.name).collect();
-            let held_out: Vec<&KnotTrialRecord> = trials.iter().copied().filter(|r| r.held_out).collect();
-            let tied = |rs: &[&KnotTrialRecord]| rs.iter().filter(|r| r.tied).count();
-            let successes = tied(&trials);
-            KnotResult {
-                method: method.name.clone(),
-                trials: trials.len(),
-                successes,
-                held_out_trials: held_out.len(),
-                held_out_successes: tied(&held_out),
-                ceiling: method.is_ceiling(),
-                interval95: Some(wilson95(successes, trials.len()).into()),
-                pull_checked: trials.iter().filter(|r| r.tied && r.pull.is_some()).count(),
-                pull_held: trials.iter().filter(|r| r.holds()).count(),
-            }
-        })
-        .filter(|k| k.trials > 0)
-        .collect()
-}
-
 /// Fig. 5's strip for one finished run.
 pub fn execution_strip(
     demo: &Demonstration,
@@ -561,12 +532,12 @@ mod tests {
             records.iter().all(|r| r.error.is_some() && !r.tied),
             "no true state: {records:?}"
         );
-        let knot = knot_table(&methods, &records);
+        let knot = crate::knot_trials::knot_table(&methods, &records);
         assert_eq!(knot.len(), 2);
         assert_eq!((knot[1].trials, knot[1].held_out_trials, knot[1].ceiling), (1, 1, true));
         assert_eq!(
             knot[1].interval95,
-            Some(wilson95(0, 1).into()),
+            Some(crate::results::wilson95(0, 1).into()),
             "the interval goes into report.json"
         );
     }

@@ -17,6 +17,7 @@ use serde::{Deserialize, Serialize};
 use crate::demo::{Demonstration, Shape};
 use crate::evaluate::{Method, RunOutcome};
 use crate::knot::{KnotVerdict, PullCheck, PullConfig, polyline, pull_check_state, verdict};
+use crate::results::{KnotResult, wilson95};
 
 /// One knot trial of one method.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -130,6 +131,33 @@ fn judge_state(record: &mut KnotTrialRecord, state: &RopeState, sim: &SimConfig,
     }
 }
 
+/// Knot-tying success per method and ceiling from the knot trials' records
+/// ([`judge_knot_trials`](crate::knot_trials::judge_knot_trials)), with the held-out
+/// demonstrations' share and the pull check's pass rate.
+pub fn knot_table(methods: &[Method<'_>], records: &[KnotTrialRecord]) -> Vec<KnotResult> {
+    methods
+        .iter()
+        .map(|method| {
+            let trials: Vec<&KnotTrialRecord> = records.iter().filter(|r| r.method == method.name).collect();
+            let held_out: Vec<&KnotTrialRecord> = trials.iter().copied().filter(|r| r.held_out).collect();
+            let tied = |rs: &[&KnotTrialRecord]| rs.iter().filter(|r| r.tied).count();
+            let successes = tied(&trials);
+            KnotResult {
+                method: method.name.clone(),
+                trials: trials.len(),
+                successes,
+                held_out_trials: held_out.len(),
+                held_out_successes: tied(&held_out),
+                ceiling: method.is_ceiling(),
+                interval95: Some(wilson95(successes, trials.len()).into()),
+                pull_checked: trials.iter().filter(|r| r.tied && r.pull.is_some()).count(),
+                pull_held: trials.iter().filter(|r| r.holds()).count(),
+            }
+        })
+        .filter(|k| k.trials > 0)
+        .collect()
+}
+
 /// Why knot-trial records could not be written or read.
 #[derive(Debug, thiserror::Error)]
 pub enum KnotTrialsError {
@@ -212,7 +240,27 @@ mod tests {
         let path = dir.path().join("knot_trials/red-green.json");
         let records = vec![record(true), record(false)];
         write_knot_trials(&path, &records).unwrap();
-        assert_eq!(read_knot_trials(&path).unwrap(), records);
+        let back = read_knot_trials(&path).unwrap();
+        assert_eq!(back.len(), records.len());
+        // serde_json's default float parser may be one unit in the last place off; every other
+        // field comes back exactly.
+        let close = |a: &[[f64; 3]], b: &[[f64; 3]]| {
+            a.len() == b.len()
+                && a.iter()
+                    .flatten()
+                    .zip(b.iter().flatten())
+                    .all(|(x, y)| (x - y).abs() <= 1e-15)
+        };
+        for (got, want) in back.iter().zip(&records) {
+            assert!(close(&got.final_state, &want.final_state), "{got:?}");
+            let mut same = got.clone();
+            same.final_state.clone_from(&want.final_state);
+            if let (Some(p), Some(w)) = (same.pull.as_mut(), want.pull.as_ref()) {
+                assert!(close(&p.state_after, &w.state_after));
+                p.state_after.clone_from(&w.state_after);
+            }
+            assert_eq!(&same, want);
+        }
         assert!(records[0].holds() && !records[1].holds());
 
         std::fs::write(&path, b"{\"not\": \"a list\"}").unwrap();

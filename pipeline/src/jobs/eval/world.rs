@@ -10,7 +10,7 @@ use ropeline_collect::RobotClient;
 use ropeline_eval::evaluate::{self, EvalConfig, RunOutcome, RunSpec};
 use ropeline_eval::journal::{JournalStart, RunJournal, RunKey};
 use ropeline_eval::knot::PullConfig;
-use ropeline_eval::knot_trials::{judge_knot_trials, write_knot_trials};
+use ropeline_eval::knot_trials::{judge_knot_trials, knot_table, write_knot_trials};
 use ropeline_eval::results::{KnotResult, PickCoupling, ShapeResult};
 use ropeline_eval::{Demonstration, Shape, save_demo_folder};
 use ropeline_index::baselines::TpsRpmPolicy;
@@ -149,7 +149,7 @@ pub(super) fn evaluate_world(names: &[String], learned: &Learned, plan: &WorldPl
     write_knot_trials(&records_path, &knot_trials)?;
     Ok(WorldRun {
         shapes: evaluate::summarise(&demos, &methods, &outcomes),
-        knot: evaluate::knot_table(&methods, &knot_trials),
+        knot: knot_table(&methods, &knot_trials),
         demos,
         outcomes,
         calibration: info.calibration,

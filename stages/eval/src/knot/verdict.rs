@@ -26,7 +26,7 @@ use ropeline_sim::RopeState;
 use serde::{Deserialize, Serialize};
 
 use super::closure::{Closure, random_directions};
-use super::{KnotReport, analyse_polyline, polyline};
+use super::detector::{KnotReport, analyse_polyline, polyline};
 
 /// Far-point directions of the stochastic closure (odd, so a majority is always decided).
 pub const STOCHASTIC_CLOSURES: usize = 101;

@@ -4,6 +4,7 @@ use proptest::prelude::*;
 use ropeline_sim::{RopeState, SegmentPose};
 
 use super::*;
+use crate::knot::has_overhand_knot;
 
 const RADIUS: f64 = 0.0065;
 const SEGMENT: f64 = 0.025;
