@@ -1,6 +1,10 @@
 //! End to end: the robot node (`ropeline sim serve`) and the collector (`ropeline collect`) as
 //! separate processes over loopback Zenoh, and the MCAP logs they leave behind.
 
+mod common;
+
+use common::{Proc, free_port};
+
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -16,24 +20,6 @@ use ropeline_schemas::link::TlsFiles;
 const BIN: &str = env!("CARGO_BIN_EXE_ropeline");
 /// Small images keep the test quick; the protocol is the same at any size.
 const SIZE: &str = "120";
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-/// A child process killed on drop, so a failing test leaves nothing running.
-struct Proc(Child);
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
 
 fn sim_serve(endpoint: &str, seed: u64) -> Proc {
     let child = Command::new(BIN)

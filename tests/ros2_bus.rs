@@ -3,33 +3,19 @@
 //! Zenoh, then `ropeline ingest` of the logs; and the same through zenoh-bridge-ros2dds's keys.
 //! The logs are ropeline's whichever key space the robot speaks, so ingest takes them alike.
 
+mod common;
+
+use common::{Proc, free_port};
+
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 
 use ropeline_collect::{LoggedMessage, decode_topic, read_log};
 use ropeline_schemas::bus::{ActionRequest, ActionResult, CameraImage, McapTopic, ResetResult};
 
 const BIN: &str = env!("CARGO_BIN_EXE_ropeline");
 const SIZE: &str = "120";
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-/// A child process killed on drop, so a failing test leaves nothing running.
-struct Proc(Child);
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
 
 fn sim_serve(endpoint: &str, key_space: &[&str]) -> Proc {
     let child = Command::new(BIN)
