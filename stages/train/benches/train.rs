@@ -11,6 +11,7 @@ use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, Distribution, Int, Tensor};
 use ropeline_benchkit::Results;
 use ropeline_train::model::{InverseNet, ModelConfig, TeacherLabels};
+use ropeline_train::spatial::{Adam, PairInput, SpatialConfig, SpatialLabel, SpatialNet};
 use serde_json::json;
 
 /// GFLOP/s of an n×n×n f32 matrix multiply through the same backend.
@@ -113,6 +114,106 @@ fn predictions_per_s(cfg: &ModelConfig, batch: usize, reps: usize) -> f64 {
     (reps * batch) as f64 / start.elapsed().as_secs_f64()
 }
 
+/// Random `rgb8` images of `side²` pixels (a fixed pattern: the network's speed does not depend on
+/// the pixels).
+fn spatial_images(count: usize, side: usize) -> Vec<Vec<u8>> {
+    (0..count)
+        .map(|k| (0..side * side * 3).map(|i| ((i * 31 + k * 977) % 251) as u8).collect())
+        .collect()
+}
+
+fn spatial_labels(cfg: &SpatialConfig, batch: usize) -> Vec<SpatialLabel> {
+    let side = cfg.input_size as usize;
+    (0..batch)
+        .map(|i| SpatialLabel {
+            pick: (((i * 7) % side) as u16, ((i * 13) % side) as u16),
+            theta_bin: (i as u32 % cfg.theta_bins) as u16,
+            length_bin: (i as u32 % cfg.length_bins) as u16,
+        })
+        .collect()
+}
+
+/// The spatial model's training throughput (samples per wall-clock second): forward, loss,
+/// backward and Adam, as a training step runs them.
+fn spatial_train_samples_per_s(cfg: &SpatialConfig, batch: usize, steps: usize) -> f64 {
+    let mut net = SpatialNet::new(cfg.clone(), 0).expect("the benchmark's spatial shape");
+    let mut adam = Adam::new(&net.params, 1e-3);
+    let images = spatial_images(2 * batch, cfg.input_size as usize);
+    let pairs: Vec<PairInput<'_>> = (0..batch)
+        .map(|i| PairInput {
+            current: &images[i],
+            goal: &images[batch + i],
+            pick_mask: None,
+        })
+        .collect();
+    let labels = spatial_labels(cfg, batch);
+    let mut step = |net: &mut SpatialNet| {
+        let (_, grads) = net
+            .loss_and_gradients(&pairs, &labels)
+            .expect("a spatial training step");
+        adam.update(&mut net.params, grads);
+    };
+    step(&mut net); // warm-up
+    let start = Instant::now();
+    for _ in 0..steps {
+        step(&mut net);
+    }
+    (steps * batch) as f64 / start.elapsed().as_secs_f64()
+}
+
+/// Seconds per prediction of a batch of `batch` pairs.
+fn spatial_predict_s(cfg: &SpatialConfig, batch: usize, reps: usize) -> f64 {
+    let net = SpatialNet::new(cfg.clone(), 0).expect("the benchmark's spatial shape");
+    let images = spatial_images(2 * batch, cfg.input_size as usize);
+    let pairs: Vec<PairInput<'_>> = (0..batch)
+        .map(|i| PairInput {
+            current: &images[i],
+            goal: &images[batch + i],
+            pick_mask: None,
+        })
+        .collect();
+    let _ = net.predict(&pairs);
+    let start = Instant::now();
+    for _ in 0..reps {
+        let _ = net.predict(&pairs);
+    }
+    start.elapsed().as_secs_f64() / reps as f64
+}
+
+/// The spatial model's rows: training samples/s beside the matmul rate (and what a 60K-pair epoch
+/// costs at that rate), and one prediction's latency.
+fn spatial_rows(results: &mut Results, peak: f64) {
+    let cfg = SpatialConfig::standard();
+    for (batch, steps) in [(16, 6), (32, 3)] {
+        let rate = spatial_train_samples_per_s(&cfg, batch, steps);
+        let gflops = rate * 3.0 * 2.0 * cfg.forward_macs_per_pair() as f64 / 1e9;
+        let epoch_min = 60_000.0 / rate / 60.0;
+        println!(
+            "train spatial {0}×{0} batch {batch}: {rate:.1} samples/s, {gflops:.1} GFLOP/s = {1:.2}× the matmul rate; a 60K-pair epoch in {epoch_min:.0} min",
+            cfg.input_size,
+            gflops / peak
+        );
+        results.row(json!({
+            "what": "train",
+            "preset": "spatial",
+            "batch": batch,
+            "samples_per_s": rate,
+            "gflops": gflops,
+            "ratio_to_matmul": gflops / peak,
+            "minutes_per_60k_epoch": epoch_min,
+        }));
+    }
+    let latency = spatial_predict_s(&cfg, 1, 10);
+    println!("predict spatial batch 1: {:.1} ms per action", latency * 1e3);
+    results.row(json!({
+        "what": "predict",
+        "preset": "spatial",
+        "batch": 1,
+        "ms_per_prediction": latency * 1e3,
+        "predictions_per_s": 1.0 / latency,
+    }));
+}
+
 fn main() {
     ropeline_benchkit::allocate_like_the_binary();
     let device = Device::flex();
@@ -184,5 +285,6 @@ fn main() {
             "ratio_to_matmul": gflops / peak,
         }));
     }
+    spatial_rows(&mut results, peak);
     results.write();
 }

@@ -252,6 +252,87 @@ impl ConvStack {
     }
 }
 
+/// One convolution layer run on its own (channels-last in and out), for networks that are not one
+/// chain of layers: the spatial model's encoder–decoder joins, splits and upsamples maps between
+/// layers, and calls each layer's forward and backward pass itself.
+#[derive(Debug, Clone)]
+pub struct ConvLayer {
+    layer: Layer,
+}
+
+/// What a [`ConvLayer`]'s backward pass needs from its forward pass.
+#[derive(Debug)]
+pub struct ConvLayerTape(LayerTape);
+
+impl ConvLayer {
+    /// Checks that the parameters fit the shape.
+    pub fn new(shape: LayerShape, params: &LayerParams) -> Result<Self, StackError> {
+        let stack = ConvStack::new(&[shape], std::slice::from_ref(params))?;
+        let layer = stack.layers.into_iter().next().ok_or_else(|| StackError::Layer {
+            layer: 0,
+            problem: "no layer was built".into(),
+        })?;
+        Ok(Self { layer })
+    }
+
+    pub fn shape(&self) -> LayerShape {
+        self.layer.shape
+    }
+
+    /// Values per image of the input (`side_in² · cin`) and of the output (`side_out² · cout`).
+    pub fn input_len(&self) -> usize {
+        let s = self.layer.shape;
+        s.side_in * s.side_in * s.cin
+    }
+
+    pub fn output_len(&self) -> usize {
+        let s = self.layer.shape;
+        s.side_out() * s.side_out() * s.cout
+    }
+
+    /// Convolution, bias and ELU (and the pool, if the shape has one) of `images` channels-last
+    /// images; the tape is kept when asked for.
+    pub fn forward(
+        &self,
+        images: usize,
+        input: Vec<f32>,
+        keep_tape: bool,
+    ) -> Result<(Vec<f32>, Option<ConvLayerTape>), StackError> {
+        let s = self.layer.shape;
+        if input.len() != images * self.input_len() {
+            return Err(StackError::Input {
+                got: input.len(),
+                want: images * self.input_len(),
+                images,
+                side: s.side_in,
+                channels: s.cin,
+            });
+        }
+        let (out, tape) = self.layer.forward(images, input, keep_tape);
+        Ok((out, tape.map(ConvLayerTape)))
+    }
+
+    /// The parameter gradients and, when `want_input`, the gradient with respect to the input,
+    /// given the gradient with respect to the output (channels-last, as the output).
+    pub fn backward(
+        &self,
+        images: usize,
+        tape: ConvLayerTape,
+        grad_output: Vec<f32>,
+        want_input: bool,
+    ) -> Result<(LayerGrads, Option<Vec<f32>>), StackError> {
+        let want = images * self.output_len();
+        if grad_output.len() != want || tape.0.input.len() != images * self.input_len() {
+            return Err(StackError::Gradient {
+                got: grad_output.len(),
+                want,
+                images,
+            });
+        }
+        Ok(self.layer.backward(images, tape.0, grad_output, want_input))
+    }
+}
+
 impl Layer {
     /// Images per block of work: about [`ROW_BLOCK`] output pixels, at least one image.
     fn images_per_block(&self) -> usize {

@@ -14,6 +14,7 @@ pub mod inference;
 pub mod input;
 pub mod metrics;
 pub mod model;
+pub mod spatial;
 pub mod train;
 
 use std::path::PathBuf;
