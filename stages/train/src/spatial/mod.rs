@@ -12,6 +12,9 @@
 //! - [`Adam`]: the optimiser over [`SpatialParams`].
 //! - [`labels`]: a shard sample's action as the heads' classes, and back.
 //! - [`augment`]: shifts of a pair and its action together, only where the scene stays in view.
+//! - [`pairs`]: shard samples as training pairs (masks, shifts, pairs where nothing moved).
+//! - [`train`](mod@train): training from shards, resumable, with validation after every epoch.
+//! - [`weights`]: weights and checkpoints as safetensors.
 //!
 //! It does not read shards or the store: the trainer feeds it batches.
 
@@ -21,17 +24,25 @@ mod dense;
 pub mod labels;
 mod maps;
 mod net;
+pub mod pairs;
 mod params;
+pub mod train;
+pub mod weights;
 
 pub use config::SpatialConfig;
 pub use net::{PairInput, SpatialLabel, SpatialLosses, SpatialNet, SpatialPrediction};
 pub use params::{Adam, SpatialParams};
+pub use train::{SpatialOutcome, SpatialProgress, SpatialTrainConfig, train_spatial};
 
 /// Why the spatial model could not run.
 #[derive(Debug, thiserror::Error)]
 pub enum SpatialError {
     #[error("spatial model configuration: {0}")]
     Config(String),
+    #[error("{path}: {problem}")]
+    File { path: std::path::PathBuf, problem: String },
+    #[error(transparent)]
+    Shard(#[from] ropeline_shard::ShardError),
     #[error("spatial model input: {0}")]
     Input(String),
     #[error("a backward pass found no tape of its forward pass; this is a bug in ropeline-train, please report it")]

@@ -43,7 +43,7 @@ pub struct SpatialPrediction {
 }
 
 /// The three heads' mean losses.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SpatialLosses {
     pub pick: f64,
     pub theta: f64,
@@ -476,7 +476,7 @@ mod tests {
         let (_, mut grads) = net.loss_and_gradients(&pairs, &labels).unwrap();
         let loss = |n: &SpatialNet| n.loss_and_gradients(&pairs, &labels).unwrap().0.total();
         let h = 1e-2f32;
-        let names: Vec<String> = net.params.named().into_iter().map(|(n, _)| n).collect();
+        let names: Vec<String> = net.params.named().into_iter().map(|(n, _, _)| n).collect();
         let analytic: Vec<Vec<f32>> = grads.tensors_mut().into_iter().map(|t| t.clone()).collect();
         for (t, name) in names.iter().enumerate() {
             let len = analytic[t].len();

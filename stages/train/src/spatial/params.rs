@@ -83,6 +83,19 @@ impl SpatialParams {
         }
     }
 
+    /// No tensors at all (a placeholder that is replaced before use).
+    fn zeros_like_empty() -> Self {
+        let empty = Dense::zeros(0, 0);
+        Self {
+            encoder: Vec::new(),
+            decoder: Vec::new(),
+            pick: empty.clone(),
+            hidden: empty.clone(),
+            theta: empty.clone(),
+            length: empty,
+        }
+    }
+
     /// The same shapes, every value zero.
     pub fn zeros_like(&self) -> Self {
         let mut z = self.clone();
@@ -106,13 +119,16 @@ impl SpatialParams {
         out
     }
 
-    /// Every tensor with its name, in the order of [`Self::tensors_mut`].
-    pub fn named(&self) -> Vec<(String, &[f32])> {
+    /// Every tensor with its name and shape, in the order of [`Self::tensors_mut`]: a convolution's
+    /// weight is `[cout, cin, 3, 3]`, a dense layer's `[inputs, outputs]`.
+    pub fn named(&self) -> Vec<(String, Vec<usize>, &[f32])> {
         let mut out = Vec::new();
         for (part, layers) in [("encoder", &self.encoder), ("decoder", &self.decoder)] {
             for (i, p) in layers.iter().enumerate() {
-                out.push((format!("{part}.{i}.weight"), p.weight.as_slice()));
-                out.push((format!("{part}.{i}.bias"), p.bias.as_slice()));
+                let cout = p.bias.len();
+                let cin = p.weight.len() / (cout * 9).max(1);
+                out.push((format!("{part}.{i}.weight"), vec![cout, cin, 3, 3], p.weight.as_slice()));
+                out.push((format!("{part}.{i}.bias"), vec![cout], p.bias.as_slice()));
             }
         }
         for (name, d) in [
@@ -121,15 +137,15 @@ impl SpatialParams {
             ("theta", &self.theta),
             ("length", &self.length),
         ] {
-            out.push((format!("{name}.weight"), d.weight.as_slice()));
-            out.push((format!("{name}.bias"), d.bias.as_slice()));
+            out.push((format!("{name}.weight"), vec![d.inputs, d.outputs], d.weight.as_slice()));
+            out.push((format!("{name}.bias"), vec![d.outputs], d.bias.as_slice()));
         }
         out
     }
 
     /// Number of trainable values.
     pub fn count(&self) -> usize {
-        self.named().iter().map(|(_, t)| t.len()).sum()
+        self.named().iter().map(|(_, _, t)| t.len()).sum()
     }
 }
 
@@ -156,6 +172,21 @@ impl Adam {
             first: params.zeros_like(),
             second: params.zeros_like(),
         }
+    }
+
+    /// Adam resumed from a checkpoint: its step count and its first and second moments.
+    pub fn resume(learning_rate: f64, step: u64, first: SpatialParams, second: SpatialParams) -> Self {
+        Self {
+            step,
+            first,
+            second,
+            ..Self::new(&SpatialParams::zeros_like_empty(), learning_rate)
+        }
+    }
+
+    /// The first and second moments, for a checkpoint.
+    pub fn moments(&self) -> (&SpatialParams, &SpatialParams) {
+        (&self.first, &self.second)
     }
 
     /// One update of `params` along `grads`.
