@@ -9,6 +9,8 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use ropeline_train::TrainConfig;
 use ropeline_train::model::ModelConfig;
+use ropeline_train::spatial::{SpatialConfig, SpatialTrainConfig};
+use ropeline_vision::{RopeColour, SegmentConfig, TableColour};
 use serde::{Deserialize, Serialize};
 
 /// The whole configuration. Sections not listed here are rejected, so a typo is an error.
@@ -149,6 +151,74 @@ pub struct TrainSection {
     /// puts them inside the chosen bins instead of at the bins' centres.
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub bin_offsets: bool,
+    /// `[train.spatial]`: the spatial model family (`ropeline train --family spatial`).
+    pub spatial: SpatialSection,
+}
+
+/// `[train.spatial]`: the spatial model (`ropeline_train::spatial`), trained by
+/// `ropeline train --family spatial` on shards built at its own input size.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SpatialSection {
+    /// Where the spatial model, its card and its checkpoint go.
+    pub model_dir: String,
+    /// Side of the input and of the pick map, pixels (a multiple of 8).
+    pub input_size: u32,
+    pub learning_rate: f64,
+    pub batch_size: usize,
+    pub max_epochs: u32,
+    pub patience: u32,
+    /// Largest shift of the augmentation, input pixels (0: none).
+    pub max_shift_px: i32,
+    /// The rope's and the table's colours, for the pick mask (`red`, `white_jute`, `black_cotton`;
+    /// `green`, `white`).
+    pub rope: RopeColour,
+    pub table: TableColour,
+    /// Validation pairs measured after every epoch (0: all).
+    pub val_pairs: usize,
+}
+
+impl Default for SpatialSection {
+    fn default() -> Self {
+        let t = SpatialTrainConfig::default();
+        Self {
+            model_dir: "data/generated/spatial-model".into(),
+            input_size: t.model.input_size,
+            learning_rate: t.learning_rate,
+            batch_size: t.batch_size,
+            max_epochs: t.max_epochs,
+            patience: t.patience,
+            max_shift_px: t.max_shift_px,
+            rope: RopeColour::Red,
+            table: TableColour::Green,
+            val_pairs: t.val_pairs,
+        }
+    }
+}
+
+impl SpatialSection {
+    /// The spatial training configuration of this section with the knobs and `seed` applied.
+    pub fn train_config(&self, knobs: &TrainKnobs, seed: u64) -> Result<SpatialTrainConfig> {
+        let model = SpatialConfig {
+            input_size: self.input_size,
+            ..SpatialConfig::standard()
+        };
+        if let Some(problem) = model.problem() {
+            bail!("[train.spatial]: {problem}");
+        }
+        Ok(SpatialTrainConfig {
+            model,
+            learning_rate: knobs.learning_rate.unwrap_or(self.learning_rate),
+            batch_size: knobs.batch_size.unwrap_or(self.batch_size),
+            max_epochs: knobs.max_epochs.unwrap_or(self.max_epochs),
+            patience: self.patience,
+            seed,
+            max_shift_px: self.max_shift_px,
+            segment: SegmentConfig::for_presets(self.rope, self.table),
+            val_pairs: self.val_pairs,
+            ..SpatialTrainConfig::default()
+        })
+    }
 }
 
 impl Default for TrainSection {
@@ -166,6 +236,7 @@ impl Default for TrainSection {
             checkpoint_every_steps: t.checkpoint_every_steps,
             freeze_stream_steps: 5000,
             bin_offsets: t.model.bin_offsets,
+            spatial: SpatialSection::default(),
         }
     }
 }

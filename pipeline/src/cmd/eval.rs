@@ -9,7 +9,7 @@ use crate::config::Config;
 use crate::jobs::demo::{DemoJob, parse_shape};
 use crate::jobs::eval::EvalJob;
 use crate::jobs::imitate::ImitateJob;
-use crate::jobs::policies::METHODS;
+use crate::jobs::policies::{METHODS, SPATIAL_METHODS};
 
 use crate::link_args::TlsArgs;
 use ropeline_eval::{CEILINGS, DiscretisedOracle, DiscretisedReplay};
@@ -36,7 +36,8 @@ pub struct EvalArgs {
     /// Shapes to imitate (comma-separated: L, S, W).
     #[arg(long, value_delimiter = ',', default_value = "L,S,W")]
     pub shapes: Vec<String>,
-    /// Methods to compare (comma-separated, from inverse_model, no_imitation, nearest_neighbour, tps_rpm).
+    /// Methods to compare (comma-separated, from inverse_model, no_imitation, nearest_neighbour,
+    /// tps_rpm, and the spatial family's spatial_model and spatial_no_imitation).
     #[arg(
         long,
         value_delimiter = ',',
@@ -61,6 +62,9 @@ pub struct EvalArgs {
     /// imitation, on the same demonstrations and starts (e.g. the active-versus-random experiment).
     #[arg(long = "extra-model", value_parser = parse_extra_model)]
     pub extra_models: Vec<(String, PathBuf)>,
+    /// The spatial model of the spatial methods (default `[train.spatial] model_dir`).
+    #[arg(long)]
+    pub spatial_model_dir: Option<PathBuf>,
     /// Robot nodes (and worker threads) run side by side (default: the machine's cores).
     #[arg(long)]
     pub workers: Option<usize>,
@@ -142,12 +146,15 @@ pub struct ReportArgs {
 
 fn parse_extra_model(arg: &str) -> Result<(String, PathBuf), String> {
     match arg.split_once('=') {
-        Some((name, dir)) if !name.is_empty() && !dir.is_empty() && !METHODS.contains(&name) => {
+        Some((name, dir))
+            if !name.is_empty() && !dir.is_empty() && !METHODS.contains(&name) && !SPATIAL_METHODS.contains(&name) =>
+        {
             Ok((name.to_owned(), PathBuf::from(dir)))
         }
         _ => Err(format!(
-            "{arg:?}: use NAME=DIR, with a NAME other than {}",
-            METHODS.join(", ")
+            "{arg:?}: use NAME=DIR, with a NAME other than {}, {}",
+            METHODS.join(", "),
+            SPATIAL_METHODS.join(", ")
         )),
     }
 }
@@ -193,6 +200,7 @@ impl EvalArgs {
             ceilings: parse_ceilings(&self.ceilings)?,
             decoding: self.decode,
             extra_models: self.extra_models.clone(),
+            spatial_model_dir: self.spatial_model_dir.clone(),
             workers: self.workers,
             perturb_mm: self.perturb_mm,
             generalisation_repeats: self.generalisation_repeats,

@@ -10,6 +10,7 @@ use ropeline_train::InverseModel;
 use crate::Outcome;
 use crate::config::{Config, TrainKnobs, TrainOverrides};
 use crate::jobs::train::TrainJob;
+use crate::jobs::train_spatial::SpatialTrainJob;
 
 #[derive(Debug, clap::Args)]
 pub struct TrainArgs {
@@ -42,6 +43,18 @@ pub struct TrainArgs {
     /// Train on this snapshot's shards (default: the latest snapshot).
     #[arg(long)]
     pub snapshot: Option<u64>,
+    /// The model family: `paper` (the paper's Siamese network, `[train]`) or `spatial` (the
+    /// fully convolutional pick-map model, `[train.spatial]`; `--model`, `--input-size`,
+    /// `--bin-offsets`, `--init-weights` and `--patience` are the paper family's).
+    #[arg(long, default_value = "paper")]
+    pub family: Family,
+}
+
+/// Which model family `ropeline train` trains.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Family {
+    Paper,
+    Spatial,
 }
 
 #[derive(Debug, clap::Args)]
@@ -76,6 +89,23 @@ impl TrainArgs {
             snapshot: self.snapshot,
             max_minutes: self.max_minutes,
             baseline: !self.no_baseline,
+        })
+    }
+}
+
+impl TrainArgs {
+    /// The spatial family's job (`--family spatial`).
+    pub fn spatial_job(&self, config: &Config) -> Result<SpatialTrainJob> {
+        let section = &config.train.spatial;
+        Ok(SpatialTrainJob {
+            model_dir: self
+                .model_dir
+                .clone()
+                .unwrap_or_else(|| PathBuf::from(&section.model_dir)),
+            train: section.train_config(&self.knobs, self.seed.unwrap_or(config.train.seed))?,
+            shard_dir: self.shard_dir.clone(),
+            snapshot: self.snapshot,
+            max_minutes: self.max_minutes,
         })
     }
 }

@@ -74,7 +74,7 @@ pub fn run(job: &ImitateJob, config: &Config, ctx: &JobContext) -> Result<Imitat
     robot.record_to(RecorderConfig::new(&run_dir, "imitate"), 0)?;
     let info = robot.info()?;
     let segment = robot.segment_config()?;
-    let learned = Learned::load(config, &job.model_dir, &[], std::slice::from_ref(&job.policy))?;
+    let learned = Learned::load(config, &job.model_dir, &[], std::slice::from_ref(&job.policy), None)?;
     let policies = learned.in_world(segment, info.calibration.clone(), &SimConfig::default(), job.decoding);
     let method = policies.method(&job.policy)?;
     let MethodActor::Policy(policy) = method.actor else {

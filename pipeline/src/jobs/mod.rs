@@ -18,6 +18,7 @@ pub mod policies;
 pub mod reproduce;
 pub mod shard;
 pub mod train;
+pub mod train_spatial;
 
 mod runner;
 

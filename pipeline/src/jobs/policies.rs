@@ -15,6 +15,7 @@ use ropeline_schemas::policy::Policy;
 use ropeline_schemas::{CameraCalibration, Split};
 use ropeline_sim::SimConfig;
 use ropeline_store::SnapshotId;
+use ropeline_train::spatial::SpatialPolicy;
 use ropeline_train::{DecodedModel, InverseModel};
 use ropeline_vision::{PickDecoding, SegmentConfig};
 
@@ -24,16 +25,30 @@ use crate::jobs::open_store;
 /// The four methods of the paper's comparison, in report order.
 pub const METHODS: [&str; 4] = ["inverse_model", "no_imitation", "nearest_neighbour", "tps_rpm"];
 
+/// The spatial model family's methods, with imitation and without (the final goal only).
+pub const SPATIAL_METHODS: [&str; 2] = ["spatial_model", "spatial_no_imitation"];
+
 /// The learned policies and the nearest-neighbour index, loaded once for every world evaluated.
 pub struct Learned {
     pub model: InverseModel,
     /// Built only when a requested method needs it (it reads the whole snapshot's thumbnails).
     nearest: Option<NearestNeighbourPolicy>,
     extra: Vec<(String, InverseModel)>,
+    /// Loaded only when a spatial method is asked for.
+    spatial: Option<SpatialPolicy>,
 }
 
 impl Learned {
-    pub fn load(config: &Config, model_dir: &Path, extra: &[(String, PathBuf)], methods: &[String]) -> Result<Self> {
+    /// The models the `methods` need: the paper family's from `model_dir` (always: its card
+    /// names the snapshot), the spatial family's from `spatial_dir` (default
+    /// `[train.spatial] model_dir`) when a spatial method is among them.
+    pub fn load(
+        config: &Config,
+        model_dir: &Path,
+        extra: &[(String, PathBuf)],
+        methods: &[String],
+        spatial_dir: Option<&Path>,
+    ) -> Result<Self> {
         let load = |what: &str, dir: &Path| {
             InverseModel::load(dir).with_context(|| format!("loading {what} in {}", dir.display()))
         };
@@ -53,7 +68,23 @@ impl Learned {
             .iter()
             .map(|(name, dir)| Ok((name.clone(), load(&format!("the model {name}"), dir)?)))
             .collect::<Result<_>>()?;
-        Ok(Self { model, nearest, extra })
+        let spatial = if methods.iter().any(|m| SPATIAL_METHODS.contains(&m.as_str())) {
+            let section = &config.train.spatial;
+            let dir = spatial_dir.map_or_else(|| PathBuf::from(&section.model_dir), Path::to_path_buf);
+            let segment = SegmentConfig::for_presets(section.rope, section.table);
+            Some(
+                SpatialPolicy::load(&dir, segment)
+                    .with_context(|| format!("loading the spatial model in {}", dir.display()))?,
+            )
+        } else {
+            None
+        };
+        Ok(Self {
+            model,
+            nearest,
+            extra,
+            spatial,
+        })
     }
 
     /// What identifies the loaded models (their training lineage and step, and which baselines
@@ -68,10 +99,18 @@ impl Learned {
             .iter()
             .map(|(name, m)| serde_json::json!({ "name": name, "model": card(m) }))
             .collect();
+        let spatial = self.spatial.as_ref().map(|s| {
+            let card = s.card();
+            serde_json::json!({
+                "shards": card.map(|c| c.shards.set_id.clone()),
+                "step": card.map(|c| c.global_step),
+            })
+        });
         serde_json::json!({
             "model": card(&self.model),
             "extra": extra,
             "nearest_neighbour": self.nearest.is_some(),
+            "spatial": spatial,
         })
     }
 
@@ -102,6 +141,7 @@ impl Learned {
                 .iter()
                 .map(|(name, model)| (name.clone(), DecodedModel::new(model, segment, decoding)))
                 .collect(),
+            spatial: self.spatial.as_ref().map(|s| s.with_segment(segment)),
             discretised_oracles: vec![DiscretisedOracle::model(oracle.clone(), decoding, region)],
             oracle,
             discretised: Discretised::ALL.map(|parts| DiscretisedReplay::model(decoding, parts, region)),
@@ -117,6 +157,8 @@ pub struct WorldPolicies<'a> {
     tps: TpsRpmPolicy,
     model: DecodedModel<'a>,
     extra: Vec<(String, DecodedModel<'a>)>,
+    /// The spatial model with this world's pick mask, when it was loaded.
+    spatial: Option<SpatialPolicy>,
     oracle: Oracle,
     /// The discretised replay, whole and its parts apart, in [`Discretised::ALL`] order.
     discretised: [DiscretisedReplay; 4],
@@ -162,13 +204,19 @@ impl WorldPolicies<'_> {
                 None => bail!("the nearest-neighbour index was not loaded (a bug: it is loaded when asked for)"),
             },
             "tps_rpm" => (&self.tps, GoalMode::EachStep),
+            "spatial_model" | "spatial_no_imitation" => match &self.spatial {
+                Some(spatial) if name == "spatial_model" => (spatial, GoalMode::EachStep),
+                Some(spatial) => (spatial, GoalMode::FinalOnly),
+                None => bail!("the spatial model was not loaded (a bug: it is loaded when asked for)"),
+            },
             "oracle" => return Ok(Method::ceiling(&self.oracle)),
             "replay" => return Ok(Method::ceiling(&Replay)),
             other => match self.extra.iter().find(|(n, _)| n == other) {
                 Some((_, model)) => (model, GoalMode::EachStep),
                 None => bail!(
-                    "unknown method {other:?}; use one of {} (or a ceiling: {})",
+                    "unknown method {other:?}; use one of {}, {} (or a ceiling: {})",
                     METHODS.join(", "),
+                    SPATIAL_METHODS.join(", "),
                     CEILINGS.join(", ")
                 ),
             },

@@ -51,6 +51,8 @@ pub struct EvalJob {
     pub decoding: PickDecoding,
     /// Other inverse models compared as methods of their own, with imitation.
     pub extra_models: Vec<(String, PathBuf)>,
+    /// The spatial model of the spatial methods (default `[train.spatial] model_dir`).
+    pub spatial_model_dir: Option<PathBuf>,
     /// Robot nodes (and worker threads) run side by side (default: the machine's cores).
     pub workers: Option<usize>,
     /// Largest start-state displacement between repeats, millimetres.
@@ -103,7 +105,13 @@ pub fn run(job: &EvalJob, config: &Config, ctx: &JobContext) -> Result<Evaluated
         start_perturbation_m: job.perturb_mm / 1000.0,
         ..EvalConfig::default()
     };
-    let learned = Learned::load(config, &job.model_dir, &job.extra_models, &job.methods)?;
+    let learned = Learned::load(
+        config,
+        &job.model_dir,
+        &job.extra_models,
+        &job.methods,
+        job.spatial_model_dir.as_deref(),
+    )?;
     let methods = job.method_names();
     let main = evaluate_world(
         &methods,

@@ -431,6 +431,7 @@ fn evaluate(
             .iter()
             .map(|m| (m.name.clone(), PathBuf::from(&m.dir)))
             .collect(),
+        spatial_model_dir: None,
         workers: Some(job.robots.max(1)),
         perturb_mm: 5.0,
         generalisation_repeats: e.generalisation_repeats,

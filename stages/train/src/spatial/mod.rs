@@ -15,6 +15,7 @@
 //! - [`pairs`]: shard samples as training pairs (masks, shifts, pairs where nothing moved).
 //! - [`train`](mod@train): training from shards, resumable, with validation after every epoch.
 //! - [`weights`]: weights and checkpoints as safetensors.
+//! - [`SpatialPolicy`]: a trained model acting on camera images.
 //!
 //! It does not read shards or the store: the trainer feeds it batches.
 
@@ -26,12 +27,14 @@ mod maps;
 mod net;
 pub mod pairs;
 mod params;
+mod policy;
 pub mod train;
 pub mod weights;
 
 pub use config::SpatialConfig;
 pub use net::{PairInput, SpatialLabel, SpatialLosses, SpatialNet, SpatialPrediction};
 pub use params::{Adam, SpatialParams};
+pub use policy::SpatialPolicy;
 pub use train::{SpatialOutcome, SpatialProgress, SpatialTrainConfig, train_spatial};
 
 /// Why the spatial model could not run.

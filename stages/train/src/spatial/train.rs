@@ -296,7 +296,8 @@ pub fn train_spatial(
         let mut rng = ChaCha8Rng::seed_from_u64(epoch_seed(cfg.seed ^ 0x5417, state.epoch));
         let mut batch: Vec<Pair> = Vec::with_capacity(cfg.batch_size);
         let mut batches_done = 0u64;
-        // Every epoch's pair counts are taken afresh, so that a resumed epoch counts as a whole one.
+        // Every epoch's pair counts are taken afresh; the batches a resumed epoch skips are
+        // prepared again, so a resumed epoch counts as a whole one.
         let mut counts = PairCounts::default();
         let mut samples = reader.peekable();
         loop {
