@@ -90,3 +90,9 @@ pub(crate) fn column(table: &'static str) -> impl Fn(ropeline_schemas::rows::Col
         reason: e.to_string(),
     }
 }
+
+impl From<ropeline_store::frames::FrameColumnError> for ExportError {
+    fn from(e: ropeline_store::frames::FrameColumnError) -> Self {
+        column("frames")(e.source)
+    }
+}

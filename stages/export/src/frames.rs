@@ -10,16 +10,16 @@
 use std::collections::HashMap;
 use std::fs::File;
 use std::io::{BufWriter, Write};
+use std::ops::ControlFlow;
 use std::os::unix::fs::FileExt;
 use std::path::{Path, PathBuf};
 
-use arrow::array::{Array, BinaryArray, StringArray, UInt32Array};
 use rayon::prelude::*;
-use ropeline_schemas::rows::column;
 use ropeline_schemas::{ImageSize, Table};
-use ropeline_store::{ScanOptions, Snapshot};
+use ropeline_store::Snapshot;
+use ropeline_store::frames::scan_frames;
 
-use crate::error::{self, ExportError, Result, io};
+use crate::error::{ExportError, Result, io};
 use crate::plan::Plan;
 use crate::stats::ChannelStats;
 
@@ -114,45 +114,24 @@ pub(crate) fn spill(snap: &Snapshot<'_>, plan: &Plan, path: &Path) -> Result<Ima
     let mut stats = ChannelStats::default();
     let mut size: Option<(ImageSize, String)> = None;
     let mut offset = 0u64;
-    let err = error::column("frames");
-    let opts = ScanOptions {
-        columns: Some(
-            ["frame_id", "width", "height", "encoding", "image"]
-                .iter()
-                .map(|s| s.to_string())
-                .collect(),
-        ),
-        batch_size: 256,
-    };
-    let files: Vec<_> = snap.manifest().files_of(Table::Frames).collect();
-    for entry in files {
-        if wanted.is_empty() {
-            break;
-        }
-        for b in snap.read_file(entry, &opts)? {
-            let ids = column::<StringArray>(&b, "frame_id").map_err(&err)?;
-            let width = column::<UInt32Array>(&b, "width").map_err(&err)?;
-            let height = column::<UInt32Array>(&b, "height").map_err(&err)?;
-            let enc = column::<StringArray>(&b, "encoding").map_err(&err)?;
-            let img = column::<BinaryArray>(&b, "image").map_err(&err)?;
-            let todo: Vec<usize> = (0..b.num_rows())
-                .filter(|&i| wanted.contains_key(ids.value(i)))
-                .collect();
+    let files = snap.manifest().files_of(Table::Frames);
+    if !wanted.is_empty() {
+        scan_frames(snap, files, |entry, b| -> Result<ControlFlow<()>> {
+            let todo: Vec<usize> = (0..b.len()).filter(|&i| wanted.contains_key(b.id(i))).collect();
             for chunk in todo.chunks(PARALLEL_FRAMES) {
                 let ready: Vec<_> = chunk
                     .par_iter()
                     .map(|&i| {
-                        let fsize = ImageSize::new(width.value(i), height.value(i));
-                        let r = if img.is_null(i) {
-                            Err("the image is null".to_owned())
-                        } else {
-                            prepare(enc.value(i), fsize, img.value(i))
+                        let fsize = b.size(i);
+                        let r = match b.image(i) {
+                            None => Err("the image is null".to_owned()),
+                            Some(bytes) => prepare(b.encoding(i), fsize, bytes),
                         };
                         (i, fsize, r)
                     })
                     .collect();
                 for (i, fsize, r) in ready {
-                    let id = ids.value(i);
+                    let id = b.id(i);
                     // A frame id twice in the table: the first copy read is the one exported.
                     let Some((rows, _)) = wanted.remove(id) else { continue };
                     let (png, one) = r.map_err(|reason| ExportError::Frame {
@@ -186,7 +165,12 @@ pub(crate) fn spill(snap: &Snapshot<'_>, plan: &Plan, path: &Path) -> Result<Ima
                     stats.add(&one, rows.len() as u64);
                 }
             }
-        }
+            Ok(if wanted.is_empty() {
+                ControlFlow::Break(())
+            } else {
+                ControlFlow::Continue(())
+            })
+        })?;
     }
     if let Some((frame, (_, transition))) = wanted.iter().min_by_key(|(f, _)| **f) {
         return Err(ExportError::MissingFrame {

@@ -16,10 +16,11 @@
 use std::collections::{BTreeSet, HashMap, HashSet};
 use std::fs::File;
 use std::io::{BufWriter, Write};
+use std::ops::ControlFlow;
 use std::os::unix::fs::FileExt;
 use std::path::{Path, PathBuf};
 
-use arrow::array::{Array, AsArray, RecordBatch};
+use arrow::array::{Array, RecordBatch};
 use arrow::datatypes::{Float32Type, Float64Type, UInt8Type, UInt16Type, UInt32Type};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -30,6 +31,7 @@ use ropeline_schemas::{
     Action, ActionGrid, BinOffsets, DiscreteAction, ImageSize, LengthBin, PickClass, PickRegion, PixelPoint, Source,
     Split, Table, ThetaBin, rows,
 };
+use ropeline_store::frames::scan_frames;
 use ropeline_store::{FileEntry, ScanOptions, Snapshot};
 use ropeline_vision::{RESIZE_METHOD, decode_frame, resize_rgb};
 
@@ -640,77 +642,57 @@ fn spill_frames(
     let mut out = BufWriter::with_capacity(1 << 20, file);
     let mut next_slot = 0u64;
     let mut wanted = frames.len();
-    let opts = ScanOptions {
-        columns: Some(
-            ["frame_id", "width", "height", "encoding", "image"]
-                .iter()
-                .map(|s| s.to_string())
-                .collect(),
-        ),
-        batch_size: 256,
-    };
     // Frames live in their episode's round: read those files first, the others only if needed.
     let all: Vec<&FileEntry> = snap.manifest().files_of(Table::Frames).collect();
     let in_round = |f: &FileEntry| f.partition.get("round").is_some_and(|r| rounds.contains(r));
     let (first, rest): (Vec<&FileEntry>, Vec<&FileEntry>) = all.into_iter().partition(|f| in_round(f));
-    for (pass, files) in [first, rest].into_iter().enumerate() {
-        if pass == 1 && wanted == 0 {
-            break;
-        }
-        for entry in files {
-            if wanted == 0 {
-                break;
-            }
-            for b in snap.read_file(entry, &opts)? {
-                let ids = strings(&b, "frame_id")?;
-                let (w, h) = (prim::<UInt32Type>(&b, "width")?, prim::<UInt32Type>(&b, "height")?);
-                let enc = strings(&b, "encoding")?;
-                let img = b
-                    .column_by_name("image")
-                    .and_then(|c| c.as_binary_opt::<i32>())
-                    .ok_or_else(|| bad("image", "missing or not binary"))?;
-                let mut todo = Vec::new();
-                let mut in_batch = HashSet::new();
-                for i in 0..b.num_rows() {
-                    let id = ids.value(i);
-                    if matches!(frames.get(id), Some(FrameState::Wanted)) && in_batch.insert(id) {
-                        todo.push(i);
-                    }
+    if wanted > 0 {
+        scan_frames(snap, first.into_iter().chain(rest), |_, b| -> Result<ControlFlow<()>> {
+            let mut todo = Vec::new();
+            let mut in_batch = HashSet::new();
+            for i in 0..b.len() {
+                let id = b.id(i);
+                if matches!(frames.get(id), Some(FrameState::Wanted)) && in_batch.insert(id) {
+                    todo.push(i);
                 }
-                let done: Vec<(usize, Result<Vec<u8>>)> = todo
-                    .par_iter()
-                    .map(|&i| {
-                        let (fw, fh) = (w.value(i), h.value(i));
-                        let r = if img.is_null(i) {
-                            Err(ShardError::Decode {
-                                encoding: enc.value(i).into(),
-                                reason: "the image is null".into(),
-                            })
-                        } else {
-                            decode_frame(enc.value(i), ImageSize::new(fw, fh), img.value(i))
-                                .map(|rgb| resize_rgb(&rgb, ImageSize::new(fw, fh), input_size))
-                                .map_err(|e| ShardError::Decode {
-                                    encoding: enc.value(i).into(),
-                                    reason: e.to_string(),
-                                })
-                        };
-                        (i, r)
-                    })
-                    .collect();
-                for (i, r) in done {
-                    let state = match r {
-                        Ok(px) => {
-                            out.write_all(&px).map_err(io(path))?;
-                            next_slot += 1;
-                            FrameState::Spilled(next_slot - 1)
-                        }
-                        Err(e) => FrameState::Failed(e.to_string()),
+            }
+            let done: Vec<(usize, Result<Vec<u8>>)> = todo
+                .par_iter()
+                .map(|&i| {
+                    let size = b.size(i);
+                    let r = match b.image(i) {
+                        None => Err(ShardError::Decode {
+                            encoding: b.encoding(i).into(),
+                            reason: "the image is null".into(),
+                        }),
+                        Some(bytes) => decode_frame(b.encoding(i), size, bytes)
+                            .map(|rgb| resize_rgb(&rgb, size, input_size))
+                            .map_err(|e| ShardError::Decode {
+                                encoding: b.encoding(i).into(),
+                                reason: e.to_string(),
+                            }),
                     };
-                    frames.insert(ids.value(i).to_string(), state);
-                    wanted -= 1;
-                }
+                    (i, r)
+                })
+                .collect();
+            for (i, r) in done {
+                let state = match r {
+                    Ok(px) => {
+                        out.write_all(&px).map_err(io(path))?;
+                        next_slot += 1;
+                        FrameState::Spilled(next_slot - 1)
+                    }
+                    Err(e) => FrameState::Failed(e.to_string()),
+                };
+                frames.insert(b.id(i).to_string(), state);
+                wanted -= 1;
             }
-        }
+            Ok(if wanted == 0 {
+                ControlFlow::Break(())
+            } else {
+                ControlFlow::Continue(())
+            })
+        })?;
     }
     // A temporary file: flushed, not synced.
     out.into_inner().map_err(|e| ShardError::Io {

@@ -36,3 +36,12 @@ pub(crate) fn io(path: impl Into<PathBuf>) -> impl FnOnce(std::io::Error) -> Sha
     let path = path.into();
     move |source| ShardError::Io { path, source }
 }
+
+impl From<ropeline_store::frames::FrameColumnError> for ShardError {
+    fn from(e: ropeline_store::frames::FrameColumnError) -> Self {
+        ShardError::BadColumn {
+            column: e.column,
+            reason: e.source.to_string(),
+        }
+    }
+}

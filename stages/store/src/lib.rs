@@ -17,6 +17,7 @@
 mod check;
 pub mod error;
 pub mod fetch;
+pub mod frames;
 pub mod fsutil;
 pub mod layout;
 pub mod manifest;
