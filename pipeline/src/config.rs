@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use ropeline_train::TrainConfig;
+use ropeline_train::config::PAPER_FREEZE_STREAM_STEPS;
 use ropeline_train::model::ModelConfig;
 use serde::{Deserialize, Serialize};
 
@@ -142,7 +143,10 @@ pub struct TrainSection {
     pub patience: u32,
     pub seed: u64,
     pub checkpoint_every_steps: u64,
-    /// Steps the streams stay frozen when they start from `--init-weights` (the paper: 5000).
+    /// Steps the streams stay frozen when they start from `--init-weights` (default: the paper's
+    /// [`PAPER_FREEZE_STREAM_STEPS`]). A run without them freezes nothing whatever this says
+    /// ([`TrainSection::train_config`] passes 0, which is also `TrainConfig`'s default): frozen
+    /// random streams would not learn.
     pub freeze_stream_steps: u64,
     /// Also regress each action's offsets inside its bins (not in the paper; see
     /// `ropeline_train::model`): decoded picks, directions and lengths then lie where the model
@@ -164,7 +168,7 @@ impl Default for TrainSection {
             patience: t.patience,
             seed: t.seed,
             checkpoint_every_steps: t.checkpoint_every_steps,
-            freeze_stream_steps: 5000,
+            freeze_stream_steps: PAPER_FREEZE_STREAM_STEPS,
             bin_offsets: t.model.bin_offsets,
         }
     }

@@ -25,9 +25,15 @@ pub struct TrainConfig {
     /// Weights (safetensors, our parameter names) to start the streams from, as the paper started
     /// from ImageNet AlexNet; none by default, since none can be fetched here.
     pub init_weights: Option<PathBuf>,
-    /// Keep the streams frozen for this many steps (the paper: 5,000 with pre-trained weights).
+    /// Keep the streams frozen for this many steps (the paper: [`PAPER_FREEZE_STREAM_STEPS`] with
+    /// pre-trained weights). 0 by default because the default starts from random weights, which
+    /// freezing would only keep random; a run given `init_weights` sets it too.
     pub freeze_stream_steps: u64,
 }
+
+/// Steps the paper kept its streams frozen when they started from ImageNet weights: the
+/// `freeze_stream_steps` a run started from `init_weights` takes unless told otherwise.
+pub const PAPER_FREEZE_STREAM_STEPS: u64 = 5000;
 
 impl Default for TrainConfig {
     fn default() -> Self {
