@@ -13,7 +13,9 @@
 //! - no query engine outside `stages/sql`: only `ropeline-sql` depends on `datafusion`, so no
 //!   other crate pays its compile time or its API;
 //! - no side folder laid out by its writer: `_indexes`, `_shards`, `_rounds`, `_goal_buffers`,
-//!   `_evaluations` and `_locks` are named in `stages/store/src/layout.rs` only.
+//!   `_evaluations` and `_locks` are named in `stages/store/src/layout.rs` only;
+//! - no demonstrator uses another: the eval crate's shape demonstrator, knot planner and
+//!   hand-arranged knot share only what sits below them, and `demonstrator::demonstrate` chooses.
 //!
 //! Each failure names the files and lines that break the rule.
 
@@ -389,5 +391,45 @@ fn side_folders_are_laid_out_by_the_store_only() {
         offenders.is_empty(),
         "side folders named outside stages/store/src/layout.rs:\n{}",
         offenders.join("\n")
+    );
+}
+
+/// The three demonstrators of the eval crate (the drawn shapes, the knot planner, the
+/// hand-arranged knot) each read alone: what they share is in `demonstrator::demonstration` and
+/// `demonstrator::perturb`, and only `demonstrator::demonstrate` chooses between them.
+#[test]
+fn the_demonstrators_do_not_use_each_other() {
+    let graph = crate_graphs()
+        .into_iter()
+        .find(|g| g.name == "ropeline-eval")
+        .expect("the eval library crate `ropeline-eval`");
+    let demonstrators: Vec<Vec<String>> = ["shapes", "knot_planner", "hand_knot"]
+        .iter()
+        .map(|d| vec!["demonstrator".to_string(), d.to_string()])
+        .collect();
+    for d in &demonstrators {
+        assert!(
+            graph.modules.contains_key(d),
+            "no module {} in ropeline-eval",
+            d.join("::")
+        );
+    }
+    let mut crossings = Vec::new();
+    for ((from, to), evidence) in &graph.edges {
+        if from != to && demonstrators.contains(from) && demonstrators.contains(to) {
+            crossings.push(format!(
+                "  {} uses {}: {}:{} ({})",
+                from.join("::"),
+                to.join("::"),
+                evidence.file.display(),
+                evidence.line,
+                evidence.path
+            ));
+        }
+    }
+    assert!(
+        crossings.is_empty(),
+        "demonstrators that use another; move what both need into demonstrator::demonstration:\n{}",
+        crossings.join("\n")
     );
 }

@@ -205,7 +205,7 @@ fn load_demo(demo: &str) -> Result<(DemoImages, Option<serde_json::Value>, Strin
         let record = path.join("demo.json");
         let start = if record.is_file() {
             let bytes = std::fs::read(&record).with_context(|| format!("reading {}", record.display()))?;
-            let r: ropeline_eval::demo::DemoRecord = serde_json::from_slice(&bytes)
+            let r: ropeline_eval::folders::DemoRecord = serde_json::from_slice(&bytes)
                 .with_context(|| format!("{} is not a demonstration record", record.display()))?;
             r.states.first().map(serde_json::to_value).transpose()?
         } else {

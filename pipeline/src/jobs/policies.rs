@@ -5,9 +5,9 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
+use ropeline_eval::demonstrator::knot_planner::KnotPlanConfig;
 use ropeline_eval::evaluate::Method;
 use ropeline_eval::imitate::GoalMode;
-use ropeline_eval::knot_plan::KnotPlanConfig;
 use ropeline_eval::{CEILINGS, DemoConfig, Discretised, DiscretisedOracle, DiscretisedReplay, Oracle, Replay};
 use ropeline_index::baselines::{NearestNeighbourPolicy, TpsRpmPolicy};
 use ropeline_index::{Filter, KnnIndex};

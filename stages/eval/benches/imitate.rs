@@ -10,8 +10,8 @@ use std::time::Instant;
 
 use ropeline_benchkit::Results;
 use ropeline_collect::RobotClient;
-use ropeline_eval::demo::{DemoConfig, Shape};
 use ropeline_eval::demonstrate;
+use ropeline_eval::demonstrator::{DemoConfig, Shape};
 use ropeline_eval::imitate::{Actor, ImitateConfig, ReplayPolicy, imitate};
 use ropeline_robot::{LocalNode, NodeConfig};
 use ropeline_sim::RopeWorld;

@@ -18,9 +18,11 @@
 
 use std::time::Instant;
 
-use ropeline_eval::demo::perturb_state;
+use ropeline_eval::demonstrator::knot_planner::{
+    KnotPlanConfig, RobustScore, knot_progress, replay_actions, tie_overhand_knot,
+};
+use ropeline_eval::demonstrator::perturb_state;
 use ropeline_eval::knot::{analyse, has_overhand_knot};
-use ropeline_eval::knot_plan::{KnotPlanConfig, RobustScore, knot_progress, replay_actions, tie_overhand_knot};
 use ropeline_sim::{RopeState, RopeWorld, SimConfig};
 
 /// Largest start displacement, metres (the evaluation's `start_perturbation_m`).

@@ -4,7 +4,7 @@
 //!
 //! - [`Oracle`]: the demonstrator's own planner, closed loop on the true state from each trial's
 //!   start (the shape lookahead of [`plan_shape_step`], the knot planner of
-//!   [`crate::knot_plan`]). The best any policy of these actions is known to do. On the knot it
+//!   [`crate::demonstrator::knot_planner`]). The best any policy of these actions is known to do. On the knot it
 //!   has the planner's budget ([`KnotPlanConfig::max_actions`]) rather than the demonstration's
 //!   step count, and stops once the knot is tied.
 //! - [`Replay`]: the demonstration's own actions, open loop (a model that predicts exactly what the
@@ -32,10 +32,10 @@ use ropeline_sim::RopeWorld;
 use ropeline_vision::RopeMask;
 use ropeline_vision::on_rope::{PickDecoding, decode};
 
-use crate::demo::plan_shape_step_within;
-use crate::demo::{DemoConfig, Demonstration, Shape, plan_shape_step};
+use crate::demonstrator::knot_planner::{KnotPlanConfig, plan_next_action, plan_next_action_within};
+use crate::demonstrator::shapes::{plan_shape_step, plan_shape_step_within};
+use crate::demonstrator::{DemoConfig, Demonstration, Shape};
 use crate::imitate::{Ceiling, StepView};
-use crate::knot_plan::{KnotPlanConfig, plan_next_action, plan_next_action_within};
 
 /// The ceilings' report names, in report order: the three every evaluation measures, then the
 /// discretised replay's parts apart (asked for by name). Any discretised one may also be asked for
@@ -567,7 +567,7 @@ mod tests {
             Action::new(SIZE, PixelPoint::new(180.0, 101.0), 2.00, 0.12).unwrap(),
         ];
         let within = |a: &Action| express(a, None, PickRegion::WHOLE_IMAGE, SIZE, &mask, PickDecoding::OnRope);
-        let tried = crate::demo::expressed(&near, &within);
+        let tried = crate::demonstrator::demonstration::expressed(&near, &within);
         assert_eq!(tried.len(), 2, "{tried:?}");
         for a in &near {
             let t = within(a).unwrap();

@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 
 use ropeline_sim::RopeState;
 
-use crate::demo::{Demonstration, Shape, perturb_state};
+use crate::demonstrator::{Demonstration, Shape, perturb_state};
 use crate::imitate::{Actor, Ceiling, GoalMode, ImitateConfig, ImitateError, ImitationRun, imitate};
 use crate::knot::has_overhand_knot;
 use crate::results::{

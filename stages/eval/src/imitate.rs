@@ -23,7 +23,7 @@ use ropeline_vision::{DEFAULT_POINT_COUNT, SegmentConfig, sample_points, segment
 use ropeline_sim::RopeState;
 use ropeline_vision::RopeMask;
 
-use crate::demo::Demonstration;
+use crate::demonstrator::Demonstration;
 use crate::snap::{Snapped, snap_pick};
 
 #[derive(Debug, thiserror::Error)]

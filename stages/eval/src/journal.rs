@@ -22,7 +22,7 @@ use ropeline_schemas::{Action, ImageSize};
 use ropeline_sim::RopeState;
 use serde::{Deserialize, Serialize};
 
-use crate::demo::Demonstration;
+use crate::demonstrator::Demonstration;
 use crate::evaluate::{RunOutcome, RunSpec};
 use crate::imitate::ImitationRun;
 
@@ -424,7 +424,7 @@ impl<'a> Lines<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::demo::Shape;
+    use crate::demonstrator::Shape;
     use ropeline_schemas::PixelPoint;
     use ropeline_sim::SegmentPose;
 

@@ -14,7 +14,7 @@ use std::path::Path;
 use ropeline_sim::{RopeState, SimConfig};
 use serde::{Deserialize, Serialize};
 
-use crate::demo::{Demonstration, Shape};
+use crate::demonstrator::{Demonstration, Shape};
 use crate::evaluate::{Method, RunOutcome};
 use crate::knot::{KnotVerdict, PullCheck, PullConfig, polyline, pull_check_state, verdict};
 use crate::results::{KnotResult, wilson95};

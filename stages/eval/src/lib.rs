@@ -2,12 +2,14 @@
 //! step by step on a robot by each of the four methods, measured the paper's way (TPS-RPM distance
 //! to the demonstration after each step; knot-tying success) and shown as the paper's figures.
 //!
-//! - [`demo`]: the scripted demonstrator that plays the human in the simulator ("L", "S", "W" from
-//!   a straight rope, a one-step lookahead on the true state that shares no rule with any method),
-//!   demonstration folders, and the seeded start perturbation of repeats; [`knot_plan`]: the
-//!   overhand knot tied with the robot's own actions (the knot task); [`knot_demo`]: an extra
-//!   knot arranged by hand through keyframe states (images and states, no actions). True states
-//!   and actions are for evaluation only; seeds above [`demo::TUNING_SEEDS`] are held out.
+//! - [`demonstrator`]: the scripted demonstrator that plays the human in the simulator ("L", "S",
+//!   "W" from a straight rope, a one-step lookahead on the true state that shares no rule with any
+//!   method, in [`demonstrator::shapes`]; the overhand knot tied with the robot's own actions, the
+//!   knot task, in [`demonstrator::knot_planner`]; an extra knot arranged by hand through keyframe
+//!   states, images and states but no actions, in [`demonstrator::hand_knot`]), and the seeded
+//!   start perturbation of repeats. True states and actions are for evaluation only; seeds above
+//!   [`demonstrator::TUNING_SEEDS`] are held out. [`folders`]: demonstration folders on disk (a
+//!   demonstration's images and `demo.json`; a user's folder of images).
 //! - [`ceilings`]: what a perfect model would score under the same rules: the demonstrator's
 //!   planner closed loop (oracle), the demonstration's actions open loop (replay), and those
 //!   actions through the model's classes and decoding (discretised replay).
@@ -45,14 +47,12 @@
 //! ```
 
 pub mod ceilings;
-pub mod demo;
-pub mod demonstrate;
+pub mod demonstrator;
 pub mod evaluate;
+pub mod folders;
 pub mod imitate;
 pub mod journal;
 pub mod knot;
-pub mod knot_demo;
-pub mod knot_plan;
 pub mod knot_trials;
 pub mod report;
 pub mod results;
@@ -60,11 +60,15 @@ pub mod saved;
 pub mod snap;
 
 pub use ceilings::{CEILINGS, Discretised, DiscretisedOracle, DiscretisedReplay, Oracle, Replay};
-pub use demo::{CandidateGrid, DemoConfig, DemoError, Demonstration, Shape, load_image_folder, save_demo_folder};
-pub use demonstrate::{demonstrate, demonstrate_overhand_knot};
+pub use demonstrator::knot_planner::{
+    KnotAttempt, KnotPlanConfig, KnotPlanError, knot_progress, replay_actions, tie_overhand_knot,
+};
+pub use demonstrator::{
+    CandidateGrid, DemoConfig, DemoError, Demonstration, Shape, demonstrate, demonstrate_overhand_knot,
+};
+pub use folders::{load_image_folder, save_demo_folder};
 pub use imitate::{
     Actor, Ceiling, GoalMode, ImitateConfig, ImitateError, ImitationRun, ReplayPolicy, StepView, imitate,
 };
 pub use knot::{KnotReport, KnotVerdict, analyse, analyse_polyline, has_overhand_knot, verdict};
-pub use knot_plan::{KnotAttempt, KnotPlanConfig, KnotPlanError, knot_progress, replay_actions, tie_overhand_knot};
 pub use snap::{Snapped, snap_pick};

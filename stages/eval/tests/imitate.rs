@@ -3,8 +3,8 @@
 //! and a pick off the rope is snapped onto it.
 
 use ropeline_collect::{ClientError, RobotClient};
-use ropeline_eval::demo::{DemoConfig, Demonstration, Shape};
 use ropeline_eval::demonstrate;
+use ropeline_eval::demonstrator::{DemoConfig, Demonstration, Shape};
 use ropeline_eval::imitate::{Actor, ImitateConfig, ReplayPolicy, image_rope_distance, imitate};
 use ropeline_robot::{LocalNode, NodeConfig};
 use ropeline_schemas::bus::{ActionResult, McapTopic};

@@ -5,11 +5,11 @@
 //! alone: a strand draped over the clamp (seeds 1 and 2) and the free end resting inside the loop
 //! (seed 3). They are the states a single-closure verdict is gamed by.
 
-use ropeline_eval::demo::DemoConfig;
+use ropeline_eval::demonstrator::DemoConfig;
+use ropeline_eval::demonstrator::hand_knot::demonstrate_knot;
 use ropeline_eval::knot::closure::{UP, random_directions};
 use ropeline_eval::knot::verdict::{CLOSURE_SEED, STOCHASTIC_CLOSURES, trefoil_share};
 use ropeline_eval::knot::{Closure, PullConfig, analyse_polyline, polyline, pull_check_state, verdict};
-use ropeline_eval::knot_demo::demonstrate_knot;
 use ropeline_sim::{RopeState, SimConfig};
 
 #[derive(serde::Deserialize)]

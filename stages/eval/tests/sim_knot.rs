@@ -1,8 +1,8 @@
 //! End to end: an overhand knot placed in the real simulator stays an overhand knot, for the
 //! detector, once the rope has settled under gravity on the table.
 
+use ropeline_eval::demonstrator::hand_knot::trefoil_rope;
 use ropeline_eval::knot::analyse;
-use ropeline_eval::knot_demo::trefoil_rope;
 use ropeline_sim::{RopeState, RopeWorld, SegmentPose, SimConfig};
 
 #[test]

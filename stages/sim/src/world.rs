@@ -21,7 +21,8 @@ const QUIET_STEPS: u32 = 3;
 /// A simulated rope on a table, a robot arm acting on it, and a camera looking down at it.
 ///
 /// A clone is an exact copy (physics included): the same actions on the original and the clone
-/// give the same states, so a planner can look ahead on a clone (see `ropeline_eval::knot_plan`).
+/// give the same states, so a planner can look ahead on a clone (see
+/// `ropeline_eval::demonstrator::knot_planner`).
 #[derive(Clone)]
 pub struct RopeWorld {
     config: SimConfig,

@@ -1,6 +1,6 @@
 //! The hand-arranged knot: an EXTRA demonstration, never the knot task. A person ties an overhand
 //! knot by hand and photographs it after each step. The knot task itself is tied with the robot's
-//! own actions ([`crate::knot_plan`]); this one is kept to show what a hand-made knot looks like,
+//! own actions ([`super::knot_planner`]); this one is kept to show what a hand-made knot looks like,
 //! and no sequence of the robot's actions is known to follow it (four steps needing about 0.74 m of
 //! rope travel against the primitive's 15 cm). Each step is a keyframe rope state set with
 //! [`RopeWorld::set_rope_state`] (which lets it settle under gravity, the robot clock standing
@@ -26,7 +26,7 @@ use ropeline_schemas::TablePoint;
 use ropeline_schemas::seeded::SplitMix64;
 use ropeline_sim::{RopeState, RopeWorld, SegmentPose, SimConfig};
 
-use crate::demo::{DemoConfig, DemoError, Demonstration, Shape};
+use super::demonstration::{DemoConfig, DemoError, Demonstration, Shape};
 use crate::knot::has_overhand_knot;
 
 /// Points of the dense trefoil curve before resampling: fine enough that chords are arcs.

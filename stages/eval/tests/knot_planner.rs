@@ -1,9 +1,11 @@
 //! The knot planner ties an overhand knot in the real simulator with the robot's own primitive:
 //! every move of the rope goes through `RopeWorld::execute`, no state is set after the start.
 
-use ropeline_eval::demo::perturb_state;
+use ropeline_eval::demonstrator::knot_planner::{
+    KnotPlanConfig, holds_a_knot, knot_progress, replay_actions, tie_overhand_knot,
+};
+use ropeline_eval::demonstrator::perturb_state;
 use ropeline_eval::knot::{analyse, has_overhand_knot};
-use ropeline_eval::knot_plan::{KnotPlanConfig, holds_a_knot, knot_progress, replay_actions, tie_overhand_knot};
 use ropeline_schemas::action::{MAX_LENGTH_M, MIN_LENGTH_M};
 use ropeline_sim::{RopeWorld, SimConfig};
 

@@ -1,9 +1,9 @@
 //! The hand-tied overhand-knot demonstration and the perturbed start states of repeats, in the
 //! real simulator.
 
-use ropeline_eval::demo::{DemoConfig, Shape, perturb_state};
+use ropeline_eval::demonstrator::hand_knot::demonstrate_knot;
+use ropeline_eval::demonstrator::{DemoConfig, Shape, perturb_state};
 use ropeline_eval::knot::analyse;
-use ropeline_eval::knot_demo::demonstrate_knot;
 use ropeline_sim::{RopeWorld, SimConfig};
 
 #[test]

@@ -39,7 +39,8 @@ use std::f64::consts::{PI, TAU};
 use ropeline_schemas::{Action, ActionError, TablePoint};
 use ropeline_sim::{RopeState, RopeWorld, SimError};
 
-use crate::demo::{expressed, perturb_state};
+use super::demonstration::expressed;
+use super::perturb::perturb_state;
 use crate::knot::{PullConfig, has_overhand_knot, pull_check};
 
 /// Why the planner could not act.
@@ -529,7 +530,7 @@ mod tests {
     use ropeline_sim::SegmentPose;
 
     use super::*;
-    use crate::knot_demo::trefoil_rope;
+    use crate::demonstrator::hand_knot::trefoil_rope;
 
     fn state_of(points: &[[f64; 3]]) -> RopeState {
         RopeState {

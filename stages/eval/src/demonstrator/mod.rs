@@ -1,12 +1,34 @@
-//! The demonstrator's one entry point: the drawn shapes from `demo`, the overhand knot tied with
-//! the robot's own actions by `knot_plan`, and the hand-arranged knot (an extra) from `knot_demo`
-//! (kept apart so that none of those modules needs another).
+//! The scripted demonstrator: it plays the human in the simulator, knowing the true rope state,
+//! and gives each demonstration as images (what a person shows the robot) with the true states
+//! and actions beside them (for evaluation only).
+//!
+//! - [`shapes`]: "L", "S" and "W" from a straight rope, a one-step lookahead over a candidate grid
+//!   that chooses by outcome, so it shares no rule with any method;
+//! - [`knot_planner`]: the knot task, an overhand knot tied with the robot's own actions (also
+//!   the knot ceilings' planner);
+//! - [`hand_knot`]: an extra, an overhand knot arranged by hand through keyframe states (images
+//!   and states, no actions);
+//! - [`demonstration`]: what they all make and are configured with, and [`perturb`]: the seeded
+//!   start a person's reset leaves, which the evaluation's repeats start from too.
+//!
+//! [`demonstrate`] is the one entry point; it lives here, above the three demonstrators, so that
+//! none of them needs another. Seeds above [`TUNING_SEEDS`] are held out. Reading and writing
+//! demonstration folders is [`crate::folders`].
 
 use ropeline_sim::RopeWorld;
 
-use crate::demo::{DemoConfig, DemoError, Demonstration, Shape, demonstrate_shape, perturb_state};
-use crate::knot_demo::demonstrate_knot;
-use crate::knot_plan::{KnotPlanConfig, tie_overhand_knot};
+pub mod demonstration;
+pub mod hand_knot;
+pub mod knot_planner;
+pub mod perturb;
+pub mod shapes;
+
+pub use demonstration::{CandidateGrid, DemoConfig, DemoError, Demonstration, Shape, TUNING_SEEDS};
+pub use perturb::perturb_state;
+
+use hand_knot::demonstrate_knot;
+use knot_planner::{KnotPlanConfig, tie_overhand_knot};
+use shapes::demonstrate_shape;
 
 /// The knot demonstration's start: the straight rope moved by at most this much (seeded), so that
 /// two seeds give two different demonstrations.
@@ -100,4 +122,29 @@ fn photographed(
         actions,
         target: Vec::new(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use ropeline_sim::SimConfig;
+
+    use super::*;
+    use crate::demonstrator::shapes::target_shape;
+
+    fn cfg() -> DemoConfig {
+        DemoConfig::default()
+    }
+
+    #[test]
+    fn the_hand_arranged_knot_has_no_actions() {
+        let demo = demonstrate(Shape::HandArrangedKnot, 1, &cfg()).unwrap();
+        assert_eq!(demo.id, "sim-hand_arranged_knot-1");
+        assert!(demo.actions.is_empty());
+        assert_eq!(demo.states.len(), demo.images.len());
+        assert!(
+            target_shape(Shape::OverhandKnot, 1, &SimConfig::default())
+                .unwrap()
+                .is_empty()
+        );
+    }
 }
