@@ -15,7 +15,9 @@
 //! - no side folder laid out by its writer: `_indexes`, `_shards`, `_rounds`, `_goal_buffers`,
 //!   `_evaluations` and `_locks` are named in `stages/store/src/layout.rs` only;
 //! - no demonstrator uses another: the eval crate's shape demonstrator, knot planner and
-//!   hand-arranged knot share only what sits below them, and `demonstrator::demonstrate` chooses.
+//!   hand-arranged knot share only what sits below them, and `demonstrator::demonstrate` chooses;
+//! - no second copy of the 95 % interval: the normal quantile and the Wilson interval are
+//!   `stages/eval/src/results.rs`' alone.
 //!
 //! Each failure names the files and lines that break the rule.
 
@@ -312,10 +314,15 @@ fn dependencies_point_down() {
 /// Every non-test source file of the workspace's crates (`src/` only), relative to the root, with
 /// its lines outside comments (a line comment ends the line's code).
 fn source_code_lines() -> Vec<(PathBuf, Vec<(usize, String)>)> {
+    code_lines_under(&["src"])
+}
+
+/// [`source_code_lines`] for the files under each of `folders` of every crate.
+fn code_lines_under(folders: &[&str]) -> Vec<(PathBuf, Vec<(usize, String)>)> {
     let root = workspace_root();
     let mut out = Vec::new();
     for m in members() {
-        let mut stack = vec![root.join(&m.dir).join("src")];
+        let mut stack: Vec<PathBuf> = folders.iter().map(|f| root.join(&m.dir).join(f)).collect();
         while let Some(dir) = stack.pop() {
             let Ok(entries) = std::fs::read_dir(&dir) else { continue };
             for entry in entries.flatten() {
@@ -431,5 +438,28 @@ fn the_demonstrators_do_not_use_each_other() {
         crossings.is_empty(),
         "demonstrators that use another; move what both need into demonstrator::demonstration:\n{}",
         crossings.join("\n")
+    );
+}
+
+/// The 95 % intervals are drawn with one normal quantile and one Wilson interval,
+/// `ropeline_eval::results`' `Z95` and `wilson95`, in libraries, examples and benches alike.
+#[test]
+fn the_95_percent_interval_has_one_definition() {
+    let home = Path::new("stages/eval/src/results.rs");
+    let mut copies = Vec::new();
+    for (path, lines) in code_lines_under(&["src", "examples", "benches"]) {
+        if path == home {
+            continue;
+        }
+        for (n, code) in &lines {
+            if code.contains("1.96") || code.contains("1.959") || code.contains("fn wilson") {
+                copies.push(format!("{}:{n}: {}", path.display(), code.trim()));
+            }
+        }
+    }
+    assert!(
+        copies.is_empty(),
+        "a second copy of the 95 % normal quantile or the Wilson interval; use ropeline_eval::results::{{Z95, wilson95}}:\n{}",
+        copies.join("\n")
     );
 }

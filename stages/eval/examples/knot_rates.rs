@@ -23,6 +23,7 @@ use ropeline_eval::demonstrator::knot_planner::{
 };
 use ropeline_eval::demonstrator::perturb_state;
 use ropeline_eval::knot::{analyse, has_overhand_knot};
+use ropeline_eval::results::wilson95;
 use ropeline_sim::{RopeState, RopeWorld, SimConfig};
 
 /// Largest start displacement, metres (the evaluation's `start_perturbation_m`).
@@ -43,16 +44,6 @@ fn world_at(start: &RopeState) -> Result<RopeWorld, Box<dyn std::error::Error>> 
 /// The environment variable `name` parsed, or `default` when unset or unparsable.
 fn env_or<T: std::str::FromStr>(name: &str, default: T) -> T {
     std::env::var(name).ok().and_then(|v| v.parse().ok()).unwrap_or(default)
-}
-
-fn wilson(successes: usize, trials: usize) -> (f64, f64) {
-    if trials == 0 {
-        return (0.0, 1.0);
-    }
-    let (n, p, z) = (trials as f64, successes as f64 / trials as f64, 1.96);
-    let centre = (p + z * z / (2.0 * n)) / (1.0 + z * z / n);
-    let half = z * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt() / (1.0 + z * z / n);
-    (centre - half, centre + half)
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -163,10 +154,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             started.elapsed().as_secs_f64()
         );
     }
-    let (lo, hi) = wilson(replayed, trials);
+    let (lo, hi) = wilson95(replayed, trials);
     println!("replay: {replayed}/{trials} (95% {lo:.2}–{hi:.2})");
     if oracle {
-        let (lo, hi) = wilson(closed, trials);
+        let (lo, hi) = wilson95(closed, trials);
         println!(
             "oracle: {closed}/{trials} (95% {lo:.2}–{hi:.2}), mean {:.1} actions, {:.1} s per trial",
             closed_actions as f64 / trials.max(1) as f64,

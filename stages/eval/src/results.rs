@@ -237,18 +237,21 @@ impl KnotResult {
     }
 }
 
+/// The two-sided 95 % quantile of the standard normal distribution (1.96), which every 95 %
+/// interval of the evaluation and of the reproduce report is drawn with.
+pub const Z95: f64 = 1.959_963_984_540_054;
+
 /// The 95 % Wilson score interval of `successes` out of `trials` (`(0, 1)` for no trials): unlike
 /// the normal approximation it stays inside [0, 1] and is sensible at 0 or all successes.
 pub fn wilson95(successes: usize, trials: usize) -> (f64, f64) {
     if trials == 0 {
         return (0.0, 1.0);
     }
-    const Z: f64 = 1.959_963_984_540_054;
     let n = trials as f64;
     let p = successes.min(trials) as f64 / n;
-    let z2 = Z * Z;
+    let z2 = Z95 * Z95;
     let centre = (p + z2 / (2.0 * n)) / (1.0 + z2 / n);
-    let half = Z / (1.0 + z2 / n) * (p * (1.0 - p) / n + z2 / (4.0 * n * n)).sqrt();
+    let half = Z95 / (1.0 + z2 / n) * (p * (1.0 - p) / n + z2 / (4.0 * n * n)).sqrt();
     ((centre - half).max(0.0), (centre + half).min(1.0))
 }
 
