@@ -1,7 +1,8 @@
 //! The evaluation report as a person sees it: the `report.html` of a small `ropeline eval`, opened
 //! in headless Chromium at a desktop's 1280 px and a phone's 390 px. Every figure loads (natural
 //! width above 0), the page logs and raises no error, every link inside it resolves, nothing is
-//! wider than the window, and a screenshot of each width is saved. The browser is Debian's
+//! wider than the window, and a screenshot of each width is saved; the committed reproduce report
+//! (`docs/reproduce/report.html`) holds at both widths too. The browser is Debian's
 //! `chromium`, which `tests/browser/setup.sh` installs where it is missing; where it cannot, the
 //! tests say why and skip.
 
@@ -240,6 +241,28 @@ fn the_evaluation_report_reads_well_at_desktop_and_phone_widths() {
         eprintln!(
             "report.html at {width} px: {figures} figures load, no errors; screenshot {}",
             shot.display()
+        );
+    }
+}
+
+/// The committed report of the full reproduce run (`docs/reproduce/`), whose tables and learning
+/// curve are wider than a phone: they scroll or shrink inside the page rather than widen it.
+#[test]
+fn the_committed_reproduce_report_reads_well_at_desktop_and_phone_widths() {
+    let Some(browser) = browser_or_skip("the_committed_reproduce_report_reads_well_at_desktop_and_phone_widths") else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let docs = Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/reproduce");
+    for file in ["report.html", "learning_curve.png"] {
+        std::fs::copy(docs.join(file), dir.path().join(file)).unwrap();
+    }
+    for width in WIDTHS {
+        let found = problems(&browser, dir.path(), "report.html", width);
+        assert!(
+            found.is_empty(),
+            "docs/reproduce/report.html at {width} px:\n{}",
+            found.join("\n")
         );
     }
 }

@@ -88,7 +88,8 @@ pub(super) fn html(report: &ReproduceReport) -> String {
     let mut h = String::from(
         "<!doctype html><meta charset=utf-8><title>ropeline reproduce</title>\
          <style>body{font-family:sans-serif;max-width:70em;margin:2em auto}td,th{border:1px solid #ccc;padding:.3em .6em}\
-         table{border-collapse:collapse;margin:1em 0}</style>",
+         table{border-collapse:collapse;margin:1em 0;display:block;max-width:100%;overflow-x:auto}\
+         img{max-width:100%;height:auto}</style>",
     );
     let _ = write!(
         h,
