@@ -15,7 +15,7 @@
 //! (seed, epoch, position), so a resumed run sees the batches an uninterrupted one would have.
 
 use std::f64::consts::TAU;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Instant;
 
 use rand::SeedableRng;
@@ -512,9 +512,4 @@ impl ErrorSums {
             length_mean_mm: self.length_mm / n as f64,
         }
     }
-}
-
-/// The folder a model directory's spatial weights are in, if it holds any.
-pub fn weights_path(model_dir: &Path) -> PathBuf {
-    model_dir.join(WEIGHTS_FILE)
 }
