@@ -14,7 +14,8 @@ use crate::progress;
 /// What to ingest.
 #[derive(Debug, Clone, PartialEq)]
 pub struct IngestJob {
-    /// Log files, folders searched recursively for `*.mcap`, or object-store URLs.
+    /// Log files, folders searched recursively for `*.mcap` and rosbag2 bag folders, or
+    /// object-store URLs.
     pub inputs: Vec<String>,
     /// Re-ingest sources already in the store, replacing their rows.
     pub force: bool,
@@ -142,20 +143,27 @@ fn write_report(job: &IngestJob, report: &RunReport) -> Result<()> {
 }
 
 /// The logs under `inputs` whose content hash falls in `part`, and how many logs there are. A
-/// log that cannot be read to hash it goes to part 0, whose ingest reports it as failed (once).
+/// rosbag2 bag folder goes whole to the part of its first split file. A log that cannot be read
+/// to hash it, or a bag folder that cannot be read, goes to part 0, whose ingest reports it (once).
 fn files_of_part(inputs: &[PathBuf], part: Partition) -> Result<(Vec<PathBuf>, usize)> {
-    let files = ropeline_ingest::discover::discover(inputs)?;
+    use ropeline_ingest::discover::{Input, discover, hash_file};
+    let found = discover(inputs)?;
     let mut mine = Vec::new();
-    for f in &files {
-        let in_part = match ropeline_ingest::discover::hash_file(f) {
-            Ok(hash) => part.contains(&hash),
-            Err(_) => part.index() == 0,
+    for input in &found {
+        let first = match input {
+            Input::File(f) => Some(f),
+            Input::Bag(b) => b.files.first(),
+            Input::BadBag { .. } => None,
+        };
+        let in_part = match first.map(|f| hash_file(f)) {
+            Some(Ok(hash)) => part.contains(&hash),
+            _ => part.index() == 0,
         };
         if in_part {
-            mine.push(f.clone());
+            mine.push(input.path().to_path_buf());
         }
     }
-    Ok((mine, files.len()))
+    Ok((mine, found.len()))
 }
 
 fn local_inputs(inputs: &[String], spool: &Path) -> Result<Vec<PathBuf>> {
@@ -178,7 +186,12 @@ fn local_inputs(inputs: &[String], spool: &Path) -> Result<Vec<PathBuf>> {
 fn print_problems(report: &RunReport) {
     for f in &report.files {
         for d in &f.damage {
-            eprintln!("{}: offset {}: {:?}: {}", f.path, d.offset, d.kind, d.message);
+            // A bag folder's problems name the split file their offset is in.
+            let at = d
+                .file
+                .as_ref()
+                .map_or_else(|| f.path.clone(), |file| format!("{}/{file}", f.path));
+            eprintln!("{at}: offset {}: {:?}: {}", d.offset, d.kind, d.message);
         }
         let listed = f.damage.len() as u64;
         if f.damage_total() > listed {

@@ -165,7 +165,7 @@ impl<'c> Cutter<'c> {
     }
 
     fn damage(&mut self, offset: u64, kind: DamageKind, message: String) {
-        self.report.add_damage(Damage { offset, kind, message });
+        self.report.add_damage(Damage::new(offset, kind, message));
     }
 
     pub fn on_event(&mut self, event: LogEvent) {

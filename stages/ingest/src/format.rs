@@ -120,6 +120,32 @@ impl<'c> FileCutter<'c> {
         }
     }
 
+    /// The cutter of a bag folder's split files, read one after the other as one recording
+    /// ([`ros2::bagdir`]): `hash` is the bag's identity and `folder_name` its folder's name.
+    pub fn for_bag(
+        config: &'c crate::IngestConfig,
+        hash: String,
+        folder_name: String,
+        report: FileReport,
+        parts: Vec<ros2::Part>,
+    ) -> Self {
+        FileCutter::Ros2(Box::new(Ros2Cutter::new_split(
+            config,
+            hash,
+            folder_name,
+            report,
+            parts,
+            true,
+        )))
+    }
+
+    /// Reading moves on to the recording's file `part` (0 first).
+    pub fn begin_part(&mut self, part: usize) {
+        if let FileCutter::Ros2(c) = self {
+            c.begin_part(part);
+        }
+    }
+
     pub fn on_event(&mut self, event: LogEvent) {
         match self {
             FileCutter::Ropeline(c) => c.on_event(event),
@@ -127,12 +153,12 @@ impl<'c> FileCutter<'c> {
         }
     }
 
-    /// The chunks to decompress: all of a ropeline log; of a recording, those holding a frame it
-    /// keeps (see [`ros2::plan`]).
-    pub fn chunks_to_read(&self, path: &Path, limits: ReadLimits) -> ChunkSelection {
+    /// The chunks to decompress of each of the files read in turn: all of a ropeline log; of a
+    /// recording, those holding a frame it keeps (see [`ros2::plan`]).
+    pub fn chunks_to_read(&self, paths: &[&Path], limits: ReadLimits) -> Vec<ChunkSelection> {
         match self {
-            FileCutter::Ropeline(_) => ChunkSelection::All,
-            FileCutter::Ros2(c) => ros2::plan::chunks_to_read(path, limits, c.config()),
+            FileCutter::Ropeline(_) => vec![ChunkSelection::All; paths.len()],
+            FileCutter::Ros2(c) => ros2::plan::chunks_to_read_all(paths, limits, c.config()),
         }
     }
 

@@ -18,7 +18,9 @@
 //!
 //! It also reads rosbag2 recordings of a ROS 2 robot (MCAP profile `ros2`, see [`ros2`]), mapped
 //! onto the same tables through `[ingest.ros2]`. A file that is neither a ropeline log nor a
-//! recording that configuration maps is reported `unrecognised` and not marked ingested.
+//! recording that configuration maps is reported `unrecognised` and not marked ingested. A rosbag2
+//! bag folder (`metadata.yaml` and its split files) is one input, its files read in turn as one
+//! recording ([`ros2::bagdir`]).
 //!
 //! What it does not do: it does not talk to robots or Zenoh, does not re-encode images (a rosbag2
 //! frame is decoded into the store's `rgb8` layout), does not train or index, and does not delete

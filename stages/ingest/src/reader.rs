@@ -275,7 +275,7 @@ fn read_records(
 }
 
 fn damage(visit: &mut dyn FnMut(LogEvent), offset: u64, kind: DamageKind, message: String) {
-    visit(LogEvent::Damage(Damage { offset, kind, message }));
+    visit(LogEvent::Damage(Damage::new(offset, kind, message)));
 }
 
 /// The file, read through the I/O failpoint.

@@ -1,4 +1,4 @@
-//! What a run did, per file: the machine-readable report (`--report`) and its human summary.
+//! What a run did, per file or bag folder: the machine-readable report (`--report`) and its human summary.
 
 use std::collections::BTreeMap;
 
@@ -41,6 +41,42 @@ pub struct Damage {
     pub offset: u64,
     pub kind: DamageKind,
     pub message: String,
+    /// Of a bag folder's report: the split file the offset is in.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub file: Option<String>,
+}
+
+impl Damage {
+    pub fn new(offset: u64, kind: DamageKind, message: String) -> Self {
+        Self {
+            offset,
+            kind,
+            message,
+            file: None,
+        }
+    }
+}
+
+/// One split file of a bag folder.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SplitFile {
+    /// Its name in the folder.
+    pub name: String,
+    /// BLAKE3 of the file, 64 hex digits.
+    pub hash: String,
+    pub bytes: u64,
+}
+
+/// A transition of a bag folder whose action started in an earlier split file than the one that
+/// holds its done message: the row's `source_file_hash` and `result_log_offset` are the done
+/// message's, and its `request_log_offset` is an offset in this file.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SplitRequest {
+    pub transition_id: String,
+    /// The split file holding the start message, by name and hash.
+    pub file: String,
+    pub file_hash: String,
+    pub offset: u64,
 }
 
 /// What happened to one input file.
@@ -55,7 +91,9 @@ pub enum FileStatus {
     Damaged,
     /// An I/O error stopped reading it: at the start (`note`), or part-way (`io_error_offset`),
     /// in which case the rows read before it are committed, the store marks the source partial,
-    /// and the next run reads the whole file again and replaces them.
+    /// and the next run reads the whole file again and replaces them. A bag folder whose
+    /// `metadata.yaml` cannot be read, or names a split file that is not there, is failed too
+    /// (`note` says what to do), and nothing of it is read.
     Failed,
     /// Reading or decoding it failed the same way (`failure`) on two runs, so it is not read again
     /// (`--force` retries it). Rows read before the failure stay committed as partial rows.
@@ -65,6 +103,10 @@ pub enum FileStatus {
     /// `[ingest.ros2]` does not map (`note` says what to set). Nothing is taken and the file is
     /// not marked ingested, so a run with the right settings reads it.
     Unrecognised,
+    /// A rosbag2 bag folder that disagrees with what the store holds of it: it was ingested before
+    /// and one of its split files has changed since, or one of its files was ingested by itself.
+    /// Nothing is taken; `note` names the files, and `--force` replaces those rows with the folder's.
+    Conflicting,
 }
 
 /// Rows and events counted for one file.
@@ -121,6 +163,12 @@ pub struct FileReport {
     /// Messages on topics ingest does not read, by topic (kept in the raw log, not an error).
     #[serde(skip_serializing_if = "BTreeMap::is_empty")]
     pub foreign_topics: BTreeMap<String, u64>,
+    /// Of a bag folder: its split files, in the order they were read.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub files: Vec<SplitFile>,
+    /// Of a bag folder: the transitions whose start message is in an earlier split file.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub split_requests: Vec<SplitRequest>,
     /// Problems by kind.
     #[serde(skip_serializing_if = "BTreeMap::is_empty")]
     pub damage_counts: BTreeMap<DamageKind, u64>,
@@ -144,6 +192,8 @@ impl FileReport {
             failure: None,
             counts: FileCounts::default(),
             foreign_topics: BTreeMap::new(),
+            files: Vec::new(),
+            split_requests: Vec::new(),
             damage_counts: BTreeMap::new(),
             damage: Vec::new(),
         }
@@ -184,6 +234,9 @@ pub struct Totals {
     /// Files nothing could be taken from with this configuration (see [`FileStatus::Unrecognised`]).
     #[serde(default, skip_serializing_if = "is_zero")]
     pub unrecognised: u64,
+    /// Bag folders at odds with the store (see [`FileStatus::Conflicting`]).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub conflicting: u64,
     pub bytes: u64,
     pub episodes: u64,
     pub transitions: u64,
@@ -208,6 +261,7 @@ impl RunReport {
                 FileStatus::Failed => t.failed += 1,
                 FileStatus::Quarantined => t.quarantined += 1,
                 FileStatus::Unrecognised => t.unrecognised += 1,
+                FileStatus::Conflicting => t.conflicting += 1,
             }
             t.bytes += f.bytes;
             t.episodes += f.counts.episodes;
@@ -224,7 +278,8 @@ impl RunReport {
     /// keeps the run from being clean until it is fixed, removed or retried with `--force`; an
     /// unrecognised one until the configuration maps it).
     pub fn any_damage(&self) -> bool {
-        self.totals.damaged + self.totals.failed + self.totals.quarantined + self.totals.unrecognised > 0
+        let t = &self.totals;
+        t.damaged + t.failed + t.quarantined + t.unrecognised + t.conflicting > 0
     }
 
     /// One line for people.
@@ -238,6 +293,10 @@ impl RunReport {
             0 => String::new(),
             n => format!(", {n} unrecognised"),
         };
+        let conflicting = match t.conflicting {
+            0 => String::new(),
+            n => format!(", {n} conflicting"),
+        };
         let lost = match t.lost_at_rotation {
             0 => String::new(),
             n => format!(", {n} lost at rotation (logs of an older collector, see docs/ingest.md)"),
@@ -247,7 +306,7 @@ impl RunReport {
             None => "store unchanged".into(),
         };
         format!(
-            "ingest: {} files ({} ingested, {} skipped, {} damaged, {} failed{quarantined}{unrecognised}), {:.1} MB, {} episodes, {} transitions ({} slipped), {} frames, {} problems{lost}; {snap}",
+            "ingest: {} files ({} ingested, {} skipped, {} damaged, {} failed{quarantined}{unrecognised}{conflicting}), {:.1} MB, {} episodes, {} transitions ({} slipped), {} frames, {} problems{lost}; {snap}",
             self.files.len(),
             t.ingested,
             t.skipped,

@@ -14,11 +14,11 @@ use ropeline_store::{Snapshot, Store, Transaction};
 
 use crate::config::IngestConfig;
 use crate::cut::Rows;
-use crate::discover::{discover, hash_file};
+use crate::discover::{Input, discover, hash_file};
 use crate::error::IngestError;
 use crate::format::FileCutter;
 use crate::reader::{ChunkSelection, LogEvent, ReadError, ReadLimits, read_log_selected};
-use crate::report::{FileReport, FileStatus, RunReport};
+use crate::report::{FileReport, FileStatus, RunReport, SplitFile};
 
 /// Annotation key prefix: `ingested/<source hash>` → JSON summary of that source's ingest.
 pub const INGESTED_PREFIX: &str = "ingested/";
@@ -48,11 +48,121 @@ pub struct IngestOptions {
 
 struct Job {
     index: usize,
+    /// The file, or the bag folder.
     path: PathBuf,
+    /// The file's hash, or the bag's identity ([`bag_identity`]).
     hash: String,
     bytes: u64,
+    /// The files read in turn: the file itself, or the bag's split files in order.
+    parts: Vec<PartFile>,
+    bag: bool,
+    /// Other sources whose rows this job replaces (`--force` over a conflicting bag folder).
+    replaces: Vec<String>,
     /// How the previous run's read of this source failed, if it did.
     previous_failure: Option<String>,
+}
+
+struct PartFile {
+    path: PathBuf,
+    name: String,
+    hash: String,
+    bytes: u64,
+}
+
+/// The identity of a bag folder: BLAKE3 over its split files' names and hashes in order. It names
+/// the bag's `ingested/` annotation, tags its staged files and starts its episode and frame ids.
+pub fn bag_identity(files: &[SplitFile]) -> String {
+    let mut h = blake3::Hasher::new();
+    h.update(b"rosbag2 bag folder\n");
+    for f in files {
+        h.update(f.name.as_bytes());
+        h.update(b"\t");
+        h.update(f.hash.as_bytes());
+        h.update(b"\n");
+    }
+    h.finalize().to_hex().to_string()
+}
+
+/// The sources an `ingested/` annotation records: a file, or a bag folder with its split files.
+struct Known {
+    hash: String,
+    file_name: String,
+    files: Vec<SplitFile>,
+}
+
+fn known_sources(ingested: &BTreeMap<String, String>) -> Vec<Known> {
+    ingested
+        .iter()
+        .map(|(hash, v)| {
+            let v: serde_json::Value = serde_json::from_str(v).unwrap_or_default();
+            let file_name = v.get("file_name").and_then(|n| n.as_str()).unwrap_or("").to_string();
+            let files = v
+                .get("files")
+                .and_then(|f| serde_json::from_value::<Vec<SplitFile>>(f.clone()).ok())
+                .unwrap_or_default();
+            Known {
+                hash: hash.clone(),
+                file_name,
+                files,
+            }
+        })
+        .collect()
+}
+
+/// Where the store already holds rows of a bag folder's files under another source: the sources
+/// to replace (with `--force`) and what differs, for the note.
+fn conflicts(folder: &str, id: &str, files: &[SplitFile], known: &[Known]) -> (Vec<String>, Vec<String>) {
+    let mut replace = Vec::new();
+    let mut why = Vec::new();
+    for k in known.iter().filter(|k| k.hash != id) {
+        if k.files.is_empty() {
+            if let Some(f) = files.iter().find(|f| f.hash == k.hash) {
+                replace.push(k.hash.clone());
+                why.push(format!("{} was ingested by itself (as {})", f.name, k.file_name));
+            }
+            continue;
+        }
+        let names = |fs: &[SplitFile]| fs.iter().map(|f| f.name.clone()).collect::<Vec<_>>();
+        let overlaps = k.files.iter().any(|o| files.iter().any(|f| f.hash == o.hash));
+        if !overlaps && !(k.file_name == folder && names(&k.files) == names(files)) {
+            continue;
+        }
+        replace.push(k.hash.clone());
+        let mut diffs = Vec::new();
+        for old in &k.files {
+            match files.iter().find(|f| f.name == old.name) {
+                Some(f) if f.hash != old.hash => diffs.push(format!(
+                    "{} changed (BLAKE3 {} when ingested, {} now)",
+                    old.name,
+                    short(&old.hash),
+                    short(&f.hash)
+                )),
+                Some(_) => {}
+                None => diffs.push(format!("{} is no longer in it", old.name)),
+            }
+        }
+        for f in files.iter().filter(|f| !k.files.iter().any(|o| o.name == f.name)) {
+            diffs.push(format!("{} is new", f.name));
+        }
+        why.push(format!(
+            "it was ingested before as {} (bag {}) and since then {}",
+            k.file_name,
+            short(&k.hash),
+            diffs.join(", ")
+        ));
+    }
+    (replace, why)
+}
+
+fn short(hash: &str) -> &str {
+    hash.get(..16).unwrap_or(hash)
+}
+
+/// The bag folder, if any, that holds a file of this hash among its split files.
+fn bag_holding<'k>(hash: &str, known: &'k [Known]) -> Option<(&'k Known, &'k SplitFile)> {
+    known
+        .iter()
+        .find_map(|k| k.files.iter().find(|f| f.hash == hash).map(|f| (k, f)))
 }
 
 enum Msg {
@@ -68,68 +178,148 @@ enum Msg {
     },
 }
 
-/// Ingests every MCAP file under `inputs` into `store`.
+/// Ingests every MCAP file and rosbag2 bag folder under `inputs` into `store`.
 pub fn ingest(
     store: &Store,
     inputs: &[PathBuf],
     opts: &IngestOptions,
     progress: &Progress,
 ) -> Result<RunReport, IngestError> {
-    let files = discover(inputs)?;
+    let inputs = discover(inputs)?;
     let pool = pool(&opts.config)?;
-    let hashed: Vec<(PathBuf, std::io::Result<(String, u64)>)> =
-        pool.install(|| files.par_iter().map(|p| (p.clone(), hash_and_size(p))).collect());
+    let files: Vec<&Path> = inputs
+        .iter()
+        .flat_map(|i| match i {
+            Input::File(p) => vec![p.as_path()],
+            Input::Bag(b) => b.files.iter().map(PathBuf::as_path).collect(),
+            Input::BadBag { .. } => Vec::new(),
+        })
+        .collect();
+    let hashed: HashMap<&Path, std::io::Result<(String, u64)>> =
+        pool.install(|| files.par_iter().map(|p| (*p, hash_and_size(p))).collect());
     let mut report = RunReport {
         store: store.root().to_string(),
         ..Default::default()
     };
     let ingested = ingested_sources(store)?;
+    let known = known_sources(&ingested);
     let failed = failed_sources(store)?;
     let mut reports: Vec<Option<FileReport>> = Vec::new();
     let mut jobs = Vec::new();
     let mut seen: HashMap<String, String> = HashMap::new();
-    for (path, hashed) in hashed {
-        let name = path.display().to_string();
+    for input in &inputs {
+        let name = input.path().display().to_string();
         let index = reports.len();
-        match hashed {
-            Err(e) => {
+        let (hash, bytes, parts, bag) = match input {
+            Input::BadBag { problem, .. } => {
                 let mut r = FileReport::new(name, String::new(), 0, FileStatus::Failed);
-                r.note = Some(format!("cannot read the file: {e}"));
+                r.note = Some(format!("bag folder not ingested: {problem}"));
                 reports.push(Some(r));
+                continue;
             }
-            Ok((hash, bytes)) => {
-                if let Some(first) = seen.get(&hash) {
-                    let mut r = FileReport::new(name, hash, bytes, FileStatus::Skipped);
-                    r.note = Some(format!("same content as {first}, ingested once"));
+            Input::File(path) => match &hashed[path.as_path()] {
+                Err(e) => {
+                    let mut r = FileReport::new(name, String::new(), 0, FileStatus::Failed);
+                    r.note = Some(format!("cannot read the file: {e}"));
                     reports.push(Some(r));
-                } else if ingested.contains_key(&hash) && !opts.force {
-                    seen.insert(hash.clone(), name.clone());
-                    let mut r = FileReport::new(name, hash, bytes, FileStatus::Skipped);
-                    r.note = Some("already in the store (same content hash); use --force to re-ingest".into());
-                    reports.push(Some(r));
-                } else if let Some(Failure {
-                    quarantined: true,
-                    failure,
-                    ..
-                }) = failed.get(&hash).filter(|_| !opts.force)
-                {
-                    seen.insert(hash.clone(), name.clone());
-                    reports.push(Some(quarantined_report(name, hash, bytes, failure)));
-                } else {
-                    seen.insert(hash.clone(), name.clone());
-                    progress.total_bytes.fetch_add(bytes, Ordering::Relaxed);
-                    let previous_failure = failed.get(&hash).map(|f| f.failure.clone());
-                    jobs.push(Job {
-                        index,
-                        path,
-                        hash,
-                        bytes,
-                        previous_failure,
-                    });
-                    reports.push(None);
+                    continue;
                 }
+                Ok((hash, bytes)) => {
+                    let part = part_file(path, hash, *bytes);
+                    (hash.clone(), *bytes, vec![part], None)
+                }
+            },
+            Input::Bag(b) => {
+                let mut parts = Vec::with_capacity(b.files.len());
+                let mut unreadable = None;
+                for path in &b.files {
+                    match &hashed[path.as_path()] {
+                        Ok((hash, bytes)) => parts.push(part_file(path, hash, *bytes)),
+                        Err(e) => {
+                            unreadable
+                                .get_or_insert_with(|| format!("cannot read its split file {}: {e}", path.display()));
+                        }
+                    }
+                }
+                if let Some(note) = unreadable {
+                    let mut r = FileReport::new(name, String::new(), 0, FileStatus::Failed);
+                    r.note = Some(format!(
+                        "bag folder not ingested: {note}; nothing of the bag is ingested, since its episodes run across the split files"
+                    ));
+                    reports.push(Some(r));
+                    continue;
+                }
+                let split = split_files(&parts);
+                let id = bag_identity(&split);
+                let bytes = parts.iter().map(|p| p.bytes).sum();
+                (id, bytes, parts, Some((b.name(), split)))
             }
+        };
+        let skip = |note: String| {
+            let mut r = FileReport::new(name.clone(), hash.clone(), bytes, FileStatus::Skipped);
+            r.note = Some(note);
+            Some(r)
+        };
+        if let Some(first) = seen.get(&hash) {
+            reports.push(skip(format!("same content as {first}, ingested once")));
+            continue;
         }
+        seen.insert(hash.clone(), name.clone());
+        if ingested.contains_key(&hash) && !opts.force {
+            reports.push(skip(
+                "already in the store (same content hash); use --force to re-ingest".into(),
+            ));
+            continue;
+        }
+        if bag.is_none()
+            && !opts.force
+            && let Some((k, f)) = bag_holding(&hash, &known)
+        {
+            reports.push(skip(format!(
+                "already in the store as split file {} of bag folder {} (bag {}); use --force to re-ingest it by itself",
+                f.name,
+                k.file_name,
+                short(&k.hash)
+            )));
+            continue;
+        }
+        if let Some(Failure {
+            quarantined: true,
+            failure,
+            ..
+        }) = failed.get(&hash).filter(|_| !opts.force)
+        {
+            reports.push(Some(quarantined_report(name, hash, bytes, failure)));
+            continue;
+        }
+        let mut replaces = Vec::new();
+        if let Some((folder, split)) = &bag {
+            let (replace, why) = conflicts(folder, &hash, split, &known);
+            if !why.is_empty() && !opts.force {
+                let mut r = FileReport::new(name, hash, bytes, FileStatus::Conflicting);
+                r.files = split.clone();
+                r.note = Some(format!(
+                    "bag folder {folder} is at odds with the store: {}; nothing of it is taken. If the folder as it is now is right, run ingest again with --force: its rows then replace those",
+                    why.join("; ")
+                ));
+                reports.push(Some(r));
+                continue;
+            }
+            replaces = replace;
+        }
+        progress.total_bytes.fetch_add(bytes, Ordering::Relaxed);
+        let previous_failure = failed.get(&hash).map(|f| f.failure.clone());
+        jobs.push(Job {
+            index,
+            path: input.path().to_path_buf(),
+            hash,
+            bytes,
+            parts,
+            bag: bag.is_some(),
+            replaces,
+            previous_failure,
+        });
+        reports.push(None);
     }
     for group in jobs.chunks(opts.config.files_per_commit.max(1)) {
         let (done, snapshot) = ingest_group(store, group, opts, &pool, progress)?;
@@ -141,6 +331,30 @@ pub fn ingest(
     report.files = reports.into_iter().flatten().collect();
     report.finish_totals();
     Ok(report)
+}
+
+/// The split files of a bag as its report and annotation list them.
+fn split_files(parts: &[PartFile]) -> Vec<SplitFile> {
+    parts
+        .iter()
+        .map(|p| SplitFile {
+            name: p.name.clone(),
+            hash: p.hash.clone(),
+            bytes: p.bytes,
+        })
+        .collect()
+}
+
+fn part_file(path: &Path, hash: &str, bytes: u64) -> PartFile {
+    PartFile {
+        path: path.to_path_buf(),
+        name: path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default(),
+        hash: hash.to_string(),
+        bytes,
+    }
 }
 
 fn pool(config: &IngestConfig) -> Result<rayon::ThreadPool, IngestError> {
@@ -164,7 +378,7 @@ pub fn ingested_sources(store: &Store) -> Result<BTreeMap<String, String>, Inges
         .manifest()
         .annotations
         .iter()
-        .filter(|(_, v)| !is_partial(v))
+        .filter(|(_, v)| !is_partial(v) && !is_replaced(v))
         .filter_map(|(k, v)| k.strip_prefix(INGESTED_PREFIX).map(|h| (h.to_string(), v.clone())))
         .collect())
 }
@@ -235,6 +449,14 @@ fn quarantined_report(name: String, hash: String, bytes: u64, failure: &str) -> 
     r
 }
 
+/// Whether an `ingested/` annotation marks a source whose rows a bag folder's replaced
+/// (`--force` over a conflicting folder).
+fn is_replaced(annotation: &str) -> bool {
+    serde_json::from_str::<serde_json::Value>(annotation)
+        .ok()
+        .is_some_and(|v| v.get("replaced_by").is_some())
+}
+
 /// Whether an `ingested/` annotation marks a source whose read failed part-way.
 fn is_partial(annotation: &str) -> bool {
     serde_json::from_str::<serde_json::Value>(annotation)
@@ -298,6 +520,12 @@ fn ingest_group(
     for (_, r) in done.iter().filter(|(_, r)| r.status != FileStatus::Unrecognised) {
         tx.annotate(&format!("{INGESTED_PREFIX}{}", r.hash), &annotation(r));
     }
+    for job in group {
+        for old in &job.replaces {
+            let value = serde_json::json!({ "replaced_by": job.hash, "file_name": file_name(&job.path) });
+            tx.annotate(&format!("{INGESTED_PREFIX}{old}"), &value.to_string());
+        }
+    }
     if tx.is_empty() {
         return Ok((done, None));
     }
@@ -308,7 +536,11 @@ fn ingest_group(
 /// Removes live rows of these sources: the rows of a forced re-ingest, or the partial rows left by
 /// a run whose read of the file failed part-way (its `ingested/` annotation says `partial`).
 fn remove_previous_rows(tx: &mut Transaction<'_>, group: &[Job]) -> Result<(), IngestError> {
-    let hashes: std::collections::HashSet<&str> = group.iter().map(|j| j.hash.as_str()).collect();
+    let hashes: std::collections::HashSet<&str> = group
+        .iter()
+        .flat_map(|j| std::iter::once(&j.hash).chain(&j.replaces))
+        .map(String::as_str)
+        .collect();
     let stale: Vec<String> = tx
         .base()
         .files
@@ -371,11 +603,14 @@ fn stage(tx: &mut Transaction<'_>, hash: &str, file: &str, round: u32, rows: &Ro
     Ok(())
 }
 
-fn annotation(r: &FileReport) -> String {
-    let name = Path::new(&r.path)
-        .file_name()
+fn file_name(path: &Path) -> String {
+    path.file_name()
         .map(|n| n.to_string_lossy().to_string())
-        .unwrap_or_default();
+        .unwrap_or_default()
+}
+
+fn annotation(r: &FileReport) -> String {
+    let name = file_name(Path::new(&r.path));
     let mut value = serde_json::json!({
         "file_name": name,
         "bytes": r.bytes,
@@ -390,6 +625,12 @@ fn annotation(r: &FileReport) -> String {
     });
     if r.counts.lost_at_rotation > 0 {
         value["lost_at_rotation"] = serde_json::json!(r.counts.lost_at_rotation);
+    }
+    if !r.files.is_empty() {
+        value["files"] = serde_json::json!(r.files);
+    }
+    if !r.split_requests.is_empty() {
+        value["split_requests"] = serde_json::json!(r.split_requests);
     }
     if matches!(r.status, FileStatus::Failed | FileStatus::Quarantined) {
         value["partial"] = serde_json::Value::Bool(true);
@@ -490,23 +731,88 @@ fn read_and_cut(job: &Job, config: &IngestConfig, send: &Sender<Msg>, progress: 
         panic!("injected by ROPELINE_FAILPOINT={CUT_PANIC_FAILPOINT}");
     }
     let name = job.path.display().to_string();
-    let file_name = job
-        .path
-        .file_name()
-        .map(|n| n.to_string_lossy().to_string())
-        .unwrap_or_default();
-    let report = FileReport::new(name.clone(), job.hash.clone(), job.bytes, FileStatus::Ingested);
-    let mut cutter = FileCutter::for_file(&job.path, config, job.hash.clone(), file_name, report);
+    let mut report = FileReport::new(name.clone(), job.hash.clone(), job.bytes, FileStatus::Ingested);
+    let mut cutter = if job.bag {
+        report.files = split_files(&job.parts);
+        let parts = job
+            .parts
+            .iter()
+            .map(|p| crate::ros2::Part {
+                name: p.name.clone(),
+                hash: p.hash.clone(),
+            })
+            .collect();
+        FileCutter::for_bag(config, job.hash.clone(), file_name(&job.path), report, parts)
+    } else {
+        FileCutter::for_file(&job.path, config, job.hash.clone(), file_name(&job.path), report)
+    };
     let limits = ReadLimits {
         max_record_bytes: config.max_record_mb.max(1) << 20,
     };
+    let paths: Vec<&Path> = job.parts.iter().map(|p| p.path.as_path()).collect();
+    let selections = cutter.chunks_to_read(&paths, limits);
+    let mut counts = crate::reader::ReadSummary::default();
+    let mut failed = None;
+    let mut read_bytes = 0u64;
+    for (i, (part, select)) in job.parts.iter().zip(selections).enumerate() {
+        cutter.begin_part(i);
+        read_bytes += part.bytes;
+        match read_part(job, part, &select, limits, &mut cutter, send, progress) {
+            Ok(summary) => {
+                counts.chunks += summary.chunks;
+                counts.chunks_skipped += summary.chunks_skipped;
+                counts.chunks_not_read += summary.chunks_not_read;
+            }
+            Err(why) => {
+                failed = Some((part, why));
+                break;
+            }
+        }
+    }
+    progress
+        .bytes
+        .fetch_add(job.bytes.saturating_sub(read_bytes), Ordering::Relaxed);
+    let round = cutter.round();
+    let (rows, mut report) = cutter.finish();
+    report.counts.chunks = counts.chunks;
+    report.counts.chunks_skipped = counts.chunks_skipped;
+    report.counts.chunks_not_read = counts.chunks_not_read;
+    if let Some((part, why)) = failed {
+        let n = report.counts.transitions;
+        fail(&mut report, why, Some(n));
+        if job.bag {
+            report.note = report.note.map(|note| format!("in split file {}: {note}", part.name));
+        }
+    }
+    if report.status == FileStatus::Ingested && report.damage_total() > 0 {
+        report.status = FileStatus::Damaged;
+    }
+    let _ = send.send(Msg::Batch {
+        hash: job.hash.clone(),
+        file: name,
+        round,
+        rows,
+    });
+    report
+}
+
+/// Reads one file of a job through its cutter, staging full batches as they come; progress
+/// counts the file's bytes as they are read.
+fn read_part(
+    job: &Job,
+    part: &PartFile,
+    select: &ChunkSelection,
+    limits: ReadLimits,
+    cutter: &mut FileCutter<'_>,
+    send: &Sender<Msg>,
+    progress: &Progress,
+) -> Result<crate::reader::ReadSummary, Failed> {
     let mut reported_bytes = 0u64;
-    let mut reported_transitions = 0u64;
+    let mut reported_transitions = cutter.transitions();
     // Reading and decompressing run on their own thread, cutting and perception on this one.
     let (events_in, events_out) = crossbeam_channel::bounded::<Vec<LogEvent>>(2);
-    let select = cutter.chunks_to_read(&job.path, limits);
     let read = std::thread::scope(|scope| {
-        let reader = scope.spawn(move || read_in_batches(&job.path, limits, &select, &events_in));
+        let reader = scope.spawn(move || read_in_batches(&part.path, limits, select, &events_in));
         // Owned here, so that a panic below drops it and the reader's sends fail instead of
         // blocking the scope's join for ever.
         let events_out = events_out;
@@ -524,11 +830,10 @@ fn read_and_cut(job: &Job, config: &IngestConfig, send: &Sender<Msg>, progress: 
                 .fetch_add(t - reported_transitions, Ordering::Relaxed);
             reported_transitions = t;
             if let Some(rows) = cutter.take_batch_if_full() {
-                let round = cutter.round();
                 let _ = send.send(Msg::Batch {
                     hash: job.hash.clone(),
-                    file: name.clone(),
-                    round,
+                    file: job.path.display().to_string(),
+                    round: cutter.round(),
                     rows,
                 });
             }
@@ -540,28 +845,6 @@ fn read_and_cut(job: &Job, config: &IngestConfig, send: &Sender<Msg>, progress: 
     });
     progress
         .bytes
-        .fetch_add(job.bytes.saturating_sub(reported_bytes), Ordering::Relaxed);
-    let round = cutter.round();
-    let (rows, mut report) = cutter.finish();
-    match read {
-        Ok(summary) => {
-            report.counts.chunks = summary.chunks;
-            report.counts.chunks_skipped = summary.chunks_skipped;
-            report.counts.chunks_not_read = summary.chunks_not_read;
-        }
-        Err(why) => {
-            let n = report.counts.transitions;
-            fail(&mut report, why, Some(n));
-        }
-    }
-    if report.status == FileStatus::Ingested && report.damage_total() > 0 {
-        report.status = FileStatus::Damaged;
-    }
-    let _ = send.send(Msg::Batch {
-        hash: job.hash.clone(),
-        file: name,
-        round,
-        rows,
-    });
-    report
+        .fetch_add(part.bytes.saturating_sub(reported_bytes), Ordering::Relaxed);
+    read
 }

@@ -1,7 +1,9 @@
 //! Ingest of rosbag2 recordings written the way rosbag2_storage_mcap writes them: the topic map,
 //! every colour and depth layout, before/after frames by stamp, episodes split by resets, and
 //! each kind of bad input reported with the rest ingested; and logs ingest cannot read reported
-//! unrecognised, never marked ingested.
+//! unrecognised, never marked ingested. A bag folder split over several files is one recording:
+//! the same rows as the unsplit recording, each row keeping its own file's hash; a folder that
+//! changed, lost a file or has a bad metadata.yaml is reported and the rest ingested.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -9,7 +11,7 @@ use std::path::{Path, PathBuf};
 use ropeline_ingest::ros2::Ros2Config;
 use ropeline_ingest::ros2::bag::{
     ACTION_TOPIC, BagFault, BagSpec, BagSummary, BagWriter, CAMERA_INFO_TOPIC, COLOUR_TOPIC, DEPTH_TOPIC,
-    WrittenAction, write_synthetic_bag,
+    WrittenAction, write_synthetic_bag, write_synthetic_bag_folder,
 };
 use ropeline_ingest::ros2::image::{ColourEncoding, DepthEncoding};
 use ropeline_ingest::ros2::msgs;
@@ -517,4 +519,229 @@ fn a_ros2idl_schema_is_refused_by_name() {
         m.iter().any(|m| m.contains("ros2idl") && m.contains(COLOUR_TOPIC)),
         "{m:?}"
     );
+}
+
+/// A recording that splits into many files, with actions running across the splits.
+fn split_spec() -> BagSpec {
+    BagSpec {
+        actions: 8,
+        chunk_bytes: 256 << 10,
+        ..BagSpec::default()
+    }
+}
+
+/// About 1.2 s of the camera: shorter than from a before frame to its after frame (1.5 s).
+const SPLIT_BYTES: u64 = 1_300_000;
+
+fn split_bag(dir: &Path, spec: &BagSpec) -> (PathBuf, BagSummary) {
+    let folder = dir.join("rosbag2_2026_12_25-08_00_00");
+    let written = write_synthetic_bag_folder(&folder, "rosbag2_2026_12_25-08_00_00", SPLIT_BYTES, spec).unwrap();
+    (folder, written)
+}
+
+/// What a transition is, whatever file its rows came from.
+fn essence(s: &Stored) -> Vec<(u64, i64, i64, f32, f32, f32, f32, i64, i64, [u8; 32], [u8; 32])> {
+    s.transitions
+        .iter()
+        .map(|t| {
+            let (b, a) = (&s.frames[&t.before_frame_id], &s.frames[&t.after_frame_id]);
+            (
+                t.action_id,
+                t.started_at_ns,
+                t.settled_at_ns,
+                t.pick_px_x,
+                t.pick_px_y,
+                t.drop_px_x,
+                t.drop_px_y,
+                b.captured_at_ns,
+                a.captured_at_ns,
+                *blake3::hash(&b.image).as_bytes(),
+                *blake3::hash(&a.image).as_bytes(),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn a_split_bag_folder_ingests_as_one_recording_with_the_unsplit_transitions() {
+    let dir = tempfile::tempdir().unwrap();
+    let spec = split_spec();
+    let (file, written) = bag(dir.path(), "whole.mcap", &spec);
+    let (folder, split_written) = split_bag(dir.path(), &spec);
+    assert_eq!(written.actions, split_written.actions);
+    let files: Vec<_> = std::fs::read_dir(&folder)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".mcap"))
+        .collect();
+    assert!(files.len() >= 4, "the recording splits into several files: {files:?}");
+
+    let whole_store = Store::open_or_init(dir.path().join("whole").to_str().unwrap()).unwrap();
+    let r = run(&whole_store, std::slice::from_ref(&file), &opts(mapped(&spec)));
+    assert_eq!(r.files[0].status, FileStatus::Ingested, "{}", r.to_json());
+    let whole = stored(&whole_store);
+
+    for (name, ros2) in [("split", mapped(&spec)), ("split_every_chunk", every_chunk(&spec))] {
+        let store = Store::open_or_init(dir.path().join(name).to_str().unwrap()).unwrap();
+        let report = run(&store, std::slice::from_ref(&folder), &opts(ros2));
+        assert_eq!(
+            report.files.len(),
+            1,
+            "the folder is one recording: {}",
+            report.to_json()
+        );
+        let f = &report.files[0];
+        assert_eq!(f.status, FileStatus::Ingested, "{}", report.to_json());
+        assert_eq!(f.path, folder.display().to_string());
+        assert_eq!(f.files.len(), files.len());
+        let s = stored(&store);
+        let all: Vec<&WrittenAction> = written.actions.iter().collect();
+        assert_matches(&s, &all, &spec);
+        assert_eq!(essence(&s), essence(&whole), "{name}");
+        // One episode across the split, named by the bag; every frame copied or counted.
+        assert_eq!(s.episodes.len(), 1);
+        let ep = &s.episodes[0];
+        assert_eq!(ep.source_file_hash, f.hash);
+        assert_eq!(ep.source_file_name, "rosbag2_2026_12_25-08_00_00");
+        assert_eq!(ep.frames_not_copied + s.frames.len() as u64, written.frames);
+        // Lineage: each row names the split file its message is in, and the offset is in that file.
+        let hashes: BTreeMap<&str, &str> = f.files.iter().map(|p| (p.hash.as_str(), p.name.as_str())).collect();
+        let frame_files: std::collections::BTreeSet<&str> = s
+            .frames
+            .values()
+            .map(|fr| hashes[fr.source_file_hash.as_str()])
+            .collect();
+        assert!(
+            frame_files.len() >= 3,
+            "frames come from several files: {frame_files:?}"
+        );
+        for fr in s.frames.values() {
+            let len = std::fs::metadata(folder.join(hashes[fr.source_file_hash.as_str()]))
+                .unwrap()
+                .len();
+            assert!(fr.log_offset < len);
+        }
+        let across = s
+            .transitions
+            .iter()
+            .filter(|t| {
+                let (b, a) = (&s.frames[&t.before_frame_id], &s.frames[&t.after_frame_id]);
+                b.source_file_hash != a.source_file_hash
+            })
+            .count();
+        assert!(
+            across > 0,
+            "some action's before and after frames lie in neighbouring files"
+        );
+        assert!(
+            !f.split_requests.is_empty(),
+            "some action starts in one file and ends in the next"
+        );
+        for req in &f.split_requests {
+            let t = s
+                .transitions
+                .iter()
+                .find(|t| t.transition_id == req.transition_id)
+                .unwrap();
+            assert_ne!(t.source_file_hash, req.file_hash);
+            assert_eq!(hashes[req.file_hash.as_str()], req.file);
+            assert_eq!(t.request_log_offset, req.offset);
+        }
+        assert!(store.check(store.latest().unwrap()).unwrap().problems.is_empty());
+        let again = run(&store, std::slice::from_ref(&folder), &opts(mapped(&spec)));
+        assert_eq!(again.files[0].status, FileStatus::Skipped, "{}", again.to_json());
+        // A split file given by itself is part of a bag already in the store.
+        let part = folder.join(&f.files[1].name);
+        let alone = run(&store, &[part], &opts(mapped(&spec)));
+        assert_eq!(alone.files[0].status, FileStatus::Skipped, "{}", alone.to_json());
+        assert!(alone.files[0].note.as_deref().unwrap().contains("split file"));
+    }
+}
+
+#[test]
+fn a_split_file_that_changed_since_its_folder_was_ingested_is_named_and_force_replaces_the_rows() {
+    let dir = tempfile::tempdir().unwrap();
+    let spec = split_spec();
+    let (folder, _) = split_bag(dir.path(), &spec);
+    let store = new_store(dir.path());
+    let first = run(&store, std::slice::from_ref(&folder), &opts(mapped(&spec)));
+    assert_eq!(first.files[0].status, FileStatus::Ingested, "{}", first.to_json());
+    // The recording went on for one more action: its earlier files are the same, its last one
+    // is not.
+    let changed = first.files[0].files.last().unwrap().name.clone();
+    let longer = BagSpec {
+        actions: spec.actions + 1,
+        ..spec.clone()
+    };
+    let (_, written) = split_bag(dir.path(), &longer);
+    let again = run(&store, std::slice::from_ref(&folder), &opts(mapped(&spec)));
+    let f = &again.files[0];
+    assert_eq!(f.status, FileStatus::Conflicting, "{}", again.to_json());
+    let note = f.note.as_deref().unwrap();
+    assert!(
+        note.contains(&format!("{changed} changed")) && note.contains("--force"),
+        "{note}"
+    );
+    assert!(again.any_damage());
+    assert!(again.snapshots.is_empty(), "nothing is taken");
+    let forced = IngestOptions {
+        force: true,
+        ..opts(mapped(&spec))
+    };
+    let replaced = run(&store, std::slice::from_ref(&folder), &forced);
+    assert_eq!(replaced.files[0].status, FileStatus::Ingested, "{}", replaced.to_json());
+    let s = stored(&store);
+    assert_eq!(
+        s.transitions.len(),
+        written.actions.len(),
+        "the rows are replaced, not doubled"
+    );
+    assert_eq!(s.episodes.len(), 1);
+    let later = run(&store, std::slice::from_ref(&folder), &opts(mapped(&spec)));
+    assert_eq!(later.files[0].status, FileStatus::Skipped, "{}", later.to_json());
+}
+
+#[test]
+fn a_missing_split_file_and_a_bad_metadata_yaml_are_reported_per_folder_and_the_rest_ingested() {
+    let dir = tempfile::tempdir().unwrap();
+    let spec = BagSpec {
+        actions: 4,
+        ..split_spec()
+    };
+    let missing = dir.path().join("missing");
+    write_synthetic_bag_folder(&missing, "missing", SPLIT_BYTES, &spec).unwrap();
+    let lost = "missing_1.mcap";
+    std::fs::remove_file(missing.join(lost)).unwrap();
+    let bad = dir.path().join("bad");
+    write_synthetic_bag_folder(&bad, "bad", SPLIT_BYTES, &spec).unwrap();
+    std::fs::write(
+        bad.join("metadata.yaml"),
+        "rosbag2_bagfile_information:\n  relative_file_paths: [bad_0.mcap\n",
+    )
+    .unwrap();
+    let good = dir.path().join("good");
+    let written = write_synthetic_bag_folder(&good, "good", SPLIT_BYTES, &spec).unwrap();
+    let store = new_store(dir.path());
+    let report = run(&store, &[dir.path().to_path_buf()], &opts(mapped(&spec)));
+    let by_path = |p: &Path| report.files.iter().find(|f| f.path == p.display().to_string()).unwrap();
+    assert_eq!(report.files.len(), 3, "one report per folder: {}", report.to_json());
+    let m = by_path(&missing);
+    assert_eq!(m.status, FileStatus::Failed);
+    let note = m.note.as_deref().unwrap();
+    assert!(note.contains(lost) && note.contains("ros2 bag reindex"), "{note}");
+    let b = by_path(&bad);
+    assert_eq!(b.status, FileStatus::Failed);
+    let note = b.note.as_deref().unwrap();
+    assert!(
+        note.contains("metadata.yaml") && note.contains("does not parse"),
+        "{note}"
+    );
+    assert_eq!(by_path(&good).status, FileStatus::Ingested, "{}", report.to_json());
+    assert_eq!(stored(&store).transitions.len(), written.actions.len());
+    // Neither is marked ingested: restored, the folder is read.
+    let ingested = ropeline_ingest::ingested_sources(&store).unwrap();
+    assert_eq!(ingested.len(), 1);
+    write_synthetic_bag_folder(&missing, "missing", SPLIT_BYTES, &spec).unwrap();
+    let restored = run(&store, &[missing.join("metadata.yaml")], &opts(mapped(&spec)));
+    assert_eq!(restored.files[0].status, FileStatus::Ingested, "{}", restored.to_json());
 }

@@ -5,6 +5,10 @@
 //! in the summary, and the `rosbag2` metadata record (`serialized_metadata`) at close. Topic type
 //! hashes (`topic_type_hash`, written from ROS 2 Iron on) are not written, as Humble's rosbag2 does.
 //!
+//! [`BagWriter::create_folder`] writes a bag folder as `ros2 bag record --max-bag-size` does:
+//! split files `<name>_0.mcap`, `<name>_1.mcap`, … each opened when the one before has reached
+//! the size, every topic declared again in each, and `metadata.yaml` naming them at the end.
+//!
 //! [`write_synthetic_bag`] records a RealSense-style camera (colour, aligned depth, camera info
 //! at a fixed rate) over a red rope on a green table that moves with every pick-and-place action,
 //! actions published as JSON strings, with optional faults; it returns what a correct ingest takes
@@ -26,37 +30,151 @@ const QOS_YAML: &str = "- history: 3\n  depth: 0\n  reliability: 1\n  durability
 /// rosbag2_storage_mcap's default chunk size.
 pub const ROSBAG2_CHUNK_BYTES: u64 = 768 * 1024;
 
-/// An MCAP writer that writes what rosbag2 writes.
+/// An MCAP writer that writes what rosbag2 writes: one file, or a bag folder of split files.
 pub struct BagWriter {
     writer: mcap::Writer<BufWriter<File>>,
+    chunk_bytes: u64,
+    compression: Option<mcap::Compression>,
     schemas: BTreeMap<String, u16>,
+    /// Every schema and channel declared, to declare again in each split file.
+    declared: Vec<Declared>,
     topics: Vec<(String, String, u64)>,
     channels: BTreeMap<u16, usize>,
     first_ns: Option<u64>,
     last_ns: u64,
     file_name: String,
+    /// The current file's log-time range, messages and message bytes.
+    file: FileStats,
+    split: Option<Split>,
+    /// The split files closed so far.
+    closed: Vec<(String, FileStats)>,
+}
+
+enum Declared {
+    Schema {
+        name: String,
+        encoding: String,
+        text: String,
+    },
+    Channel {
+        schema: u16,
+        topic: String,
+    },
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct FileStats {
+    first_ns: Option<u64>,
+    last_ns: u64,
+    messages: u64,
+    bytes: u64,
+}
+
+struct Split {
+    dir: std::path::PathBuf,
+    name: String,
+    max_bytes: u64,
+}
+
+fn open_mcap(
+    path: &Path,
+    chunk_bytes: u64,
+    compression: Option<mcap::Compression>,
+) -> mcap::McapResult<mcap::Writer<BufWriter<File>>> {
+    mcap::WriteOptions::new()
+        .profile(super::PROFILE)
+        .library("rosbag2 (ropeline test writer)")
+        .compression(compression)
+        .chunk_size(Some(chunk_bytes))
+        .create(BufWriter::new(File::create(path)?))
 }
 
 impl BagWriter {
     pub fn create(path: &Path, chunk_bytes: u64, compression: Option<mcap::Compression>) -> mcap::McapResult<Self> {
-        let writer = mcap::WriteOptions::new()
-            .profile(super::PROFILE)
-            .library("rosbag2 (ropeline test writer)")
-            .compression(compression)
-            .chunk_size(Some(chunk_bytes))
-            .create(BufWriter::new(File::create(path)?))?;
+        let file_name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        Self::open(path, file_name, chunk_bytes, compression, None)
+    }
+
+    /// A bag folder `dir` (created) whose split files are `<name>_<n>.mcap`, each closed once its
+    /// messages reach `max_bag_bytes` (rosbag2's `--max-bag-size`); [`BagWriter::finish`] writes
+    /// its `metadata.yaml`.
+    pub fn create_folder(
+        dir: &Path,
+        name: &str,
+        max_bag_bytes: u64,
+        chunk_bytes: u64,
+        compression: Option<mcap::Compression>,
+    ) -> mcap::McapResult<Self> {
+        std::fs::create_dir_all(dir)?;
+        let split = Split {
+            dir: dir.to_path_buf(),
+            name: name.to_string(),
+            max_bytes: max_bag_bytes.max(1),
+        };
+        let file_name = format!("{name}_0.mcap");
+        Self::open(&dir.join(&file_name), file_name, chunk_bytes, compression, Some(split))
+    }
+
+    fn open(
+        path: &Path,
+        file_name: String,
+        chunk_bytes: u64,
+        compression: Option<mcap::Compression>,
+        split: Option<Split>,
+    ) -> mcap::McapResult<Self> {
         Ok(Self {
-            writer,
+            writer: open_mcap(path, chunk_bytes, compression)?,
+            chunk_bytes,
+            compression,
             schemas: BTreeMap::new(),
+            declared: Vec::new(),
             topics: Vec::new(),
             channels: BTreeMap::new(),
             first_ns: None,
             last_ns: 0,
-            file_name: path
-                .file_name()
-                .map(|n| n.to_string_lossy().into_owned())
-                .unwrap_or_default(),
+            file_name,
+            file: FileStats::default(),
+            split,
+            closed: Vec::new(),
         })
+    }
+
+    /// Closes the current split file and opens the next, declaring every schema and channel
+    /// again in the same order, so their ids are the same.
+    fn next_split(&mut self) -> mcap::McapResult<()> {
+        let Some(split) = &self.split else { return Ok(()) };
+        let file_name = format!("{}_{}.mcap", split.name, self.closed.len() + 1);
+        let next = open_mcap(&split.dir.join(&file_name), self.chunk_bytes, self.compression)?;
+        let mut done = std::mem::replace(&mut self.writer, next);
+        let closed_name = std::mem::replace(&mut self.file_name, file_name);
+        done.write_metadata(&self.rosbag2_record(&closed_name))?;
+        done.finish()?;
+        self.closed.push((closed_name, std::mem::take(&mut self.file)));
+        for d in &self.declared {
+            match d {
+                Declared::Schema { name, encoding, text } => {
+                    self.writer.add_schema(name, encoding, text.as_bytes())?;
+                }
+                Declared::Channel { schema, topic } => {
+                    let metadata = BTreeMap::from([("offered_qos_profiles".to_string(), QOS_YAML.to_string())]);
+                    self.writer.add_channel(*schema, topic, "cdr", &metadata)?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn add_schema(&mut self, name: &str, encoding: &str, text: &str) -> mcap::McapResult<u16> {
+        let id = self.writer.add_schema(name, encoding, text.as_bytes())?;
+        self.declared.push(Declared::Schema {
+            name: name.to_string(),
+            encoding: encoding.to_string(),
+            text: text.to_string(),
+        });
+        Ok(id)
     }
 
     /// Declares `topic` of `type_name` (one this crate has the definition of); returns its channel.
@@ -66,7 +184,7 @@ impl BagWriter {
             None => {
                 let text = msgs::definition(type_name)
                     .ok_or_else(|| mcap::McapError::ConflictingSchemas(format!("no definition of {type_name}")))?;
-                let id = self.writer.add_schema(type_name, "ros2msg", text.as_bytes())?;
+                let id = self.add_schema(type_name, "ros2msg", &text)?;
                 self.schemas.insert(type_name.to_string(), id);
                 id
             }
@@ -83,20 +201,28 @@ impl BagWriter {
         encoding: &str,
         text: &str,
     ) -> mcap::McapResult<u16> {
-        let schema = self.writer.add_schema(type_name, encoding, text.as_bytes())?;
+        let schema = self.add_schema(type_name, encoding, text)?;
         self.add_channel(schema, topic, type_name)
     }
 
     fn add_channel(&mut self, schema: u16, topic: &str, type_name: &str) -> mcap::McapResult<u16> {
         let metadata = BTreeMap::from([("offered_qos_profiles".to_string(), QOS_YAML.to_string())]);
         let id = self.writer.add_channel(schema, topic, "cdr", &metadata)?;
+        self.declared.push(Declared::Channel {
+            schema,
+            topic: topic.to_string(),
+        });
         self.channels.insert(id, self.topics.len());
         self.topics.push((topic.to_string(), type_name.to_string(), 0));
         Ok(id)
     }
 
-    /// Writes one message received at `log_time_ns`.
+    /// Writes one message received at `log_time_ns` (into the next split file if the current one
+    /// is full).
     pub fn write(&mut self, channel: u16, log_time_ns: u64, cdr: &[u8]) -> mcap::McapResult<()> {
+        if self.split.as_ref().is_some_and(|s| self.file.bytes >= s.max_bytes) {
+            self.next_split()?;
+        }
         let header = mcap::records::MessageHeader {
             channel_id: channel,
             sequence: 0,
@@ -109,21 +235,42 @@ impl BagWriter {
         }
         self.first_ns = Some(self.first_ns.map_or(log_time_ns, |f| f.min(log_time_ns)));
         self.last_ns = self.last_ns.max(log_time_ns);
+        let f = &mut self.file;
+        f.first_ns = Some(f.first_ns.map_or(log_time_ns, |t| t.min(log_time_ns)));
+        f.last_ns = f.last_ns.max(log_time_ns);
+        f.messages += 1;
+        f.bytes += cdr.len() as u64;
         Ok(())
     }
 
-    /// Writes the `rosbag2` metadata record and closes the file.
+    /// Writes the `rosbag2` metadata record and closes the file; of a bag folder, writes its
+    /// `metadata.yaml` too.
     pub fn finish(mut self) -> mcap::McapResult<()> {
-        let metadata = mcap::records::Metadata {
-            name: "rosbag2".into(),
-            metadata: BTreeMap::from([("serialized_metadata".to_string(), self.serialized_metadata())]),
-        };
-        self.writer.write_metadata(&metadata)?;
+        let name = self.file_name.clone();
+        self.writer.write_metadata(&self.rosbag2_record(&name))?;
         self.writer.finish()?;
+        if let Some(split) = &self.split {
+            let mut files = std::mem::take(&mut self.closed);
+            files.push((name, self.file));
+            std::fs::write(
+                split.dir.join(super::bagdir::METADATA_FILE),
+                self.serialized_metadata(&files),
+            )?;
+        }
         Ok(())
     }
 
-    fn serialized_metadata(&self) -> String {
+    /// The `rosbag2` metadata record rosbag2_storage_mcap writes at the end of each file.
+    fn rosbag2_record(&self, file_name: &str) -> mcap::records::Metadata {
+        let one = [(file_name.to_string(), self.file)];
+        mcap::records::Metadata {
+            name: "rosbag2".into(),
+            metadata: BTreeMap::from([("serialized_metadata".to_string(), self.serialized_metadata(&one))]),
+        }
+    }
+
+    /// rosbag2's bag metadata (as in `metadata.yaml`) for these files.
+    fn serialized_metadata(&self, files: &[(String, FileStats)]) -> String {
         let first = self.first_ns.unwrap_or(0);
         let count: u64 = self.topics.iter().map(|t| t.2).sum();
         let mut y = format!(
@@ -136,10 +283,20 @@ impl BagWriter {
                 "    - topic_metadata:\n        name: {topic}\n        type: {type_name}\n        serialization_format: cdr\n        offered_qos_profiles: \"{qos}\"\n      message_count: {n}\n"
             ));
         }
-        y.push_str(&format!(
-            "  compression_format: \"\"\n  compression_mode: \"\"\n  relative_file_paths:\n    - {}\n",
-            self.file_name
-        ));
+        y.push_str("  compression_format: \"\"\n  compression_mode: \"\"\n  relative_file_paths:\n");
+        for (name, _) in files {
+            y.push_str(&format!("    - {name}\n"));
+        }
+        y.push_str("  files:\n");
+        for (name, f) in files {
+            let start = f.first_ns.unwrap_or(first);
+            y.push_str(&format!(
+                "    - path: {name}\n      starting_time:\n        nanoseconds_since_epoch: {start}\n      duration:\n        nanoseconds: {}\n      message_count: {}\n",
+                f.last_ns.saturating_sub(start),
+                f.messages
+            ));
+        }
+        y.push_str("  custom_data: ~\n  ros_distro: humble\n");
         y
     }
 }
@@ -433,8 +590,24 @@ type Pending = (u64, u16, Vec<u8>);
 
 /// Records a synthetic recording to `path`.
 pub fn write_synthetic_bag(path: &Path, spec: &BagSpec) -> mcap::McapResult<BagSummary> {
+    record(BagWriter::create(path, spec.chunk_bytes, spec.compression)?, spec)
+}
+
+/// Records the same synthetic recording as [`write_synthetic_bag`] into a bag folder `dir` split
+/// as `ros2 bag record --max-bag-size <max_bag_bytes>` splits it: `<name>_0.mcap`, … and
+/// `metadata.yaml`.
+pub fn write_synthetic_bag_folder(
+    dir: &Path,
+    name: &str,
+    max_bag_bytes: u64,
+    spec: &BagSpec,
+) -> mcap::McapResult<BagSummary> {
+    let w = BagWriter::create_folder(dir, name, max_bag_bytes, spec.chunk_bytes, spec.compression)?;
+    record(w, spec)
+}
+
+fn record(mut w: BagWriter, spec: &BagSpec) -> mcap::McapResult<BagSummary> {
     let tl = Timeline::new(spec);
-    let mut w = BagWriter::create(path, spec.chunk_bytes, spec.compression)?;
     let colour_type = if spec.png { msgs::COMPRESSED_IMAGE } else { msgs::IMAGE };
     let colour = w.add_topic(COLOUR_TOPIC, colour_type)?;
     let depth = match spec.depth {

@@ -17,7 +17,7 @@ use super::action::{self, ActionMsg, Motion, Phase};
 use super::config::Ros2Config;
 use super::image::{self, ColourEncoding, DepthEncoding, ImageError};
 use super::msgs::{self, CameraInfoMsg, CompressedImageMsg, ImageMsg};
-use super::rows::{Cut, Episode, Pinned, Raw, Recording};
+use super::rows::{Cut, Episode, Part, Pinned, Raw, Recording};
 use crate::config::IngestConfig;
 use crate::cut::Rows;
 use crate::reader::LogEvent;
@@ -77,6 +77,8 @@ struct RawDepth {
 struct Open {
     id: u64,
     start_ns: i64,
+    /// The split file and offset of its start message.
+    part: usize,
     offset: u64,
     motion: Option<Motion>,
     source: Option<Source>,
@@ -88,6 +90,8 @@ struct Waiting {
     id: u64,
     start_ns: i64,
     done_ns: i64,
+    start_part: usize,
+    done_part: usize,
     start_offset: u64,
     done_offset: u64,
     action: Action,
@@ -126,9 +130,28 @@ pub struct Ros2Cutter<'c> {
 }
 
 impl<'c> Ros2Cutter<'c> {
+    /// The cutter of a recording in one file; `hash` is the file's.
     pub fn new(config: &'c IngestConfig, hash: String, file_name: String, report: FileReport) -> Self {
+        let part = Part {
+            name: file_name.clone(),
+            hash: hash.clone(),
+        };
+        Self::new_split(config, hash, file_name, report, vec![part], false)
+    }
+
+    /// The cutter of a recording split over `parts` (a bag folder's files, in order), read one
+    /// after the other ([`Ros2Cutter::begin_part`]); `hash` is the recording's identity and
+    /// `name` its folder's name, and `named_parts` puts each file's name on its problems.
+    pub fn new_split(
+        config: &'c IngestConfig,
+        hash: String,
+        name: String,
+        report: FileReport,
+        parts: Vec<Part>,
+        named_parts: bool,
+    ) -> Self {
         Self {
-            rec: Recording::new(config, hash, file_name, report),
+            rec: Recording::new(config, hash, name, report, parts, named_parts),
             schemas: HashMap::new(),
             channels: HashMap::new(),
             unread: HashMap::new(),
@@ -164,8 +187,23 @@ impl<'c> Ros2Cutter<'c> {
         self.rec.ros.round
     }
 
+    /// A problem at `offset` of the file being read.
     fn damage(&mut self, offset: u64, kind: DamageKind, message: String) {
         self.rec.damage(offset, kind, message);
+    }
+
+    /// A problem at `offset` of split file `part`.
+    fn damage_at(&mut self, part: usize, offset: u64, kind: DamageKind, message: String) {
+        self.rec.damage_at(part, offset, kind, message);
+    }
+
+    /// The next split file begins: schema and channel ids are its own, while the frames, the
+    /// actions and the episode under way carry over from the file before.
+    pub fn begin_part(&mut self, part: usize) {
+        self.rec.part = part;
+        self.schemas.clear();
+        self.channels.clear();
+        self.unread.clear();
     }
 
     fn calibration(&self) -> Option<&CameraCalibration> {
@@ -183,7 +221,7 @@ impl<'c> Ros2Cutter<'c> {
             }
             LogEvent::Channel { offset, channel } => self.on_channel(offset, &channel),
             LogEvent::Message { offset, header, data } => self.on_message(offset, &header, data),
-            LogEvent::Damage(d) => self.rec.report.add_damage(d),
+            LogEvent::Damage(d) => self.rec.add_damage(d),
             LogEvent::Metadata { .. } => {}
             LogEvent::Unread { channel, log_times, .. } => self.on_unread(channel, &log_times),
         }
@@ -383,6 +421,7 @@ impl<'c> Ros2Cutter<'c> {
         self.rec.episode.frames += 1;
         let raw = Raw {
             index,
+            part: self.rec.part,
             offset,
             stamp_ns,
             episode: self.rec.episode.index,
@@ -578,7 +617,7 @@ impl<'c> Ros2Cutter<'c> {
                 "action {} started at {} ns has no done message before action {id} started: it is not ingested (if your robot ends actions with another phase value, set [ingest.ros2.json] done)",
                 open.id, open.start_ns
             );
-            self.damage(open.offset, DamageKind::BadAction, m);
+            self.damage_at(open.part, open.offset, DamageKind::BadAction, m);
         }
         if let Some(last) = self.last_action_stamp
             && start_ns < last
@@ -598,6 +637,7 @@ impl<'c> Ros2Cutter<'c> {
         self.open = Some(Open {
             id,
             start_ns,
+            part: self.rec.part,
             offset,
             motion: msg.motion,
             source: msg.source,
@@ -629,7 +669,7 @@ impl<'c> Ros2Cutter<'c> {
                     self.offer_frame(raw);
                 }
             }
-            Err((at, kind, m)) => self.damage(at, kind, m),
+            Err((part, at, kind, m)) => self.damage_at(part, at, kind, m),
         }
         self.unpin_unused();
     }
@@ -640,20 +680,21 @@ impl<'c> Ros2Cutter<'c> {
         offset: u64,
         done_ns: i64,
         motion: Option<Motion>,
-    ) -> Result<Waiting, (u64, DamageKind, String)> {
+    ) -> Result<Waiting, (usize, u64, DamageKind, String)> {
+        let here = self.rec.part;
         let id = open.id;
         if self.done_ids.contains(&id) {
             let m = format!(
                 "action {id} repeats an action id already ingested from this recording; the repeat is not ingested"
             );
-            return Err((offset, DamageKind::BadAction, m));
+            return Err((here, offset, DamageKind::BadAction, m));
         }
         if done_ns < open.start_ns {
             let m = format!(
                 "action {id} is done at {done_ns} ns, before it started at {} ns: its stamps go backwards; it is not ingested",
                 open.start_ns
             );
-            return Err((offset, DamageKind::OutOfOrder, m));
+            return Err((here, offset, DamageKind::OutOfOrder, m));
         }
         let motion = motion.ok_or_else(|| {
             let f = &self.rec.ros.json;
@@ -661,17 +702,18 @@ impl<'c> Ros2Cutter<'c> {
                 "action {id} has no pick ({:?}) on its start or done message: set [ingest.ros2.json] pick and place (or theta and length) to your robot's field names; it is not ingested",
                 f.pick
             );
-            (open.offset, DamageKind::BadAction, m)
+            (open.part, open.offset, DamageKind::BadAction, m)
         })?;
         let calibration = self.calibration().ok_or_else(|| {
             let m = format!(
                 "action {id} comes before any usable colour frame on {}: without the frame size the table calibration cannot be made; it is not ingested",
                 self.rec.ros.rgb_topic
             );
-            (open.offset, DamageKind::MissingFrame, m)
+            (open.part, open.offset, DamageKind::MissingFrame, m)
         })?;
         let action = motion.to_action(calibration).map_err(|e| {
             (
+                open.part,
                 open.offset,
                 DamageKind::BadAction,
                 format!("action {id}: {e}; it is not ingested"),
@@ -682,12 +724,14 @@ impl<'c> Ros2Cutter<'c> {
                 "action {id}: no colour frame on {} is stamped before it started at {} ns; it is not ingested",
                 self.rec.ros.rgb_topic, open.start_ns
             );
-            (open.offset, DamageKind::MissingFrame, m)
+            (open.part, open.offset, DamageKind::MissingFrame, m)
         })?;
         Ok(Waiting {
             id,
             start_ns: open.start_ns,
             done_ns,
+            start_part: open.part,
+            done_part: here,
             start_offset: open.offset,
             done_offset: offset,
             action,
@@ -720,7 +764,7 @@ impl<'c> Ros2Cutter<'c> {
                     "action {}: no colour frame on {} is stamped {} s or more after it was done at {} ns, before {before_what}: its after frame is missing ([ingest.ros2] settle_s sets the wait); it is not ingested",
                     w.id, self.rec.ros.rgb_topic, self.rec.ros.settle_s, w.done_ns
                 );
-                self.damage(w.done_offset, DamageKind::MissingFrame, m);
+                self.damage_at(w.done_part, w.done_offset, DamageKind::MissingFrame, m);
             }
         }
         self.unpin_unused();
@@ -740,6 +784,8 @@ impl<'c> Ros2Cutter<'c> {
             id,
             start_ns: w.start_ns,
             done_ns: w.done_ns,
+            start_part: w.start_part,
+            done_part: w.done_part,
             start_offset: w.start_offset,
             done_offset: w.done_offset,
             action: w.action,
@@ -772,7 +818,7 @@ impl<'c> Ros2Cutter<'c> {
                 "action {} started at {} ns has no done message before the end of the recording: it is not ingested (if your robot ends actions with another phase value, set [ingest.ros2.json] done)",
                 open.id, open.start_ns
             );
-            self.damage(open.offset, DamageKind::BadAction, m);
+            self.damage_at(open.part, open.offset, DamageKind::BadAction, m);
         }
         self.flush_waiting("the end of the recording");
         self.close_episode("end_of_log");

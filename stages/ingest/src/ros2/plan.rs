@@ -4,7 +4,7 @@
 //! chunks logged within `frame_latency_s` of an action's start or of its settle time (the chunk
 //! index gives each chunk's log-time range), since a frame is logged when it arrives, a little
 //! after its stamp. A file without a usable summary, or whose actions cannot be found this way, is
-//! read whole.
+//! read whole. The split files of a bag are planned together, by the actions of all of them.
 
 use std::collections::BTreeSet;
 use std::path::Path;
@@ -16,28 +16,28 @@ use crate::reader::{ChunkSelection, LogEvent, ReadLimits, read_log_selected, sum
 
 /// The chunks to decompress for `ros`'s mapping of the recording at `path`.
 pub fn chunks_to_read(path: &Path, limits: ReadLimits, ros: &Ros2Config) -> ChunkSelection {
+    chunks_to_read_all(&[path], limits, ros)
+        .pop()
+        .unwrap_or(ChunkSelection::All)
+}
+
+/// The chunks to decompress of each file of one recording read as a stream (a bag's split
+/// files): an action's before or after frame may lie in the file before or after the one holding
+/// the action, so every file's chunks are chosen by the actions of all of them. If the actions of
+/// any file cannot be found, every file is read whole.
+pub fn chunks_to_read_all(paths: &[&Path], limits: ReadLimits, ros: &Ros2Config) -> Vec<ChunkSelection> {
+    let whole = || vec![ChunkSelection::All; paths.len()];
     if ros.read_every_chunk || !ros.unset_keys().is_empty() {
-        return ChunkSelection::All;
+        return whole();
     }
-    let Ok(Some(index)) = summary_index(path, limits) else {
-        return ChunkSelection::All;
-    };
-    let channel = |topic: &str| index.channels.iter().find(|c| c.topic == topic).map(|c| c.id);
-    let Some(action_channel) = channel(&ros.action_topic) else {
-        return ChunkSelection::All;
-    };
-    let holding = |ch: u16| -> BTreeSet<u64> {
-        index
-            .chunks
-            .iter()
-            .filter(|c| c.channels.contains(&ch))
-            .map(|c| c.offset)
-            .collect()
-    };
-    let action_chunks = holding(action_channel);
-    let Some(times) = action_times(path, limits, ros, action_channel, &action_chunks) else {
-        return ChunkSelection::All;
-    };
+    let mut files = Vec::with_capacity(paths.len());
+    let mut times = Vec::new();
+    for path in paths {
+        let Some(file) = FilePlan::load(path, limits, ros, &mut times) else {
+            return whole();
+        };
+        files.push(file);
+    }
     let latency = ros.frame_latency_ns();
     let settle = ros.settle_ns();
     let windows: Vec<(i64, i64)> = times
@@ -47,21 +47,51 @@ pub fn chunks_to_read(path: &Path, limits: ReadLimits, ros: &Ros2Config) -> Chun
             Phase::Done | Phase::Reset => (t + settle - latency, t + settle + latency),
         })
         .collect();
-    let mut read = action_chunks;
-    // The first chunk of the camera info: the intrinsics.
-    if let Some(first) = channel(&ros.camera_info_topic).and_then(|ch| holding(ch).into_iter().next()) {
-        read.insert(first);
-    }
-    for c in &index.chunks {
-        let (from, to) = (c.start_time as i64, c.end_time as i64);
-        if windows.iter().any(|&(a, b)| from <= b && to >= a) {
-            read.insert(c.offset);
+    files.into_iter().map(|f| f.select(&windows)).collect()
+}
+
+/// One file's chunk index, and the chunks it must read whatever the windows.
+struct FilePlan {
+    index: crate::reader::SummaryIndex,
+    read: BTreeSet<u64>,
+}
+
+impl FilePlan {
+    /// The file's index and its action and first camera-info chunks; its actions' phases and
+    /// stamps are added to `times`. `None` when its actions cannot be found this way.
+    fn load(path: &Path, limits: ReadLimits, ros: &Ros2Config, times: &mut Vec<(Phase, i64)>) -> Option<Self> {
+        let index = summary_index(path, limits).ok()??;
+        let channel = |topic: &str| index.channels.iter().find(|c| c.topic == topic).map(|c| c.id);
+        let action_channel = channel(&ros.action_topic)?;
+        let holding = |ch: u16| -> BTreeSet<u64> {
+            index
+                .chunks
+                .iter()
+                .filter(|c| c.channels.contains(&ch))
+                .map(|c| c.offset)
+                .collect()
+        };
+        let mut read = holding(action_channel);
+        times.extend(action_times(path, limits, ros, action_channel, &read)?);
+        // The first chunk of the camera info: the intrinsics.
+        if let Some(first) = channel(&ros.camera_info_topic).and_then(|ch| holding(ch).into_iter().next()) {
+            read.insert(first);
         }
+        Some(Self { index, read })
     }
-    if read.len() >= index.chunks.len() {
-        ChunkSelection::All
-    } else {
-        ChunkSelection::Only(read)
+
+    fn select(mut self, windows: &[(i64, i64)]) -> ChunkSelection {
+        for c in &self.index.chunks {
+            let (from, to) = (c.start_time as i64, c.end_time as i64);
+            if windows.iter().any(|&(a, b)| from <= b && to >= a) {
+                self.read.insert(c.offset);
+            }
+        }
+        if self.read.len() >= self.index.chunks.len() {
+            ChunkSelection::All
+        } else {
+            ChunkSelection::Only(self.read)
+        }
     }
 }
 

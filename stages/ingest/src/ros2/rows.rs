@@ -15,12 +15,14 @@ use super::msgs::{CameraInfoMsg, CompressedImageMsg, ImageMsg};
 use crate::config::IngestConfig;
 use crate::cut::Rows;
 use crate::frames::{self, Perceived};
-use crate::report::{Damage, DamageKind, FileReport};
+use crate::report::{Damage, DamageKind, FileReport, SplitRequest};
 
 /// A colour frame as read: the whole CDR message, decoded again only if a transition uses it.
 #[derive(Debug, Clone)]
 pub(super) struct Raw {
     pub index: u64,
+    /// The split file it is in, and its offset there.
+    pub part: usize,
     pub offset: u64,
     pub stamp_ns: i64,
     pub episode: u32,
@@ -70,6 +72,8 @@ pub(super) struct Cut {
     pub id: u64,
     pub start_ns: i64,
     pub done_ns: i64,
+    pub start_part: usize,
+    pub done_part: usize,
     pub start_offset: u64,
     pub done_offset: u64,
     pub action: Action,
@@ -78,13 +82,29 @@ pub(super) struct Cut {
     pub after: u64,
 }
 
+/// One file of a recording: a bag folder's split file, or the one file of a recording that is not split.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Part {
+    pub name: String,
+    /// BLAKE3 of the file, 64 hex digits.
+    pub hash: String,
+}
+
 /// What the rows of one recording are made from, and the rows and report made so far.
 pub(super) struct Recording<'c> {
     pub config: &'c IngestConfig,
     pub ros: &'c Ros2Config,
+    /// The recording's identity: its file's hash, or a bag folder's (see `run`); episode and frame
+    /// ids start with it, while each row's `source_file_hash` is that of the file its messages are in.
     pub hash: String,
     pub short: String,
+    /// The file's name, or the bag folder's.
     pub file_name: String,
+    pub parts: Vec<Part>,
+    /// The split file being read.
+    pub part: usize,
+    /// Problems name the split file they are in.
+    named_parts: bool,
     /// Made from `[ingest.ros2] table_to_image` and the first colour frame's size.
     pub calibration: Option<Result<CameraCalibration, String>>,
     pub camera_info: Option<CameraInfoMsg>,
@@ -122,13 +142,23 @@ impl Pinned {
 }
 
 impl<'c> Recording<'c> {
-    pub fn new(config: &'c IngestConfig, hash: String, file_name: String, report: FileReport) -> Self {
+    pub fn new(
+        config: &'c IngestConfig,
+        hash: String,
+        file_name: String,
+        report: FileReport,
+        parts: Vec<Part>,
+        named_parts: bool,
+    ) -> Self {
         Self {
             config,
             ros: &config.ros2,
             short: hash.chars().take(16).collect(),
             hash,
             file_name,
+            parts,
+            part: 0,
+            named_parts,
             calibration: None,
             camera_info: None,
             pinned: BTreeMap::new(),
@@ -140,8 +170,33 @@ impl<'c> Recording<'c> {
         }
     }
 
+    /// A problem at `offset` of the split file being read.
     pub fn damage(&mut self, offset: u64, kind: DamageKind, message: String) {
-        self.report.add_damage(Damage { offset, kind, message });
+        self.damage_at(self.part, offset, kind, message);
+    }
+
+    /// A problem at `offset` of split file `part`.
+    pub fn damage_at(&mut self, part: usize, offset: u64, kind: DamageKind, message: String) {
+        self.add_damage_in(part, Damage::new(offset, kind, message));
+    }
+
+    /// A problem the reader found in the split file being read.
+    pub fn add_damage(&mut self, d: Damage) {
+        self.add_damage_in(self.part, d);
+    }
+
+    fn add_damage_in(&mut self, part: usize, mut d: Damage) {
+        if self.named_parts {
+            d.file = self.parts.get(part).map(|p| p.name.clone());
+        }
+        self.report.add_damage(d);
+    }
+
+    /// The hash of split file `part`.
+    pub fn part_hash(&self, part: usize) -> String {
+        self.parts
+            .get(part)
+            .map_or_else(|| self.hash.clone(), |p| p.hash.clone())
     }
 
     pub fn calibration(&self) -> Option<&CameraCalibration> {
@@ -170,7 +225,7 @@ fn decode(c: &mut Recording<'_>, index: u64, action: u64) -> bool {
     if p.decoded.is_some() {
         return true;
     }
-    let offset = p.raw.offset;
+    let (part, offset) = (p.raw.part, p.raw.offset);
     let colour = if p.raw.compressed {
         CompressedImageMsg::decode(&p.raw.cdr)
             .map_err(|e| e.to_string())
@@ -187,13 +242,13 @@ fn decode(c: &mut Recording<'_>, index: u64, action: u64) -> bool {
                 "frame {index} of action {action} decodes to {size}, the recording's colour frames are {}: the action is not ingested",
                 want.map_or_else(|| "unknown".to_string(), |s| s.to_string())
             );
-            c.damage(offset, DamageKind::WrongImageSize, m);
+            c.damage_at(part, offset, DamageKind::WrongImageSize, m);
             return false;
         }
         Ok(v) => v,
         Err(e) => {
             let m = format!("frame {index} of action {action} does not decode: {e}; the action is not ingested");
-            c.damage(offset, DamageKind::BadMessage, m);
+            c.damage_at(part, offset, DamageKind::BadMessage, m);
             return false;
         }
     };
@@ -223,13 +278,13 @@ fn decode(c: &mut Recording<'_>, index: u64, action: u64) -> bool {
     });
     if let Some(e) = problem {
         let m = format!("the depth image on {depth_topic} of frame {index} {e}; the frame is kept without depth");
-        c.damage(offset, DamageKind::BadMessage, m);
+        c.damage_at(part, offset, DamageKind::BadMessage, m);
     }
     match perceived {
         Ok(_) => true,
         Err(e) => {
             let m = format!("frame {index} of action {action} cannot be segmented: {e}; the action is not ingested");
-            c.damage(offset, DamageKind::BadMessage, m);
+            c.damage_at(part, offset, DamageKind::BadMessage, m);
             false
         }
     }
@@ -298,7 +353,7 @@ fn transition(c: &mut Recording<'_>, w: &Cut) -> Option<TransitionRow> {
         length_bin: labels.length.index() as u8,
         started_at_ns: w.start_ns,
         settled_at_ns: w.done_ns,
-        source_file_hash: c.hash.clone(),
+        source_file_hash: c.part_hash(w.done_part),
         request_log_offset: w.start_offset,
         result_log_offset: w.done_offset,
         rope_displacement_px: displacement,
@@ -308,6 +363,15 @@ fn transition(c: &mut Recording<'_>, w: &Cut) -> Option<TransitionRow> {
         frozen_frame: frozen,
         slipped: false,
     };
+    if w.start_part != w.done_part {
+        let file = c.parts.get(w.start_part);
+        c.report.split_requests.push(SplitRequest {
+            transition_id: row.transition_id.clone(),
+            file: file.map(|p| p.name.clone()).unwrap_or_default(),
+            file_hash: c.part_hash(w.start_part),
+            offset: w.start_offset,
+        });
+    }
     c.seen_images.entry(bh).or_insert(w.before);
     c.seen_images.entry(ah).or_insert(after);
     let flagged = row.pick_missed_rope || row.barely_moved || row.rope_left_workspace || row.frozen_frame;
@@ -344,7 +408,7 @@ fn stage_frame(c: &mut Recording<'_>, index: u64) {
         mask: frames::mask_bits(&d.perceived.mask),
         points_px: d.perceived.points.clone(),
         thumbnail: d.perceived.thumbnail.clone(),
-        source_file_hash: c.hash.clone(),
+        source_file_hash: c.part_hash(p.raw.part),
         log_offset: p.raw.offset,
         image: d.rgb.clone(),
     };
