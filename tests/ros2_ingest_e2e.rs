@@ -2,20 +2,23 @@
 //! camera info, 30 Hz) with pick-and-place actions, ingested with the `ropeline` binary the way a
 //! user does: unmapped it is reported unrecognised and not marked ingested; mapped through
 //! `[ingest.ros2]` (or the `--ros2-*` flags) its transitions and before/after frames are what was
-//! recorded, `store check` passes, and `export lerobot` takes the store like simulator data.
+//! recorded, `store check` passes, and `export lerobot` takes the store like simulator data. A bag
+//! folder split over several files, as `ros2 bag record --max-bag-size` writes it, ingests as one
+//! recording, and `shard`, `train` and `export lerobot` take its store as they take simulator data.
 
 use std::collections::BTreeMap;
 use std::path::Path;
 
 use ropeline_ingest::ros2::bag::{
     ACTION_TOPIC, BagSpec, BagSummary, CAMERA_INFO_TOPIC, COLOUR_TOPIC, DEPTH_TOPIC, write_synthetic_bag,
+    write_synthetic_bag_folder,
 };
 use ropeline_schemas::rows::{FrameRow, TransitionRow};
 use ropeline_schemas::{ImageSize, Table};
 use ropeline_store::{ScanOptions, Store};
 
 mod common;
-use common::{json, run};
+use common::{json, ok, run};
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
@@ -185,4 +188,69 @@ fn the_ros2_flags_map_a_recording_without_a_configuration_file() {
     ]);
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("9 numbers"));
+}
+
+#[test]
+fn a_split_bag_folder_shards_trains_and_exports_like_simulator_data() {
+    let dir = tempfile::tempdir().unwrap();
+    // Episodes between resets, so that the split by episode puts some in validation.
+    let spec = BagSpec {
+        actions: 24,
+        reset_every: 2,
+        ..spec()
+    };
+    let folder = dir.path().join("rope_2026_12_25-10_00_00");
+    let written = write_synthetic_bag_folder(&folder, "rope_2026_12_25-10_00_00", 24 << 20, &spec).unwrap();
+    assert!(
+        folder.join("rope_2026_12_25-10_00_00_2.mcap").exists(),
+        "split into several files"
+    );
+    let store = dir.path().join("store");
+    let config = config_file(dir.path(), &spec);
+    let with_config = |args: &[&str]| run(&[&["--config", s(&config), "--store", s(&store)][..], args].concat());
+
+    let report = dir.path().join("report.json");
+    ok(with_config(&[
+        "ingest",
+        "--no-progress",
+        "--report",
+        s(&report),
+        s(&folder),
+    ]));
+    let r = json(&report);
+    assert_eq!(r["files"].as_array().unwrap().len(), 1, "one recording: {r}");
+    assert_eq!(r["totals"]["transitions"], spec.actions, "{r}");
+    check_store(&store, &written, &spec);
+    ok(with_config(&["store", "check"]));
+    let episodes = spec.actions / spec.reset_every;
+    assert_eq!(r["totals"]["episodes"], episodes, "{r}");
+
+    let shards = ok(with_config(&["shard", "--input-size", "32", "--seed", "1"]));
+    assert!(shards.contains("skipped 0 transitions"), "{shards}");
+    let model = dir.path().join("model");
+    let trained = ok(with_config(&[
+        "train",
+        "--model-dir",
+        s(&model),
+        "--input-size",
+        "32",
+        "--max-epochs",
+        "1",
+        "--batch-size",
+        "8",
+        "--no-baseline",
+    ]));
+    assert!(!trained.contains("already trained"), "{trained}");
+    let card = json(&model.join("card.json"));
+    let samples = card["shards"]["train_samples"].as_u64().unwrap() + card["shards"]["val_samples"].as_u64().unwrap();
+    assert_eq!(samples, spec.actions, "every transition of the bag is a sample: {card}");
+    let latest = Store::open(s(&store)).unwrap().latest().unwrap().0;
+    assert_eq!(card["shards"]["snapshot"], latest, "{card}");
+    assert_eq!(card["epochs"].as_array().unwrap().len(), 1, "{card}");
+
+    let lerobot = dir.path().join("lerobot");
+    ok(with_config(&["export", "lerobot", "--out", s(&lerobot)]));
+    let info = json(&lerobot.join("meta/info.json"));
+    assert_eq!(info["total_frames"], spec.actions, "{info}");
+    assert_eq!(info["total_episodes"], episodes, "{info}");
 }
