@@ -18,7 +18,9 @@
 //!   `0/sim0/camera/color/image_raw/sensor_msgs::msg::dds_::Image_/RIHS01_d31d…`; every entity is
 //!   announced by a liveliness token under `@ros2_lv/<domain_id>/<session id>/<node id>/<entity
 //!   id>/<kind>/<enclave>/<namespace>/<node>/<topic>/<type>/<hash>/<qos>` with `/` in names
-//!   written `%` ([`Ros2KeySpace::liveliness_tokens`]).
+//!   written `%` ([`Ros2KeySpace::liveliness_tokens`]). The collector's robot client is the node
+//!   `/<robot>/ropeline_collector`, announcing its subscriptions and service clients the same way
+//!   ([`Ros2KeySpace::client_liveliness_tokens`]), so `ros2 node list` shows it beside the robot.
 //! - **zenoh-bridge-ros2dds**: the key is the ROS 2 name without its leading slash
 //!   (`sim0/camera/color/image_raw`); the bridge announces types and QoS itself.
 
@@ -29,6 +31,8 @@ use super::typehash::RosType;
 
 /// The ROS 2 node name of a robot on the bus (its namespace is `/<robot>`).
 pub const ROS2_NODE_NAME: &str = "ropeline_robot";
+/// The ROS 2 node name of a robot's client, the collector (in the robot's namespace too).
+pub const ROS2_CLIENT_NODE_NAME: &str = "ropeline_collector";
 /// The prefix of rmw_zenoh's liveliness tokens.
 pub const LIVELINESS_PREFIX: &str = "@ros2_lv";
 
@@ -57,7 +61,38 @@ pub enum BusEntity {
     TrueState,
 }
 
+/// What a node does with an entity, and the entity kind rmw_zenoh's liveliness token names for it
+/// (ros2/rmw_zenoh `docs/design.md`: `MP`, `MS`, `SS`, `SC`; a node itself is `NN`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum EntityRole {
+    Publisher,
+    Subscription,
+    ServiceServer,
+    ServiceClient,
+}
+
+impl EntityRole {
+    pub fn token_kind(self) -> &'static str {
+        match self {
+            EntityRole::Publisher => "MP",
+            EntityRole::Subscription => "MS",
+            EntityRole::ServiceServer => "SS",
+            EntityRole::ServiceClient => "SC",
+        }
+    }
+}
+
 impl BusEntity {
+    /// The services a robot client calls, in the order its entity ids are given after its
+    /// subscriptions'.
+    pub const CALLED: [BusEntity; 5] = [
+        BusEntity::Info,
+        BusEntity::Capture,
+        BusEntity::Execute,
+        BusEntity::Reset,
+        BusEntity::TrueState,
+    ];
+
     /// What the robot node publishes or serves, in the order its entity ids are given.
     pub const SERVED: [BusEntity; 10] = [
         BusEntity::Rgb,
@@ -162,13 +197,51 @@ impl Ros2KeySpace {
     /// it prints) a ROS 2 node under rmw_zenoh: the node's, then one per entity it publishes or
     /// serves, with their entity ids. None for zenoh-bridge-ros2dds, which announces its own.
     pub fn liveliness_tokens(&self, robot: &str, zid: &str) -> Vec<(Option<BusEntity>, String)> {
+        let served = BusEntity::SERVED.map(|e| {
+            let role = if e.is_service() {
+                EntityRole::ServiceServer
+            } else {
+                EntityRole::Publisher
+            };
+            (e, role)
+        });
+        self.node_tokens(robot, ROS2_NODE_NAME, zid, &served)
+    }
+
+    /// The liveliness tokens that make a robot client of session `zid` the ROS 2 node
+    /// `/<robot>/ropeline_collector` under rmw_zenoh: the node's, a subscription's for each of
+    /// `subscribed`, then a service client's for each service it calls ([`BusEntity::CALLED`]).
+    /// None for zenoh-bridge-ros2dds.
+    pub fn client_liveliness_tokens(
+        &self,
+        robot: &str,
+        zid: &str,
+        subscribed: &[BusEntity],
+    ) -> Vec<(Option<BusEntity>, String)> {
+        let entities: Vec<(BusEntity, EntityRole)> = subscribed
+            .iter()
+            .map(|&e| (e, EntityRole::Subscription))
+            .chain(BusEntity::CALLED.map(|e| (e, EntityRole::ServiceClient)))
+            .collect();
+        self.node_tokens(robot, ROS2_CLIENT_NODE_NAME, zid, &entities)
+    }
+
+    /// The tokens of node `/<robot>/<node_name>` (node id 0 of its session) and of `entities`,
+    /// whose entity ids are 1, 2, … in order.
+    fn node_tokens(
+        &self,
+        robot: &str,
+        node_name: &str,
+        zid: &str,
+        entities: &[(BusEntity, EntityRole)],
+    ) -> Vec<(Option<BusEntity>, String)> {
         let Ros2KeySpace::RmwZenoh { domain_id } = self else {
             return Vec::new();
         };
-        let node = format!("%/%{robot}/{ROS2_NODE_NAME}");
+        let node = format!("%/%{robot}/{node_name}");
         let mut tokens = vec![(None, format!("{LIVELINESS_PREFIX}/{domain_id}/{zid}/0/0/NN/{node}"))];
-        for (i, entity) in BusEntity::SERVED.into_iter().enumerate() {
-            let kind = if entity.is_service() { "SS" } else { "MP" };
+        for (i, &(entity, role)) in entities.iter().enumerate() {
+            let kind = role.token_kind();
             let ty = entity.ros_type();
             tokens.push((
                 Some(entity),
@@ -255,6 +328,55 @@ mod tests {
             assert!(chunks.iter().all(|c| !c.is_empty()), "{token}");
         }
         assert!(Ros2KeySpace::Ros2Dds.liveliness_tokens("sim0", zid).is_empty());
+    }
+
+    #[test]
+    fn a_robot_client_announces_its_node_subscriptions_and_service_clients() {
+        let zid = "5e1f0c3a2b7d48e9a0c1d2e3f4a5b6c7";
+        let space = Ros2KeySpace::RmwZenoh { domain_id: 0 };
+        let tokens = space.client_liveliness_tokens("sim0", zid, &[BusEntity::Rgb, BusEntity::State]);
+        let keys: Vec<&str> = tokens.iter().map(|(_, t)| t.as_str()).collect();
+        let string_hash = "RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18";
+        let call = RosType::JsonCall.hash();
+        // The layout of docs/design.md's `@ros2_lv/<domain>/<zid>/<nid>/<id>/<kind>/<enclave>/
+        // <namespace>/<node>/<name>/<type>/<hash>/<qos>`: a subscription is `MS`, a service client `SC`.
+        assert_eq!(
+            keys,
+            [
+                format!("@ros2_lv/0/{zid}/0/0/NN/%/%sim0/ropeline_collector"),
+                format!(
+                    "@ros2_lv/0/{zid}/0/1/MS/%/%sim0/ropeline_collector/%sim0%camera%color%image_raw/sensor_msgs::msg::dds_::Image_/{IMAGE_HASH}/::2,:,:,:,,"
+                ),
+                format!(
+                    "@ros2_lv/0/{zid}/0/2/MS/%/%sim0/ropeline_collector/%sim0%robot%state/std_msgs::msg::dds_::String_/{string_hash}/::2,:,:,:,,"
+                ),
+                format!(
+                    "@ros2_lv/0/{zid}/0/3/SC/%/%sim0/ropeline_collector/%sim0%info/ropeline_interfaces::srv::dds_::JsonCall_/{call}/::,10:,:,:,,"
+                ),
+                format!(
+                    "@ros2_lv/0/{zid}/0/4/SC/%/%sim0/ropeline_collector/%sim0%capture/ropeline_interfaces::srv::dds_::JsonCall_/{call}/::,10:,:,:,,"
+                ),
+                format!(
+                    "@ros2_lv/0/{zid}/0/5/SC/%/%sim0/ropeline_collector/%sim0%execute/ropeline_interfaces::srv::dds_::JsonCall_/{call}/::,10:,:,:,,"
+                ),
+                format!(
+                    "@ros2_lv/0/{zid}/0/6/SC/%/%sim0/ropeline_collector/%sim0%reset/ropeline_interfaces::srv::dds_::JsonCall_/{call}/::,10:,:,:,,"
+                ),
+                format!(
+                    "@ros2_lv/0/{zid}/0/7/SC/%/%sim0/ropeline_collector/%sim0%sim%true_state/ropeline_interfaces::srv::dds_::JsonCall_/{call}/::,10:,:,:,,"
+                ),
+            ]
+        );
+        assert_eq!(tokens[1].0, Some(BusEntity::Rgb));
+        // The robot's tokens are unchanged by the client's, and the two nodes differ.
+        let robot = space.liveliness_tokens("sim0", zid);
+        assert_eq!(robot[1].1.split('/').nth(5), Some("MP"));
+        assert_ne!(robot[0].1, tokens[0].1);
+        assert!(
+            Ros2KeySpace::Ros2Dds
+                .client_liveliness_tokens("sim0", zid, &[BusEntity::Rgb])
+                .is_empty()
+        );
     }
 
     #[test]

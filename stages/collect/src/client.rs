@@ -32,13 +32,14 @@ use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, Sender};
 use ropeline_schemas::bus::{
-    ActionRequest, ActionResult, BusError, CameraImage, CaptureResult, FrameHeader, GID_LEN, JsonMessage, KeySpace,
-    LogMetadata, McapTopic, PixelEncoding, ResetRequest, ResetResult, RobotInfo, RobotKeys, gid_of,
+    ActionRequest, ActionResult, BusEntity, BusError, CameraImage, CaptureResult, FrameHeader, GID_LEN, JsonMessage,
+    KeySpace, LogMetadata, McapTopic, PixelEncoding, ResetRequest, ResetResult, RobotInfo, RobotKeys, gid_of,
 };
 use ropeline_schemas::link::{LinkConfig, LinkConfigError};
 use ropeline_schemas::{Action, Source};
 use ropeline_vision::{RopeColour, SegmentConfig, TableColour};
 use zenoh::Wait;
+use zenoh::liveliness::LivelinessToken;
 use zenoh::pubsub::Subscriber;
 use zenoh::query::{ConsolidationMode, QueryTarget};
 
@@ -221,6 +222,26 @@ fn published_keys(
         .collect()
 }
 
+/// In rmw_zenoh's key space, declares the liveliness tokens of this client as the ROS 2 node
+/// `/<robot>/ropeline_collector` with a subscription to each topic `listen` hears and a client of
+/// each service, as rmw_zenoh does for a node: ROS 2 tools (`ros2 node list`, `ros2 topic info`)
+/// then see the collector; without them it is invisible to the ROS 2 graph. None in the other
+/// key spaces.
+fn announce(session: &zenoh::Session, keys: &RobotKeys, listen: Listen) -> Result<Vec<LivelinessToken>, ClientError> {
+    let KeySpace::Ros2(space) = keys.space() else {
+        return Ok(Vec::new());
+    };
+    let subscribed: &[BusEntity] = match listen {
+        Listen::Frames => &[BusEntity::Rgb],
+        Listen::Everything => &[BusEntity::Rgb, BusEntity::Depth, BusEntity::State, BusEntity::Events],
+    };
+    space
+        .client_liveliness_tokens(keys.robot(), &session.zid().to_string(), subscribed)
+        .into_iter()
+        .map(|(_, token)| session.liveliness().declare_token(token).wait().map_err(zenoh_err))
+        .collect()
+}
+
 /// A Zenoh client of one robot node.
 pub struct RobotClient {
     session: zenoh::Session,
@@ -230,6 +251,8 @@ pub struct RobotClient {
     _subscriber: Subscriber<()>,
     /// The robot's published keys, declared to the collector's Zenoh session (see [`published_keys`]).
     _published: Vec<zenoh::key_expr::KeyExpr<'static>>,
+    /// In rmw_zenoh's key space, the tokens that make this client a ROS 2 node (see [`announce`]).
+    _tokens: Vec<LivelinessToken>,
     next_query_id: u64,
     /// How long one blocking request (and the frame after it) may take.
     pub timeout: Duration,
@@ -299,6 +322,7 @@ impl RobotClient {
             })
             .wait()
             .map_err(zenoh_err)?;
+        let tokens = announce(&session, &keys, listen)?;
         Ok(Self {
             session,
             keys,
@@ -306,6 +330,7 @@ impl RobotClient {
             rx,
             _subscriber: subscriber,
             _published: published,
+            _tokens: tokens,
             next_query_id: 0,
             timeout: DEFAULT_TIMEOUT,
             info: None,

@@ -165,3 +165,64 @@ fn refusals_and_a_silent_endpoint_are_clear_errors() {
         Err(ClientError::BadRobotName(_))
     ));
 }
+
+/// The liveliness tokens under `prefix` that a session sees, once some of `node` are there.
+fn tokens_of(s: &zenoh::Session, prefix: &str, node: &str) -> Vec<String> {
+    use zenoh::Wait;
+    let started = Instant::now();
+    loop {
+        let replies = s
+            .liveliness()
+            .get(format!("{prefix}/**"))
+            .timeout(Duration::from_secs(5))
+            .wait()
+            .unwrap();
+        let mut keys: Vec<String> = std::iter::from_fn(|| replies.recv().ok())
+            .filter_map(|r| r.result().ok().map(|s| s.key_expr().to_string()))
+            .filter(|k| k.contains(node))
+            .collect();
+        if !keys.is_empty() || started.elapsed() > Duration::from_secs(20) {
+            keys.sort();
+            return keys;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+#[test]
+fn on_rmw_zenoh_the_client_is_a_ros_2_node_with_its_subscription_and_service_clients() {
+    use ropeline_schemas::bus::{KeySpace, RobotKeys};
+    let space = KeySpace::from_name("rmw_zenoh", 4).unwrap();
+    let config = NodeConfig {
+        robot: "arm1".into(),
+        key_space: space,
+        ..NodeConfig::default()
+    };
+    let node = LocalNode::serve(ScriptedWorld::with_image(SIZE).unwrap(), config).unwrap();
+    let link = ropeline_schemas::link::LinkConfig::plain(&[], std::slice::from_ref(&node.endpoint));
+    let mut client = RobotClient::open_keys(&link, RobotKeys::in_space("arm1", space).unwrap()).unwrap();
+    assert_eq!(client.info().unwrap().robot, "arm1");
+    let graph = ropeline_collect::open_session(&link).unwrap();
+    let tokens = tokens_of(&graph, "@ros2_lv/4", "/ropeline_collector");
+    let zid = tokens[0].split('/').nth(2).unwrap().to_owned();
+    let node_token = format!("@ros2_lv/4/{zid}/0/0/NN/%/%arm1/ropeline_collector");
+    assert!(tokens.contains(&node_token), "{tokens:#?}");
+    let kinds: Vec<(&str, &str)> = tokens
+        .iter()
+        .filter_map(|t| {
+            let c: Vec<&str> = t.split('/').collect();
+            Some((*c.get(5)?, *c.get(9)?))
+        })
+        .collect();
+    assert!(kinds.contains(&("MS", "%arm1%camera%color%image_raw")), "{tokens:#?}");
+    for service in ["info", "capture", "execute", "reset", "sim%true_state"] {
+        assert!(
+            kinds.contains(&("SC", format!("%arm1%{service}").as_str())),
+            "{service}: {tokens:#?}"
+        );
+    }
+    assert_eq!(tokens.len(), 1 + 1 + 5, "{tokens:#?}");
+    // The robot's own node is a different one.
+    assert!(!tokens_of(&graph, "@ros2_lv/4", "/ropeline_robot").is_empty());
+    client.close().unwrap();
+}
