@@ -11,6 +11,7 @@ use crate::jobs::eval::EvalJob;
 use crate::jobs::imitate::ImitateJob;
 use crate::jobs::policies::METHODS;
 
+use crate::bus_args::KeySpaceArgs;
 use crate::link_args::TlsArgs;
 use ropeline_eval::{CEILINGS, DiscretisedOracle, DiscretisedReplay};
 use ropeline_vision::PickDecoding;
@@ -108,6 +109,9 @@ pub struct ImitateArgs {
     /// How the model's pick class becomes a pick: `on_rope` or `argmax` (see `ropeline eval`).
     #[arg(long, default_value = "on_rope")]
     pub decode: PickDecoding,
+    /// The robot's key space (the simulator's node started without --connect speaks it too).
+    #[command(flatten)]
+    pub key_space: KeySpaceArgs,
 }
 
 #[derive(Debug, Clone, clap::Args)]
@@ -214,6 +218,7 @@ impl ImitateArgs {
             tls: self.tls.files()?,
             robot: self.robot.clone(),
             decoding: self.decode,
+            key_space: self.key_space.key_space(&config.robot)?,
         })
     }
 }

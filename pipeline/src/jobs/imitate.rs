@@ -10,6 +10,7 @@ use ropeline_eval::DemoConfig;
 use ropeline_eval::demonstrate;
 use ropeline_eval::evaluate::MethodActor;
 use ropeline_eval::imitate::Actor;
+use ropeline_schemas::bus::{KeySpace, RobotKeys};
 use ropeline_schemas::link::{LinkConfig, TlsFiles};
 use ropeline_sim::SimConfig;
 use ropeline_vision::PickDecoding;
@@ -39,6 +40,8 @@ pub struct ImitateJob {
     pub robot: String,
     /// How the model's pick classes become pick points.
     pub decoding: PickDecoding,
+    /// The key space the robot speaks (and the simulator's node, when one is started).
+    pub key_space: KeySpace,
 }
 
 /// The run's folder and its per-step distances.
@@ -60,7 +63,11 @@ pub fn run(job: &ImitateJob, config: &Config, ctx: &JobContext) -> Result<Imitat
     let (_node, endpoint) = match &job.connect {
         Some(e) => (None, e.clone()),
         None => {
-            let node = simnode::spawn(&SimNodeSpec::new(&job.robot, 0))?;
+            let spec = SimNodeSpec {
+                key_space: job.key_space,
+                ..SimNodeSpec::new(&job.robot, 0)
+            };
+            let node = simnode::spawn(&spec)?;
             let e = node.endpoint.clone();
             (Some(node), e)
         }
@@ -70,7 +77,7 @@ pub fn run(job: &ImitateJob, config: &Config, ctx: &JobContext) -> Result<Imitat
         tls: job.tls.clone(),
         ..LinkConfig::plain(&[], &[endpoint])
     };
-    let mut robot = RobotClient::open_link(&link, &job.robot)?;
+    let mut robot = RobotClient::open_keys(&link, RobotKeys::in_space(&job.robot, job.key_space)?)?;
     robot.record_to(RecorderConfig::new(&run_dir, "imitate"), 0)?;
     let info = robot.info()?;
     let segment = robot.segment_config()?;
