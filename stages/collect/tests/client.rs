@@ -199,10 +199,24 @@ fn on_rmw_zenoh_the_client_is_a_ros_2_node_with_its_subscription_and_service_cli
         ..NodeConfig::default()
     };
     let node = LocalNode::serve(ScriptedWorld::with_image(SIZE).unwrap(), config).unwrap();
-    let link = ropeline_schemas::link::LinkConfig::plain(&[], std::slice::from_ref(&node.endpoint));
+    // Zenoh peers do not route between other peers: the graph's session connects to the robot and
+    // listens, and the client connects to it as well as to the robot.
+    let graph_endpoint = {
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        format!("tcp/127.0.0.1:{port}")
+    };
+    let graph_link = ropeline_schemas::link::LinkConfig::plain(
+        std::slice::from_ref(&graph_endpoint),
+        std::slice::from_ref(&node.endpoint),
+    );
+    let graph = ropeline_collect::open_session(&graph_link).unwrap();
+    let link = ropeline_schemas::link::LinkConfig::plain(&[], &[node.endpoint.clone(), graph_endpoint]);
     let mut client = RobotClient::open_keys(&link, RobotKeys::in_space("arm1", space).unwrap()).unwrap();
     assert_eq!(client.info().unwrap().robot, "arm1");
-    let graph = ropeline_collect::open_session(&link).unwrap();
     let tokens = tokens_of(&graph, "@ros2_lv/4", "/ropeline_collector");
     let zid = tokens[0].split('/').nth(2).unwrap().to_owned();
     let node_token = format!("@ros2_lv/4/{zid}/0/0/NN/%/%arm1/ropeline_collector");

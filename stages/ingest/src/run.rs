@@ -124,7 +124,8 @@ fn conflicts(folder: &str, id: &str, files: &[SplitFile], known: &[Known]) -> (V
         }
         let names = |fs: &[SplitFile]| fs.iter().map(|f| f.name.clone()).collect::<Vec<_>>();
         let overlaps = k.files.iter().any(|o| files.iter().any(|f| f.hash == o.hash));
-        if !overlaps && !(k.file_name == folder && names(&k.files) == names(files)) {
+        let same_folder = k.file_name == folder && names(&k.files) == names(files);
+        if !(overlaps || same_folder) {
             continue;
         }
         replace.push(k.hash.clone());
@@ -174,7 +175,7 @@ enum Msg {
     },
     Done {
         index: usize,
-        report: FileReport,
+        report: Box<FileReport>,
     },
 }
 
@@ -559,7 +560,7 @@ fn write_batches(tx: &mut Transaction<'_>, recv: &Receiver<Msg>) -> Result<Vec<(
     let mut first_error = None;
     for msg in recv {
         match msg {
-            Msg::Done { index, report } => done.push((index, report)),
+            Msg::Done { index, report } => done.push((index, *report)),
             Msg::Batch {
                 hash,
                 file,
@@ -662,7 +663,7 @@ fn cut_file(job: &Job, config: &IngestConfig, send: &Sender<Msg>, progress: &Pro
     progress.files_done.fetch_add(1, Ordering::Relaxed);
     let _ = send.send(Msg::Done {
         index: job.index,
-        report,
+        report: Box::new(report),
     });
 }
 

@@ -539,8 +539,12 @@ fn split_bag(dir: &Path, spec: &BagSpec) -> (PathBuf, BagSummary) {
     (folder, written)
 }
 
+/// A transition's action id, start and end, pick and place pixels, before and after frames'
+/// stamps and pixel hashes.
+type Essence = (u64, i64, i64, f32, f32, f32, f32, i64, i64, [u8; 32], [u8; 32]);
+
 /// What a transition is, whatever file its rows came from.
-fn essence(s: &Stored) -> Vec<(u64, i64, i64, f32, f32, f32, f32, i64, i64, [u8; 32], [u8; 32])> {
+fn essence(s: &Stored) -> Vec<Essence> {
     s.transitions
         .iter()
         .map(|t| {

@@ -4,8 +4,8 @@
 
 use std::path::Path;
 
-use ropeline_schemas::policy::{Observation, Policy, PolicyError};
 use ropeline_schemas::Action;
+use ropeline_schemas::policy::{Observation, Policy, PolicyError};
 use ropeline_vision::{SegmentConfig, resize_rgb};
 
 use super::labels::action_of_label;
@@ -28,7 +28,11 @@ impl SpatialPolicy {
     /// the colours in `segment`.
     pub fn load(model_dir: &Path, segment: SegmentConfig) -> Result<Self, SpatialError> {
         let net = load_weights(&model_dir.join(WEIGHTS_FILE))?;
-        let card = model_dir.join(CARD_FILE).exists().then(|| load_card(model_dir)).transpose()?;
+        let card = model_dir
+            .join(CARD_FILE)
+            .exists()
+            .then(|| load_card(model_dir))
+            .transpose()?;
         Ok(Self::new(net, segment, card))
     }
 
@@ -48,7 +52,10 @@ impl SpatialPolicy {
 
     /// The same model, its pick mask segmented by `segment` (another world's colours).
     pub fn with_segment(&self, segment: SegmentConfig) -> Self {
-        Self { segment, ..self.clone() }
+        Self {
+            segment,
+            ..self.clone()
+        }
     }
 
     pub fn card(&self) -> Option<&SpatialState> {

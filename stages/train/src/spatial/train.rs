@@ -309,7 +309,9 @@ pub fn train_spatial(
                     batch.push(pair);
                 }
             }
-            if batch.len() < cfg.batch_size && !(end && !batch.is_empty()) {
+            let full = batch.len() >= cfg.batch_size;
+            let last = end && !batch.is_empty();
+            if !(full || last) {
                 if end {
                     break;
                 }
