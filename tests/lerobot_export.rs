@@ -3,7 +3,8 @@
 //! environment the test sets up itself (`tests/lerobot/setup.sh`), and checked against the
 //! store's rows (`tests/lerobot/check_export.py`); plus the bad inputs, which write nothing.
 //!
-//! Set `ROPELINE_SKIP_PYTHON=1` to skip the Python part on a machine with no package index.
+//! Set `SKIP_PYTHON_TESTS=1` (not a `ROPELINE_` name: the binary would read that as a
+//! configuration key) to skip the Python part on a machine with no package index.
 
 mod common;
 
@@ -139,8 +140,8 @@ fn expected(store_root: &Path, rgb_dir: &Path, size_mb: f64, chunks: u32) -> Val
 
 /// The venv's python (`tests/lerobot/setup.sh`), or `None` when the Python part is skipped.
 fn python() -> Option<PathBuf> {
-    if std::env::var_os("ROPELINE_SKIP_PYTHON").is_some_and(|v| v == "1") {
-        eprintln!("ROPELINE_SKIP_PYTHON=1: the pyarrow/pandas checks are skipped");
+    if std::env::var_os("SKIP_PYTHON_TESTS").is_some_and(|v| v == "1") {
+        eprintln!("SKIP_PYTHON_TESTS=1: the pyarrow/pandas checks are skipped");
         return None;
     }
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/lerobot/setup.sh");
@@ -149,7 +150,7 @@ fn python() -> Option<PathBuf> {
         o.status.success(),
         "the test's Python environment could not be set up ({}): {}\n\
          it needs python3 with the venv module and a package index for pip; \
-         set ROPELINE_SKIP_PYTHON=1 to skip this part",
+         set SKIP_PYTHON_TESTS=1 to skip this part",
         script.display(),
         String::from_utf8_lossy(&o.stderr)
     );

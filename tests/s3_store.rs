@@ -5,7 +5,8 @@
 //! takes them away, `tests/s3/proxy.rs`). Credentials and the endpoint come from the usual `AWS_*` environment variables, as a
 //! user gives them; nothing leaves loopback.
 //!
-//! Set `ROPELINE_SKIP_PYTHON=1` to skip it on a machine with no package index.
+//! Set `SKIP_PYTHON_TESTS=1` (not a `ROPELINE_` name: the binary would read that as a
+//! configuration key) to skip it on a machine with no package index.
 
 mod common;
 #[path = "s3/proxy.rs"]
@@ -49,8 +50,8 @@ impl S3Server {
     }
 
     fn start_with(auth: Auth) -> Option<Self> {
-        if std::env::var_os("ROPELINE_SKIP_PYTHON").is_some_and(|v| v == "1") {
-            eprintln!("ROPELINE_SKIP_PYTHON=1: the S3 tests are skipped");
+        if std::env::var_os("SKIP_PYTHON_TESTS").is_some_and(|v| v == "1") {
+            eprintln!("SKIP_PYTHON_TESTS=1: the S3 tests are skipped");
             return None;
         }
         let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/s3/setup.sh");
@@ -59,7 +60,7 @@ impl S3Server {
             o.status.success(),
             "the S3 server's Python environment could not be set up ({}): {}\n\
              it needs python3 with the venv module and a package index for pip; \
-             set ROPELINE_SKIP_PYTHON=1 to skip this test",
+             set SKIP_PYTHON_TESTS=1 to skip this test",
             script.display(),
             String::from_utf8_lossy(&o.stderr)
         );
