@@ -122,6 +122,17 @@ fn spatial_images(count: usize, side: usize) -> Vec<Vec<u8>> {
         .collect()
 }
 
+/// `batch` pairs of [`spatial_images`]`(2 * batch, …)`: the first half current, the second goals.
+fn spatial_pairs(images: &[Vec<u8>], batch: usize) -> Vec<PairInput<'_>> {
+    (0..batch)
+        .map(|i| PairInput {
+            current: &images[i],
+            goal: &images[batch + i],
+            pick_mask: None,
+        })
+        .collect()
+}
+
 fn spatial_labels(cfg: &SpatialConfig, batch: usize) -> Vec<SpatialLabel> {
     let side = cfg.input_size as usize;
     (0..batch)
@@ -139,13 +150,7 @@ fn spatial_train_samples_per_s(cfg: &SpatialConfig, batch: usize, steps: usize) 
     let mut net = SpatialNet::new(cfg.clone(), 0).expect("the benchmark's spatial shape");
     let mut adam = Adam::new(&net.params, 1e-3);
     let images = spatial_images(2 * batch, cfg.input_size as usize);
-    let pairs: Vec<PairInput<'_>> = (0..batch)
-        .map(|i| PairInput {
-            current: &images[i],
-            goal: &images[batch + i],
-            pick_mask: None,
-        })
-        .collect();
+    let pairs = spatial_pairs(&images, batch);
     let labels = spatial_labels(cfg, batch);
     let mut step = |net: &mut SpatialNet| {
         let (_, grads) = net
@@ -165,13 +170,7 @@ fn spatial_train_samples_per_s(cfg: &SpatialConfig, batch: usize, steps: usize) 
 fn spatial_predict_s(cfg: &SpatialConfig, batch: usize, reps: usize) -> f64 {
     let net = SpatialNet::new(cfg.clone(), 0).expect("the benchmark's spatial shape");
     let images = spatial_images(2 * batch, cfg.input_size as usize);
-    let pairs: Vec<PairInput<'_>> = (0..batch)
-        .map(|i| PairInput {
-            current: &images[i],
-            goal: &images[batch + i],
-            pick_mask: None,
-        })
-        .collect();
+    let pairs = spatial_pairs(&images, batch);
     let _ = net.predict(&pairs);
     let start = Instant::now();
     for _ in 0..reps {
