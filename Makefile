@@ -120,11 +120,13 @@ active-experiment: $(BUILD)
 
 # The paper at its scale (docs/reproduce.md): SCALE=1 is the full 60K-interaction run (hours; run it
 # again to go on where it stopped), SCALE=200 runs every stage in minutes. ROBOTS=n collects with n
-# robots side by side; REMOVE_RAW=1 deletes each chunk's raw logs once ingest has taken them.
+# robots side by side; REMOVE_RAW=1 deletes each chunk's raw logs once ingest has taken them;
+# FAMILIES=paper trains the paper's model alone (default: paper,spatial).
 SCALE ?= 1
+FAMILIES ?= paper,spatial
 REPRODUCE_OUT := $(if $(filter command line,$(origin OUT)),$(OUT),$(GENERATED)/reproduce)
 reproduce: $(BUILD)
-	$(BIN) reproduce --scale $(SCALE) --out $(REPRODUCE_OUT) $(if $(ROBOTS),--robots $(ROBOTS)) \
+	$(BIN) reproduce --scale $(SCALE) --families $(FAMILIES) --out $(REPRODUCE_OUT) $(if $(ROBOTS),--robots $(ROBOTS)) \
 		$(if $(REMOVE_RAW),--remove-raw)
 
 # The scheduled chain (docs/scheduled-jobs.md): `ropeline nightly` runs ingest -> index build

@@ -1,4 +1,5 @@
-//! `ropeline reproduce` end to end at a tiny scale, as a user runs it: every stage once, a rerun
+//! `ropeline reproduce` end to end at a tiny scale, as a user runs it (both model families, the
+//! default): every stage once, a rerun
 //! that does nothing and leaves the report byte-identical, another plan refused on the same folder,
 //! and a run SIGKILLed during its collection, its training and its evaluation (after a run is kept
 //! in the evaluation's journal) that, run again each time, goes on where it stopped and reports
@@ -87,6 +88,9 @@ fn a_run_is_staged_reruns_as_a_no_op_and_resumes_after_kills_to_the_same_results
         "train-random-10",
         "train-random-30",
         "train-random-60",
+        "train-spatial-10",
+        "train-spatial-30",
+        "train-spatial-60",
     ] {
         assert!(
             text.contains(&format!("{stage}: done in")),
@@ -130,6 +134,8 @@ fn a_run_is_staged_reruns_as_a_no_op_and_resumes_after_kills_to_the_same_results
     for m in [
         "inverse_model",
         "no_imitation",
+        "spatial_model",
+        "spatial_no_imitation",
         "nearest_neighbour",
         "tps_rpm",
         "replay",
@@ -137,6 +143,32 @@ fn a_run_is_staged_reruns_as_a_no_op_and_resumes_after_kills_to_the_same_results
         assert!(methods.contains(&m), "{m} missing from {methods:?}");
     }
     assert_eq!(report["results"]["paper_fig6"].as_array().unwrap().len(), 4);
+    // The spatial family on the same subsets and validation pairs; both families' decoded errors
+    // in one table, in camera pixels.
+    let spatial = report["results"]["spatial_curve"].as_array().unwrap();
+    let spatial_names: Vec<&str> = spatial.iter().map(|m| m["name"].as_str().unwrap()).collect();
+    assert_eq!(
+        spatial_names,
+        ["spatial_random_10", "spatial_random_30", "spatial_random_60"]
+    );
+    assert!(
+        spatial
+            .iter()
+            .all(|m| m["val_pairs"].as_u64().unwrap() + m["val_unmoved"].as_u64().unwrap() == val[0]),
+        "the spatial models must validate on the paper family's pairs: {spatial:?} against {val:?}"
+    );
+    let table = report["results"]["decoded_error"].as_array().unwrap();
+    let families: Vec<&str> = table.iter().map(|r| r["family"].as_str().unwrap()).collect();
+    assert_eq!(
+        families,
+        ["paper", "paper", "paper", "paper", "spatial", "spatial", "spatial"]
+    );
+    assert!(
+        table.iter().all(|r| r["error"]["pick_mean_px"]
+            .as_f64()
+            .is_some_and(|px| px.is_finite() && px >= 0.0)),
+        "{table:?}"
+    );
     assert!(
         report["results"]["random_vs_active"]["sentence"]
             .as_str()
@@ -149,7 +181,7 @@ fn a_run_is_staged_reruns_as_a_no_op_and_resumes_after_kills_to_the_same_results
     assert!(goals[0]["met"].is_boolean() && goals.iter().all(|g| !g["sentence"].as_str().unwrap().is_empty()));
     assert!(text.contains("goals:"), "{text}");
     let stages = report["stages"].as_array().unwrap();
-    assert_eq!(stages.len(), 7);
+    assert_eq!(stages.len(), 10);
     for s in stages {
         let since = s["since_first_start_s"].as_f64().unwrap();
         // Two clocks (the system's and the monotonic one): equal within their resolution.
@@ -163,7 +195,7 @@ fn a_run_is_staged_reruns_as_a_no_op_and_resumes_after_kills_to_the_same_results
         .map(|f| std::fs::read(whole.join(f)).unwrap())
         .collect();
     let again = ok(reproduce(&jobs, &whole).output().unwrap());
-    assert_eq!(again.matches("done earlier").count(), 7, "{again}");
+    assert_eq!(again.matches("done earlier").count(), 10, "{again}");
     for (f, bytes) in ["report.json", "report.html", "learning_curve.png"].iter().zip(&before) {
         assert_eq!(&std::fs::read(whole.join(f)).unwrap(), bytes, "{f} changed on a rerun");
     }

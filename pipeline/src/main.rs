@@ -137,7 +137,7 @@ fn run(cli: Cli) -> anyhow::Result<Outcome> {
             let job = args.job(config)?;
             scheduled("shard", config, options, |c| jobs::shard::run(&job, config, c))
         }
-        Command::Train(args) if args.family == cmd::train::Family::Spatial => {
+        Command::Train(args) if args.family == jobs::family::Family::Spatial => {
             let job = args.spatial_job(config)?;
             scheduled("train", config, options, |c| jobs::train_spatial::run(&job, config, c))
         }

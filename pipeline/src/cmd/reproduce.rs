@@ -2,6 +2,7 @@
 
 use std::path::PathBuf;
 
+use crate::jobs::family::Family;
 use crate::jobs::reproduce::{Plan, ReproduceJob};
 
 #[derive(Debug, Clone, clap::Args)]
@@ -23,6 +24,10 @@ pub struct Args {
     /// full scale; the store keeps every frame).
     #[arg(long)]
     pub remove_raw: bool,
+    /// The model families trained on every subset and evaluated, comma-separated: `paper` (the
+    /// paper's network, the reproduction itself) and `spatial` (the pick-map model).
+    #[arg(long, value_delimiter = ',', default_values = ["paper", "spatial"])]
+    pub families: Vec<Family>,
     /// Stop after this stage: collect-random, ingest-random, train, active-round or eval.
     #[arg(long)]
     pub until: Option<String>,
@@ -36,7 +41,7 @@ impl Args {
         ReproduceJob {
             // Absolute, so the folders the stages keep hold from any working directory.
             out: std::path::absolute(&self.out).unwrap_or_else(|_| self.out.clone()),
-            plan: Plan::for_scale(self.scale, self.seed),
+            plan: Plan::for_scale(self.scale, self.seed, &self.families),
             robots: self
                 .robots
                 .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),

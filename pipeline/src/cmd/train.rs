@@ -9,6 +9,7 @@ use ropeline_train::InverseModel;
 
 use crate::Outcome;
 use crate::config::{Config, TrainKnobs, TrainOverrides};
+use crate::jobs::family::Family;
 use crate::jobs::train::TrainJob;
 use crate::jobs::train_spatial::SpatialTrainJob;
 
@@ -48,13 +49,6 @@ pub struct TrainArgs {
     /// `--bin-offsets`, `--init-weights` and `--patience` are the paper family's).
     #[arg(long, default_value = "paper")]
     pub family: Family,
-}
-
-/// Which model family `ropeline train` trains.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Family {
-    Paper,
-    Spatial,
 }
 
 #[derive(Debug, clap::Args)]

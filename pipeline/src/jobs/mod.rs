@@ -10,6 +10,7 @@ pub mod active;
 pub mod collect;
 pub mod demo;
 pub mod eval;
+pub mod family;
 pub mod imitate;
 pub mod index;
 pub mod ingest;

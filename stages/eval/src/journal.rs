@@ -152,6 +152,58 @@ impl KeptRun {
     }
 }
 
+/// The top-level keys in which two `made_with` values differ; a key that is null on one side and
+/// absent on the other does not differ (a field added later, unset, names nothing the old runs
+/// were made with). Values that are not objects differ as a whole (`made_with`).
+fn differing_keys(a: &serde_json::Value, b: &serde_json::Value) -> Vec<String> {
+    let (Some(a), Some(b)) = (a.as_object(), b.as_object()) else {
+        return if without_nulls(a) == without_nulls(b) {
+            Vec::new()
+        } else {
+            vec!["made_with".into()]
+        };
+    };
+    let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
+    keys.sort();
+    keys.dedup();
+    let null = serde_json::Value::Null;
+    keys.into_iter()
+        .filter(|k| without_nulls(a.get(*k).unwrap_or(&null)) != without_nulls(b.get(*k).unwrap_or(&null)))
+        .cloned()
+        .collect()
+}
+
+/// The value with every null-valued object field removed, at any depth.
+fn without_nulls(v: &serde_json::Value) -> serde_json::Value {
+    match v {
+        serde_json::Value::Object(map) => map
+            .iter()
+            .filter(|(_, v)| !v.is_null())
+            .map(|(k, v)| (k.clone(), without_nulls(v)))
+            .collect::<serde_json::Map<_, _>>()
+            .into(),
+        serde_json::Value::Array(items) => items.iter().map(without_nulls).collect(),
+        other => other.clone(),
+    }
+}
+
+/// Renames the journal at `path` to a free `<stem>.replaced-<n>.jsonl` beside it, and says where.
+fn set_aside(path: &Path) -> std::io::Result<PathBuf> {
+    let stem = path
+        .file_stem()
+        .map_or_else(|| "journal".into(), |s| s.to_string_lossy().into_owned());
+    let dir = path.parent().unwrap_or(Path::new("."));
+    let mut n = 1u32;
+    loop {
+        let candidate = dir.join(format!("{stem}.replaced-{n}.jsonl"));
+        if !candidate.exists() {
+            std::fs::rename(path, &candidate)?;
+            return Ok(candidate);
+        }
+        n += 1;
+    }
+}
+
 /// How [`RunJournal::open`] found the file.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum JournalStart {
@@ -159,8 +211,10 @@ pub enum JournalStart {
     New,
     /// A journal made with the same things: its finished runs are kept.
     Resumed { runs: usize },
-    /// A journal made with something else (or not a journal): replaced, its runs dropped.
-    Replaced { reason: String },
+    /// A journal made with something else (or not a journal): a new one is started, and the old
+    /// file is kept beside it, renamed to `kept_as`, so that no finished run is lost to a change
+    /// of settings.
+    Replaced { reason: String, kept_as: PathBuf },
 }
 
 /// An open journal: the runs it holds, and the file new ones are appended to.
@@ -192,7 +246,10 @@ impl RunJournal {
                 let runs = keys.len();
                 (keys, JournalStart::Resumed { runs })
             }
-            Some(Found::Other(reason)) => (Default::default(), JournalStart::Replaced { reason }),
+            Some(Found::Other(reason)) => {
+                let kept_as = set_aside(path).map_err(io)?;
+                (Default::default(), JournalStart::Replaced { reason, kept_as })
+            }
             None => (Default::default(), JournalStart::New),
         };
         if !matches!(start, JournalStart::Resumed { .. }) {
@@ -233,10 +290,12 @@ impl RunJournal {
         if header.format != FORMAT {
             return Ok(Some(Found::Other(format!("it is in format {}", header.format))));
         }
-        if &header.made_with != made_with {
-            return Ok(Some(Found::Other(
-                "its runs were made with other models, settings or demonstrations".into(),
-            )));
+        let differing = differing_keys(&header.made_with, made_with);
+        if !differing.is_empty() {
+            return Ok(Some(Found::Other(format!(
+                "its runs were made with other models, settings or demonstrations (it differs in {})",
+                differing.join(", ")
+            ))));
         }
         let mut keys = std::collections::HashSet::new();
         let mut keep_bytes = lines.offset;
@@ -541,12 +600,44 @@ mod tests {
         journal
             .append(&RunKey::of(specs[0], &demos, &methods), &Ok(run(1.0)), SIZE)
             .unwrap();
+        let old = std::fs::read(&path).unwrap();
         let (journal, start) = RunJournal::open(&path, &made_with("b")).unwrap();
-        assert!(matches!(start, JournalStart::Replaced { reason } if reason.contains("other models")));
+        let JournalStart::Replaced { reason, kept_as } = start else {
+            panic!("{start:?}")
+        };
+        assert!(
+            reason.contains("other models") && reason.contains("differs in models"),
+            "{reason}"
+        );
         assert!(!journal.has(&RunKey::of(specs[0], &demos, &methods)));
+        // The old runs are kept beside the new journal, byte for byte.
+        assert_eq!(kept_as, dir.path().join("w.replaced-1.jsonl"));
+        assert_eq!(std::fs::read(&kept_as).unwrap(), old);
         std::fs::write(&path, b"not json\n").unwrap();
         let (_, start) = RunJournal::open(&path, &made_with("b")).unwrap();
-        assert!(matches!(start, JournalStart::Replaced { reason } if reason.contains("header")));
+        assert!(
+            matches!(&start, JournalStart::Replaced { reason, kept_as } if reason.contains("header") && kept_as.ends_with("w.replaced-2.jsonl")),
+            "{start:?}"
+        );
+    }
+
+    #[test]
+    fn a_field_added_unset_does_not_stop_a_journal_from_resuming() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("w.jsonl");
+        let (demos, methods, specs) = specs();
+        let (journal, _) = RunJournal::open(&path, &made_with("a")).unwrap();
+        journal
+            .append(&RunKey::of(specs[0], &demos, &methods), &Ok(run(1.0)), SIZE)
+            .unwrap();
+        let mut later = made_with("a");
+        later["spatial"] = serde_json::Value::Null;
+        let (journal, start) = RunJournal::open(&path, &later).unwrap();
+        assert_eq!(start, JournalStart::Resumed { runs: 1 });
+        assert!(journal.has(&RunKey::of(specs[0], &demos, &methods)));
+        later["spatial"] = serde_json::json!("s");
+        let (_, start) = RunJournal::open(&path, &later).unwrap();
+        assert!(matches!(start, JournalStart::Replaced { reason, .. } if reason.contains("differs in spatial)")));
     }
 
     #[test]

@@ -185,9 +185,10 @@ fn open_journal(
             ));
             return Ok((journal, format!("-resumed-{}", unix_seconds())));
         }
-        JournalStart::Replaced { reason } => plan.ctx.say(format!(
-            "  {condition}: not resuming {} ({reason}); starting afresh",
-            path.display()
+        JournalStart::Replaced { reason, kept_as } => plan.ctx.say(format!(
+            "  {condition}: not resuming {} ({reason}); starting afresh, its runs kept in {}",
+            path.display(),
+            kept_as.display()
         )),
         JournalStart::New => {}
     }

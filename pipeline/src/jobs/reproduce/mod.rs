@@ -5,12 +5,15 @@
 //! 2. `ingest-random`: the chunks into one store (`<out>/store`), raw logs removed afterwards with
 //!    `remove_raw` once ingest has taken them without damage;
 //! 3. `train-random-<n>`: a model on each nested random subset (`ShardConfig::random_subset`), one
-//!    recipe, validated on one fixed set (the random validation episodes);
+//!    recipe, validated on one fixed set (the random validation episodes); with the spatial family,
+//!    `train-spatial-<n>` then trains a spatial model on each of the same subsets, validated on the
+//!    same episodes;
 //! 4. `active-round`: from the `active_parent` subset's model, actions toward a goal buffer,
 //!    collected, ingested (round 1) and a model trained from scratch on that subset plus them;
 //! 5. `eval`: every model in one evaluation (the active model as `inverse_model` and
-//!    `no_imitation`, as in the paper's Fig. 6; the random models beside it; the baselines and
-//!    ceilings), in `<out>/eval`;
+//!    `no_imitation`, as in the paper's Fig. 6; the random models beside it; the largest spatial
+//!    model as `spatial_model` and `spatial_no_imitation`; the baselines and ceilings), in
+//!    `<out>/eval`;
 //! 6. the report: `<out>/report.json`, `report.html` and `learning_curve.png`, written from the
 //!    stages' kept results on every run (the same bytes each time).
 //!
@@ -39,10 +42,11 @@ use crate::jobs::active::{ActiveRoundJob, GoalsFrom, RoundOptions, Target, Train
 use crate::jobs::eval::EvalJob;
 use crate::jobs::ingest::IngestJob;
 use crate::jobs::train::TrainJob;
+use crate::jobs::train_spatial::SpatialTrainJob;
 use crate::jobs::{self, JobContext, JobReport};
-pub use models::TrainedModel;
-use models::{active_name, trained_model};
-pub use plan::Plan;
+pub use models::{ActionError, SpatialModel, TrainedModel};
+use models::{active_name, spatial_model, trained_model};
+pub use plan::{Plan, SpatialPlan};
 pub use report::{REPORT_FILE, ReproduceReport};
 use stage::{Stages, disk_bytes};
 
@@ -138,7 +142,7 @@ pub fn run(job: &ReproduceJob, user: &Config, ctx: &JobContext) -> Result<Reprod
     let plan = &job.plan;
     let config = run_config(user, &job.out, plan);
     let stop_after = |name: &str| job.until.as_deref() == Some(name);
-    let total = 2 + plan.subsets.len() + 2;
+    let total = 2 + plan.subsets.len() * plan.families.len() + 2;
     let mut stages = Stages::new(&job.out, total);
     let raw = job.out.join("raw").join("random");
 
@@ -177,6 +181,16 @@ pub fn run(job: &ReproduceJob, user: &Config, ctx: &JobContext) -> Result<Reprod
         )?;
         random_models.push(model);
     }
+    let mut spatial_models = Vec::new();
+    for &n in plan.spatial.as_ref().map_or(&[][..], |_| plan.subsets.as_slice()) {
+        let model = stages.run(
+            ctx,
+            &format!("train-spatial-{n}"),
+            || train_spatial_subset(job, &config, ingested.snapshot, n, ctx),
+            |m| disk_bytes(Path::new(&m.dir)),
+        )?;
+        spatial_models.push(model);
+    }
     if stop_after("train") {
         return Ok(stopped_with(&ingested));
     }
@@ -193,14 +207,29 @@ pub fn run(job: &ReproduceJob, user: &Config, ctx: &JobContext) -> Result<Reprod
     stages.run(
         ctx,
         "eval",
-        || evaluate(job, &config, &active, &random_models, &eval_dir, ctx),
+        || {
+            evaluate(
+                job,
+                &config,
+                &active,
+                &random_models,
+                spatial_models.last(),
+                &eval_dir,
+                ctx,
+            )
+        },
         |_| disk_bytes(&eval_dir),
     )?;
     if stop_after("eval") {
         return Ok(stopped_with(&ingested));
     }
     // Not a stage: written from the stages' kept results every time, the same bytes each time.
-    let written = report::write(&job.out, plan, &active, &random_models, &eval_dir, &stages)?;
+    let models = report::Models {
+        active: &active,
+        random: &random_models,
+        spatial: &spatial_models,
+    };
+    let written = report::write(&job.out, plan, &models, &eval_dir, &stages)?;
     for line in report::lines(&written) {
         ctx.say(line);
     }
@@ -348,6 +377,45 @@ fn train_subset(job: &ReproduceJob, config: &Config, snapshot: u64, n: u64, ctx:
     Ok(trained_model(name, &trained.model_dir, &trained.card, n, 0))
 }
 
+fn train_spatial_subset(
+    job: &ReproduceJob,
+    config: &Config,
+    snapshot: u64,
+    n: u64,
+    ctx: &JobContext,
+) -> Result<SpatialModel> {
+    let Some(spatial) = &job.plan.spatial else {
+        bail!("the plan has no spatial family (a bug: its stages run only with one)");
+    };
+    let mut config = config.clone();
+    config.shard.random_subset = Some(n);
+    config.train.spatial.input_size = spatial.input_size;
+    let knobs = TrainKnobs {
+        max_epochs: Some(spatial.max_epochs),
+        ..TrainKnobs::default()
+    };
+    let mut train = config.train.spatial.train_config(&knobs, config.train.seed)?;
+    train.model.theta_bins = spatial.theta_bins;
+    train.model.length_bins = spatial.length_bins;
+    // Every validation pair, as the paper family's card measures, so both families' errors are
+    // over the same pairs (less the spatial family's unmoved ones, which it counts).
+    train.val_pairs = 0;
+    train.checkpoint_every_steps = config.train.checkpoint_every_steps;
+    let name = format!("spatial_random_{n}");
+    let train = SpatialTrainJob {
+        model_dir: model_dir(&job.out, &name),
+        train,
+        shard_dir: None,
+        snapshot: Some(snapshot),
+        max_minutes: None,
+    };
+    let trained = jobs::run_within(ctx, "train", &config, jobs::RunOptions::default(), |c| {
+        jobs::train_spatial::run(&train, &config, c)
+    })?
+    .report;
+    Ok(spatial_model(name, &trained.model_dir, &trained.card, n))
+}
+
 fn active_round(job: &ReproduceJob, config: &Config, ctx: &JobContext) -> Result<TrainedModel> {
     let plan = &job.plan;
     let mut config = config.clone();
@@ -409,10 +477,15 @@ fn evaluate(
     config: &Config,
     active: &TrainedModel,
     random_models: &[TrainedModel],
+    spatial: Option<&SpatialModel>,
     eval_dir: &Path,
     ctx: &JobContext,
 ) -> Result<Evaluated> {
     let e = &job.plan.eval;
+    let mut methods: Vec<String> = jobs::policies::METHODS.iter().map(|m| m.to_string()).collect();
+    if spatial.is_some() {
+        methods.extend(jobs::policies::SPATIAL_METHODS.iter().map(|m| m.to_string()));
+    }
     let eval = EvalJob {
         out: eval_dir.to_path_buf(),
         model_dir: PathBuf::from(&active.dir),
@@ -424,14 +497,14 @@ fn evaluate(
             .iter()
             .map(|s| jobs::demo::parse_shape(s))
             .collect::<Result<_>>()?,
-        methods: jobs::policies::METHODS.iter().map(|m| m.to_string()).collect(),
+        methods,
         ceilings: e.ceilings.clone(),
         decoding: ropeline_vision::PickDecoding::OnRope,
         extra_models: random_models
             .iter()
             .map(|m| (m.name.clone(), PathBuf::from(&m.dir)))
             .collect(),
-        spatial_model_dir: None,
+        spatial_model_dir: spatial.map(|m| PathBuf::from(&m.dir)),
         workers: Some(job.robots.max(1)),
         perturb_mm: 5.0,
         generalisation_repeats: e.generalisation_repeats,

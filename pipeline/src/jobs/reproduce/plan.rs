@@ -2,7 +2,10 @@
 //! pinned in `<out>/plan.json` so that a rerun with other settings is refused instead of mixing two
 //! runs' outputs.
 
+use ropeline_train::spatial::SpatialConfig;
 use serde::{Deserialize, Serialize};
+
+use crate::jobs::family::Family;
 
 /// The paper's sizes (Nair et al. 2017, Section VI and Fig. 6), divided by the scale.
 const PAPER_RANDOM: u64 = 60_000;
@@ -40,7 +43,50 @@ pub struct Plan {
     /// Training recipe shared by every model.
     pub train_preset: String,
     pub max_epochs: Option<u32>,
+    /// The model families trained on every subset and evaluated (plans written before the
+    /// spatial family hold the paper's alone).
+    #[serde(default = "paper_only")]
+    pub families: Vec<Family>,
+    /// The spatial family's recipe, when it is among the families.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub spatial: Option<SpatialPlan>,
     pub eval: EvalPlan,
+}
+
+/// The spatial family's sizes in a run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SpatialPlan {
+    /// Side of its input and pick map, pixels.
+    pub input_size: u32,
+    pub theta_bins: u32,
+    pub length_bins: u32,
+    /// Epochs at most (early stopping may end a model sooner): at full scale, the 60K model's
+    /// training fits in the two hours the family is sized for on a 2-core machine.
+    pub max_epochs: u32,
+}
+
+impl SpatialPlan {
+    fn for_scale(scale: u32) -> SpatialPlan {
+        let standard = SpatialConfig::standard();
+        SpatialPlan {
+            input_size: standard.input_size,
+            theta_bins: standard.theta_bins,
+            length_bins: standard.length_bins,
+            max_epochs: if scale >= 100 { 2 } else { 5 },
+        }
+    }
+
+    /// The discretised-oracle ceiling of this action space: what a perfect spatial model reaches.
+    pub fn ceiling(&self) -> String {
+        format!(
+            "discretised_oracle@{}/{}/{}",
+            self.input_size, self.theta_bins, self.length_bins
+        )
+    }
+}
+
+fn paper_only() -> Vec<Family> {
+    vec![Family::Paper]
 }
 
 /// The evaluation's size at this scale.
@@ -55,8 +101,18 @@ pub struct EvalPlan {
 }
 
 impl Plan {
-    /// The run at `scale` (1 is the paper's size; 200 runs end to end in minutes).
-    pub fn for_scale(scale: u32, seed: u64) -> Plan {
+    /// The run at `scale` (1 is the paper's size; 200 runs end to end in minutes) of `families`
+    /// (sorted and deduplicated; the paper's alone when empty).
+    pub fn for_scale(scale: u32, seed: u64, families: &[Family]) -> Plan {
+        let mut families = families.to_vec();
+        families.sort();
+        families.dedup();
+        if families.is_empty() {
+            families = paper_only();
+        }
+        let spatial = families
+            .contains(&Family::Spatial)
+            .then(|| SpatialPlan::for_scale(scale));
         let s = u64::from(scale.max(1));
         let random_actions = (PAPER_RANDOM / s).max(MIN_RANDOM);
         let share = |n: u64| (n * random_actions / PAPER_RANDOM).clamp(10, random_actions);
@@ -80,8 +136,14 @@ impl Plan {
             goal_count: (PAPER_GOALS / s as usize).max(4),
             train_preset: "cpu".into(),
             max_epochs: (scale >= 100).then_some(4),
-            eval: EvalPlan::for_scale(scale),
+            eval: EvalPlan::for_scale(scale, spatial.as_ref()),
+            families,
+            spatial,
         }
+    }
+
+    pub fn has(&self, family: Family) -> bool {
+        self.families.contains(&family)
     }
 
     /// Collection chunks: (index, actions).
@@ -104,7 +166,19 @@ impl Plan {
 }
 
 impl EvalPlan {
-    fn for_scale(scale: u32) -> EvalPlan {
+    /// The evaluation at `scale`; with the spatial family, its action space's discretised oracle
+    /// beside the paper classes' wherever that one is measured.
+    fn for_scale(scale: u32, spatial: Option<&SpatialPlan>) -> EvalPlan {
+        let mut plan = EvalPlan::paper_at_scale(scale);
+        if let Some(spatial) = spatial
+            && plan.ceilings.iter().any(|c| c == "discretised_oracle")
+        {
+            plan.ceilings.push(spatial.ceiling());
+        }
+        plan
+    }
+
+    fn paper_at_scale(scale: u32) -> EvalPlan {
         let all_shapes = || vec!["L".into(), "S".into(), "W".into()];
         let all_ceilings = || {
             ["oracle", "replay", "discretised_replay", "discretised_oracle"]
@@ -154,7 +228,7 @@ mod tests {
 
     #[test]
     fn the_full_scale_is_the_papers_and_small_scales_keep_every_stage() {
-        let full = Plan::for_scale(1, 0);
+        let full = Plan::for_scale(1, 0, &[Family::Paper]);
         assert_eq!(full.random_actions, 60_000);
         assert_eq!(full.subsets, vec![3_000, 10_000, 30_000, 60_000]);
         assert_eq!(
@@ -164,17 +238,51 @@ mod tests {
         assert_eq!(full.val_per_mille, 40);
         assert_eq!(full.chunks().len(), 60);
         assert_eq!(full.eval.knot_trials, 50);
-        let small = Plan::for_scale(200, 0);
+        let small = Plan::for_scale(200, 0, &[]);
         assert_eq!(small.random_actions, 300);
         assert_eq!(small.subsets, vec![15, 50, 150, 300]);
         let chunks = small.chunks();
         assert_eq!(chunks.iter().map(|c| c.1).sum::<u64>(), 300);
         assert!(chunks.len() >= 2, "two robots must have work");
-        let tiny = Plan::for_scale(2000, 0);
+        let tiny = Plan::for_scale(2000, 0, &[Family::Paper]);
         assert_eq!((tiny.random_actions, tiny.active_parent), (60, 30));
         assert_eq!(tiny.chunks().iter().map(|c| c.1).sum::<u64>(), tiny.random_actions);
         assert!(tiny.subsets.windows(2).all(|w| w[0] < w[1]));
         assert_eq!(*tiny.subsets.last().unwrap(), tiny.random_actions);
         assert_ne!(full.chunk_seed(0), full.chunk_seed(1));
+        assert_eq!((full.families.as_slice(), &full.spatial), (&[Family::Paper][..], &None));
+        assert_eq!(small.families, vec![Family::Paper]);
+    }
+
+    #[test]
+    fn the_spatial_family_adds_its_recipe_and_its_action_spaces_ceiling() {
+        let both = Plan::for_scale(1, 0, &[Family::Spatial, Family::Paper, Family::Spatial]);
+        assert_eq!(both.families, vec![Family::Paper, Family::Spatial]);
+        let spatial = both.spatial.as_ref().unwrap();
+        assert_eq!(
+            (spatial.input_size, spatial.theta_bins, spatial.length_bins),
+            (96, 72, 10)
+        );
+        assert!(both.eval.ceilings.contains(&"discretised_oracle".to_string()));
+        assert!(both.eval.ceilings.contains(&"discretised_oracle@96/72/10".to_string()));
+        // Only where the paper classes' discretised oracle is measured.
+        let small = Plan::for_scale(200, 0, &[Family::Paper, Family::Spatial]);
+        assert!(small.spatial.is_some() && !small.eval.ceilings.iter().any(|c| c.starts_with("discretised_oracle")));
+        // The data and the paper family's settings do not depend on the families.
+        let paper = Plan::for_scale(1, 0, &[Family::Paper]);
+        assert_eq!(
+            (paper.random_actions, &paper.subsets),
+            (both.random_actions, &both.subsets)
+        );
+    }
+
+    #[test]
+    fn a_plan_written_before_the_spatial_family_reads_as_the_papers_alone() {
+        let mut json = serde_json::to_value(Plan::for_scale(1, 0, &[Family::Paper])).unwrap();
+        json.as_object_mut().unwrap().remove("families");
+        let read: Plan = serde_json::from_value(json).unwrap();
+        assert_eq!(read, Plan::for_scale(1, 0, &[Family::Paper]));
+        let committed: Plan = serde_json::from_str(include_str!("../../../../docs/reproduce/plan.json")).unwrap();
+        assert_eq!(committed.families, vec![Family::Paper]);
     }
 }

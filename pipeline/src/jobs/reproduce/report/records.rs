@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::jobs::reproduce::models::TrainedModel;
+use crate::jobs::reproduce::models::{ActionError, SpatialModel, TrainedModel};
 use crate::jobs::reproduce::plan::Plan;
 
 pub const REPORT_FILE: &str = "report.json";
@@ -36,6 +36,24 @@ pub struct Results {
     pub methods: Vec<MethodScores>,
     pub paper_fig6: Vec<PaperRow>,
     pub random_vs_active: Comparison,
+    /// The spatial family's models by training data (empty in runs of the paper family alone).
+    #[serde(default)]
+    pub spatial_curve: Vec<SpatialModel>,
+    /// Every model's decoded error on the validation pairs, both families in camera pixels,
+    /// degrees and millimetres.
+    #[serde(default)]
+    pub decoded_error: Vec<DecodedErrorRow>,
+}
+
+/// One model's row of the decoded-error table.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DecodedErrorRow {
+    pub family: String,
+    pub model: String,
+    pub random_interactions: u64,
+    pub active_interactions: u64,
+    /// `None` for a model whose card predates the measure.
+    pub error: Option<ActionError>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

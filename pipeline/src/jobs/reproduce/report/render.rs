@@ -3,7 +3,7 @@
 
 use std::fmt::Write as _;
 
-use super::records::{FIGURE_FILE, KnotScore, MethodScores, ReproduceReport, Results};
+use super::records::{DecodedErrorRow, FIGURE_FILE, KnotScore, MethodScores, ReproduceReport, Results};
 
 pub(super) fn figure_points(results: &Results) -> Vec<ropeline_eval::report::LearningPoint> {
     results
@@ -47,6 +47,16 @@ fn fmt_shapes(s: &MethodScores) -> String {
         .join("; ")
 }
 
+fn fmt_error(row: &DecodedErrorRow) -> String {
+    match &row.error {
+        Some(e) => format!(
+            "pick {:.1} px (median {:.1}), direction {:.1}°, length {:.1} mm (n={})",
+            e.pick_mean_px, e.pick_median_px, e.theta_mean_deg, e.length_mean_mm, e.samples
+        ),
+        None => "not measured".into(),
+    }
+}
+
 /// The report's lines for a person.
 pub fn lines(report: &ReproduceReport) -> Vec<String> {
     let r = &report.results;
@@ -64,6 +74,18 @@ pub fn lines(report: &ReproduceReport) -> Vec<String> {
             fmt_knot(&p.scores.knot),
             fmt_shapes(&p.scores)
         ));
+    }
+    for m in &r.spatial_curve {
+        out.push(format!(
+            "  {:<28} {:>6} train pairs ({} unmoved dropped), {} epochs",
+            m.name, m.train_pairs, m.train_unmoved, m.epochs
+        ));
+    }
+    if !r.decoded_error.is_empty() {
+        out.push("decoded error on the validation pairs (camera px, degrees, mm):".into());
+        for row in &r.decoded_error {
+            out.push(format!("  {:<8} {:<28} {}", row.family, row.model, fmt_error(row)));
+        }
     }
     // The active model is `inverse_model` in the evaluation, already on the curve.
     let on_curve = |m: &str| m == "inverse_model" || r.learning_curve.iter().any(|p| p.model.name == m);
@@ -111,6 +133,52 @@ pub(super) fn html(report: &ReproduceReport) -> String {
             fmt_knot(&p.scores.knot),
             fmt_shapes(&p.scores)
         );
+    }
+    if !r.spatial_curve.is_empty() {
+        h.push_str(
+            "</table><h2>The spatial family</h2><table><tr><th>model<th>train pairs<th>unmoved, dropped<th>val pairs<th>epochs (best)</tr>",
+        );
+        for m in &r.spatial_curve {
+            let _ = write!(
+                h,
+                "<tr><td>{}<td>{}<td>{}<td>{}<td>{} ({})</tr>",
+                m.name,
+                m.train_pairs,
+                m.train_unmoved,
+                m.val_pairs,
+                m.epochs,
+                m.best_epoch.map_or("—".into(), |b| (b + 1).to_string())
+            );
+        }
+    }
+    if !r.decoded_error.is_empty() {
+        h.push_str(
+            "</table><h2>Decoded error on the validation pairs</h2><table><tr><th>family<th>model<th>pick px (mean / median)<th>direction °<th>length mm<th>pairs</tr>",
+        );
+        for row in &r.decoded_error {
+            match &row.error {
+                Some(e) => {
+                    let _ = write!(
+                        h,
+                        "<tr><td>{}<td>{}<td>{:.1} / {:.1}<td>{:.1}<td>{:.1}<td>{}</tr>",
+                        row.family,
+                        row.model,
+                        e.pick_mean_px,
+                        e.pick_median_px,
+                        e.theta_mean_deg,
+                        e.length_mean_mm,
+                        e.samples
+                    );
+                }
+                None => {
+                    let _ = write!(
+                        h,
+                        "<tr><td>{}<td>{}<td colspan=4>not measured</tr>",
+                        row.family, row.model
+                    );
+                }
+            }
+        }
     }
     h.push_str(
         "</table><h2>Every method and ceiling</h2><table><tr><th>method<th>ceiling<th>knot<th>final distances</tr>",

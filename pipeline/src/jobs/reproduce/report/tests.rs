@@ -75,7 +75,8 @@ fn goals_are_decided_from_the_scores_and_a_ceiling_below_the_knot_goal_says_so()
         method("tps_rpm", 10.0, 29.0, Some(1)),
         method("discretised_replay", 5.0, 10.0, Some(8)),
     ];
-    let goals = goals::goals(&methods, &[stage(3600.0), stage(7200.0)]);
+    let paper = [goals::PAPER];
+    let goals = goals::goals(&methods, &[stage(3600.0), stage(7200.0)], &paper);
     assert_eq!(goals[0].met, Some(true), "{}", goals[0].sentence);
     assert!(goals[0].sentence.contains("3.0 h") && goals[0].sentence.contains("6.0 h"));
     // Closest in px, not in mm (TPS-RPM 29 against 30); the ceiling is not one of the four.
@@ -83,21 +84,66 @@ fn goals_are_decided_from_the_scores_and_a_ceiling_below_the_knot_goal_says_so()
     assert!(goals[1].sentence.contains("1 of 2") && goals[1].sentence.contains("L mm: tps_rpm 29.0 against 30.0"));
     // 21/50 with imitation, 11/50 without: met, and the ceiling's 8/50 is named.
     assert_eq!(goals[2].met, Some(true), "{}", goals[2].sentence);
-    assert!(goals[2].sentence.contains("ties 8/50"), "{}", goals[2].sentence);
+    assert!(
+        goals[2].sentence.contains("(discretised_replay) ties 8/50"),
+        "{}",
+        goals[2].sentence
+    );
     assert!(!goals[2].sentence.contains("above what"), "{}", goals[2].sentence);
 
     methods[0] = method("inverse_model", 8.0, 28.0, Some(3));
-    let goals = goals::goals(&methods, &[stage(20_000.0)]);
+    let goals = goals::goals(&methods, &[stage(20_000.0)], &paper);
     assert_eq!(goals[0].met, Some(false));
     assert_eq!(goals[1].met, Some(true), "{}", goals[1].sentence);
     assert_eq!(goals[2].met, Some(false));
     // 8/50's interval tops out under 20/50: the goal is out of these classes' reach.
     assert!(
-        goals[2].sentence.contains("above what these action classes allow"),
+        goals[2].sentence.contains("above what this action space allows"),
         "{}",
         goals[2].sentence
     );
     // Without the knot trials, nothing decides the knot goal.
-    let none = goals::goals(&methods[2..4], &[]);
+    let none = goals::goals(&methods[2..4], &[], &paper);
     assert_eq!((none[1].met, none[2].met), (None, None));
+}
+
+#[test]
+fn either_familys_model_meets_a_goal_and_each_is_judged_against_its_own_ceiling() {
+    let methods = vec![
+        method("inverse_model", 12.0, 40.0, Some(2)),
+        method("no_imitation", 11.0, 39.0, Some(1)),
+        method("spatial_model", 6.0, 20.0, Some(22)),
+        method("spatial_no_imitation", 9.0, 30.0, Some(12)),
+        method("nearest_neighbour", 10.0, 35.0, None),
+        method("tps_rpm", 10.0, 29.0, None),
+        method("discretised_oracle", 5.0, 10.0, Some(9)),
+        method("discretised_oracle@96/72/10", 5.0, 10.0, Some(40)),
+    ];
+    let families = [
+        goals::PAPER,
+        goals::Learned {
+            with_imitation: "spatial_model",
+            without: "spatial_no_imitation",
+            ceiling: "discretised_oracle@96/72/10",
+        },
+    ];
+    let goals = goals::goals(&methods, &[], &families);
+    assert_eq!(goals[1].met, Some(true), "{}", goals[1].sentence);
+    assert!(
+        goals[1].sentence.contains("inverse_model: missed on 2 of 2")
+            && goals[1].sentence.contains("spatial_model: met on all 2"),
+        "{}",
+        goals[1].sentence
+    );
+    assert_eq!(goals[2].met, Some(true), "{}", goals[2].sentence);
+    let s = &goals[2].sentence;
+    assert!(
+        s.contains("inverse_model: missed (2/50") && s.contains("(discretised_oracle) ties 9/50"),
+        "{s}"
+    );
+    assert!(s.contains("above what this action space allows"), "{s}");
+    assert!(
+        s.contains("spatial_model: met (22/50") && s.contains("(discretised_oracle@96/72/10) ties 40/50"),
+        "{s}"
+    );
 }
