@@ -140,22 +140,7 @@ fn expected(store_root: &Path, rgb_dir: &Path, size_mb: f64, chunks: u32) -> Val
 
 /// The venv's python (`tests/lerobot/setup.sh`), or `None` when the Python part is skipped.
 fn python() -> Option<PathBuf> {
-    if std::env::var_os("SKIP_PYTHON_TESTS").is_some_and(|v| v == "1") {
-        eprintln!("SKIP_PYTHON_TESTS=1: the pyarrow/pandas checks are skipped");
-        return None;
-    }
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/lerobot/setup.sh");
-    let o = Command::new("bash").arg(&script).output().expect("run bash");
-    assert!(
-        o.status.success(),
-        "the test's Python environment could not be set up ({}): {}\n\
-         it needs python3 with the venv module and a package index for pip; \
-         set SKIP_PYTHON_TESTS=1 to skip this part",
-        script.display(),
-        String::from_utf8_lossy(&o.stderr)
-    );
-    eprint!("{}", String::from_utf8_lossy(&o.stderr));
-    Some(PathBuf::from(String::from_utf8_lossy(&o.stdout).trim()))
+    common::python_env("lerobot", "the pyarrow/pandas checks are")
 }
 
 fn files_under(root: &Path) -> BTreeMap<PathBuf, Vec<u8>> {

@@ -50,21 +50,7 @@ impl S3Server {
     }
 
     fn start_with(auth: Auth) -> Option<Self> {
-        if std::env::var_os("SKIP_PYTHON_TESTS").is_some_and(|v| v == "1") {
-            eprintln!("SKIP_PYTHON_TESTS=1: the S3 tests are skipped");
-            return None;
-        }
-        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/s3/setup.sh");
-        let o = Command::new("bash").arg(&script).output().expect("run bash");
-        assert!(
-            o.status.success(),
-            "the S3 server's Python environment could not be set up ({}): {}\n\
-             it needs python3 with the venv module and a package index for pip; \
-             set SKIP_PYTHON_TESTS=1 to skip this test",
-            script.display(),
-            String::from_utf8_lossy(&o.stderr)
-        );
-        let bin = PathBuf::from(String::from_utf8_lossy(&o.stdout).trim());
+        let bin = common::python_env("s3", "the S3 tests are")?;
         let port = std::net::TcpListener::bind("127.0.0.1:0")
             .unwrap()
             .local_addr()

@@ -138,3 +138,29 @@ impl Drop for Proc {
         let _ = self.0.wait();
     }
 }
+
+/// The output of `tests/<folder>/setup.sh`, which makes the Python environment a test checks
+/// ropeline against (`tests/python-venv.sh`) and prints where it is; `None` when
+/// `SKIP_PYTHON_TESTS=1` (not a `ROPELINE_` name: the binary would read that as a configuration
+/// key) says to skip `what`. A setup that fails fails the test, saying what it needs.
+pub fn python_env(folder: &str, what: &str) -> Option<PathBuf> {
+    if std::env::var_os("SKIP_PYTHON_TESTS").is_some_and(|v| v == "1") {
+        eprintln!("SKIP_PYTHON_TESTS=1: {what} skipped");
+        return None;
+    }
+    let script = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../tests")
+        .join(folder)
+        .join("setup.sh");
+    let o = Command::new("bash").arg(&script).output().expect("run bash");
+    assert!(
+        o.status.success(),
+        "the Python environment of {what} could not be set up ({}): {}\n\
+         it needs python3 with the venv module and a package index for pip; \
+         set SKIP_PYTHON_TESTS=1 to skip it",
+        script.display(),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    eprint!("{}", String::from_utf8_lossy(&o.stderr));
+    Some(PathBuf::from(String::from_utf8_lossy(&o.stdout).trim()))
+}

@@ -591,15 +591,21 @@ mod tests {
         assert_eq!(start, JournalStart::Resumed { runs: 2 });
     }
 
-    #[test]
-    fn a_journal_made_with_other_models_is_replaced_not_resumed() {
+    /// A journal made with `made_with("a")` in a folder of its own, holding one run: the folder,
+    /// the journal's path and the run's key.
+    fn journal_with_one_run() -> (tempfile::TempDir, PathBuf, RunKey) {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("w.jsonl");
         let (demos, methods, specs) = specs();
+        let key = RunKey::of(specs[0], &demos, &methods);
         let (journal, _) = RunJournal::open(&path, &made_with("a")).unwrap();
-        journal
-            .append(&RunKey::of(specs[0], &demos, &methods), &Ok(run(1.0)), SIZE)
-            .unwrap();
+        journal.append(&key, &Ok(run(1.0)), SIZE).unwrap();
+        (dir, path, key)
+    }
+
+    #[test]
+    fn a_journal_made_with_other_models_is_replaced_not_resumed() {
+        let (dir, path, first) = journal_with_one_run();
         let old = std::fs::read(&path).unwrap();
         let (journal, start) = RunJournal::open(&path, &made_with("b")).unwrap();
         let JournalStart::Replaced { reason, kept_as } = start else {
@@ -609,7 +615,7 @@ mod tests {
             reason.contains("other models") && reason.contains("differs in models"),
             "{reason}"
         );
-        assert!(!journal.has(&RunKey::of(specs[0], &demos, &methods)));
+        assert!(!journal.has(&first));
         // The old runs are kept beside the new journal, byte for byte.
         assert_eq!(kept_as, dir.path().join("w.replaced-1.jsonl"));
         assert_eq!(std::fs::read(&kept_as).unwrap(), old);
@@ -623,18 +629,12 @@ mod tests {
 
     #[test]
     fn a_field_added_unset_does_not_stop_a_journal_from_resuming() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("w.jsonl");
-        let (demos, methods, specs) = specs();
-        let (journal, _) = RunJournal::open(&path, &made_with("a")).unwrap();
-        journal
-            .append(&RunKey::of(specs[0], &demos, &methods), &Ok(run(1.0)), SIZE)
-            .unwrap();
+        let (_dir, path, first) = journal_with_one_run();
         let mut later = made_with("a");
         later["spatial"] = serde_json::Value::Null;
         let (journal, start) = RunJournal::open(&path, &later).unwrap();
         assert_eq!(start, JournalStart::Resumed { runs: 1 });
-        assert!(journal.has(&RunKey::of(specs[0], &demos, &methods)));
+        assert!(journal.has(&first));
         later["spatial"] = serde_json::json!("s");
         let (_, start) = RunJournal::open(&path, &later).unwrap();
         assert!(matches!(start, JournalStart::Replaced { reason, .. } if reason.contains("differs in spatial)")));

@@ -1,8 +1,9 @@
 //! Writing rosbag2 recordings the way rosbag2_storage_mcap does, for tests and the benchmark:
 //! header profile `ros2`, one `ros2msg` schema per type holding its full definition, `cdr`
 //! channels with their `offered_qos_profiles`, every message's `sequence` 0, log time = receive
-//! time and publish time the same, `header.stamp` inside the CDR, zstd chunks with a chunk index
-//! in the summary, and the `rosbag2` metadata record (`serialized_metadata`) at close. Topic type
+//! time and publish time the same, `header.stamp` inside the CDR, chunks with a chunk index in the
+//! summary (zstd-compressed, as the plugin writes with its `zstd_fast` or `zstd_small` preset; its
+//! default leaves chunks uncompressed), and the `rosbag2` metadata record (`serialized_metadata`) at close. Topic type
 //! hashes (`topic_type_hash`, written from ROS 2 Iron on) are not written, as Humble's rosbag2 does.
 //!
 //! [`BagWriter::create_folder`] writes a bag folder as `ros2 bag record --max-bag-size` does:

@@ -16,6 +16,10 @@ pub const METADATA_FILE: &str = "metadata.yaml";
 /// is not a bag's metadata.
 pub const MAX_METADATA_BYTES: u64 = 16 << 20;
 
+/// What to do with a bag that rosbag2 compressed itself (`--compression-mode file|message`):
+/// rosbag2's own reader decompresses it, so `ros2 bag convert` rewrites it without.
+const CONVERT_HINT: &str = "rewrite it uncompressed with `ros2 bag convert -i <folder> -o out.yaml` (out.yaml: output_bags with a uri and storage_id mcap, no compression_mode) and ingest the result (MCAP's own chunk compression, `--storage-preset-profile zstd_fast` say, needs nothing)";
+
 /// A bag folder whose metadata lists split files that are all there.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct BagFolder {
@@ -54,10 +58,12 @@ pub enum BagFolderError {
         "{path}: the bag's storage is {storage:?}, but ingest reads MCAP bags; convert it with `ros2 bag convert` to storage_id mcap"
     )]
     NotMcap { path: PathBuf, storage: String },
-    #[error(
-        "{path}: the bag's files are compressed whole ({format} file compression); decompress them with `ros2 bag decompress` and ingest the result (MCAP chunk compression needs nothing)"
-    )]
+    #[error("{path}: the bag's files are compressed whole ({format} file compression); {CONVERT_HINT}")]
     FileCompressed { path: PathBuf, format: String },
+    #[error(
+        "{path}: the bag's messages are compressed one by one ({format} message compression, as `ros2 bag record --compression-mode message` writes it), so no message reads as CDR; {CONVERT_HINT}"
+    )]
+    MessageCompressed { path: PathBuf, format: String },
     #[error(
         "{path} lists no files in rosbag2_bagfile_information.relative_file_paths; rewrite it from the split files with `ros2 bag reindex <folder> -s mcap`"
     )]
@@ -165,6 +171,13 @@ fn parse_metadata(path: &Path, text: &str) -> Result<Vec<String>, BagFolderError
             format: info.compression_format,
         });
     }
+    // rosbag2 writes the mode as FILE or MESSAGE, rosbags as file or message.
+    if info.compression_mode.eq_ignore_ascii_case("message") {
+        return Err(BagFolderError::MessageCompressed {
+            path: path.to_path_buf(),
+            format: info.compression_format,
+        });
+    }
     if info.relative_file_paths.is_empty() {
         return Err(BagFolderError::NoFiles {
             path: path.to_path_buf(),
@@ -224,7 +237,17 @@ mod tests {
             ),
             (
                 HUMBLE.replace("compression_mode: \"\"", "compression_mode: FILE"),
-                "ros2 bag decompress",
+                "file compression); rewrite it uncompressed with `ros2 bag convert -i <folder>",
+            ),
+            (
+                HUMBLE
+                    .replace("compression_mode: \"\"", "compression_mode: MESSAGE")
+                    .replace("compression_format: \"\"", "compression_format: zstd"),
+                "(zstd message compression, as `ros2 bag record --compression-mode message` writes it), so no message reads as CDR; rewrite it uncompressed with `ros2 bag convert",
+            ),
+            (
+                HUMBLE.replace("compression_mode: \"\"", "compression_mode: message"),
+                "message compression",
             ),
             (
                 HUMBLE.replace("    - rec_1.mcap\n", "    - ../rec_1.mcap\n"),

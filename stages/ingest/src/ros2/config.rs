@@ -108,7 +108,7 @@ fn seconds_to_ns(s: f64) -> i64 {
 /// The JSON form of an action message: one `std_msgs/msg/String` per phase, e.g.
 /// `{"id": 7, "phase": "start", "pick": [312.5, 240.0], "place": [340.0, 198.0], "stamp_ns": 1700000000000000000}`
 /// then `{"id": 7, "phase": "done", "stamp_ns": 1700000002500000000}`. The pick and the place (or
-/// θ and length) may come with either phase; a `reset` phase ends the episode.
+/// θ and length) come together, in the start or the done message; a `reset` phase ends the episode.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct JsonFields {
