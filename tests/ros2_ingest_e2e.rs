@@ -6,16 +6,14 @@
 //! folder split over several files, as `ros2 bag record --max-bag-size` writes it, ingests as one
 //! recording, and `shard`, `train` and `export lerobot` take its store as they take simulator data.
 
-use std::collections::BTreeMap;
 use std::path::Path;
 
 use ropeline_ingest::ros2::bag::{
     ACTION_TOPIC, BagSpec, BagSummary, CAMERA_INFO_TOPIC, COLOUR_TOPIC, DEPTH_TOPIC, write_synthetic_bag,
     write_synthetic_bag_folder,
 };
-use ropeline_schemas::rows::{FrameRow, TransitionRow};
-use ropeline_schemas::{ImageSize, Table};
-use ropeline_store::{ScanOptions, Store};
+use ropeline_schemas::ImageSize;
+use ropeline_store::Store;
 
 mod common;
 use common::{json, ok, run};
@@ -55,19 +53,11 @@ fn config_file(dir: &Path, spec: &BagSpec) -> std::path::PathBuf {
 }
 
 fn check_store(store: &Path, written: &BagSummary, spec: &BagSpec) {
-    let st = Store::open(s(store)).unwrap();
-    let snap = st.latest_snapshot().unwrap();
-    let read = |t| snap.read_table(t, &ScanOptions::default()).unwrap();
-    let mut ts: Vec<TransitionRow> = read(Table::Transitions)
-        .iter()
-        .flat_map(|b| TransitionRow::from_batch(b).unwrap())
-        .collect();
-    ts.sort_by_key(|t| t.action_id);
-    let frames: BTreeMap<String, FrameRow> = read(Table::Frames)
-        .iter()
-        .flat_map(|b| FrameRow::from_batch(b).unwrap())
-        .map(|f| (f.frame_id.clone(), f))
-        .collect();
+    let common::StoreRows {
+        transitions: ts,
+        frames,
+        ..
+    } = common::store_rows(store);
     assert_eq!(ts.len(), written.actions.len());
     for (t, w) in ts.iter().zip(&written.actions) {
         assert_eq!(t.action_id, w.id);

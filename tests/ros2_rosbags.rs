@@ -21,9 +21,6 @@ use std::process::Command;
 use std::sync::OnceLock;
 
 use common::{json, ok, run};
-use ropeline_schemas::Table;
-use ropeline_schemas::rows::{EpisodeRow, FrameRow, TransitionRow};
-use ropeline_store::{ScanOptions, Store};
 use serde_json::Value;
 use sha2::{Digest, Sha256};
 
@@ -104,24 +101,11 @@ fn f64s(v: &Value) -> Vec<f64> {
 /// The store holds exactly what the script published: one transition per action, its frames the
 /// ones chosen by stamp, pixel for pixel, in the episodes the reset divides.
 fn check_store(store: &Path, e: &Value, bag_name: &str) {
-    let st = Store::open(s(store)).unwrap();
-    let snap = st.latest_snapshot().unwrap();
-    let read = |t| snap.read_table(t, &ScanOptions::default()).unwrap();
-    let mut ts: Vec<TransitionRow> = read(Table::Transitions)
-        .iter()
-        .flat_map(|b| TransitionRow::from_batch(b).unwrap())
-        .collect();
-    ts.sort_by_key(|t| t.action_id);
-    let frames: BTreeMap<String, FrameRow> = read(Table::Frames)
-        .iter()
-        .flat_map(|b| FrameRow::from_batch(b).unwrap())
-        .map(|f| (f.frame_id.clone(), f))
-        .collect();
-    let mut episodes: Vec<EpisodeRow> = read(Table::Episodes)
-        .iter()
-        .flat_map(|b| EpisodeRow::from_batch(b).unwrap())
-        .collect();
-    episodes.sort_by_key(|ep| ep.episode_index);
+    let common::StoreRows {
+        transitions: ts,
+        frames,
+        episodes,
+    } = common::store_rows(store);
 
     let (w, h) = (
         e["width"].as_u64().unwrap() as u32,

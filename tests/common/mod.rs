@@ -164,3 +164,42 @@ pub fn python_env(folder: &str, what: &str) -> Option<PathBuf> {
     eprint!("{}", String::from_utf8_lossy(&o.stderr));
     Some(PathBuf::from(String::from_utf8_lossy(&o.stdout).trim()))
 }
+
+/// The rows of a store's latest snapshot, in a stable order.
+pub struct StoreRows {
+    /// By action id.
+    pub transitions: Vec<ropeline_schemas::rows::TransitionRow>,
+    /// By frame id.
+    pub frames: std::collections::BTreeMap<String, ropeline_schemas::rows::FrameRow>,
+    /// By episode index.
+    pub episodes: Vec<ropeline_schemas::rows::EpisodeRow>,
+}
+
+/// Reads the latest snapshot of the store at `root`.
+pub fn store_rows(root: &Path) -> StoreRows {
+    use ropeline_schemas::Table;
+    use ropeline_schemas::rows::{EpisodeRow, FrameRow, TransitionRow};
+    let store = ropeline_store::Store::open(root.to_str().expect("a UTF-8 path")).unwrap();
+    let snap = store.latest_snapshot().unwrap();
+    let read = |t| snap.read_table(t, &ropeline_store::ScanOptions::default()).unwrap();
+    let mut transitions: Vec<TransitionRow> = read(Table::Transitions)
+        .iter()
+        .flat_map(|b| TransitionRow::from_batch(b).unwrap())
+        .collect();
+    transitions.sort_by_key(|t| t.action_id);
+    let frames = read(Table::Frames)
+        .iter()
+        .flat_map(|b| FrameRow::from_batch(b).unwrap())
+        .map(|f| (f.frame_id.clone(), f))
+        .collect();
+    let mut episodes: Vec<EpisodeRow> = read(Table::Episodes)
+        .iter()
+        .flat_map(|b| EpisodeRow::from_batch(b).unwrap())
+        .collect();
+    episodes.sort_by_key(|e| e.episode_index);
+    StoreRows {
+        transitions,
+        frames,
+        episodes,
+    }
+}
