@@ -97,17 +97,7 @@ fn a_rosbag2_recording_ingests_through_the_binary_and_exports_like_simulator_dat
     // Mapped by the configuration file: every action, its frames chosen by stamp.
     let config = config_file(dir.path(), &spec);
     let report = dir.path().join("report.json");
-    let out = run(&[
-        "--config",
-        s(&config),
-        "--store",
-        s(&store),
-        "ingest",
-        "--no-progress",
-        "--report",
-        s(&report),
-        s(&bag),
-    ]);
+    let out = common::ingest_with_config(&config, &store, &report, &bag);
     assert!(
         out.status.success(),
         "{}{}",

@@ -264,17 +264,7 @@ fn a_bag_folder_whose_messages_rosbag2_compressed_is_refused_by_name() {
     let store = dir.path().join("store");
     let config = config_file(dir.path(), &e);
     let report = dir.path().join("report.json");
-    let out = run(&[
-        "--config",
-        s(&config),
-        "--store",
-        s(&store),
-        "ingest",
-        "--no-progress",
-        "--report",
-        s(&report),
-        s(&bag),
-    ]);
+    let out = common::ingest_with_config(&config, &store, &report, &bag);
     let text = String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "{text}");
     let r = json(&report);

@@ -203,3 +203,20 @@ pub fn store_rows(root: &Path) -> StoreRows {
         episodes,
     }
 }
+
+/// `ropeline --config <config> --store <store> ingest --no-progress --report <report> <input>`,
+/// run to the end.
+pub fn ingest_with_config(config: &Path, store: &Path, report: &Path, input: &Path) -> Output {
+    let path = |p: &Path| p.to_str().expect("a UTF-8 path").to_owned();
+    run(&[
+        "--config",
+        &path(config),
+        "--store",
+        &path(store),
+        "ingest",
+        "--no-progress",
+        "--report",
+        &path(report),
+        &path(input),
+    ])
+}
