@@ -208,6 +208,24 @@ fn a_run_is_staged_reruns_as_a_no_op_and_resumes_after_kills_to_the_same_results
         .unwrap();
     assert_eq!(other.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&other.stderr).contains("another plan (scale 2000"));
+    // The paper's model is the reproduction: a run without it is refused before it starts.
+    let no_paper = Command::new(BIN)
+        .args([
+            "reproduce",
+            "--scale",
+            SCALE,
+            "--families",
+            "spatial",
+            "--no-progress",
+            "--out",
+        ])
+        .arg(dir.path().join("no-paper"))
+        .env("ROPELINE_JOBS_DIR", &jobs)
+        .output()
+        .unwrap();
+    assert_eq!(no_paper.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&no_paper.stderr).contains("--families must include paper"));
+    assert!(!dir.path().join("no-paper").exists());
 
     // Killed during its collection, its training and its evaluation, and run again each time.
     let killed = dir.path().join("killed");

@@ -158,7 +158,7 @@ fn run(cli: Cli) -> anyhow::Result<Outcome> {
         Command::Imitate(args) => jobs::imitate::run(&args.job(config)?, config, &shown).map(|r| r.outcome()),
         Command::Eval(args) => jobs::eval::run(&args.job(config)?, config, &shown).map(|r| r.outcome()),
         Command::Reproduce(args) => {
-            let job = args.job();
+            let job = args.job()?;
             let run_config = jobs::reproduce::lock_config(config, &job.out);
             scheduled("reproduce", &run_config, options, |c| {
                 jobs::reproduce::run(&job, config, c)

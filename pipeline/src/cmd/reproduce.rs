@@ -2,6 +2,7 @@
 
 use std::path::PathBuf;
 
+use crate::UsageError;
 use crate::jobs::family::Family;
 use crate::jobs::reproduce::{Plan, ReproduceJob};
 
@@ -25,7 +26,8 @@ pub struct Args {
     #[arg(long)]
     pub remove_raw: bool,
     /// The model families trained on every subset and evaluated, comma-separated: `paper` (the
-    /// paper's network, the reproduction itself) and `spatial` (the pick-map model).
+    /// paper's network, the reproduction itself, always among them) and `spatial` (the pick-map
+    /// model).
     #[arg(long, value_delimiter = ',', default_values = ["paper", "spatial"])]
     pub families: Vec<Family>,
     /// Stop after this stage: collect-random, ingest-random, train, active-round or eval.
@@ -37,17 +39,24 @@ pub struct Args {
 }
 
 impl Args {
-    pub fn job(&self) -> ReproduceJob {
-        ReproduceJob {
+    pub fn job(&self) -> Result<ReproduceJob, UsageError> {
+        if !self.families.contains(&Family::Paper) {
+            return Err(UsageError(
+                "--families must include paper: the paper's model is the reproduction, and the active round starts \
+                 from it; give --families paper or --families paper,spatial"
+                    .into(),
+            ));
+        }
+        Ok(ReproduceJob {
             // Absolute, so the folders the stages keep hold from any working directory.
             out: std::path::absolute(&self.out).unwrap_or_else(|_| self.out.clone()),
-            plan: Plan::for_scale(self.scale, self.seed, &self.families),
+            plan: Plan::for_scale(self.scale, self.seed, self.families.contains(&Family::Spatial)),
             robots: self
                 .robots
                 .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
             remove_raw: self.remove_raw,
             until: self.until.clone(),
             progress: !self.no_progress,
-        }
+        })
     }
 }

@@ -142,7 +142,7 @@ pub fn run(job: &ReproduceJob, user: &Config, ctx: &JobContext) -> Result<Reprod
     let plan = &job.plan;
     let config = run_config(user, &job.out, plan);
     let stop_after = |name: &str| job.until.as_deref() == Some(name);
-    let total = 2 + plan.subsets.len() * plan.families.len() + 2;
+    let total = 2 + plan.subsets.len() * plan.families().len() + 2;
     let mut stages = Stages::new(&job.out, total);
     let raw = job.out.join("raw").join("random");
 

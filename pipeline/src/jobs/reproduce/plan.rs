@@ -43,11 +43,9 @@ pub struct Plan {
     /// Training recipe shared by every model.
     pub train_preset: String,
     pub max_epochs: Option<u32>,
-    /// The model families trained on every subset and evaluated (plans written before the
-    /// spatial family hold the paper's alone).
-    #[serde(default = "paper_only")]
-    pub families: Vec<Family>,
-    /// The spatial family's recipe, when it is among the families.
+    /// The spatial family's recipe, when the run trains it beside the paper's (the paper family,
+    /// the reproduction itself, is always trained; plans written before the spatial family have
+    /// none).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub spatial: Option<SpatialPlan>,
     pub eval: EvalPlan,
@@ -85,10 +83,6 @@ impl SpatialPlan {
     }
 }
 
-fn paper_only() -> Vec<Family> {
-    vec![Family::Paper]
-}
-
 /// The evaluation's size at this scale.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EvalPlan {
@@ -101,18 +95,10 @@ pub struct EvalPlan {
 }
 
 impl Plan {
-    /// The run at `scale` (1 is the paper's size; 200 runs end to end in minutes) of `families`
-    /// (sorted and deduplicated; the paper's alone when empty).
-    pub fn for_scale(scale: u32, seed: u64, families: &[Family]) -> Plan {
-        let mut families = families.to_vec();
-        families.sort();
-        families.dedup();
-        if families.is_empty() {
-            families = paper_only();
-        }
-        let spatial = families
-            .contains(&Family::Spatial)
-            .then(|| SpatialPlan::for_scale(scale));
+    /// The run at `scale` (1 is the paper's size; 200 runs end to end in minutes), with the
+    /// spatial family beside the paper's when `with_spatial`.
+    pub fn for_scale(scale: u32, seed: u64, with_spatial: bool) -> Plan {
+        let spatial = with_spatial.then(|| SpatialPlan::for_scale(scale));
         let s = u64::from(scale.max(1));
         let random_actions = (PAPER_RANDOM / s).max(MIN_RANDOM);
         let share = |n: u64| (n * random_actions / PAPER_RANDOM).clamp(10, random_actions);
@@ -137,13 +123,15 @@ impl Plan {
             train_preset: "cpu".into(),
             max_epochs: (scale >= 100).then_some(4),
             eval: EvalPlan::for_scale(scale, spatial.as_ref()),
-            families,
             spatial,
         }
     }
 
-    pub fn has(&self, family: Family) -> bool {
-        self.families.contains(&family)
+    /// The families the run trains: the paper's, and the spatial one when planned.
+    pub fn families(&self) -> Vec<Family> {
+        std::iter::once(Family::Paper)
+            .chain(self.spatial.as_ref().map(|_| Family::Spatial))
+            .collect()
     }
 
     /// Collection chunks: (index, actions).
@@ -228,7 +216,7 @@ mod tests {
 
     #[test]
     fn the_full_scale_is_the_papers_and_small_scales_keep_every_stage() {
-        let full = Plan::for_scale(1, 0, &[Family::Paper]);
+        let full = Plan::for_scale(1, 0, false);
         assert_eq!(full.random_actions, 60_000);
         assert_eq!(full.subsets, vec![3_000, 10_000, 30_000, 60_000]);
         assert_eq!(
@@ -238,26 +226,25 @@ mod tests {
         assert_eq!(full.val_per_mille, 40);
         assert_eq!(full.chunks().len(), 60);
         assert_eq!(full.eval.knot_trials, 50);
-        let small = Plan::for_scale(200, 0, &[]);
+        let small = Plan::for_scale(200, 0, false);
         assert_eq!(small.random_actions, 300);
         assert_eq!(small.subsets, vec![15, 50, 150, 300]);
         let chunks = small.chunks();
         assert_eq!(chunks.iter().map(|c| c.1).sum::<u64>(), 300);
         assert!(chunks.len() >= 2, "two robots must have work");
-        let tiny = Plan::for_scale(2000, 0, &[Family::Paper]);
+        let tiny = Plan::for_scale(2000, 0, false);
         assert_eq!((tiny.random_actions, tiny.active_parent), (60, 30));
         assert_eq!(tiny.chunks().iter().map(|c| c.1).sum::<u64>(), tiny.random_actions);
         assert!(tiny.subsets.windows(2).all(|w| w[0] < w[1]));
         assert_eq!(*tiny.subsets.last().unwrap(), tiny.random_actions);
         assert_ne!(full.chunk_seed(0), full.chunk_seed(1));
-        assert_eq!((full.families.as_slice(), &full.spatial), (&[Family::Paper][..], &None));
-        assert_eq!(small.families, vec![Family::Paper]);
+        assert_eq!((full.families(), &full.spatial), (vec![Family::Paper], &None));
     }
 
     #[test]
     fn the_spatial_family_adds_its_recipe_and_its_action_spaces_ceiling() {
-        let both = Plan::for_scale(1, 0, &[Family::Spatial, Family::Paper, Family::Spatial]);
-        assert_eq!(both.families, vec![Family::Paper, Family::Spatial]);
+        let both = Plan::for_scale(1, 0, true);
+        assert_eq!(both.families(), vec![Family::Paper, Family::Spatial]);
         let spatial = both.spatial.as_ref().unwrap();
         assert_eq!(
             (spatial.input_size, spatial.theta_bins, spatial.length_bins),
@@ -266,10 +253,10 @@ mod tests {
         assert!(both.eval.ceilings.contains(&"discretised_oracle".to_string()));
         assert!(both.eval.ceilings.contains(&"discretised_oracle@96/72/10".to_string()));
         // Only where the paper classes' discretised oracle is measured.
-        let small = Plan::for_scale(200, 0, &[Family::Paper, Family::Spatial]);
+        let small = Plan::for_scale(200, 0, true);
         assert!(small.spatial.is_some() && !small.eval.ceilings.iter().any(|c| c.starts_with("discretised_oracle")));
         // The data and the paper family's settings do not depend on the families.
-        let paper = Plan::for_scale(1, 0, &[Family::Paper]);
+        let paper = Plan::for_scale(1, 0, false);
         assert_eq!(
             (paper.random_actions, &paper.subsets),
             (both.random_actions, &both.subsets)
@@ -278,11 +265,17 @@ mod tests {
 
     #[test]
     fn a_plan_written_before_the_spatial_family_reads_as_the_papers_alone() {
-        let mut json = serde_json::to_value(Plan::for_scale(1, 0, &[Family::Paper])).unwrap();
-        json.as_object_mut().unwrap().remove("families");
-        let read: Plan = serde_json::from_value(json).unwrap();
-        assert_eq!(read, Plan::for_scale(1, 0, &[Family::Paper]));
+        let read: Plan = serde_json::from_value(serde_json::to_value(Plan::for_scale(1, 0, false)).unwrap()).unwrap();
+        assert_eq!(read, Plan::for_scale(1, 0, false));
+        // A plan that also lists its families reads as the same run, so a run pinned that way
+        // goes on.
+        let mut json = serde_json::to_value(Plan::for_scale(1, 0, true)).unwrap();
+        json["families"] = serde_json::json!(["paper", "spatial"]);
+        assert_eq!(
+            serde_json::from_value::<Plan>(json).unwrap(),
+            Plan::for_scale(1, 0, true)
+        );
         let committed: Plan = serde_json::from_str(include_str!("../../../../docs/reproduce/plan.json")).unwrap();
-        assert_eq!(committed.families, vec![Family::Paper]);
+        assert_eq!(committed.families(), vec![Family::Paper]);
     }
 }
