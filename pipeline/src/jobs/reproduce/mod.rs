@@ -45,7 +45,7 @@ use crate::jobs::train::TrainJob;
 use crate::jobs::train_spatial::SpatialTrainJob;
 use crate::jobs::{self, JobContext, JobReport};
 pub use models::{ActionError, SpatialModel, TrainedModel};
-use models::{active_name, spatial_model, trained_model};
+use models::{CAMERA_SIDE_PX, active_name, spatial_model, trained_model};
 pub use plan::{Plan, SpatialPlan};
 pub use report::{REPORT_FILE, ReproduceReport};
 use stage::{Stages, disk_bytes};
@@ -433,8 +433,8 @@ fn active_round(job: &ReproduceJob, config: &Config, ctx: &JobContext) -> Result
             target: Target::Simulator {
                 rope: "red".into(),
                 table: "green".into(),
-                width: 240,
-                height: 240,
+                width: CAMERA_SIDE_PX,
+                height: CAMERA_SIDE_PX,
             },
             goals: GoalsFrom::Simulator {
                 count: plan.goal_count,

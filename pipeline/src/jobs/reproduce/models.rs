@@ -30,8 +30,8 @@ pub struct TrainedModel {
     pub decoded_error: Option<ActionError>,
 }
 
-/// The side of the simulated camera's image, pixels: the unit both families' pick errors are
-/// given in.
+/// The side of the simulated camera's image, pixels: what the run's robots record (the active
+/// round's simulator is started at it) and the unit both families' pick errors are given in.
 pub(super) const CAMERA_SIDE_PX: u32 = 240;
 
 /// How far a model's decoded actions lie from the recorded ones on the validation pairs, in one
